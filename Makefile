@@ -1,0 +1,47 @@
+# Every target creates and uses the local virtual environment .venv on first use.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: run test test-slow lint format grid bench clean
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	# torch first, pinned: this is the CPU wheel the machine's pip resolves (an unpinned torch pulls CUDA).
+	$(PY) -m pip install --quiet --disable-pip-version-check torch==2.13.0
+	$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[test]'
+	touch $(STAMP)
+
+## run: the project's main job (adapt the shipped DQN base to the 120 px rule)
+run: $(STAMP)
+	@if [ -f intersection_adapt/adapt.py ]; then \
+		$(PY) -m intersection_adapt.adapt --base dqn --gap 120; \
+	else \
+		echo "make run: 'python -m intersection_adapt.adapt --base dqn --gap 120' is not built yet;" \
+			"running the grid study's quick mode instead: python -m grid --quick"; \
+		$(PY) -m grid --quick; \
+	fi
+
+## test: lint, then the fast test suite (what CI runs)
+test: lint
+	$(PY) -m pytest -m "not slow" -q
+
+## test-slow: the long learning tests, kept out of CI
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow -q
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+format: $(STAMP)
+	$(PY) -m ruff format .
+	$(PY) -m ruff check --fix .
+
+## grid: the full grid study (Tables 1 and 2, figures) into results/grid
+grid: $(STAMP)
+	$(PY) -m grid --out results/grid
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info

@@ -19,8 +19,8 @@ run: $(STAMP)
 		$(PY) -m intersection_adapt.adapt --base dqn --gap 120; \
 	else \
 		echo "make run: 'python -m intersection_adapt.adapt --base dqn --gap 120' is not built yet;" \
-			"running the grid study's quick mode instead: python -m grid --quick"; \
-		$(PY) -m grid --quick; \
+			"running the grid study's quick mode instead: python -m grid --quick --force"; \
+		$(PY) -m grid --quick --force; \
 	fi
 
 ## test: lint, then the fast test suite (what CI runs)

@@ -76,11 +76,11 @@ def _greedy_success(p, feats, starts, nxt, terminal, goal, brown, max_steps, pre
         out[i] = ok
 
 
-@numba.njit(cache=True, parallel=True, fastmath=True)
+@numba.njit(cache=True, parallel=True, fastmath=True, nogil=True)
 def _train_kernel(
     params, behaviours, n_behaviours, supervised, target_max, stream_starts, stream_actions,
     feats, starts, nxt, rewards, terminal, expert, goal, brown, oob_reward, frozen_reward,
-    max_steps, gamma, lr, beta1, beta2, eps, eval_every, success,
+    max_steps, gamma, lr, beta1, beta2, eps, eval_every, success, progress, updates,
 ):  # fmt: skip
     n_nets = params.shape[0]
     n_episodes = stream_starts.shape[1]
@@ -166,6 +166,7 @@ def _train_kernel(
                     g[2 * j + 1] = dh * x0
                 # Adam, torch's arithmetic: p -= lr / bc1 * m / (sqrt(v) / sqrt(bc2) + eps)
                 step += 1
+                updates[n] = step
                 bc1 = one - beta1**step
                 sqrt_bc2 = np.sqrt(one - beta2**step)
                 step_size = lr / bc1
@@ -174,6 +175,7 @@ def _train_kernel(
                     m1[i] = beta1 * m1[i] + (one - beta1) * gi
                     m2[i] = beta2 * m2[i] + (one - beta2) * gi * gi
                     p[i] -= step_size * m1[i] / (np.sqrt(m2[i]) / sqrt_bc2 + eps)
+            progress[n] = ep + 1
             if (ep + 1) % eval_every == 0:
                 _greedy_success(p, feats, starts, nxt, terminal, goal, brown, max_steps, pre, q,
                                 success[n, (ep + 1) // eval_every])  # fmt: skip
@@ -185,6 +187,8 @@ def train_batch(
     world: GridWorld,
     cfg: LearnerConfig,
     streams: list[Streams],
+    progress: np.ndarray | None = None,
+    updates: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Train ``n`` networks, each on ``world`` with its own regime and random streams.
 
@@ -194,6 +198,9 @@ def train_batch(
         world: the task.
         cfg: learning settings (shared).
         streams: one ``Streams`` per network.
+        progress: optional int64 array ``(n,)``; the kernel writes each network's finished
+            episodes into it while it runs (it releases the GIL, so another thread can poll).
+        updates: optional int64 array ``(n,)``; receives each network's gradient-step count.
 
     Returns:
         (final parameters ``(n, N_PARAMS)`` float32, success ``(n, cfg.n_evals, 7)`` bool).
@@ -213,6 +220,10 @@ def train_batch(
     stream_actions = np.stack([s.actions[: cfg.episodes] for s in streams]).astype(np.int64)
     starts = world.start_cells().astype(np.int64)
     success = np.zeros((n, cfg.n_evals, len(starts)), dtype=np.bool_)
+    if progress is None:
+        progress = np.zeros(n, dtype=np.int64)
+    if updates is None:
+        updates = np.zeros(n, dtype=np.int64)
     f32 = np.float32
     _train_kernel(
         params, behaviours, n_behaviours, supervised, cfg.target_entry == "max",
@@ -221,6 +232,6 @@ def train_batch(
         world.goal_cell, world.brown_cell, f32(world.out_of_bounds_reward),
         f32(world.frozen_reward), world.max_steps, f32(cfg.gamma), f32(cfg.lr),
         f32(cfg.adam_betas[0]), f32(cfg.adam_betas[1]), f32(cfg.adam_eps), cfg.eval_every,
-        success,
+        success, progress, updates,
     )  # fmt: skip
     return params, success

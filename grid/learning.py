@@ -76,3 +76,22 @@ def draw_streams(seed: int, episodes: int, max_steps: int, n_starts: int) -> Str
 def network_seed(*parts: int) -> int:
     """A 31-bit seed derived from a tuple of integers (study seed, phase, regime, ...)."""
     return int(np.random.SeedSequence(list(parts)).generate_state(1)[0] & 0x7FFFFFFF)
+
+
+def choose_action(behaviour: str, q_row: np.ndarray, random_action: int, expert_action: int) -> int:
+    """The action a behaviour policy takes in one cell.
+
+    Args:
+        behaviour: ``"policy"`` (greedy in the current Q, first action on ties), ``"random"``
+            (the pre-drawn random action) or ``"expert"`` (the task's optimal action).
+        q_row: the network's Q-values in the cell, shape ``(4,)``.
+        random_action: the pre-drawn random action for this move.
+        expert_action: the expert's action in the cell.
+    """
+    if behaviour == "policy":
+        return int(np.argmax(q_row))
+    if behaviour == "random":
+        return int(random_action)
+    if behaviour == "expert":
+        return int(expert_action)
+    raise ValueError(f"unknown behaviour {behaviour!r}")

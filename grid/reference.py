@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from grid.dp import expert_actions, true_q
-from grid.learning import LearnerConfig, Streams
+from grid.learning import LearnerConfig, Streams, choose_action
 from grid.network import from_flat, to_flat
 from grid.regimes import BEHAVIOURS, Regime
 from grid.world import GridWorld, cell_features, is_success
@@ -59,13 +59,9 @@ def train_single(
         behaviour = BEHAVIOURS[codes[ep % len(codes)]]
         cell, done, moves, traj = int(starts[streams.starts[ep]]), False, 0, []
         while not done:
-            if behaviour == "policy":
-                with torch.no_grad():
-                    action = int(net(feats[cell]).argmax())
-            elif behaviour == "random":
-                action = int(streams.actions[ep, moves])
-            else:
-                action = int(expert[cell])
+            with torch.no_grad():
+                q_row = net(feats[cell]).numpy()
+            action = choose_action(behaviour, q_row, streams.actions[ep, moves], expert[cell])
             nxt, reward, done = world.step(cell, action, moves)
             traj.append((cell, action, reward, nxt, done))
             cell, moves = nxt, moves + 1

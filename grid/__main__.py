@@ -1,0 +1,215 @@
+"""Command line of the grid study: ``python -m grid --out results/grid``."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import sys
+import time
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from grid.dp import true_q
+from grid.learning import TARGET_ENTRIES, LearnerConfig
+from grid.plots import figure_curves, figure_q_tables
+from grid.study import ACCURACY_MODES, StudyConfig, StudyResult, run_study, total_episodes
+from grid.tables import (
+    BASE_TITLES,
+    table1_markdown,
+    table1_rows,
+    table2_markdown,
+    table2_rows,
+    to_csv,
+)
+from grid.world import ACTIONS, ORIGINAL, SWAPPED, TASKS
+
+OUTPUTS = (
+    "table1.md", "table1.csv", "table2.md", "table2.csv", "per_seed.csv", "true_q.csv",
+    "curves.npz", "figure1_true_q.png", "figure1_learned_q.png", "curves_table1.png",
+    "curves_table2.png", "run.json",
+)  # fmt: skip
+QUICK = {"seeds": 3, "episodes": 2000}
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
+    return value
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="python -m grid",
+        description="The paper's grid study: Tables 1 and 2 over seeds, with figures.",
+    )
+    p.add_argument("--out", type=Path, default=None, help="output folder (default results/grid)")
+    p.add_argument("--quick", action="store_true",
+                   help="a first look: 3 seeds, 2000 episodes")  # fmt: skip
+    p.add_argument("--seeds", type=_positive, default=None, help="number of seeds (default 10)")
+    p.add_argument("--first-seed", type=int, default=0, help="first study seed (default 0)")
+    p.add_argument("--episodes", type=_positive, default=None,
+                   help="training episodes per network (default 20000)")  # fmt: skip
+    p.add_argument("--target-entry", choices=TARGET_ENTRIES, default="taken",
+                   help="entry of the Q-target replaced: taken action's or largest")  # fmt: skip
+    p.add_argument("--accuracy", choices=ACCURACY_MODES, default="exact",
+                   help="exact over the 7 starts, or random roll-outs")  # fmt: skip
+    p.add_argument("--rollouts", type=_positive, default=250,
+                   help="roll-outs per evaluation (default 250)")  # fmt: skip
+    p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p.parse_args(argv)
+
+
+def config_from_args(args: argparse.Namespace) -> StudyConfig:
+    seeds = args.seeds or (QUICK["seeds"] if args.quick else 10)
+    episodes = args.episodes or (QUICK["episodes"] if args.quick else 20_000)
+    learner = LearnerConfig(episodes=episodes, target_entry=args.target_entry)
+    return StudyConfig(
+        seeds=seeds,
+        first_seed=args.first_seed,
+        learner=learner,
+        accuracy=args.accuracy,
+        rollouts=args.rollouts,
+    )
+
+
+def _write(path: Path, text: str) -> None:
+    """Write atomically: a temporary file, then rename."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for pkg in ("numpy", "torch", "numba", "matplotlib"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def _true_q_csv() -> str:
+    lines = ["task,y,x,action,q"]
+    for name, world in TASKS.items():
+        q = true_q(world)
+        for c in world.start_cells():
+            y, x = divmod(int(c), 3)
+            lines += [f"{name},{y},{x},{ACTIONS[a]},{q[c, a]:g}" for a in range(4)]
+    return "\n".join(lines) + "\n"
+
+
+def _per_seed_csv(result: StudyResult) -> str:
+    lines = ["table,base,regime,seed,final_acc,epi,mse_star,mse_q"]
+    for table, groups in (("1", result.table1), ("2", result.table2)):
+        for g in groups:
+            for i, seed in enumerate(result.config.seed_list):
+                lines.append(
+                    f"{table},{g.base or ''},{g.regime.name},{seed},{g.curves[i, -1]:.6g},"
+                    f"{g.settling[i].label},{g.mse_star[i]:.6g},{g.mse_q[i]:.6g}"
+                )
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(result: StudyResult, out: Path, command: list[str], wall: float) -> None:
+    """Every table, figure and the run record into ``out``."""
+    cfg = result.config
+    t1, t2 = table1_rows(result), table2_rows(result)
+    eps = cfg.learner.episodes
+    _write(out / "table1.md", table1_markdown(t1, cfg.seeds, eps))
+    _write(out / "table1.csv", to_csv(t1))
+    _write(out / "table2.md", table2_markdown(t2, cfg.seeds, eps))
+    _write(out / "table2.csv", to_csv(t2))
+    _write(out / "per_seed.csv", _per_seed_csv(result))
+    _write(out / "true_q.csv", _true_q_csv())
+    curves = {f"table1/{g.regime.name}": g.curves for g in result.table1}
+    curves |= {f"table2/{g.base}/{g.regime.name}": g.curves for g in result.table2}
+    tmp = out / "curves.tmp.npz"
+    np.savez_compressed(tmp, **curves)
+    os.replace(tmp, out / "curves.npz")
+
+    q0, q1 = true_q(ORIGINAL), true_q(SWAPPED)
+    figure_q_tables(
+        [("true Q, original task", q0, ORIGINAL, q0), ("true Q, swapped task", q1, SWAPPED, q1)],
+        out / "figure1_true_q.png",
+        cols=2,
+    )
+    seed0 = cfg.seed_list[0]
+    figure_q_tables(
+        [(f"{g.regime.number}. {g.regime.name} (seed {seed0})", g.q[0], ORIGINAL, g.q[0])
+         for g in result.table1],
+        out / "figure1_learned_q.png",
+    )  # fmt: skip
+    ee = cfg.learner.eval_every
+    figure_curves(
+        [("Table 1: original task", [(g.regime.name, g.curves) for g in result.table1])],
+        ee,
+        out / "curves_table1.png",
+    )
+    figure_curves(
+        [
+            (
+                f"Table 2: swapped task from the {BASE_TITLES.get(b, b)} base",
+                [(g.regime.name, g.curves) for g in result.table2 if g.base == b],
+            )
+            for b in cfg.bases
+        ],
+        ee,
+        out / "curves_table2.png",
+    )
+    record = {
+        "command": command,
+        "settings": dataclasses.asdict(cfg),
+        "seeds": cfg.seed_list,
+        "versions": _versions(),
+        "wall_seconds": {"total": wall, **result.wall_seconds},
+        "training_episodes": total_episodes(cfg),
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+    }
+    _write(out / "run.json", json.dumps(record, indent=2) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+    except ValueError as err:
+        print(f"python -m grid: error: {err}", file=sys.stderr)
+        return 2
+    out = args.out or Path("results/grid-quick" if args.quick else "results/grid")
+    if out.exists() and not out.is_dir():
+        print(f"python -m grid: error: --out {out} exists and is not a folder", file=sys.stderr)
+        return 2
+    if (out / "run.json").exists() and not args.force:
+        print(f"python -m grid: error: {out} already holds a finished run (use --force to "
+              "overwrite)", file=sys.stderr)  # fmt: skip
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    command = [sys.executable, "-m", "grid", *(argv if argv is not None else sys.argv[1:])]
+    start = time.perf_counter()
+    from tqdm import tqdm
+
+    with tqdm(
+        total=total_episodes(cfg), unit="ep", unit_scale=True, disable=args.no_progress,
+        desc=f"grid study ({cfg.seeds} seeds x {cfg.learner.episodes} episodes)",
+    ) as bar:  # fmt: skip
+        result = run_study(cfg, on_progress=bar.update)
+    wall = time.perf_counter() - start
+    write_outputs(result, out, command, wall)
+    print(f"grid study finished in {wall:.1f} s; outputs in {out}/")
+    print((out / "table1.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

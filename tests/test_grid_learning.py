@@ -1,0 +1,90 @@
+"""Behaviour policies, the batched learner against the torch reference, and that learning
+happens."""
+
+import numpy as np
+import pytest
+
+from grid import batched, reference
+from grid.dp import true_q
+from grid.learning import LearnerConfig, choose_action, draw_streams, network_seed
+from grid.metrics import exact_accuracy, mse_star
+from grid.network import from_flat, init_rows, q_table, to_flat
+from grid.regimes import BY_NAME, REGIMES
+from grid.world import ORIGINAL, SWAPPED, cell_features
+
+
+@pytest.mark.parametrize(
+    ("behaviour", "expected"),
+    [("policy", 2), ("random", 3), ("expert", 1)],
+)
+def test_behaviour_picks_its_action(behaviour: str, expected: int) -> None:
+    q_row = np.array([0.0, -1.0, 5.0, 4.0])
+    assert choose_action(behaviour, q_row, random_action=3, expert_action=1) == expected
+
+
+def test_unknown_behaviour_is_rejected() -> None:
+    with pytest.raises(ValueError, match="unknown behaviour"):
+        choose_action("greedy", np.zeros(4), 0, 0)
+
+
+def test_regime_cycles() -> None:
+    assert BY_NAME["random+policy+expert"].behaviour_codes() == (1, 0, 2)
+    assert BY_NAME["supervised"].target == "supervised"
+    assert [r.number for r in REGIMES] == list(range(1, 9))
+
+
+def test_flat_layout_round_trips_through_torch() -> None:
+    row = init_rows([7])[0]
+    np.testing.assert_array_equal(to_flat(from_flat(row)), row)
+    import torch
+
+    with torch.no_grad():
+        torch_q = from_flat(row)(torch.from_numpy(cell_features())).numpy()
+    np.testing.assert_allclose(q_table(row[None], cell_features())[0], torch_q, atol=1e-5)
+
+
+@pytest.mark.parametrize("target_entry", ["taken", "max"])
+@pytest.mark.parametrize("world", [ORIGINAL, SWAPPED], ids=["original", "swapped"])
+def test_batched_equals_single(target_entry: str, world) -> None:
+    """Same seed, same arithmetic: every regime's parameters agree to float tolerance."""
+    cfg = LearnerConfig(episodes=40, target_entry=target_entry)
+    seeds = [network_seed(3, r.number) for r in REGIMES]
+    rows = init_rows(seeds)
+    streams = [draw_streams(s, cfg.episodes, world.max_steps, 7) for s in seeds]
+    params, success = batched.train_batch(rows, list(REGIMES), world, cfg, streams)
+    for i, regime in enumerate(REGIMES):
+        row, succ = reference.train_single(rows[i], regime, world, cfg, streams[i])
+        assert np.abs(row - rows[i]).max() > 1e-4, "training must move the parameters"
+        np.testing.assert_allclose(params[i], row, atol=2e-6, err_msg=regime.name)
+        np.testing.assert_array_equal(success[i], succ)
+
+
+def _train(regime: str, episodes: int, seed: int = 0):
+    cfg = LearnerConfig(episodes=episodes)
+    rows = init_rows([seed])
+    streams = [draw_streams(seed, episodes, 10, 7)]
+    params, success = batched.train_batch(rows, [BY_NAME[regime]], ORIGINAL, cfg, streams)
+    return rows, params, exact_accuracy(success[0])
+
+
+def test_supervised_learning_reaches_full_accuracy() -> None:
+    _, _, acc = _train("supervised", 1500)
+    assert acc[0] < 1.0
+    assert acc[-1] == 1.0
+
+
+def test_q_learning_lowers_the_error_on_optimal_actions() -> None:
+    rows, params, acc = _train("policy+expert", 3000)
+    q_star = true_q(ORIGINAL)
+    before = mse_star(q_table(rows, cell_features()), q_star)[0]
+    after = mse_star(q_table(params, cell_features()), q_star)[0]
+    assert after < 0.2 * before
+    assert acc[-1] > acc[0]
+
+
+def test_same_seed_same_result() -> None:
+    a = _train("random+policy", 300, seed=5)
+    b = _train("random+policy", 300, seed=5)
+    np.testing.assert_array_equal(a[1], b[1])
+    c = _train("random+policy", 300, seed=6)
+    assert not np.array_equal(a[1], c[1])

@@ -1,0 +1,60 @@
+"""Loading SB3 checkpoints with clear errors: missing, truncated, not SB3, wrong spaces."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+
+from intersection_adapt.cli import UsageError
+
+
+def check_checkpoint_file(path: Path) -> None:
+    """Raise ``UsageError`` unless ``path`` is a readable SB3 zip."""
+    if not path.is_file():
+        raise UsageError(f"checkpoint {path} does not exist")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as err:
+        raise UsageError(f"checkpoint {path} is not a readable zip ({err})") from None
+    if bad is not None:
+        raise UsageError(f"checkpoint {path} is corrupt (bad member {bad})")
+    if not {"data", "policy.pth"} <= names:
+        raise UsageError(f"checkpoint {path} is not a stable-baselines3 model (no data/policy.pth)")
+
+
+def load_dqn(path: str | Path, env: gym.Env | None = None, **kwargs: Any):
+    """Load an SB3 DQN checkpoint, checking it against ``env``'s spaces.
+
+    Args:
+        path: the ``.zip`` file.
+        env: if given, the observation and action spaces must match it.
+        kwargs: passed to ``DQN.load`` (e.g. ``custom_objects`` to override settings).
+
+    Raises:
+        UsageError: the file is missing, corrupt, not an SB3 model, or its spaces differ.
+    """
+    from stable_baselines3 import DQN
+
+    path = Path(path)
+    check_checkpoint_file(path)
+    try:
+        model = DQN.load(path, device="cpu", **kwargs)
+    except Exception as err:  # SB3 raises many kinds for a bad archive
+        message = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise UsageError(f"checkpoint {path} could not be loaded as a DQN ({message})") from None
+    if env is not None:
+        if model.observation_space != env.observation_space:
+            raise UsageError(
+                f"checkpoint {path} observes {model.observation_space}, the scenario "
+                f"{env.observation_space}"
+            )
+        if model.action_space != env.action_space:
+            raise UsageError(
+                f"checkpoint {path} acts in {model.action_space}, the scenario {env.action_space}"
+            )
+    return model

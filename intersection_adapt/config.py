@@ -1,0 +1,223 @@
+"""Scenario files -> frozen dataclasses: the one path by which settings enter the study.
+
+A scenario is a TOML file in ``scenarios/``. It is read with ``tomllib`` and merged *deeply* over
+the dataclass defaults (a nested table replaces only the keys it names); ``extends = "NAME"``
+merges the file over another scenario first. Unknown keys and values of the wrong type are
+errors naming the key and the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+class ScenarioError(ValueError):
+    """A scenario file that cannot be used; the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """The crossing: two perpendicular one-way lanes, the ego's and the ado traffic's.
+
+    World coordinates are metres with highway-env's screen convention (y grows downwards). The ado
+    lane runs along x = 0 towards +y; the ego lane along y = 0 towards +x.
+    """
+
+    px_per_m: float = 5.0  # render scale [px/m]; the gap rules are in these pixels
+    lane_width_m: float = 4.0
+    ado_lane_length_m: float = 100.0  # centred on the crossing
+    ego_lane_length_m: float = 60.0  # centred on the crossing
+    stop_line_gap_m: float = 1.0  # ego front bumper to the ado lane's edge at the start
+    ego_go_speed_mps: float = 11.0  # the "go" action's fixed speed
+    ado_speed_mps: float = 9.0  # ado target (and initial) speed
+    headway_min_m: float = 10.0  # ado headways, centre to centre, uniform in [min, max]
+    headway_max_m: float = 30.0
+    idm_distance_wanted_m: float = 6.0  # ado IDM jam distance, centre to centre
+    idm_time_wanted_s: float = 0.5  # ado IDM time headway
+    max_duration_s: float = 60.0  # frozen after this long without crossing
+    simulation_hz: int = 15
+    policy_hz: int = 5
+    observed_ado: int = 10  # ado cars in the observation
+    observation_range_m: float = 60.0  # positions are divided by this
+    fast: bool = True  # targeted overrides of highway-env's generic code paths (same dynamics)
+
+
+@dataclass(frozen=True)
+class RuleConfig:
+    """The crossing rule: the smallest gap the ego may pass through."""
+
+    gap_px: float = 80.0
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """The paper's reward table (its Experiment 2 figure), in the paper's units."""
+
+    safe_crossing: float = 3000.0
+    unsafe_crossing: float = -9500.0
+    collision: float = -9500.0
+    frozen: float = -20000.0
+    progress_step: float = -1.0
+    no_progress_step: float = -6.0
+    scale: float = 1.0  # multiplies every reward given to a learner; reports stay unscaled
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """The rule-based demonstrator."""
+
+    safety_margin_m: float = 1.0  # clearance it keeps to every ado car's body
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    screen_width_px: int = 600
+    screen_height_px: int = 400
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation episodes use seeds from ``seed_offset`` on: disjoint from training seeds."""
+
+    seed_offset: int = 1_000_000
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything one run needs to know about its world and rule."""
+
+    name: str = "default"
+    description: str = ""
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    rule: RuleConfig = field(default_factory=RuleConfig)
+    rewards: RewardConfig = field(default_factory=RewardConfig)
+    expert: ExpertConfig = field(default_factory=ExpertConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+    evaluation: EvalConfig = field(default_factory=EvalConfig)
+    flag_gaps_px: tuple[float, ...] = (80.0, 120.0)  # the observation's "gap of at least" flags
+
+    def with_gap(self, gap_px: float) -> Scenario:
+        """The same scenario under another gap rule."""
+        return dataclasses.replace(self, rule=RuleConfig(gap_px=float(gap_px)))
+
+
+def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
+    """A new dict: ``override`` merged into ``base``, recursing into nested dicts."""
+    out = dict(base)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = deep_merge(out[key], value)
+        else:
+            out[key] = value
+    return out
+
+
+def _check_type(value: Any, hint: Any, where: str, source: str) -> Any:
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ScenarioError(f"{source}: '{where}' must be a number, not {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ScenarioError(f"{source}: '{where}' must be a whole number, not {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ScenarioError(f"{source}: '{where}' must be true or false, not {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ScenarioError(f"{source}: '{where}' must be a string, not {value!r}")
+        return value
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        errors = []
+        for option in typing.get_args(hint):
+            if option is type(None) and value is None:
+                return None
+            try:
+                return _check_type(value, option, where, source)
+            except ScenarioError as err:
+                errors.append(err)
+        raise errors[0]
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ScenarioError(f"{source}: '{where}' must be a list, not {value!r}")
+        (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
+        return tuple(_check_type(v, item, f"{where}[]", source) for v in value)
+    raise TypeError(f"unsupported field type {hint!r} at {where}")
+
+
+def build(cls: type, data: dict[str, Any], source: str, prefix: str = "") -> Any:
+    """A frozen dataclass from a (merged) dict, rejecting unknown keys and wrong types."""
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ScenarioError(f"{source}: unknown key '{prefix}{unknown[0]}'")
+    kwargs = {}
+    for name, value in data.items():
+        hint = hints[name]
+        where = f"{prefix}{name}"
+        if dataclasses.is_dataclass(hint):
+            if not isinstance(value, dict):
+                raise ScenarioError(f"{source}: '{where}' must be a table")
+            kwargs[name] = build(hint, value, source, prefix=f"{where}.")
+        else:
+            kwargs[name] = _check_type(value, hint, where, source)
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as err:
+        raise ScenarioError(f"{source}: {err}") from None
+
+
+def scenario_path(name_or_path: str | Path) -> Path:
+    """``scenarios/NAME.toml`` for a bare name, else the path as given."""
+    text = str(name_or_path)
+    if text.endswith(".toml") or "/" in text:
+        return Path(text)
+    return SCENARIO_DIR / f"{text}.toml"
+
+
+def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    if not path.is_file():
+        raise ScenarioError(f"{path}: no such scenario file")
+    if path.resolve() in chain:
+        raise ScenarioError(f"{path}: 'extends' loops back to itself")
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise ScenarioError(f"{path}: not valid TOML ({err})") from None
+    parent = data.pop("extends", None)
+    if parent is None:
+        return data
+    if not isinstance(parent, str):
+        raise ScenarioError(f"{path}: 'extends' must be a scenario name")
+    base = _read(scenario_path(parent) if "/" in parent else path.parent / f"{parent}.toml",
+                 (*chain, path.resolve()))  # fmt: skip
+    return deep_merge(base, data)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a scenario by name (``"gap80"``) or path.
+
+    Raises:
+        ScenarioError: the file is missing, not TOML, or has an unknown key or a wrong type.
+    """
+    path = scenario_path(name_or_path)
+    data = _read(path)
+    data.setdefault("name", path.stem)
+    return build(Scenario, data, str(path))
+
+
+def as_dict(obj: Any) -> dict[str, Any]:
+    """A dataclass (scenario, config) as plain data, for run records."""
+    return dataclasses.asdict(obj)

@@ -1,0 +1,115 @@
+"""Record episodes headlessly to mp4: ``python -m intersection_adapt.record``.
+
+    python -m intersection_adapt.record --policy expert|CHECKPOINT.zip --gap G \
+        --episodes N --out videos/ [--expert-gap G] [--seed S] [--scenario gap80]
+
+Every simulation frame is kept (highway-env hands its intermediate frames to the object given to
+``set_record_video_wrapper``); the video plays in real time at the simulation rate. Frames come
+from ``render_mode="rgb_array"``, which draws without a display: do not set
+``SDL_VIDEODRIVER=dummy``, which makes highway-env skip drawing (black frames).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import imageio.v2 as imageio
+import numpy as np
+
+from intersection_adapt.cli import UsageError, positive_float, positive_int, run_cli
+from intersection_adapt.config import Scenario, load_scenario
+from intersection_adapt.env import make_env
+from intersection_adapt.evaluate import eval_seeds
+from intersection_adapt.policies import Policy, make_policy
+
+
+class FrameRecorder:
+    """Collects every frame highway-env renders during a step (its video-wrapper protocol)."""
+
+    def __init__(self, env: gym.Env):
+        self.env = env
+        self.frames: list[np.ndarray] = []
+        self.frames_per_sec = 0
+
+    def _capture_frame(self) -> None:
+        frame = self.env.render()
+        if frame is not None:
+            self.frames.append(frame)
+
+
+def record_episode(
+    env: gym.Env, policy: Policy, seed: int, path: Path, fps: int
+) -> dict[str, object]:
+    """Run one episode, write it to ``path`` (mp4), and return its outcome."""
+    recorder = FrameRecorder(env)
+    env.unwrapped.set_record_video_wrapper(recorder)
+    obs, info = env.reset(seed=seed)
+    recorder._capture_frame()
+    done, steps, total = False, 0, 0.0
+    while not done:
+        obs, _, terminated, truncated, info = env.step(policy(obs, env))
+        recorder._capture_frame()
+        total += info["reward_unscaled"]
+        steps += 1
+        done = terminated or truncated
+    tmp = path.with_name(f".{path.stem}.tmp.mp4")
+    with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=8,
+                            ffmpeg_log_level="error") as writer:  # fmt: skip
+        for frame in recorder.frames:
+            writer.append_data(frame)
+    os.replace(tmp, path)
+    return {"video": str(path), "seed": seed, "outcome": info["outcome"], "gap_px": info["gap_px"],
+            "steps": steps, "frames": len(recorder.frames), "return": total}  # fmt: skip
+
+
+def record(
+    scenario: Scenario, policy_spec: str, expert_gap_px: float, episodes: int, seed: int, out: Path
+) -> list[dict[str, object]]:
+    """Record ``episodes`` evaluation episodes of a policy into ``out``."""
+    env = make_env(scenario, render_mode="rgb_array")
+    policy = make_policy(policy_spec, env, expert_gap_px, seed=seed)
+    label = "expert" if policy_spec == "expert" else Path(policy_spec).stem
+    fps = scenario.scene.simulation_hz
+    out.mkdir(parents=True, exist_ok=True)
+    results = []
+    for i, s in enumerate(eval_seeds(scenario.evaluation.seed_offset, seed, episodes)):
+        path = out / f"{label}-gap{scenario.rule.gap_px:g}-seed{seed}-ep{i}.mp4"
+        results.append(record_episode(env, policy, s, path, fps))
+    env.close()
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m intersection_adapt.record", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p.add_argument("--policy", required=True, help="expert, random, or an SB3 checkpoint .zip")
+    p.add_argument("--gap", type=positive_float, required=True, help="the rule [px]")
+    p.add_argument("--expert-gap", type=positive_float, default=None,
+                   help="the expert's own threshold [px] (default: --gap)")  # fmt: skip
+    p.add_argument("--episodes", type=positive_int, default=1)
+    p.add_argument("--seed", type=int, default=0, help="evaluation block (default 0)")
+    p.add_argument("--scenario", default="gap80", help="scenario name or path (default gap80)")
+    p.add_argument("--out", type=Path, default=Path("videos"), help="folder (default videos/)")
+    p.add_argument("--json", action="store_true", help="print the outcomes as JSON")
+    args = p.parse_args(argv)
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out} exists and is not a folder")
+    scenario = load_scenario(args.scenario).with_gap(args.gap)
+    results = record(scenario, args.policy, args.expert_gap or args.gap, args.episodes,
+                     args.seed, args.out)  # fmt: skip
+    if args.json:
+        print(json.dumps(results))
+    else:
+        for r in results:
+            gap = "none" if r["gap_px"] is None else f"{r['gap_px']:.0f} px"
+            print(f"{r['video']}: {r['outcome']}, gap {gap}, {r['frames']} frames")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run_cli(main))

@@ -1,0 +1,73 @@
+"""Scenario files: every one loads and builds an env; bad files fail with a clear message."""
+
+from pathlib import Path
+
+import pytest
+
+from intersection_adapt.config import SCENARIO_DIR, ScenarioError, deep_merge, load_scenario
+from intersection_adapt.env import make_env
+
+SCENARIOS = sorted(SCENARIO_DIR.glob("*.toml"))
+
+
+def test_the_required_scenarios_exist() -> None:
+    assert {"gap80", "gap120", "smoke"} <= {p.stem for p in SCENARIOS}
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_every_scenario_loads_and_builds_an_env(path: Path) -> None:
+    scenario = load_scenario(path)
+    env = make_env(scenario)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape
+    assert env.unwrapped.scenario == scenario
+
+
+def test_gap120_differs_from_gap80_only_in_its_rule() -> None:
+    a, b = load_scenario("gap80"), load_scenario("gap120")
+    assert (a.rule.gap_px, b.rule.gap_px) == (80.0, 120.0)
+    assert a.scene == b.scene and a.rewards == b.rewards and a.expert == b.expert
+
+
+def test_deep_merge_keeps_sibling_keys() -> None:
+    base = {"scene": {"a": 1, "b": 2}, "x": 1}
+    assert deep_merge(base, {"scene": {"b": 3}}) == {"scene": {"a": 1, "b": 3}, "x": 1}
+    assert base == {"scene": {"a": 1, "b": 2}, "x": 1}
+
+
+def test_extends_merges_deeply(tmp_path: Path, gap80) -> None:
+    (tmp_path / "gap80.toml").write_text((SCENARIO_DIR / "gap80.toml").read_text())
+    child = tmp_path / "child.toml"
+    child.write_text('extends = "gap80"\n[scene]\nmax_duration_s = 5.0\n')
+    s = load_scenario(child)
+    assert s.scene.max_duration_s == 5.0
+    assert s.scene.ado_speed_mps == gap80.scene.ado_speed_mps
+    assert s.name == "child"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[scene]\nmax_duration = 5.0\n", "unknown key 'scene.max_duration'"),
+        ("[rule]\ngap = 80\n", "unknown key 'rule.gap'"),
+        ("colour = 'red'\n", "unknown key 'colour'"),
+        ("[scene]\npolicy_hz = 5.5\n", "'scene.policy_hz' must be a whole number"),
+        ("[rule]\ngap_px = 'wide'\n", "'rule.gap_px' must be a number"),
+        ("[scene]\nfast = 1\n", "'scene.fast' must be true or false"),
+        ("scene = 3\n", "'scene' must be a table"),
+        ("[scene\n", "not valid TOML"),
+        ("extends = 'nowhere'\n", "no such scenario file"),
+    ],
+)
+def test_bad_files_name_the_problem_and_the_file(tmp_path: Path, text: str, message: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ScenarioError) as err:
+        load_scenario(path)
+    assert message in str(err.value)
+    assert "bad.toml" in str(err.value) or "nowhere" in str(err.value)
+
+
+def test_missing_scenario() -> None:
+    with pytest.raises(ScenarioError, match="no such scenario file"):
+        load_scenario("no-such-scenario")

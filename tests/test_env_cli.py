@@ -1,0 +1,57 @@
+"""The evaluate, record and bench command lines: valid JSON out, one-line errors."""
+
+import json
+import subprocess
+import sys
+
+
+def _run(module: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", f"intersection_adapt.{module}", *args],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+
+
+def test_evaluate_prints_json() -> None:
+    res = _run("evaluate", "--policy", "expert", "--gap", "80", "--episodes", "5", "--json")
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    assert report["episodes"] == 5
+    total = report["accuracy"] + report["collision"] + report["unsafe"] + report["frozen"]
+    assert abs(total - 1.0) < 1e-9
+    assert report["accuracy"] == 1.0
+
+
+def test_bench_prints_json() -> None:
+    res = _run("bench", "--steps", "30", "--repeats", "1", "--json")
+    assert res.returncode == 0, res.stderr
+    report = json.loads(res.stdout)
+    assert set(report["steps_per_s"]) == {"stock_intersection_v0", "crossing"}
+    assert report["ratio_crossing_vs_stock"] > 0
+
+
+def test_record_cli(tmp_path) -> None:
+    res = _run("record", "--policy", "expert", "--gap", "120", "--episodes", "1",
+               "--out", str(tmp_path), "--json")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    (video,) = json.loads(res.stdout)
+    assert video["video"].endswith(".mp4")
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path) -> None:
+    bad_zip = tmp_path / "model.zip"
+    bad_zip.write_bytes(b"not a zip")
+    cases = [
+        ("evaluate", "--policy", "expert", "--gap", "-3"),
+        ("evaluate", "--policy", "expert", "--gap", "wide"),
+        ("evaluate", "--policy", "expert", "--gap", "80", "--scenario", "nope"),
+        ("evaluate", "--policy", str(tmp_path / "missing.zip"), "--gap", "80"),
+        ("evaluate", "--policy", str(bad_zip), "--gap", "80"),
+        ("bench", "--steps", "0"),
+    ]
+    for args in cases:
+        res = _run(*args)
+        assert res.returncode == 2, (args, res.stderr)
+        assert "Traceback" not in res.stderr, args
+        lines = [line for line in res.stderr.splitlines() if "error" in line]
+        assert len(lines) == 1, (args, res.stderr)

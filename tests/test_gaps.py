@@ -1,0 +1,53 @@
+"""Gap measurement and the go-now prediction, on constructed positions."""
+
+import numpy as np
+import pytest
+
+from intersection_adapt.config import SceneConfig
+from intersection_adapt.gaps import Geometry, extrapolate, gap_at_crossing, predict_go
+
+GEO = Geometry.from_scene(SceneConfig())
+
+
+@pytest.mark.parametrize(
+    ("ys", "gap"),
+    [
+        ([10.0, 2.0, -12.0, -30.0], 14.0),  # nearest past (2) minus nearest before (-12)
+        ([-12.0, 2.0], 14.0),  # order does not matter
+        ([0.0, -20.0], 20.0),  # a car at y = 0 counts as past
+        ([5.0, 4.0], float("inf")),  # nothing upstream
+        ([], float("inf")),
+    ],
+)
+def test_gap_at_crossing(ys, gap) -> None:
+    assert gap_at_crossing(np.array(ys)) == gap
+
+
+def test_geometry_from_scene() -> None:
+    assert GEO.half_lane_m == 2.0
+    assert GEO.ego_start_x_m == pytest.approx(-2.0 - 1.0 - 2.5)
+    assert GEO.crossed_x_m == pytest.approx(4.5)
+    assert GEO.conflict_x_m == GEO.conflict_y_m == pytest.approx(3.5)
+
+
+def test_extrapolate_never_reverses() -> None:
+    y = extrapolate(np.array([0.0, 0.0]), np.array([2.0, 2.0]), np.array([0.0, -1.0]), 4.0)
+    np.testing.assert_allclose(y, [8.0, 2.0])  # the braking car stops after 2 s, at 2 m
+
+
+def test_predict_go_open_and_blocked() -> None:
+    x0, v = GEO.ego_start_x_m, 11.0
+    zero = np.zeros(2)
+    # front car just cleared, rear car far upstream: fits, gap 30 m
+    open_ = predict_go(x0, np.array([4.0, -26.0]), np.full(2, 5.0), zero, v, GEO, margin_m=0.0)
+    assert open_.fits and open_.gap_m == pytest.approx(30.0, abs=0.5)
+    # rear car arrives while the ego crosses
+    late = predict_go(x0, np.array([4.0, -8.0]), np.full(2, 9.0), zero, v, GEO, margin_m=0.0)
+    assert not late.fits
+    # a car sitting in the ego's path
+    blocked = predict_go(x0, np.array([0.0]), np.zeros(1), np.zeros(1), v, GEO, margin_m=0.0)
+    assert not blocked.fits
+    # the margin makes a tight gap unusable
+    tight = predict_go(x0, np.array([3.6, -13.0]), np.full(2, 5.0), zero, v, GEO, margin_m=0.0)
+    assert tight.fits
+    assert not predict_go(x0, np.array([3.6, -13.0]), np.full(2, 5.0), zero, v, GEO, 1.0).fits

@@ -1,0 +1,56 @@
+"""The reward table of the gap rules, and the wrapper around the env."""
+
+import pytest
+
+from intersection_adapt.config import RewardConfig
+from intersection_adapt.env import CrossingEnv, make_env
+from intersection_adapt.rules import GapRule, judge
+
+R = RewardConfig()
+
+
+def _info(**kw):
+    base = {"crashed": False, "crossed": False, "frozen": False, "progress": False}
+    return base | {"gap_px": None} | kw
+
+
+@pytest.mark.parametrize(
+    ("info", "gap_px", "reward", "success", "kind"),
+    [
+        (_info(crossed=True, gap_px=100.0), 80, 3000.0, True, "safe"),
+        (_info(crossed=True, gap_px=100.0), 120, -9500.0, False, "unsafe"),
+        (_info(crossed=True, gap_px=80.0), 80, 3000.0, True, "safe"),  # at the threshold
+        (_info(crossed=True, gap_px=79.9), 80, -9500.0, False, "unsafe"),
+        (_info(crashed=True), 80, -9500.0, False, "collision"),
+        (_info(crashed=True, crossed=True, gap_px=200.0), 80, -9500.0, False, "collision"),
+        (_info(frozen=True), 120, -20000.0, False, "frozen"),
+        (_info(progress=True), 80, -1.0, False, "progress"),
+        (_info(), 80, -6.0, False, "waiting"),
+    ],
+)
+def test_reward_table(info, gap_px, reward, success, kind) -> None:
+    outcome = judge(info, gap_px, R)
+    assert (outcome.reward, outcome.success, outcome.kind) == (reward, success, kind)
+
+
+def test_wrapper_keeps_spaces_and_scales_rewards(gap80) -> None:
+    bare = CrossingEnv(gap80)
+    wrapped = GapRule(CrossingEnv(gap80), gap_px=120, rewards=RewardConfig(scale=0.001))
+    assert wrapped.observation_space == bare.observation_space
+    assert wrapped.action_space == bare.action_space
+    wrapped.reset(seed=0)
+    _, reward, _, _, info = wrapped.step(0)
+    assert info["reward_unscaled"] == -6.0
+    assert reward == pytest.approx(-0.006)
+    assert info["is_success"] is False
+
+
+def test_bad_threshold_is_rejected(gap80) -> None:
+    with pytest.raises(ValueError, match="gap_px must be positive"):
+        GapRule(CrossingEnv(gap80), gap_px=0)
+
+
+def test_make_env_applies_the_rule() -> None:
+    assert make_env("gap80").gap_px == 80.0
+    assert make_env("gap120").gap_px == 120.0
+    assert make_env("gap80", gap_px=120).gap_px == 120.0

@@ -27,13 +27,16 @@ def check_checkpoint_file(path: Path) -> None:
         raise UsageError(f"checkpoint {path} is not a stable-baselines3 model (no data/policy.pth)")
 
 
-def load_dqn(path: str | Path, env: gym.Env | None = None, **kwargs: Any):
+def load_dqn(path: str | Path, env: gym.Env | None = None, cls: type | None = None, **kwargs: Any):
     """Load an SB3 DQN checkpoint, checking it against ``env``'s spaces.
 
     Args:
         path: the ``.zip`` file.
-        env: if given, the observation and action spaces must match it.
-        kwargs: passed to ``DQN.load`` (e.g. ``custom_objects`` to override settings).
+        env: if given, the observation and action spaces must match it, and the model is
+            attached to it.
+        cls: the class to load as (default ``stable_baselines3.DQN``).
+        kwargs: attribute overrides passed to ``load`` (applied before the model is set up,
+            so exploration settings given here replace the saved schedule).
 
     Raises:
         UsageError: the file is missing, corrupt, not an SB3 model, or its spaces differ.
@@ -43,7 +46,7 @@ def load_dqn(path: str | Path, env: gym.Env | None = None, **kwargs: Any):
     path = Path(path)
     check_checkpoint_file(path)
     try:
-        model = DQN.load(path, device="cpu", **kwargs)
+        model = (cls or DQN).load(path, device="cpu", **kwargs)
     except Exception as err:  # SB3 raises many kinds for a bad archive
         message = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise UsageError(f"checkpoint {path} could not be loaded as a DQN ({message})") from None
@@ -57,4 +60,5 @@ def load_dqn(path: str | Path, env: gym.Env | None = None, **kwargs: Any):
             raise UsageError(
                 f"checkpoint {path} acts in {model.action_space}, the scenario {env.action_space}"
             )
+        model.set_env(env)
     return model

@@ -85,9 +85,79 @@ class RenderConfig:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """Evaluation episodes use seeds from ``seed_offset`` on: disjoint from training seeds."""
+    """Evaluation episodes use seeds from ``seed_offset`` on: disjoint from training seeds.
+
+    Test-while-train uses block ``curve_block`` (``curve_episodes`` fixed episodes); final
+    figures use block 0 (see ``intersection_adapt.evaluate.eval_seeds``).
+    """
 
     seed_offset: int = 1_000_000
+    curve_block: int = 1
+    curve_episodes: int = 50
+    final_episodes: int = 500
+    target_accuracy: float = 0.9  # "steps to reach" and "settle at or above" this accuracy
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Stable-baselines3 DQN keyword arguments (the paper gives only the network)."""
+
+    net_arch: tuple[int, ...] = (1024,)  # 16-1024-2, ReLU (SB3's default activation)
+    learning_rate: float = 1e-4
+    buffer_size: int = 100_000
+    learning_starts: int = 1_000  # transitions before the first gradient step
+    batch_size: int = 64
+    gamma: float = 0.99
+    train_freq: int = 4
+    gradient_steps: int = 1
+    target_update_interval: int = 1_000
+    exploration_fraction: float = 0.1
+    exploration_initial_eps: float = 1.0
+    exploration_final_eps: float = 0.05
+    max_grad_norm: float = 10.0
+    loss: str = "huber"  # "huber" (SB3's) or "mse" (the paper's)
+
+    def __post_init__(self) -> None:
+        if self.loss not in ("huber", "mse"):
+            raise ValueError(f"dqn.loss must be 'huber' or 'mse', not {self.loss!r}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Base DQN training by Q-learning."""
+
+    regime: str = "random+expert"  # the paper's: random and expert actions in alternate episodes
+    steps: int = 60_000
+    eval_every_steps: int = 5_000
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behaviour cloning into the same network, saved as a DQN checkpoint."""
+
+    episodes: int = 400  # roll-outs collected for the dataset, in ``rounds`` equal parts
+    rounds: int = 8  # after each part: train, then evaluate (the curve's points)
+    epochs_per_round: int = 5  # passes over the whole dataset so far, per round
+    perturb_prob: float = 0.3  # per step, a perturbed roll-out acts at random instead
+    perturbed_fraction: float = 0.5  # of the roll-outs are perturbed; the rest follow the expert
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    target: str = "onehot"  # "onehot" (MSE on one-hot expert actions, the paper's) or "ce"
+
+    def __post_init__(self) -> None:
+        if self.target not in ("onehot", "ce"):
+            raise ValueError(f"bc.target must be 'onehot' or 'ce', not {self.target!r}")
+
+
+@dataclass(frozen=True)
+class AdaptConfig:
+    """Retraining a base on the target rule with deep Q-learning."""
+
+    regime: str = "policy+expert"  # on-policy and expert-demonstration episodes alternate
+    steps: int = 50_000
+    exploration_eps: float = 0.05  # constant epsilon of on-policy episodes (no restart at 1.0)
+    learning_starts: int = 1_000
+    eval_every_steps: int = 2_500
 
 
 @dataclass(frozen=True)
@@ -102,6 +172,10 @@ class Scenario:
     expert: ExpertConfig = field(default_factory=ExpertConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
     evaluation: EvalConfig = field(default_factory=EvalConfig)
+    dqn: DQNConfig = field(default_factory=DQNConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    bc: BCConfig = field(default_factory=BCConfig)
+    adapt: AdaptConfig = field(default_factory=AdaptConfig)
     flag_gaps_px: tuple[float, ...] = (80.0, 120.0)  # the observation's "gap of at least" flags
 
     def with_gap(self, gap_px: float) -> Scenario:

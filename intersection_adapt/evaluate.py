@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 import gymnasium as gym
 import numpy as np
 
-from intersection_adapt.cli import UsageError, positive_float, positive_int, run_cli
+from intersection_adapt.cli import Parser, UsageError, positive_float, positive_int, run_cli
 from intersection_adapt.config import load_scenario
 from intersection_adapt.env import make_env
 from intersection_adapt.policies import Policy, make_policy
@@ -73,7 +73,7 @@ def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m intersection_adapt.evaluate", description=__doc__,
+    p = Parser(prog="python -m intersection_adapt.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--policy", required=True, help="expert, random, or an SB3 checkpoint .zip")
     p.add_argument("--gap", type=positive_float, required=True, help="the rule judged by [px]")

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
 
-from intersection_adapt.env import GO, STOP, CrossingEnv
+from intersection_adapt.config import Scenario
+from intersection_adapt.env import FIRST_FLAG, GO, IN_CROSSING, STOP, CrossingEnv
 
 
 class GapExpert:
@@ -28,3 +30,20 @@ class GapExpert:
         if started or crossing.in_crossing:
             return GO
         return GO if crossing.gap_open(self.gap_px) else STOP
+
+
+def expert_from_obs(obs: np.ndarray, scenario: Scenario, gap_px: float) -> np.ndarray:
+    """The expert's actions read off observations, shape ``(n,)`` for ``obs`` of ``(n, d)``.
+
+    The observation's flag for ``gap_px`` and its in-crossing flag carry exactly the expert's
+    decision (``GapExpert.act``), so learners can query the expert without the env's state.
+
+    Raises:
+        ValueError: ``gap_px`` is not one of the scenario's ``flag_gaps_px``.
+    """
+    if float(gap_px) not in scenario.flag_gaps_px:
+        raise ValueError(f"the observation has no flag for {gap_px} px: {scenario.flag_gaps_px}")
+    k = scenario.scene.observed_ado
+    flag = k + FIRST_FLAG + scenario.flag_gaps_px.index(float(gap_px))
+    obs = np.atleast_2d(obs)
+    return ((obs[:, k + IN_CROSSING] > 0.5) | (obs[:, flag] > 0.5)).astype(np.int64) * GO

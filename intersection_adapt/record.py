@@ -21,7 +21,7 @@ import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
 
-from intersection_adapt.cli import UsageError, positive_float, positive_int, run_cli
+from intersection_adapt.cli import Parser, UsageError, positive_float, positive_int, run_cli
 from intersection_adapt.config import Scenario, load_scenario
 from intersection_adapt.env import make_env
 from intersection_adapt.evaluate import eval_seeds
@@ -85,7 +85,7 @@ def record(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m intersection_adapt.record", description=__doc__,
+    p = Parser(prog="python -m intersection_adapt.record", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--policy", required=True, help="expert, random, or an SB3 checkpoint .zip")
     p.add_argument("--gap", type=positive_float, required=True, help="the rule [px]")

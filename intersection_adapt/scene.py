@@ -1,9 +1,10 @@
 """The crossing's road and vehicles: highway-env classes with targeted overrides.
 
-With ``fast=True`` three generic code paths that this two-lane scene does not need are replaced:
-lane search for vehicles that cannot change lane (their lane is fixed at spawn), the
-neighbour search over every vehicle (each ado car keeps a reference to the car ahead of it in its
-single-file column), and all-pairs collision checks (only the ego can collide). With
+With ``fast=True`` four generic code paths that this two-lane scene does not need are replaced:
+lane search for vehicles that cannot change lane (their lane is fixed at spawn), the lateral
+controller of cars that stay on a straight lane's centre line, the neighbour search over every
+vehicle (each ado car keeps a reference to the car ahead of it in its single-file column), and
+all-pairs collision checks (only the ego can collide). With
 ``fast=False`` highway-env's own code runs; a test checks that both give the same trajectories.
 Vehicles, IDM behaviour, kinematics, collision geometry and rendering are highway-env's.
 """
@@ -66,6 +67,14 @@ class AdoVehicle(IDMVehicle):
     def on_state_update(self) -> None:
         if not self.road.fast:
             super().on_state_update()
+
+    def steering_control(self, target_lane_index) -> float:
+        """Fast path: 0. The car is on the centre line of a straight lane it never leaves, where
+        highway-env's lateral controller returns 0 up to rounding (the fidelity test checks
+        the trajectories stay equal)."""
+        if self.road.fast:
+            return 0.0
+        return super().steering_control(target_lane_index)
 
 
 class CrossingRoad(Road):

@@ -1,0 +1,122 @@
+"""The learner: stable-baselines3 DQN whose acting policy follows a behaviour regime.
+
+``RegimeDQN`` changes two things in SB3's DQN and nothing else: which policy acts while
+transitions are collected (per episode, from the regime; the regime applies from the first step,
+so there is no uniformly random warm-up), and an optional MSE loss in place of SB3's Huber loss.
+All transitions go to the replay buffer and learning is SB3's off-policy Q-learning (target
+network, replay, gradient clipping).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+from stable_baselines3 import DQN
+
+from intersection_adapt.config import DQNConfig, Scenario
+from intersection_adapt.expert import expert_from_obs
+from intersection_adapt.regimes import parse_regime
+
+
+class RegimeDQN(DQN):
+    """SB3 DQN with a per-episode behaviour regime.
+
+    Extra attributes (saved in the checkpoint; set with ``set_regime``):
+        regime: the regime name, e.g. ``"random+expert"``.
+        expert_gap_px: the threshold of the expert that demonstrates.
+        loss: ``"huber"`` or ``"mse"``.
+    """
+
+    regime: str = "policy"
+    expert_gap_px: float = 80.0
+    loss: str = "huber"
+    episodes_started: np.ndarray | None = None
+
+    def set_regime(self, regime: str, expert_gap_px: float, scenario: Scenario) -> None:
+        """Choose the behaviour cycle and the expert for the next ``learn`` call."""
+        self._behaviours = parse_regime(regime)
+        expert_from_obs(np.zeros((1, self.observation_space.shape[0])), scenario, expert_gap_px)
+        self.regime = regime
+        self.expert_gap_px = float(expert_gap_px)
+        self._scenario = scenario
+        self.episodes_started = np.zeros(self.n_envs, dtype=np.int64)
+
+    def behaviour(self, env_index: int) -> str:
+        """The behaviour collecting the current episode of environment ``env_index``."""
+        cycle = self._behaviours
+        return cycle[int(self.episodes_started[env_index]) % len(cycle)]
+
+    def _sample_action(self, learning_starts, action_noise=None, n_envs: int = 1):
+        obs = self._last_obs
+        policy_actions, _ = self.predict(obs, deterministic=False)
+        expert_actions = expert_from_obs(obs, self._scenario, self.expert_gap_px)
+        actions = np.empty(n_envs, dtype=np.int64)
+        for i in range(n_envs):
+            b = self.behaviour(i)
+            if b == "policy":
+                actions[i] = policy_actions[i]
+            elif b == "random":
+                actions[i] = self.action_space.sample()
+            else:
+                actions[i] = expert_actions[i]
+        return actions, actions
+
+    def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        self.episodes_started += np.asarray(dones, dtype=np.int64)
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        if self.loss == "huber":
+            return super().train(gradient_steps, batch_size)
+        # The same 1-step update as SB3's DQN.train, with the MSE loss of the paper.
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        losses = []
+        for _ in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            with th.no_grad():
+                next_q = self.q_net_target(data.next_observations).max(dim=1).values
+                target = data.rewards + (1 - data.dones) * self.gamma * next_q.reshape(-1, 1)
+            current = th.gather(self.q_net(data.observations), 1, data.actions.long())
+            loss = F.mse_loss(current, target)
+            losses.append(loss.item())
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", float(np.mean(losses)))
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_scenario", "_behaviours"]
+
+
+def dqn_kwargs(cfg: DQNConfig) -> dict[str, Any]:
+    """SB3 ``DQN`` keyword arguments from the scenario's ``[dqn]`` table."""
+    return {
+        "learning_rate": cfg.learning_rate,
+        "buffer_size": cfg.buffer_size,
+        "learning_starts": cfg.learning_starts,
+        "batch_size": cfg.batch_size,
+        "gamma": cfg.gamma,
+        "train_freq": cfg.train_freq,
+        "gradient_steps": cfg.gradient_steps,
+        "target_update_interval": cfg.target_update_interval,
+        "exploration_fraction": cfg.exploration_fraction,
+        "exploration_initial_eps": cfg.exploration_initial_eps,
+        "exploration_final_eps": cfg.exploration_final_eps,
+        "max_grad_norm": cfg.max_grad_norm,
+        "policy_kwargs": {"net_arch": list(cfg.net_arch)},
+    }
+
+
+def new_dqn(env, scenario: Scenario, seed: int, **overrides: Any) -> RegimeDQN:
+    """A freshly initialised ``RegimeDQN`` on ``env`` with the scenario's hyperparameters."""
+    kwargs = dqn_kwargs(scenario.dqn) | overrides
+    model = RegimeDQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
+    model.loss = scenario.dqn.loss
+    return model

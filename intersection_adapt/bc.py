@@ -1,0 +1,120 @@
+"""Behaviour cloning: supervised learning on the expert's labels, into the DQN's own network.
+
+The dataset comes from roll-outs on the training seeds: a share of them follow the expert, the
+rest are perturbed (at each step, with probability ``perturb_prob``, a random action replaces the
+expert's), so that states off the expert's path are covered; every visited state is labelled
+with the expert's action. The Q-network of a fresh ``RegimeDQN`` (the same 16-1024-2 network as
+the DQN base) is trained on the labels, with the one-hot MSE of the paper (the Q-values regress
+onto 0/1) or cross-entropy, and its target network is synchronised before saving, so the result
+is an ordinary SB3 DQN checkpoint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+
+from intersection_adapt.config import BCConfig
+from intersection_adapt.expert import GapExpert
+
+
+def collect(
+    env: gym.Env, expert: GapExpert, seeds: list[int], cfg: BCConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Roll out one episode per seed; return states ``(n, obs_dim)`` and expert labels ``(n,)``."""
+    states, labels = [], []
+    for s in seeds:
+        obs, _ = env.reset(seed=s)
+        perturbed = rng.random() < cfg.perturbed_fraction
+        done = False
+        while not done:
+            label = expert.act(env)
+            states.append(obs)
+            labels.append(label)
+            action = label
+            if perturbed and rng.random() < cfg.perturb_prob:
+                action = int(rng.integers(env.action_space.n))
+            obs, _, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+    return np.asarray(states, dtype=np.float32), np.asarray(labels, dtype=np.int64)
+
+
+def bc_loss(q: th.Tensor, labels: th.Tensor, target: str) -> th.Tensor:
+    """One-hot MSE (Q-values regress onto the one-hot expert action) or cross-entropy."""
+    if target == "onehot":
+        return F.mse_loss(q, F.one_hot(labels, q.shape[1]).to(q.dtype))
+    return F.cross_entropy(q, labels)
+
+
+def fit(
+    q_net: th.nn.Module,
+    optimizer: th.optim.Optimizer,
+    states: np.ndarray,
+    labels: np.ndarray,
+    cfg: BCConfig,
+    rng: np.random.Generator,
+    epochs: int,
+) -> float:
+    """``epochs`` shuffled passes over the data; returns the last epoch's mean loss."""
+    x, y = th.from_numpy(states), th.from_numpy(labels)
+    q_net.train()
+    mean = float("nan")
+    for _ in range(epochs):
+        order = th.from_numpy(rng.permutation(len(x)))
+        losses = []
+        for start in range(0, len(x), cfg.batch_size):
+            idx = order[start : start + cfg.batch_size]
+            loss = bc_loss(q_net(x[idx]), y[idx], cfg.target)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+        mean = float(np.mean(losses))
+    q_net.eval()
+    return mean
+
+
+def train_bc(
+    model,
+    env: gym.Env,
+    expert: GapExpert,
+    train_seeds: list[int],
+    cfg: BCConfig,
+    seed: int,
+    after_round: Callable[[int, int, float], None] | None = None,
+) -> int:
+    """Clone ``expert`` into ``model.q_net`` over ``cfg.rounds`` rounds of data collection.
+
+    Args:
+        model: a ``RegimeDQN``; its target network is synchronised at the end.
+        env: the training env (the expert's rule).
+        expert: the demonstrator.
+        train_seeds: one env seed per roll-out (``cfg.episodes`` of them).
+        cfg: BC settings.
+        seed: seeds shuffling and perturbations.
+        after_round: called with (env steps collected, episodes collected, loss) after each
+            round (e.g. to evaluate).
+
+    Returns:
+        The number of labelled states.
+    """
+    th.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    optimizer = th.optim.Adam(model.q_net.parameters(), lr=cfg.learning_rate)
+    parts = np.array_split(np.asarray(train_seeds), cfg.rounds)
+    states = np.zeros((0, env.observation_space.shape[0]), dtype=np.float32)
+    labels = np.zeros(0, dtype=np.int64)
+    episodes = 0
+    for part in parts:
+        s, y = collect(env, expert, [int(v) for v in part], cfg, rng)
+        states, labels = np.concatenate([states, s]), np.concatenate([labels, y])
+        episodes += len(part)
+        loss = fit(model.q_net, optimizer, states, labels, cfg, rng, cfg.epochs_per_round)
+        model.q_net_target.load_state_dict(model.q_net.state_dict())
+        if after_round is not None:
+            after_round(len(states), episodes, loss)
+    return len(states)

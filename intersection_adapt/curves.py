@@ -1,0 +1,169 @@
+"""Test-while-train: the greedy policy's evaluation every K steps, and what a curve says."""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from intersection_adapt.evaluate import EvalResult, evaluate
+
+COLUMNS = ("steps", "episodes", "wall_s", "accuracy", "collision", "unsafe", "frozen",
+           "mean_return")  # fmt: skip
+
+
+@dataclass(frozen=True)
+class CurvePoint:
+    """One evaluation: env steps and episodes trained so far, wall seconds, and the result."""
+
+    steps: int
+    episodes: int
+    wall_s: float
+    accuracy: float
+    collision: float
+    unsafe: float
+    frozen: float
+    mean_return: float
+
+    @classmethod
+    def of(cls, steps: int, episodes: int, wall_s: float, r: EvalResult) -> CurvePoint:
+        return cls(steps, episodes, wall_s, r.accuracy, r.collision, r.unsafe, r.frozen,
+                   r.mean_return)  # fmt: skip
+
+
+def greedy(model) -> Callable[[np.ndarray, gym.Env], int]:
+    return lambda obs, env: int(model.predict(obs, deterministic=True)[0])
+
+
+class CurveCallback(BaseCallback):
+    """Evaluate the greedy policy at the start and every ``every_steps`` env steps.
+
+    Args:
+        eval_env: a separate env (with the rule being trained).
+        seeds: the fixed evaluation seeds.
+        every_steps: env steps between evaluations.
+        points: curve points so far (continued on resume).
+        wall_offset_s: wall time already spent before this ``learn`` call (resume).
+        on_point: called after each evaluation (e.g. to checkpoint).
+    """
+
+    def __init__(
+        self,
+        eval_env: gym.Env,
+        seeds: list[int],
+        every_steps: int,
+        points: list[CurvePoint] | None = None,
+        wall_offset_s: float = 0.0,
+        on_point: Callable[[CurvePoint], None] | None = None,
+    ):
+        super().__init__()
+        self.eval_env = eval_env
+        self.seeds = seeds
+        self.every_steps = every_steps
+        self.points = list(points or [])
+        self.wall_offset_s = wall_offset_s
+        self.on_point = on_point
+        self._start = time.perf_counter()
+
+    def evaluate_now(self) -> CurvePoint:
+        result = evaluate(greedy(self.model), self.eval_env, self.seeds)
+        episodes = int(np.sum(getattr(self.model, "episodes_started", 0)))
+        wall = self.wall_offset_s + time.perf_counter() - self._start
+        point = CurvePoint.of(self.model.num_timesteps, episodes, wall, result)
+        self.points.append(point)
+        if self.on_point is not None:
+            self.on_point(point)
+        return point
+
+    def _on_training_start(self) -> None:
+        self._start = time.perf_counter()
+        if not self.points:
+            self.evaluate_now()
+
+    def _on_step(self) -> bool:
+        last = self.points[-1].steps if self.points else 0
+        if self.model.num_timesteps - last >= self.every_steps:
+            self.evaluate_now()
+        return True
+
+
+def to_csv(points: list[CurvePoint]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(asdict(p) for p in points)
+    return buf.getvalue()
+
+
+def from_csv(text: str) -> list[CurvePoint]:
+    rows = csv.DictReader(io.StringIO(text))
+    return [
+        CurvePoint(int(r["steps"]), int(r["episodes"]), *(float(r[c]) for c in COLUMNS[2:]))
+        for r in rows
+    ]
+
+
+def first_reach(points: list[CurvePoint], threshold: float) -> CurvePoint | None:
+    """The first evaluation at or above ``threshold``."""
+    return next((p for p in points if p.accuracy >= threshold), None)
+
+
+def settle(points: list[CurvePoint], threshold: float) -> CurvePoint | None:
+    """The evaluation from which every later one stays at or above ``threshold``."""
+    found = None
+    for p in reversed(points):
+        if p.accuracy < threshold:
+            break
+        found = p
+    return found
+
+
+def summarise(points: list[CurvePoint], threshold: float) -> dict[str, object]:
+    """Steps and episodes to first reach and to settle at ``threshold``, final accuracy, AUC."""
+    reach, settled = first_reach(points, threshold), settle(points, threshold)
+    steps = np.array([p.steps for p in points], dtype=float)
+    acc = np.array([p.accuracy for p in points])
+    auc = float(np.trapezoid(acc, steps) / steps[-1]) if len(points) > 1 and steps[-1] > 0 else 0.0
+    return {
+        "threshold": threshold,
+        "steps_to_reach": reach.steps if reach else None,
+        "episodes_to_reach": reach.episodes if reach else None,
+        "steps_to_settle": settled.steps if settled else None,
+        "episodes_to_settle": settled.episodes if settled else None,
+        "initial_accuracy": points[0].accuracy,
+        "final_accuracy": points[-1].accuracy,
+        "best_accuracy": float(acc.max()),
+        "normalised_auc": auc,
+    }
+
+
+def plot(points: list[CurvePoint], path, title: str, threshold: float) -> None:
+    """Accuracy (and collision / unsafe / frozen rates) against env steps, as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [p.steps for p in points]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(steps, [p.accuracy for p in points], "o-", lw=1.5, ms=3, label="accuracy (safe)")
+    for name, style in (("collision", ":"), ("unsafe", "--"), ("frozen", "-.")):
+        ax.plot(steps, [getattr(p, name) for p in points], style, lw=1, label=name)
+    ax.axhline(threshold, color="0.5", lw=0.8)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("rate over evaluation episodes")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)

@@ -1,0 +1,150 @@
+"""The adaptation harness end to end, through the real command line."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from intersection_adapt.train import CHECKPOINT_DIR
+
+DQN_BASE = CHECKPOINT_DIR / "dqn-gap80.zip"
+ARTIFACTS = ("curve.csv", "curve.png", "summary.json", "model.zip", "scenario.json",
+             "command.txt")  # fmt: skip
+
+
+def _adapt(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "intersection_adapt.adapt", *args, "--no-progress"],
+        capture_output=True, text=True, timeout=timeout,
+    )  # fmt: skip
+
+
+def _curve_without_wall(path: Path) -> list[list[str]]:
+    rows = [line.split(",") for line in path.read_text().splitlines()]
+    return [row[:2] + row[3:] for row in rows]
+
+
+def test_adapt_runs_end_to_end_and_is_reproducible(tmp_path) -> None:
+    runs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        res = _adapt("--base", "dqn", "--gap", "120", "--scenario", "smoke", "--out", str(out))
+        assert res.returncode == 0, res.stderr
+        assert str(out) in res.stdout
+        for artifact in ARTIFACTS:
+            assert (out / artifact).stat().st_size > 0, artifact
+        runs.append(out)
+    summary = json.loads((runs[0] / "summary.json").read_text())
+    assert summary["env_steps"] == 600 and summary["regime"] == "policy+expert"
+    assert summary["curve"]["initial_accuracy"] is not None
+    assert "numpy" in summary["versions"] and summary["settings"]["rule"]["gap_px"] == 120.0
+    assert _curve_without_wall(runs[0] / "curve.csv") == _curve_without_wall(runs[1] / "curve.csv")
+
+
+def test_interrupt_and_resume(tmp_path) -> None:
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "intersection_adapt.adapt", "--base", "scratch",
+            "--gap", "120", "--scenario", "smoke", "--steps", "3000", "--out", str(out),
+            "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    state = out / "state.json"
+    while time.time() < deadline and not (
+        state.exists() and json.loads(state.read_text())["num_timesteps"] > 0
+    ):
+        time.sleep(0.2)  # fmt: skip
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert not (out / "summary.json").exists()
+    with zipfile.ZipFile(out / "checkpoint" / "model.zip") as z:
+        assert z.testzip() is None
+    res = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["resumed"] is True and summary["env_steps"] >= 3000
+    rows = (out / "curve.csv").read_text().splitlines()
+    steps = [int(r.split(",")[0]) for r in rows[1:]]
+    assert steps == sorted(steps) and steps[0] == 0 and steps[-1] >= 3000
+    assert not list(out.rglob(".*.tmp*"))
+
+
+def _spaces_mismatch_checkpoint(path: Path) -> None:
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    class Other(gym.Env):
+        observation_space = gym.spaces.Box(-1, 1, (4,))
+        action_space = gym.spaces.Discrete(2)
+
+        def reset(self, *, seed=None, options=None):
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            return self.observation_space.sample(), 0.0, True, False, {}
+
+    DQN("MlpPolicy", Other(), policy_kwargs={"net_arch": [8]}).save(path)
+
+
+def test_bad_input_is_one_line_exit_2_and_overwrites_nothing(tmp_path) -> None:
+    truncated = tmp_path / "truncated.zip"
+    truncated.write_bytes(DQN_BASE.read_bytes()[: DQN_BASE.stat().st_size // 2])
+    not_sb3 = tmp_path / "other.zip"
+    with zipfile.ZipFile(not_sb3, "w") as z:
+        z.writestr("hello.txt", "hi")
+    mismatch = tmp_path / "mismatch.zip"
+    _spaces_mismatch_checkpoint(mismatch)
+    finished = tmp_path / "finished"
+    finished.mkdir()
+    (finished / "summary.json").write_text('{"kept": true}\n')
+    cases = [
+        ["--base", "ppo", "--gap", "120"],
+        ["--base", "dqn", "--gap", "120", "--regime", "greedy"],
+        ["--base", "dqn", "--gap", "-120"],
+        ["--base", "dqn", "--gap", "wide"],
+        ["--base", "dqn", "--gap", "120", "--base-checkpoint", str(tmp_path / "missing.zip")],
+        ["--base", "dqn", "--gap", "120", "--base-checkpoint", str(truncated)],
+        ["--base", "dqn", "--gap", "120", "--base-checkpoint", str(not_sb3)],
+        ["--base", "dqn", "--gap", "120", "--base-checkpoint", str(mismatch)],
+        ["--base", "dqn", "--gap", "120", "--out", str(finished)],
+        ["--base", "dqn", "--gap", "120", "--scenario", "no-such"],
+        ["--base", "dqn", "--gap", "120", "--out", str(tmp_path / "fresh"), "--resume"],
+    ]
+    for case in cases:
+        out = [] if "--out" in case else ["--out", str(tmp_path / "unused")]
+        res = (
+            _adapt(*case, *out, "--scenario", "smoke")
+            if "--scenario" not in case
+            else _adapt(*case, *out)
+        )
+        assert res.returncode == 2, (case, res.stderr)
+        assert "Traceback" not in res.stderr, case
+        assert len([x for x in res.stderr.splitlines() if x.strip()]) == 1, (case, res.stderr)
+    assert (finished / "summary.json").read_text() == '{"kept": true}\n'
+    assert not (tmp_path / "unused" / "summary.json").exists()
+
+
+@pytest.mark.parametrize("base", ["dqn", "bc"])
+def test_shipped_base_still_meets_its_recorded_accuracy(base) -> None:
+    """A regression guard on the checkpoint and the env: the recorded evaluation, exactly."""
+    from intersection_adapt.checkpoints import load_dqn
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.train import final_evaluation
+
+    record = json.loads((CHECKPOINT_DIR / f"{base}-gap80.json").read_text())
+    scenario = load_scenario("gap80")
+    model = load_dqn(CHECKPOINT_DIR / f"{base}-gap80.zip")
+    assert final_evaluation(model, scenario) == record["final_evaluation"]
+    assert record["final_evaluation"]["accuracy"] >= (0.9 if base == "dqn" else 0.97)
+
+
+def test_shipped_checkpoints_are_in_the_repository() -> None:
+    for base in ("dqn", "bc"):
+        assert (CHECKPOINT_DIR / f"{base}-gap80.zip").is_file()
+        assert (CHECKPOINT_DIR / f"{base}-gap80.json").is_file()

@@ -1,0 +1,42 @@
+"""Base training: short runs learn, and the train command writes its artifacts."""
+
+import json
+import subprocess
+import sys
+
+from intersection_adapt.config import load_scenario
+from intersection_adapt.curves import greedy
+from intersection_adapt.env import make_env
+from intersection_adapt.evaluate import eval_seeds, evaluate
+from intersection_adapt.policies import make_policy
+from intersection_adapt.train import run_dqn
+
+SMOKE = load_scenario("smoke")
+
+
+def test_short_expert_regime_dqn_beats_random() -> None:
+    import dataclasses
+
+    scenario = dataclasses.replace(SMOKE, train=dataclasses.replace(SMOKE.train, regime="expert"))
+    model, points = run_dqn(scenario, seed=0, steps=8000, progress=False)
+    seeds = eval_seeds(SMOKE.evaluation.seed_offset, 5, 40)
+    env = make_env(SMOKE)
+    learned = evaluate(greedy(model), env, seeds).accuracy
+    random = evaluate(make_policy("random", env, 80.0, seed=0), env, seeds).accuracy
+    assert learned > random + 0.2
+    assert points[0].steps == 0 and points[-1].steps == 8000
+
+
+def test_train_cli_writes_a_checkpoint_and_its_record(tmp_path) -> None:
+    out = tmp_path / "bc"
+    res = subprocess.run(
+        [sys.executable, "-m", "intersection_adapt.train", "--base", "bc", "--gap", "80",
+         "--scenario", "smoke", "--out", str(out), "--no-progress"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    for name in ("model.zip", "curve.csv", "curve.png", "summary.json", "scenario.json"):
+        assert (out / name).stat().st_size > 0, name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["base"] == "bc" and summary["final_evaluation"]["episodes"] == 20
+    assert "stable-baselines3" in summary["versions"] and summary["command"][-1] == "--no-progress"

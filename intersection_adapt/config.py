@@ -161,6 +161,16 @@ class AdaptConfig:
 
 
 @dataclass(frozen=True)
+class StudyConfig:
+    """The multi-seed study's Monte-Carlo Q estimate."""
+
+    q_block: int = 2  # evaluation block whose episodes provide the sampled states
+    q_episodes: int = 6  # episodes per source (expert and random)
+    q_every: int = 3  # keep every k-th state
+    q_rollouts: int = 10  # futures per (state, action)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Everything one run needs to know about its world and rule."""
 
@@ -176,6 +186,7 @@ class Scenario:
     train: TrainConfig = field(default_factory=TrainConfig)
     bc: BCConfig = field(default_factory=BCConfig)
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
+    study: StudyConfig = field(default_factory=StudyConfig)
     flag_gaps_px: tuple[float, ...] = (80.0, 120.0)  # the observation's "gap of at least" flags
 
     def with_gap(self, gap_px: float) -> Scenario:

@@ -15,11 +15,12 @@ def gap80() -> Scenario:
 
 
 def drive(env: gym.Env, action: int = GO, max_steps: int = 1000) -> tuple[float, dict, int]:
-    """Repeat ``action`` until the episode ends; return (last reward, last info, steps)."""
+    """Repeat ``action`` until the episode ends; return (last reward in the paper's units,
+    last info, steps)."""
     for step in range(1, max_steps + 1):
-        _, reward, terminated, truncated, info = env.step(action)
+        _, _, terminated, truncated, info = env.step(action)
         if terminated or truncated:
-            return reward, info, step
+            return info["reward_unscaled"], info, step
     raise AssertionError("episode did not end")
 
 

@@ -42,8 +42,10 @@ def test_crossing_a_constructed_gap(rule, gap_px, reward, success) -> None:
 
 def test_each_step_before_the_end_pays_progress_or_waiting() -> None:
     env = _gap_scene("gap80", 130)
-    rewards = [env.step(STOP)[1] for _ in range(3)] + [env.step(GO)[1]]
-    assert rewards == [-6.0, -6.0, -6.0, -1.0]
+    steps = [env.step(STOP) for _ in range(3)] + [env.step(GO)]
+    assert [info["reward_unscaled"] for *_, info in steps] == [-6.0, -6.0, -6.0, -1.0]
+    scale = env.rewards.scale
+    assert [reward for _, reward, *_ in steps] == pytest.approx([-6 * scale] * 3 + [-scale])
 
 
 def test_collision_ends_the_episode() -> None:

@@ -17,10 +17,10 @@ from dataclasses import asdict, dataclass
 import gymnasium as gym
 import numpy as np
 
-from intersection_adapt.cli import Parser, UsageError, positive_float, positive_int, run_cli
+from intersection_adapt.cli import Parser, UsageError, run_cli
 from intersection_adapt.config import load_scenario
 from intersection_adapt.env import make_env
-from intersection_adapt.policies import Policy, make_policy
+from intersection_adapt.policies import Policy, add_policy_arguments, make_policy
 
 SEEDS_PER_BLOCK = 10_000
 
@@ -75,13 +75,7 @@ def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
 def main(argv: list[str] | None = None) -> int:
     p = Parser(prog="python -m intersection_adapt.evaluate", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    p.add_argument("--policy", required=True, help="expert, random, or an SB3 checkpoint .zip")
-    p.add_argument("--gap", type=positive_float, required=True, help="the rule judged by [px]")
-    p.add_argument("--expert-gap", type=positive_float, default=None,
-                   help="the expert's own threshold [px] (default: --gap)")  # fmt: skip
-    p.add_argument("--episodes", type=positive_int, default=100)
-    p.add_argument("--seed", type=int, default=0, help="evaluation block (default 0)")
-    p.add_argument("--scenario", default="gap80", help="scenario name or path (default gap80)")
+    add_policy_arguments(p, episodes=100)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
     if args.seed < 0:

@@ -52,6 +52,14 @@ def verdict_from_p(p: tuple[float, float, float]) -> str:
 
 
 # --- the grid -------------------------------------------------------------------------------
+def _settled_count(outcomes: str) -> int:
+    """Seeds that settled at 100%, read from an ``outcomes`` cell like "settled at 100% (7/10)"."""
+    head = "settled at 100% ("
+    if head not in outcomes:
+        return 0
+    return int(outcomes.split(head, 1)[1].split("/", 1)[0])
+
+
 def grid_claims(grid: Path) -> list[tuple[str, str, str, str]]:
     t1 = _rows(grid / "table1.csv")
     t2 = _rows(grid / "table2.csv")
@@ -103,7 +111,8 @@ def grid_claims(grid: Path) -> list[tuple[str, str, str, str]]:
             "partly" if fastest == "supervised" or mq_rank <= 3 else "does not hold",
         ))  # fmt: skip
         po = [r for r in rows if r["regime"] in ("policy", "expert")]
-        never = [r["regime"] for r in po if float(r["final_acc_lo"]) < 1.0]
+        # rule: a regime "does not reach 100%" when fewer than half of its seeds settle there
+        never = [r["regime"] for r in po if 2 * _settled_count(r["outcomes"]) < int(r["seeds"])]
         claims.append((
             f"Grid, {title}: on-policy alone or expert demos alone do not reach 100% in 20,000 "
             "episodes",
@@ -157,6 +166,12 @@ def _settle_steps(summary: dict, budget: int) -> float:
     return float(budget if s is None else s)
 
 
+def _relapses(points, threshold: float = 0.9) -> int:
+    """Evaluations below ``threshold`` after the first one at or above it."""
+    first = next((i for i, p in enumerate(points) if p.accuracy >= threshold), len(points))
+    return sum(1 for p in points[first + 1 :] if p.accuracy < threshold)
+
+
 def _curves_figure(panels, path: Path, xlabel: str) -> None:
     import matplotlib
 
@@ -171,7 +186,8 @@ def _curves_figure(panels, path: Path, xlabel: str) -> None:
             mean = acc.mean(axis=0)
             se = acc.std(axis=0, ddof=1) / np.sqrt(len(acc)) if len(acc) > 1 else 0 * mean
             (line,) = ax.plot(xs, mean, lw=1.5, label=f"{label} (n={len(acc)})")
-            ax.fill_between(xs, mean - 1.96 * se, mean + 1.96 * se, alpha=0.2,
+            lo, hi = np.clip(mean - 1.96 * se, 0, 1), np.clip(mean + 1.96 * se, 0, 1)
+            ax.fill_between(xs, lo, hi, alpha=0.2,
                             color=line.get_color(), lw=0)  # fmt: skip
         ax.set_title(title, fontsize=9)
         ax.set_xlabel(xlabel if xkey == "steps" else "training episodes")
@@ -219,13 +235,12 @@ def crossing(root: Path, figdir: Path) -> tuple[list[tuple[str, str, str, str]],
     final = {b: np.array([adapt[b][s]["final_evaluation"]["accuracy"] for s in seeds])
              for b in BASES}  # fmt: skip
     auc = {b: np.array([adapt[b][s]["curve"]["normalised_auc"] for s in seeds]) for b in BASES}
-    dips = {b: np.array([sum(1 for p in adapt[b][s]["points"][1:] if p.accuracy < 0.9)
-                         for s in seeds]) for b in BASES}  # fmt: skip
+    dips = {b: np.array([_relapses(adapt[b][s]["points"]) for s in seeds]) for b in BASES}
 
     lines = [f"Seeds: {', '.join(map(str, seeds))}. Budget {budget:,} env steps; a run that never "
              "settles counts as the whole budget. IQM and 95% stratified-bootstrap CIs.\n",
              "| base | steps to first 90% | steps to settle >= 90% | final accuracy (500 ep.) | "
-             "normalised AUC | evaluations below 90% |", "|---|---|---|---|---|---|"]  # fmt: skip
+             "normalised AUC | relapses below 90% |", "|---|---|---|---|---|---|"]  # fmt: skip
     for b in BASES:
         cells = [
             _ci(bootstrap_ci(reach[b], iqm, rng), 0),
@@ -304,7 +319,7 @@ def crossing(root: Path, figdir: Path) -> tuple[list[tuple[str, str, str, str]],
     claims.append((
         "Crossing: adaptation from the BC base is less stable (more variance)",
         "Figure 4: more variance, does not fully converge",
-        f"evaluations below 90% after the start: DQN "
+        f"evaluations below 90% after first reaching it: DQN "
         f"{_ci(bootstrap_ci(dips['dqn'], np.mean, rng), 1)}, "
         f"BC {_ci(bootstrap_ci(dips['bc'], np.mean, rng), 1)}; P(DQN fewer) = {_ci(p)}",
         verdict_from_p(p)))  # fmt: skip

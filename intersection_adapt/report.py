@@ -300,36 +300,34 @@ def crossing(root: Path, figdir: Path) -> tuple[list[tuple[str, str, str, str]],
     _scatter(xs, ys, labs, figdir / "fig_qerror_vs_adaptation.png")
     rho = spearman_ci(np.array(xs), np.array(ys), rng)
 
-    claims = []
-    p = prob_improvement_ci(-ep90["bc"], -ep90["dqn"], rng)
-    claims.append((
-        "Crossing: the supervised (BC) model learns the original task far faster than Q-learning",
-        "BC: 100% within 10,000 episodes; DQN: 1.5M episodes to exceed 75%",
-        f"episodes to 90%: BC {_ci(bootstrap_ci(ep90['bc'], iqm, rng), 0)}, DQN "
-        f"{_ci(bootstrap_ci(ep90['dqn'], iqm, rng), 0)}; P(BC faster) = {_ci(p)}",
-        verdict_from_p(p)))  # fmt: skip
-    p = prob_improvement_ci(-settle["dqn"], -settle["bc"], rng)
-    claims.append((
-        "Crossing: adapting from the DQN base settles above 90% sooner than from the BC base",
-        "Figure 4: DQN base settles almost instantly; BC base varies more",
-        f"steps to settle: DQN {_ci(bootstrap_ci(settle['dqn'], iqm, rng), 0)}, BC "
-        f"{_ci(bootstrap_ci(settle['bc'], iqm, rng), 0)}; P(DQN sooner) = {_ci(p)}",
-        verdict_from_p(p)))  # fmt: skip
-    p = prob_improvement_ci(-dips["dqn"], -dips["bc"], rng)
-    claims.append((
-        "Crossing: adaptation from the BC base is less stable (more variance)",
-        "Figure 4: more variance, does not fully converge",
-        f"evaluations below 90% after first reaching it: DQN "
-        f"{_ci(bootstrap_ci(dips['dqn'], np.mean, rng), 1)}, "
-        f"BC {_ci(bootstrap_ci(dips['bc'], np.mean, rng), 1)}; P(DQN fewer) = {_ci(p)}",
-        verdict_from_p(p)))  # fmt: skip
-    p = prob_improvement_ci(-settle["dqn"], -settle["scratch"], rng)
-    claims.append((
-        "Crossing: starting from the trained DQN helps compared with a fresh network (our control)",
-        "not tested in the paper (no scratch control)",
-        f"steps to settle: DQN base {_ci(bootstrap_ci(settle['dqn'], iqm, rng), 0)}, scratch "
-        f"{_ci(bootstrap_ci(settle['scratch'], iqm, rng), 0)}; P(DQN sooner) = {_ci(p)}",
-        verdict_from_p(p)))  # fmt: skip
+    def fewer_is_better(claim, evidence, what, a, b, stat, digits, better) -> tuple:
+        """A claim that condition ``a`` has smaller values than ``b`` (names, arrays)."""
+        (a_name, a_vals), (b_name, b_vals) = a, b
+        p = prob_improvement_ci(-a_vals, -b_vals, rng)
+        a_ci = _ci(bootstrap_ci(a_vals, stat, rng), digits)
+        b_ci = _ci(bootstrap_ci(b_vals, stat, rng), digits)
+        text = f"{what}: {a_name} {a_ci}, {b_name} {b_ci}; P({better}) = {_ci(p)}"
+        return claim, evidence, text, verdict_from_p(p)
+
+    claims = [
+        fewer_is_better(
+            "Crossing: the supervised (BC) model learns the original task far faster than "
+            "Q-learning", "BC: 100% within 10,000 episodes; DQN: 1.5M episodes to exceed 75%",
+            "episodes to 90%", ("BC", ep90["bc"]), ("DQN", ep90["dqn"]), iqm, 0, "BC faster"),
+        fewer_is_better(
+            "Crossing: adapting from the DQN base settles above 90% sooner than from the BC base",
+            "Figure 4: DQN base settles almost instantly; BC base varies more",
+            "steps to settle", ("DQN", settle["dqn"]), ("BC", settle["bc"]), iqm, 0, "DQN sooner"),
+        fewer_is_better(
+            "Crossing: adaptation from the BC base is less stable (more variance)",
+            "Figure 4: more variance, does not fully converge",
+            "evaluations below 90% after first reaching it", ("DQN", dips["dqn"]),
+            ("BC", dips["bc"]), np.mean, 1, "DQN fewer"),
+        fewer_is_better(
+            "Crossing: starting from the trained DQN helps compared with a fresh network (our "
+            "control)", "not tested in the paper (no scratch control)", "steps to settle",
+            ("DQN base", settle["dqn"]), ("scratch", settle["scratch"]), iqm, 0, "DQN sooner"),
+    ]  # fmt: skip
     q_of = {b: np.array([qerr[b][s]["mse_both"] for s in qseeds]) for b in ("dqn", "bc")}
     q_lower = prob_improvement_ci(-q_of["dqn"], -q_of["bc"], rng)
     verdict = ("holds" if rho[1] > 0 else "does not hold" if rho[2] < 0 else

@@ -232,6 +232,11 @@ def crossing(root: Path, figdir: Path) -> tuple[list[tuple[str, str, str, str]],
     settle = {b: np.array([_settle_steps(adapt[b][s], budget) for s in seeds]) for b in BASES}
     reach = {b: np.array([float(adapt[b][s]["curve"]["steps_to_reach"] or budget) for s in seeds])
              for b in BASES}  # fmt: skip
+    settle_ep = {
+        b: np.array([float(adapt[b][s]["curve"]["episodes_to_settle"] or adapt[b][s]["episodes"])
+                     for s in seeds])
+        for b in BASES
+    }  # fmt: skip
     final = {b: np.array([adapt[b][s]["final_evaluation"]["accuracy"] for s in seeds])
              for b in BASES}  # fmt: skip
     auc = {b: np.array([adapt[b][s]["curve"]["normalised_auc"] for s in seeds]) for b in BASES}
@@ -239,12 +244,14 @@ def crossing(root: Path, figdir: Path) -> tuple[list[tuple[str, str, str, str]],
 
     lines = [f"Seeds: {', '.join(map(str, seeds))}. Budget {budget:,} env steps; a run that never "
              "settles counts as the whole budget. IQM and 95% stratified-bootstrap CIs.\n",
-             "| base | steps to first 90% | steps to settle >= 90% | final accuracy (500 ep.) | "
-             "normalised AUC | relapses below 90% |", "|---|---|---|---|---|---|"]  # fmt: skip
+             "| base | steps to first 90% | steps to settle >= 90% | episodes to settle | "
+             "final accuracy (500 ep.) | normalised AUC | relapses below 90% |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
     for b in BASES:
         cells = [
             _ci(bootstrap_ci(reach[b], iqm, rng), 0),
             _ci(bootstrap_ci(settle[b], iqm, rng), 0),
+            _ci(bootstrap_ci(settle_ep[b], iqm, rng), 0),
             _ci(bootstrap_ci(final[b], iqm, rng), 3),
             _ci(bootstrap_ci(auc[b], iqm, rng), 3),
             _ci(bootstrap_ci(dips[b], np.mean, rng), 1),

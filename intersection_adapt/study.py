@@ -16,6 +16,7 @@ the results into ``results/REPORT.md``.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 import traceback
@@ -171,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("results/intersection"))
     p.add_argument("--executor", choices=("local", "ray"), default="local")
-    p.add_argument("--workers", type=positive_int, default=2, help="parallel tasks (default 2)")
+    p.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
+                   help="parallel tasks (default: one per core)")  # fmt: skip
     p.add_argument("--scenario", default="gap80", help="the original task (default gap80)")
     p.add_argument("--target-scenario", default="gap120", help="the adapted task (gap120)")
     args = p.parse_args(argv)

@@ -122,12 +122,19 @@ def grid_claims(grid: Path) -> list[tuple[str, str, str, str]]:
         ))  # fmt: skip
         pe = next(r for r in rows if r["regime"] == "policy+expert")
         lowest = min(rows, key=lambda r: float(r["mse_star_mean"]))["regime"]
+        median_epi = float(np.median([float(r["epi_mean"]) for r in settled]))
+        parts = sum([
+            _settled_count(pe["outcomes"]) == int(pe["seeds"]),
+            float(pe["epi_mean"]) <= median_epi,
+            lowest == "policy+expert",
+        ])  # fmt: skip
         claims.append((
             f"Grid, {title}: on-policy + expert converges quickly and has the lowest MSE*",
             "Table 2: EPI 3320 / 1590, MSE* 0.0036 / 1.77",
-            f"EPI {_f(float(pe['epi_mean']), 0)} ({pe['outcomes']}); lowest MSE*: {lowest}",
-            "holds" if lowest == "policy+expert" and pe["outcomes"].startswith("settled at 100% "
-            f"({pe['seeds']}/") else "partly" if lowest == "policy+expert" else "does not hold",
+            f"EPI {_f(float(pe['epi_mean']), 0)} ({pe['outcomes']}) vs the median EPI of the "
+            f"regimes that settle, {_f(median_epi, 0)}; lowest MSE*: {lowest}",
+            # rule: all three parts (every seed settles, EPI at most the median, lowest MSE*)
+            {3: "holds", 0: "does not hold"}.get(parts, "partly"),
         ))  # fmt: skip
     by = {(r["base"], r["regime"]): r for r in t2}
     regimes = sorted({r["regime"] for r in t2})

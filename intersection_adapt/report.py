@@ -188,8 +188,10 @@ def _curves_figure(panels, path: Path, xlabel: str) -> None:
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
     for ax, (title, series) in zip(axes[0], panels, strict=True):
         for label, runs, xkey in series:
-            xs = np.array([getattr(p, xkey) for p in runs[0]], dtype=float)
-            acc = np.array([[p.accuracy for p in r] for r in runs if len(r) == len(runs[0])])
+            aligned = [r for r in runs if len(r) == len(runs[0])]
+            # x: the mean over seeds (episode counts at an evaluation differ a little by seed)
+            xs = np.array([[getattr(p, xkey) for p in r] for r in aligned], dtype=float).mean(0)
+            acc = np.array([[p.accuracy for p in r] for r in aligned])
             mean = acc.mean(axis=0)
             se = acc.std(axis=0, ddof=1) / np.sqrt(len(acc)) if len(acc) > 1 else 0 * mean
             (line,) = ax.plot(xs, mean, lw=1.5, label=f"{label} (n={len(acc)})")

@@ -45,7 +45,7 @@ from intersection_adapt.env import make_env
 from intersection_adapt.evaluate import eval_seeds
 from intersection_adapt.regimes import parse_regime
 from intersection_adapt.runs import RunDir, save_model
-from intersection_adapt.train import CHECKPOINT_DIR, final_evaluation
+from intersection_adapt.train import final_evaluation, shipped_checkpoint
 
 BASES = ("dqn", "bc", "scratch")
 BASE_GAP_PX = 80.0  # the shipped bases were trained on the original rule
@@ -65,14 +65,13 @@ def retrain_overrides(scenario: Scenario) -> dict[str, object]:
 
 
 def load_base(base: str, path: Path | None, env, scenario: Scenario, seed: int) -> RegimeDQN:
-    """The starting network: a shipped or given checkpoint, or a fresh one for ``scratch``."""
+    """The starting network: the checkpoint at ``path``, or a fresh one for ``scratch``."""
     overrides = retrain_overrides(scenario)
     if base == "scratch":
         if path is not None:
             raise UsageError("--base scratch takes no --base-checkpoint")
         model = new_dqn(env, scenario, seed, **overrides)
     else:
-        path = path or CHECKPOINT_DIR / f"{base}-gap{BASE_GAP_PX:g}.zip"
         model = load_dqn(path, env, cls=RegimeDQN, **overrides)
         model.loss = scenario.dqn.loss
         model.set_random_seed(seed)
@@ -109,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         raise UsageError(str(err)) from None
     steps = args.steps or scenario.adapt.steps
+    base_path = args.base_checkpoint
+    if base_path is None and args.base != "scratch":
+        base_path = shipped_checkpoint(args.base, BASE_GAP_PX)
     out = RunDir(args.out or Path("runs") / f"adapt-{args.base}-gap{args.gap:g}-seed{args.seed}")
     if args.resume and args.force:
         raise UsageError("--resume and --force exclude each other")
@@ -127,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         wall_before = float(state["wall_s"])
         regime, steps = state["regime"], int(state["steps"])
     else:
-        model = load_base(args.base, args.base_checkpoint, env, scenario, args.seed)
+        model = load_base(args.base, base_path, env, scenario, args.seed)
     model.set_regime(regime, args.gap, scenario)
     command = [sys.executable, "-m", "intersection_adapt.adapt", *(argv or sys.argv[1:])]
     out.write_json("scenario.json", as_dict(scenario))
@@ -170,8 +172,7 @@ def main(argv: list[str] | None = None) -> int:
                         args.video_dir)  # fmt: skip
     summary = {
         "base": args.base,
-        "base_checkpoint": None if args.base == "scratch" else str(
-            args.base_checkpoint or CHECKPOINT_DIR / f"{args.base}-gap{BASE_GAP_PX:g}.zip"),
+        "base_checkpoint": None if base_path is None else str(base_path),
         "gap_px": args.gap,
         "regime": regime,
         "seed": args.seed,

@@ -177,7 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenario", default="gap80", help="the original task (default gap80)")
     p.add_argument("--target-scenario", default="gap120", help="the adapted task (gap120)")
     args = p.parse_args(argv)
-    load_scenario(args.scenario), load_scenario(args.target_scenario)  # fail early on bad names
+    for name in (args.scenario, args.target_scenario):  # fail early on a bad name
+        load_scenario(name)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     phases = plan(seeds, args.out, args.scenario, args.target_scenario)
     total = sum(len(ph) for ph in phases)

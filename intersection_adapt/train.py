@@ -36,6 +36,11 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent.parent / "checkpoints"
 BASES = ("dqn", "bc")
 
 
+def shipped_checkpoint(base: str, gap_px: float) -> Path:
+    """Where ``--ship`` puts a base: ``checkpoints/BASE-gapG.zip`` (its record beside it)."""
+    return CHECKPOINT_DIR / f"{base}-gap{gap_px:g}.zip"
+
+
 def train_seeds(seed: int, n: int) -> list[int]:
     """Env seeds of BC roll-outs: ``seed * 100_000 + i``, below every evaluation seed."""
     return [seed * 100_000 + i for i in range(n)]
@@ -140,10 +145,10 @@ def main(argv: list[str] | None = None) -> int:
           f"evaluation episodes; outputs in {out.path}/")  # fmt: skip
     if args.ship:
         CHECKPOINT_DIR.mkdir(exist_ok=True)
-        name = f"{args.base}-gap{args.gap:g}"
-        copy_atomic(out.file("model.zip"), CHECKPOINT_DIR / f"{name}.zip")
-        copy_atomic(out.file("summary.json"), CHECKPOINT_DIR / f"{name}.json")
-        print(f"shipped to {CHECKPOINT_DIR / name}.zip")
+        target = shipped_checkpoint(args.base, args.gap)
+        copy_atomic(out.file("model.zip"), target)
+        copy_atomic(out.file("summary.json"), target.with_suffix(".json"))
+        print(f"shipped to {target}")
     return 0
 
 

@@ -7,6 +7,8 @@ import dataclasses
 import json
 import os
 import platform
+import shlex
+import subprocess
 import sys
 import time
 from importlib import metadata
@@ -46,6 +48,16 @@ def _positive(text: str) -> int:
     return value
 
 
+def _non_negative(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 0 <= value < 2**31:
+        raise argparse.ArgumentTypeError(f"expected a seed in [0, 2**31), got {value}")
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
     """Errors are one line (no usage block), exit status 2."""
 
@@ -62,7 +74,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--quick", action="store_true",
                    help="a first look: 3 seeds, 2000 episodes")  # fmt: skip
     p.add_argument("--seeds", type=_positive, default=None, help="number of seeds (default 10)")
-    p.add_argument("--first-seed", type=int, default=0, help="first study seed (default 0)")
+    p.add_argument(
+        "--first-seed", type=_non_negative, default=0, help="first study seed (default 0)"
+    )
     p.add_argument("--episodes", type=_positive, default=None,
                    help="training episodes per network (default 20000)")  # fmt: skip
     p.add_argument("--target-entry", choices=TARGET_ENTRIES, default="taken",
@@ -104,6 +118,36 @@ def _versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
     return out
+
+
+def _provenance() -> dict[str, object]:
+    """The commit and dirty flag of the checkout (the grid keeps its own small copy of
+    ``intersection_adapt.provenance``: it imports nothing from the crossing package)."""
+    root = Path(__file__).resolve().parent.parent
+    git = ["git", "-c", "safe.directory=*"]
+    try:
+        sha = subprocess.run(
+            [*git, "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        changes = subprocess.run(
+            [
+                *git,
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+                "--",
+                ".",
+                ":!checkpoints",
+                ":!results",
+            ],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": "unknown", "dirty": True}
+    return {"commit": sha, "dirty": bool(changes)}
 
 
 def _true_q_csv() -> str:
@@ -182,6 +226,7 @@ def write_outputs(result: StudyResult, out: Path, command: list[str], wall: floa
         "wall_seconds": {"total": wall, **result.wall_seconds},
         "training_episodes": total_episodes(cfg),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+        **_provenance(),
     }
     _write(out / "run.json", json.dumps(record, indent=2) + "\n")
 
@@ -201,8 +246,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"python -m grid: error: {out} already holds a finished run (use --force to "
               "overwrite)", file=sys.stderr)  # fmt: skip
         return 2
-    out.mkdir(parents=True, exist_ok=True)
-    command = [sys.executable, "-m", "grid", *(argv if argv is not None else sys.argv[1:])]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".write-check").write_text("")
+        (out / ".write-check").unlink()
+    except OSError as err:
+        print(
+            f"python -m grid: error: --out {out} cannot be used ({err.strerror or err})",
+            file=sys.stderr,
+        )
+        return 2
+    command = shlex.join(["python", "-m", "grid", *(argv if argv is not None else sys.argv[1:])])
     start = time.perf_counter()
     from tqdm import tqdm
 

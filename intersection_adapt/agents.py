@@ -2,7 +2,8 @@
 
 ``RegimeDQN`` changes two things in SB3's DQN and nothing else: which policy acts while
 transitions are collected (per episode, from the regime; the regime applies from the first step,
-so there is no uniformly random warm-up), and an optional MSE loss in place of SB3's Huber loss.
+so there is no uniformly random warm-up; the expert decides from the simulator's true state via
+``VecEnv.env_method("expert_action", G)``), and an optional MSE loss in place of SB3's Huber loss.
 All transitions go to the replay buffer and learning is SB3's off-policy Q-learning (target
 network, replay, gradient clipping).
 """
@@ -17,8 +18,8 @@ import torch.nn.functional as F
 from stable_baselines3 import DQN
 
 from intersection_adapt.config import DQNConfig, Scenario
-from intersection_adapt.expert import expert_from_obs
 from intersection_adapt.regimes import parse_regime
+from intersection_adapt.seeds import stream_seed
 
 
 class RegimeDQN(DQN):
@@ -38,7 +39,6 @@ class RegimeDQN(DQN):
     def set_regime(self, regime: str, expert_gap_px: float, scenario: Scenario) -> None:
         """Choose the behaviour cycle and the expert for the next ``learn`` call."""
         self._behaviours = parse_regime(regime)
-        expert_from_obs(np.zeros((1, self.observation_space.shape[0])), scenario, expert_gap_px)
         self.regime = regime
         self.expert_gap_px = float(expert_gap_px)
         self._scenario = scenario
@@ -52,7 +52,6 @@ class RegimeDQN(DQN):
     def _sample_action(self, learning_starts, action_noise=None, n_envs: int = 1):
         obs = self._last_obs
         policy_actions, _ = self.predict(obs, deterministic=False)
-        expert_actions = expert_from_obs(obs, self._scenario, self.expert_gap_px)
         actions = np.empty(n_envs, dtype=np.int64)
         for i in range(n_envs):
             b = self.behaviour(i)
@@ -60,8 +59,8 @@ class RegimeDQN(DQN):
                 actions[i] = policy_actions[i]
             elif b == "random":
                 actions[i] = self.action_space.sample()
-            else:
-                actions[i] = expert_actions[i]
+            else:  # the expert reads the simulator's true state, for any threshold
+                (actions[i],) = self.env.env_method("expert_action", self.expert_gap_px, indices=i)
         return actions, actions
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
@@ -114,9 +113,18 @@ def dqn_kwargs(cfg: DQNConfig) -> dict[str, Any]:
     }
 
 
-def new_dqn(env, scenario: Scenario, seed: int, **overrides: Any) -> RegimeDQN:
-    """A freshly initialised ``RegimeDQN`` on ``env`` with the scenario's hyperparameters."""
+def seed_run(model: DQN, seed: int, stream: str) -> None:
+    """Seed torch, numpy, the action space with ``seed``, and the training env's traffic with
+    the first seed of ``stream`` (``intersection_adapt.seeds``: disjoint from evaluation)."""
+    model.set_random_seed(seed)
+    model.get_env().seed(stream_seed(stream, seed))
+
+
+def new_dqn(env, scenario: Scenario, seed: int, stream: str, **overrides: Any) -> RegimeDQN:
+    """A freshly initialised ``RegimeDQN`` on ``env`` with the scenario's hyperparameters; the
+    env's episodes come from ``stream`` (see ``seed_run``)."""
     kwargs = dqn_kwargs(scenario.dqn) | overrides
     model = RegimeDQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
     model.loss = scenario.dqn.loss
+    seed_run(model, seed, stream)
     return model

@@ -9,6 +9,7 @@ errors naming the key and the file.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -21,6 +22,40 @@ SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
 class ScenarioError(ValueError):
     """A scenario file that cannot be used; the message names the file and the problem."""
+
+
+def _finite(obj: Any, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not math.isfinite(value):
+            raise ValueError(f"'{name}' must be a finite number, not {value!r}")
+
+
+def _positive(obj: Any, *names: str) -> None:
+    _finite(obj, *names)
+    for name in names:
+        if not getattr(obj, name) > 0:
+            raise ValueError(f"'{name}' must be positive, not {getattr(obj, name)!r}")
+
+
+def _at_least(obj: Any, low: float, *names: str) -> None:
+    _finite(obj, *names)
+    for name in names:
+        if not getattr(obj, name) >= low:
+            raise ValueError(f"'{name}' must be at least {low:g}, not {getattr(obj, name)!r}")
+
+
+def _fraction(obj: Any, *names: str) -> None:
+    _finite(obj, *names)
+    for name in names:
+        if not 0.0 <= getattr(obj, name) <= 1.0:
+            raise ValueError(f"'{name}' must be in [0, 1], not {getattr(obj, name)!r}")
+
+
+def _regime(obj: Any, name: str) -> None:
+    from intersection_adapt.regimes import parse_regime
+
+    parse_regime(getattr(obj, name))
 
 
 @dataclass(frozen=True)
@@ -49,12 +84,51 @@ class SceneConfig:
     observation_range_m: float = 60.0  # positions are divided by this
     fast: bool = True  # targeted overrides of highway-env's generic code paths (same dynamics)
 
+    def __post_init__(self) -> None:
+        _positive(
+            self,
+            "px_per_m",
+            "lane_width_m",
+            "ado_lane_length_m",
+            "ego_lane_length_m",
+            "ego_go_speed_mps",
+            "ado_speed_mps",
+            "headway_min_m",
+            "headway_max_m",
+            "idm_distance_wanted_m",
+            "idm_time_wanted_s",
+            "max_duration_s",
+            "simulation_hz",
+            "policy_hz",
+            "observed_ado",
+            "observation_range_m",
+        )
+        _at_least(self, 0.0, "stop_line_gap_m")
+        if self.headway_min_m > self.headway_max_m:
+            raise ValueError(
+                f"'headway_min_m' ({self.headway_min_m:g}) must not exceed "
+                f"'headway_max_m' ({self.headway_max_m:g})"
+            )
+        if self.simulation_hz % self.policy_hz:
+            raise ValueError(
+                f"'simulation_hz' ({self.simulation_hz}) must be a multiple of "
+                f"'policy_hz' ({self.policy_hz})"
+            )
+
+    @property
+    def largest_gap_px(self) -> float:
+        """The widest gap the ado stream spawns: ``headway_max_m`` in pixels."""
+        return self.headway_max_m * self.px_per_m
+
 
 @dataclass(frozen=True)
 class RuleConfig:
     """The crossing rule: the smallest gap the ego may pass through."""
 
     gap_px: float = 80.0
+
+    def __post_init__(self) -> None:
+        _positive(self, "gap_px")
 
 
 @dataclass(frozen=True)
@@ -69,6 +143,18 @@ class RewardConfig:
     no_progress_step: float = -6.0
     scale: float = 1.0  # multiplies every reward given to a learner; reports stay unscaled
 
+    def __post_init__(self) -> None:
+        _finite(
+            self,
+            "safe_crossing",
+            "unsafe_crossing",
+            "collision",
+            "frozen",
+            "progress_step",
+            "no_progress_step",
+        )
+        _positive(self, "scale")
+
 
 @dataclass(frozen=True)
 class ExpertConfig:
@@ -76,11 +162,17 @@ class ExpertConfig:
 
     safety_margin_m: float = 1.0  # clearance it keeps to every ado car's body
 
+    def __post_init__(self) -> None:
+        _at_least(self, 0.0, "safety_margin_m")
+
 
 @dataclass(frozen=True)
 class RenderConfig:
     screen_width_px: int = 600
     screen_height_px: int = 400
+
+    def __post_init__(self) -> None:
+        _positive(self, "screen_width_px", "screen_height_px")
 
 
 @dataclass(frozen=True)
@@ -88,7 +180,7 @@ class EvalConfig:
     """Evaluation episodes use seeds from ``seed_offset`` on: disjoint from training seeds.
 
     Test-while-train uses block ``curve_block`` (``curve_episodes`` fixed episodes); final
-    figures use block 0 (see ``intersection_adapt.evaluate.eval_seeds``).
+    figures use block 0 (the layout of every stream: ``intersection_adapt.seeds``).
     """
 
     seed_offset: int = 1_000_000
@@ -96,6 +188,25 @@ class EvalConfig:
     curve_episodes: int = 50
     final_episodes: int = 500
     target_accuracy: float = 0.9  # "steps to reach" and "settle at or above" this accuracy
+
+    def __post_init__(self) -> None:
+        from intersection_adapt import seeds
+
+        low, high = 0, (1 << seeds.STREAM_BITS) - seeds.SEEDS_PER_BLOCK * seeds.MAX_SEED
+        if not low <= self.seed_offset <= high:
+            raise ValueError(
+                f"'seed_offset' must be in [{low}, {high}] (below every training "
+                f"stream), not {self.seed_offset}"
+            )
+        for name in ("curve_block",):
+            seeds.check_seed(getattr(self, name), f"'{name}'")
+        for name in ("curve_episodes", "final_episodes"):
+            if not 1 <= getattr(self, name) <= seeds.SEEDS_PER_BLOCK:
+                raise ValueError(
+                    f"'{name}' must be in [1, {seeds.SEEDS_PER_BLOCK}], not {getattr(self, name)}"
+                )
+        _positive(self, "target_accuracy")
+        _fraction(self, "target_accuracy")
 
 
 @dataclass(frozen=True)
@@ -120,6 +231,27 @@ class DQNConfig:
     def __post_init__(self) -> None:
         if self.loss not in ("huber", "mse"):
             raise ValueError(f"dqn.loss must be 'huber' or 'mse', not {self.loss!r}")
+        if not self.net_arch or any(n < 1 for n in self.net_arch):
+            raise ValueError(f"'net_arch' must list positive layer sizes, not {self.net_arch}")
+        _positive(
+            self,
+            "learning_rate",
+            "buffer_size",
+            "batch_size",
+            "train_freq",
+            "gradient_steps",
+            "target_update_interval",
+            "exploration_fraction",
+            "max_grad_norm",
+        )
+        _at_least(self, 0, "learning_starts")
+        _fraction(
+            self,
+            "gamma",
+            "exploration_fraction",
+            "exploration_initial_eps",
+            "exploration_final_eps",
+        )
 
 
 @dataclass(frozen=True)
@@ -129,6 +261,10 @@ class TrainConfig:
     regime: str = "random+expert"  # the paper's: random and expert actions in alternate episodes
     steps: int = 60_000
     eval_every_steps: int = 5_000
+
+    def __post_init__(self) -> None:
+        _regime(self, "regime")
+        _positive(self, "steps", "eval_every_steps")
 
 
 @dataclass(frozen=True)
@@ -147,6 +283,12 @@ class BCConfig:
     def __post_init__(self) -> None:
         if self.target not in ("onehot", "ce"):
             raise ValueError(f"bc.target must be 'onehot' or 'ce', not {self.target!r}")
+        _positive(self, "episodes", "rounds", "epochs_per_round", "batch_size", "learning_rate")
+        _fraction(self, "perturb_prob", "perturbed_fraction")
+        if self.rounds > self.episodes:
+            raise ValueError(
+                f"'rounds' ({self.rounds}) must not exceed 'episodes' ({self.episodes})"
+            )
 
 
 @dataclass(frozen=True)
@@ -159,6 +301,12 @@ class AdaptConfig:
     learning_starts: int = 1_000
     eval_every_steps: int = 2_500
 
+    def __post_init__(self) -> None:
+        _regime(self, "regime")
+        _positive(self, "steps", "eval_every_steps")
+        _at_least(self, 0, "learning_starts")
+        _fraction(self, "exploration_eps")
+
 
 @dataclass(frozen=True)
 class StudyConfig:
@@ -168,6 +316,12 @@ class StudyConfig:
     q_episodes: int = 6  # episodes per source (expert and random)
     q_every: int = 3  # keep every k-th state
     q_rollouts: int = 10  # futures per (state, action)
+
+    def __post_init__(self) -> None:
+        from intersection_adapt.seeds import check_seed
+
+        check_seed(self.q_block, "'q_block'")
+        _positive(self, "q_episodes", "q_every", "q_rollouts")
 
 
 @dataclass(frozen=True)
@@ -189,9 +343,38 @@ class Scenario:
     study: StudyConfig = field(default_factory=StudyConfig)
     flag_gaps_px: tuple[float, ...] = (80.0, 120.0)  # the observation's "gap of at least" flags
 
+    def __post_init__(self) -> None:
+        if any(not (math.isfinite(g) and g > 0) for g in self.flag_gaps_px):
+            raise ValueError(f"'flag_gaps_px' must be positive numbers, not {self.flag_gaps_px}")
+
     def with_gap(self, gap_px: float) -> Scenario:
-        """The same scenario under another gap rule."""
+        """The same scenario under another gap rule.
+
+        Raises:
+            ScenarioError: ``gap_px`` is not positive, or wider than any gap the ado stream
+                spawns (``scene.largest_gap_px``), so that no crossing could succeed.
+        """
+        check_gap(self, gap_px)
         return dataclasses.replace(self, rule=RuleConfig(gap_px=float(gap_px)))
+
+
+def check_gap(scenario: Scenario, gap_px: float, what: str = "gap") -> float:
+    """``gap_px`` if a rule (or an expert) at this threshold can be met in ``scenario``.
+
+    Raises:
+        ScenarioError: not a positive finite number, or above ``scene.largest_gap_px``.
+    """
+    gap = float(gap_px)
+    if not (math.isfinite(gap) and gap > 0):
+        raise ScenarioError(f"the {what} must be a positive number of pixels, not {gap_px!r}")
+    largest = scenario.scene.largest_gap_px
+    if gap > largest:
+        raise ScenarioError(
+            f"the {what} of {gap:g} px is wider than any gap scenario '{scenario.name}' spawns: "
+            f"the largest reachable gap is {largest:g} px (headway_max_m "
+            f"{scenario.scene.headway_max_m:g} m x {scenario.scene.px_per_m:g} px/m)"
+        )
+    return gap
 
 
 def deep_merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -286,8 +469,10 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
         return data
     if not isinstance(parent, str):
         raise ScenarioError(f"{path}: 'extends' must be a scenario name")
-    base = _read(scenario_path(parent) if "/" in parent else path.parent / f"{parent}.toml",
-                 (*chain, path.resolve()))  # fmt: skip
+    base = _read(
+        scenario_path(parent) if "/" in parent else path.parent / f"{parent}.toml",
+        (*chain, path.resolve()),
+    )
     return deep_merge(base, data)
 
 

@@ -50,7 +50,6 @@ class CurveCallback(BaseCallback):
         every_steps: env steps between evaluations.
         points: curve points so far (continued on resume).
         wall_offset_s: wall time already spent before this ``learn`` call (resume).
-        on_point: called after each evaluation (e.g. to checkpoint).
     """
 
     def __init__(
@@ -60,7 +59,6 @@ class CurveCallback(BaseCallback):
         every_steps: int,
         points: list[CurvePoint] | None = None,
         wall_offset_s: float = 0.0,
-        on_point: Callable[[CurvePoint], None] | None = None,
     ):
         super().__init__()
         self.eval_env = eval_env
@@ -68,7 +66,6 @@ class CurveCallback(BaseCallback):
         self.every_steps = every_steps
         self.points = list(points or [])
         self.wall_offset_s = wall_offset_s
-        self.on_point = on_point
         self._start = time.perf_counter()
 
     def evaluate_now(self) -> CurvePoint:
@@ -77,8 +74,6 @@ class CurveCallback(BaseCallback):
         wall = self.wall_offset_s + time.perf_counter() - self._start
         point = CurvePoint.of(self.model.num_timesteps, episodes, wall, result)
         self.points.append(point)
-        if self.on_point is not None:
-            self.on_point(point)
         return point
 
     def _on_training_start(self) -> None:

@@ -166,14 +166,32 @@ class CrossingEnv(AbstractEnv):
         y, v, a = self.road.ado_state()
         scene = self.scenario.scene
         return predict_go(
-            float(self.vehicle.position[0]), y, v, a, scene.ego_go_speed_mps,
-            self.geometry, self.scenario.expert.safety_margin_m, 1.0 / scene.simulation_hz,
-        )  # fmt: skip
+            float(self.vehicle.position[0]),
+            y,
+            v,
+            a,
+            scene.ego_go_speed_mps,
+            self.geometry,
+            self.scenario.expert.safety_margin_m,
+            1.0 / scene.simulation_hz,
+        )
 
     def gap_open(self, gap_px: float, prediction: GoPrediction | None = None) -> bool:
         """Going now enters a gap of at least ``gap_px`` pixels and the crossing fits."""
         p = prediction or self.predict_go()
         return p.fits and p.gap_m * self.scenario.scene.px_per_m >= gap_px
+
+    def expert_action(self, gap_px: float) -> int:
+        """The rule-based expert's action for threshold ``gap_px`` [px], from the true state.
+
+        Go once the ego has started or is in the crossing; otherwise go exactly when
+        ``gap_open(gap_px)``. Any threshold works: nothing here reads the observation.
+        (``VecEnv.env_method("expert_action", G)`` reaches it through the wrappers.)
+        """
+        started = self.vehicle.position[0] > self.geometry.ego_start_x_m + 1e-6
+        if started or self.in_crossing:
+            return GO
+        return GO if self.gap_open(gap_px) else STOP
 
     def features(self) -> np.ndarray:
         """The observation (see the class docstring), shape ``(obs_size,)``, float32."""

@@ -4,7 +4,8 @@
         [--expert-gap 80] --gap 80|120 --episodes N --seed S [--scenario gap80] [--json]
 
 Evaluation episodes use the env seeds ``seed_offset + 10_000 * S + i`` (``i < N``), with
-``seed_offset`` from the scenario's ``[evaluation]`` table: fixed, and disjoint from training.
+``seed_offset`` from the scenario's ``[evaluation]`` table: fixed, and disjoint from every
+training stream (``intersection_adapt.seeds``).
 """
 
 from __future__ import annotations
@@ -17,12 +18,11 @@ from dataclasses import asdict, dataclass
 import gymnasium as gym
 import numpy as np
 
-from intersection_adapt.cli import Parser, UsageError, run_cli
-from intersection_adapt.config import load_scenario
+from intersection_adapt.cli import Parser, run_cli
+from intersection_adapt.config import check_gap, load_scenario
 from intersection_adapt.env import make_env
 from intersection_adapt.policies import Policy, add_policy_arguments, make_policy
-
-SEEDS_PER_BLOCK = 10_000
+from intersection_adapt.seeds import eval_seeds
 
 
 @dataclass(frozen=True)
@@ -36,13 +36,6 @@ class EvalResult:
     frozen: float
     mean_return: float
     mean_length: float
-
-
-def eval_seeds(offset: int, seed: int, episodes: int) -> list[int]:
-    """The env seeds of an evaluation block."""
-    if episodes > SEEDS_PER_BLOCK:
-        raise UsageError(f"at most {SEEDS_PER_BLOCK} evaluation episodes per seed")
-    return [offset + SEEDS_PER_BLOCK * seed + i for i in range(episodes)]
 
 
 def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
@@ -73,20 +66,28 @@ def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = Parser(prog="python -m intersection_adapt.evaluate", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = Parser(
+        prog="python -m intersection_adapt.evaluate",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_policy_arguments(p, episodes=100)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
-    if args.seed < 0:
-        raise UsageError(f"--seed must not be negative, got {args.seed}")
     scenario = load_scenario(args.scenario).with_gap(args.gap)
     env = make_env(scenario)
-    policy = make_policy(args.policy, env, args.expert_gap or args.gap, seed=args.seed)
+    expert_gap = check_gap(scenario, args.expert_gap or args.gap, "expert's gap")
+    policy = make_policy(args.policy, env, expert_gap, seed=args.seed)
     seeds = eval_seeds(scenario.evaluation.seed_offset, args.seed, args.episodes)
     result = evaluate(policy, env, seeds)
-    report = {"policy": args.policy, "gap_px": args.gap, "expert_gap_px": args.expert_gap,
-              "scenario": scenario.name, "seed": args.seed, **asdict(result)}  # fmt: skip
+    report = {
+        "policy": args.policy,
+        "gap_px": args.gap,
+        "expert_gap_px": args.expert_gap,
+        "scenario": scenario.name,
+        "seed": args.seed,
+        **asdict(result),
+    }
     if args.json:
         print(json.dumps(report))
     else:

@@ -1,4 +1,9 @@
-"""The rule-based expert: it knows the gap threshold and the true state of the crossing."""
+"""The rule-based expert: it knows the gap threshold and the true state of the crossing.
+
+The decision itself is ``CrossingEnv.expert_action`` (the simulator's state, any threshold);
+``GapExpert`` holds a threshold. ``expert_from_obs`` shows that the ``oracle`` observation flags
+carry the same decision for their own thresholds, which is why they leak the task's answer.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from intersection_adapt.config import Scenario
-from intersection_adapt.env import FIRST_FLAG, GO, IN_CROSSING, STOP, CrossingEnv
+from intersection_adapt.env import FIRST_FLAG, GO, IN_CROSSING, CrossingEnv
 
 
 class GapExpert:
@@ -14,8 +19,9 @@ class GapExpert:
     fits in it (``CrossingEnv.gap_open``); otherwise stop. Once the ego has started to cross it
     keeps going.
 
-    Its decision equals the observation's flag for the same threshold, so a policy that reads
-    the observation can match it exactly (a test checks this).
+    It reads the simulator's true state (``CrossingEnv.expert_action``), never the observation,
+    so it works for any threshold. For a threshold that has an observation flag its decision
+    equals that flag (a test checks this).
     """
 
     def __init__(self, gap_px: float):
@@ -26,10 +32,7 @@ class GapExpert:
     def act(self, env: gym.Env) -> int:
         """The expert's action in ``env``'s current state (``env`` may be wrapped)."""
         crossing: CrossingEnv = env.unwrapped  # type: ignore[assignment]
-        started = crossing.vehicle.position[0] > crossing.geometry.ego_start_x_m + 1e-6
-        if started or crossing.in_crossing:
-            return GO
-        return GO if crossing.gap_open(self.gap_px) else STOP
+        return crossing.expert_action(self.gap_px)
 
 
 def expert_from_obs(obs: np.ndarray, scenario: Scenario, gap_px: float) -> np.ndarray:

@@ -32,12 +32,16 @@ def make_policy(spec: str, env: gym.Env, expert_gap_px: float, seed: int = 0) ->
 
 def add_policy_arguments(p: argparse.ArgumentParser, episodes: int) -> None:
     """The flags that choose a policy, its rule and its evaluation episodes."""
-    from intersection_adapt.cli import positive_float, positive_int
+    from intersection_adapt.cli import block_episodes, positive_float, seed_int
 
     p.add_argument("--policy", required=True, help="expert, random, or an SB3 checkpoint .zip")
     p.add_argument("--gap", type=positive_float, required=True, help="the rule judged by [px]")
-    p.add_argument("--expert-gap", type=positive_float, default=None,
-                   help="the expert's own threshold [px] (default: --gap)")  # fmt: skip
-    p.add_argument("--episodes", type=positive_int, default=episodes)
-    p.add_argument("--seed", type=int, default=0, help="evaluation block (default 0)")
+    p.add_argument(
+        "--expert-gap",
+        type=positive_float,
+        default=None,
+        help="the expert's own threshold [px] (default: --gap)",
+    )
+    p.add_argument("--episodes", type=block_episodes, default=episodes)
+    p.add_argument("--seed", type=seed_int, default=0, help="evaluation block (default 0)")
     p.add_argument("--scenario", default="gap80", help="scenario name or path (default gap80)")

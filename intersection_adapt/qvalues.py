@@ -16,6 +16,7 @@ import numpy as np
 
 from intersection_adapt.expert import GapExpert
 from intersection_adapt.rules import judge
+from intersection_adapt.seeds import stream_seed
 
 
 @dataclass(frozen=True)
@@ -37,8 +38,14 @@ class QTable:
     source: np.ndarray
 
     def save(self, path) -> None:
-        np.savez_compressed(path, obs=self.obs, q=self.q, se=self.se,
-                            expert_action=self.expert_action, source=self.source)  # fmt: skip
+        np.savez_compressed(
+            path,
+            obs=self.obs,
+            q=self.q,
+            se=self.se,
+            expert_action=self.expert_action,
+            source=self.source,
+        )
 
     @classmethod
     def load(cls, path) -> QTable:
@@ -91,16 +98,23 @@ def estimate(
     """MC expert-Q at states from expert and random trajectories (one episode per seed each)."""
     rng = np.random.default_rng(seed)
     expert = GapExpert(env.gap_px)
+    futures = 0  # every future draws its traffic from its own Monte-Carlo stream seed
     obs_l, q_l, se_l, act_l, src_l = [], [], [], [], []
     for source in ("expert", "random"):
         for obs, state in sample_states(env, seeds, source, every, rng):
             holder = _Holder(state, env)
-            returns = np.array([[rollout_return(holder, a, expert, gamma, int(rng.integers(2**31)))
-                                 for _ in range(rollouts)] for a in (0, 1)])  # fmt: skip
+            returns = np.empty((2, rollouts))
+            for a in (0, 1):
+                for r in range(rollouts):
+                    returns[a, r] = rollout_return(
+                        holder, a, expert, gamma, stream_seed("monte_carlo", seed, futures)
+                    )
+                    futures += 1
             obs_l.append(obs)
             q_l.append(returns.mean(axis=1))
-            se_l.append(returns.std(axis=1, ddof=1) / np.sqrt(rollouts) if rollouts > 1
-                        else np.zeros(2))  # fmt: skip
+            se_l.append(
+                returns.std(axis=1, ddof=1) / np.sqrt(rollouts) if rollouts > 1 else np.zeros(2)
+            )
             act_l.append(expert.act(holder))
             src_l.append(source)
     return QTable(np.array(obs_l), np.array(q_l), np.array(se_l), np.array(act_l), np.array(src_l))

@@ -21,11 +21,11 @@ import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
 
-from intersection_adapt.cli import Parser, UsageError, run_cli
-from intersection_adapt.config import Scenario, load_scenario
+from intersection_adapt.cli import Parser, run_cli, writable_dir
+from intersection_adapt.config import Scenario, check_gap, load_scenario
 from intersection_adapt.env import make_env
-from intersection_adapt.evaluate import eval_seeds
 from intersection_adapt.policies import Policy, add_policy_arguments, make_policy
+from intersection_adapt.seeds import eval_seeds
 
 
 class FrameRecorder:
@@ -58,13 +58,21 @@ def record_episode(
         steps += 1
         done = terminated or truncated
     tmp = path.with_name(f".{path.stem}.tmp.mp4")
-    with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=8,
-                            ffmpeg_log_level="error") as writer:  # fmt: skip
+    with imageio.get_writer(
+        tmp, fps=fps, codec="libx264", macro_block_size=8, ffmpeg_log_level="error"
+    ) as writer:
         for frame in recorder.frames:
             writer.append_data(frame)
     os.replace(tmp, path)
-    return {"video": str(path), "seed": seed, "outcome": info["outcome"], "gap_px": info["gap_px"],
-            "steps": steps, "frames": len(recorder.frames), "return": total}  # fmt: skip
+    return {
+        "video": str(path),
+        "seed": seed,
+        "outcome": info["outcome"],
+        "gap_px": info["gap_px"],
+        "steps": steps,
+        "frames": len(recorder.frames),
+        "return": total,
+    }
 
 
 def record(
@@ -85,17 +93,23 @@ def record(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = Parser(prog="python -m intersection_adapt.record", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    p = Parser(
+        prog="python -m intersection_adapt.record",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     add_policy_arguments(p, episodes=1)
     p.add_argument("--out", type=Path, default=Path("videos"), help="folder (default videos/)")
     p.add_argument("--json", action="store_true", help="print the outcomes as JSON")
     args = p.parse_args(argv)
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out} exists and is not a folder")
     scenario = load_scenario(args.scenario).with_gap(args.gap)
-    results = record(scenario, args.policy, args.expert_gap or args.gap, args.episodes,
-                     args.seed, args.out)  # fmt: skip
+    expert_gap = check_gap(scenario, args.expert_gap or args.gap, "expert's gap")
+    if args.policy not in ("expert", "random"):
+        from intersection_adapt.checkpoints import check_checkpoint_file
+
+        check_checkpoint_file(Path(args.policy))
+    writable_dir(args.out, "--out")
+    results = record(scenario, args.policy, expert_gap, args.episodes, args.seed, args.out)
     if args.json:
         print(json.dumps(results))
     else:

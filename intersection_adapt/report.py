@@ -1,11 +1,13 @@
 """The claim-by-claim report: ``python -m intersection_adapt.report``.
 
     python -m intersection_adapt.report [--grid results/grid] [--intersection results/intersection]
-        [--out results/REPORT.md]
+        [--out results/REPORT.md] [--allow-mixed]
 
 Reads only saved results (the grid study's CSVs, the crossing study's run folders), computes
 every statistic shown, draws the figures next to the report, and writes each claim of the paper
 with its evidence, our measurement and a verdict that follows from the numbers by a stated rule.
+It refuses results whose run records name different commits, a dirty tree or no commit, unless
+``--allow-mixed``; the report's header names the commit(s) either way.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from intersection_adapt.cli import Parser, UsageError, run_cli, write_atomic
+from intersection_adapt import provenance
+from intersection_adapt.cli import Parser, UsageError, run_cli, writable_dir, write_atomic
 from intersection_adapt.curves import from_csv
 from intersection_adapt.stats import bootstrap_ci, iqm, prob_improvement_ci, spearman_ci
 
@@ -357,14 +360,54 @@ def crossing(root: Path, figdir: Path) -> tuple[list[tuple[str, str, str, str]],
     return claims, tables
 
 
+def _command(study: dict) -> str:
+    command = study.get("command", "?")
+    if isinstance(command, list):  # records before commands were kept as typed
+        return " ".join(["python", *command[1:]])
+    return command
+
+
+def provenance_line(grid: Path, intersection: Path, allow_mixed: bool) -> str:
+    """The report's provenance sentence; refuses mixed results unless ``allow_mixed``.
+
+    Reads the commit of every run record: the grid's ``run.json`` and each ``summary.json``
+    under the crossing study.
+
+    Raises:
+        UsageError: several commits, a dirty tree or an unknown commit, without ``allow_mixed``.
+    """
+    records = [grid / "run.json", *sorted(intersection.rglob("summary.json"))]
+    labels = [provenance.of_file(r) for r in records if r.is_file()]
+    if not labels:
+        raise UsageError(f"no run records under {grid} or {intersection}: run the studies first")
+    problem = provenance.mixture(labels)
+    if problem is None:
+        return f"Every result comes from commit `{labels[0]}` ({len(labels)} run records).\n"
+    if not allow_mixed:
+        raise UsageError(
+            f"refusing to combine {problem} (rerun from one clean commit, or pass --allow-mixed)"
+        )
+    return (
+        f"**Mixed provenance** (generated with `--allow-mixed`): {problem}. The numbers "
+        "below were not all produced by one clean commit.\n"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = Parser(prog="python -m intersection_adapt.report", description=__doc__.split("\n")[0])
     p.add_argument("--grid", type=Path, default=Path("results/grid"))
     p.add_argument("--intersection", type=Path, default=Path("results/intersection"))
     p.add_argument("--out", type=Path, default=Path("results/REPORT.md"))
+    p.add_argument(
+        "--allow-mixed",
+        action="store_true",
+        help="combine results from several commits or a dirty tree (the header says so)",
+    )
     args = p.parse_args(argv)
-    figdir = args.out.parent / "report_figures"
-    figdir.mkdir(parents=True, exist_ok=True)
+    origin = provenance_line(args.grid, args.intersection, args.allow_mixed)
+    if args.out.is_dir():
+        raise UsageError(f"--out {args.out} is a folder; name the report file")
+    figdir = writable_dir(args.out.parent / "report_figures", "report folder")
     claims = grid_claims(args.grid)
     more, tables = crossing(args.intersection, figdir)
     claims += more
@@ -377,8 +420,9 @@ def main(argv: list[str] | None = None) -> int:
             "rules: a probability of improvement whose 95% CI lies above 0.5 *holds*, below 0.5 "
             "*does not hold*, and across 0.5 is *partly* (these seeds do not resolve it); grid "
             "claims are checked against the 10-seed tables with the rule written in each row.\n",
-            f"Crossing study: `{' '.join(study.get('command', ['?'])[1:])}`, wall "
+            f"Crossing study: `{_command(study)}`, wall "
             f"{study.get('wall_s', float('nan')) / 60:.0f} min.\n",
+            origin,
             "| claim | the paper's evidence | our measurement | verdict |",
             "|---|---|---|---|"]  # fmt: skip
     text += [f"| {c} | {e} | {m} | **{v}** |" for c, e, m, v in claims]

@@ -8,7 +8,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from intersection_adapt.cli import UsageError, write_atomic
+from intersection_adapt.cli import UsageError, writable_dir, write_atomic
 
 FINISHED = "summary.json"
 
@@ -36,9 +36,18 @@ class RunDir:
             raise UsageError(
                 f"{self.path} already holds a finished run (use --force to overwrite, or --out)"
             )
-        if resume and not (self.path / "state.json").is_file():
-            raise UsageError(f"nothing to resume in {self.path} (no state.json)")
-        self.path.mkdir(parents=True, exist_ok=True)
+        if resume:
+            try:
+                snapshot = (
+                    self.path / json.loads((self.path / "state.json").read_text())["snapshot"]
+                )
+            except (OSError, ValueError, KeyError, TypeError):
+                raise UsageError(
+                    f"nothing to resume in {self.path} (no readable state.json)"
+                ) from None
+            if not (snapshot / "model.zip").is_file():
+                raise UsageError(f"nothing to resume in {self.path} ({snapshot} is missing)")
+        writable_dir(self.path, "output folder")
         if force and self.finished:
             (self.path / FINISHED).unlink()
 
@@ -61,12 +70,20 @@ def save_model(model, path: Path) -> Path:
     """Save an SB3 model to ``path`` (a ``.zip``) atomically."""
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, path)
+    try:
+        model.save(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
 def copy_atomic(src: Path, dst: Path) -> None:
     tmp = dst.with_name(f".{dst.name}.tmp")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
+    try:
+        shutil.copyfile(src, tmp)
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

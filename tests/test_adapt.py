@@ -1,27 +1,29 @@
 """The adaptation harness end to end, through the real command line."""
 
 import json
-import signal
 import subprocess
 import sys
-import time
 import zipfile
 from pathlib import Path
 
 import pytest
+from stable_baselines3.common.callbacks import BaseCallback
 
+from intersection_adapt import adapt
+from intersection_adapt.cli import run_cli
 from intersection_adapt.train import CHECKPOINT_DIR
 
 DQN_BASE = CHECKPOINT_DIR / "dqn-gap80.zip"
-ARTIFACTS = ("curve.csv", "curve.png", "summary.json", "model.zip", "scenario.json",
-             "command.txt")  # fmt: skip
+ARTIFACTS = ("curve.csv", "curve.png", "summary.json", "model.zip", "scenario.json", "command.txt")
 
 
 def _adapt(*args: str, timeout: int = 600) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "intersection_adapt.adapt", *args, "--no-progress"],
-        capture_output=True, text=True, timeout=timeout,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def _curve_without_wall(path: Path) -> list[list[str]]:
@@ -46,33 +48,58 @@ def test_adapt_runs_end_to_end_and_is_reproducible(tmp_path) -> None:
     assert _curve_without_wall(runs[0] / "curve.csv") == _curve_without_wall(runs[1] / "curve.csv")
 
 
-def test_interrupt_and_resume(tmp_path) -> None:
-    out = tmp_path / "run"
-    args = [sys.executable, "-m", "intersection_adapt.adapt", "--base", "scratch",
-            "--gap", "120", "--scenario", "smoke", "--steps", "3000", "--out", str(out),
-            "--no-progress"]  # fmt: skip
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 300
-    state = out / "state.json"
-    while time.time() < deadline and not (
-        state.exists() and json.loads(state.read_text())["num_timesteps"] > 0
-    ):
-        time.sleep(0.2)  # fmt: skip
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err
-    assert not (out / "summary.json").exists()
-    with zipfile.ZipFile(out / "checkpoint" / "model.zip") as z:
+class InterruptAt(BaseCallback):
+    """Raises KeyboardInterrupt (what SIGINT raises) once the run reaches env step ``k``."""
+
+    def __init__(self, k: int):
+        super().__init__()
+        self.k = k
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self.k:
+            raise KeyboardInterrupt
+        return True
+
+
+def _in_process(argv: list[str], capsys, callbacks=None) -> tuple[int, str]:
+    code = run_cli(lambda a: adapt.main(a, callbacks), argv)
+    return code, capsys.readouterr().err
+
+
+def test_interrupt_then_resume_gives_the_uninterrupted_run_exactly(tmp_path, capsys) -> None:
+    common = [
+        "--base",
+        "scratch",
+        "--gap",
+        "100",
+        "--scenario",
+        "smoke",
+        "--steps",
+        "1500",
+        "--seed",
+        "3",
+        "--no-progress",
+    ]
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert _in_process([*common, "--out", str(whole)], capsys) == (0, "")
+    # smoke evaluates every 300 steps: the interrupt at 1000 falls after the 900-step snapshot
+    code, err = _in_process([*common, "--out", str(cut)], capsys, [InterruptAt(1000)])
+    assert code == 130 and "Traceback" not in err and len(err.splitlines()) == 1
+    assert not (cut / "summary.json").exists()
+    state = json.loads((cut / "state.json").read_text())
+    assert state["num_timesteps"] == 900
+    with zipfile.ZipFile(cut / state["snapshot"] / "model.zip") as z:
         assert z.testzip() is None
-    res = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["resumed"] is True and summary["env_steps"] >= 3000
-    rows = (out / "curve.csv").read_text().splitlines()
-    steps = [int(r.split(",")[0]) for r in rows[1:]]
-    assert steps == sorted(steps) and steps[0] == 0 and steps[-1] >= 3000
-    assert not list(out.rglob(".*.tmp*"))
+    assert _in_process([*common, "--out", str(cut), "--resume"], capsys) == (0, "")
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (whole, cut))
+    assert b["resumed"] is True and a["env_steps"] == b["env_steps"] == 1500
+    assert _curve_without_wall(whole / "curve.csv") == _curve_without_wall(cut / "curve.csv")
+    assert a["final_evaluation"] == b["final_evaluation"]
+    assert a["curve"] == b["curve"]
+    with zipfile.ZipFile(whole / "model.zip") as za, zipfile.ZipFile(cut / "model.zip") as zb:
+        assert za.read("policy.pth") == zb.read("policy.pth")  # the same weights, bit for bit
+    assert not (cut / "state.json").exists() and not (cut / "checkpoint").exists()
+    assert not list(cut.rglob(".*.tmp*"))
 
 
 def _spaces_mismatch_checkpoint(path: Path) -> None:

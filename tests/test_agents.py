@@ -15,7 +15,9 @@ SMOKE = load_scenario("smoke")
 
 def _tiny(regime: str, **overrides) -> RegimeDQN:
     env = make_env(SMOKE)
-    model = new_dqn(env, SMOKE, seed=0, policy_kwargs={"net_arch": [16]}, **overrides)
+    model = new_dqn(
+        env, SMOKE, seed=0, stream="dqn_train", policy_kwargs={"net_arch": [16]}, **overrides
+    )
     model.set_regime(regime, 80.0, SMOKE)
     return model
 
@@ -30,9 +32,14 @@ class _Log:
         def logged(*args, **kwargs):
             actions, buffer = original(*args, **kwargs)
             obs = model._last_obs
-            self.rows.append((model.behaviour(0), int(actions[0]),
-                              int(expert_from_obs(obs, SMOKE, 80.0)[0]),
-                              int(model.episodes_started[0])))  # fmt: skip
+            self.rows.append(
+                (
+                    model.behaviour(0),
+                    int(actions[0]),
+                    int(expert_from_obs(obs, SMOKE, 80.0)[0]),
+                    int(model.episodes_started[0]),
+                )
+            )
             return actions, buffer
 
         model._sample_action = logged
@@ -55,8 +62,9 @@ def test_behaviours_alternate_per_episode() -> None:
 
 
 def test_policy_episodes_follow_the_network_without_random_warm_up() -> None:
-    model = _tiny("policy", exploration_initial_eps=0.0, exploration_final_eps=0.0,
-                  learning_starts=10_000)  # fmt: skip
+    model = _tiny(
+        "policy", exploration_initial_eps=0.0, exploration_final_eps=0.0, learning_starts=10_000
+    )
     log = _Log(model)
     model.learn(100)
     obs_actions = [a for _, a, _, _ in log.rows]
@@ -70,8 +78,10 @@ def test_training_runs_with_either_loss(loss) -> None:
     before = [p.detach().clone() for p in model.q_net.parameters()]
     model.learn(300)
     assert model._n_updates > 0
-    assert any(not np.allclose(a, b.detach()) for a, b in zip(before, model.q_net.parameters(),
-                                                               strict=True))  # fmt: skip
+    assert any(
+        not np.allclose(a, b.detach())
+        for a, b in zip(before, model.q_net.parameters(), strict=True)
+    )
 
 
 def test_load_overrides_exploration_and_keeps_the_regime(tmp_path) -> None:
@@ -94,8 +104,9 @@ def test_learning_rate_override_reaches_the_optimiser_at_the_first_train_step(tm
     model = _tiny("expert")
     path = tmp_path / "m.zip"
     model.save(path)
-    loaded = load_dqn(path, make_env(SMOKE), cls=RegimeDQN, learning_rate=3e-3,
-                      learning_starts=20, train_freq=4)  # fmt: skip
+    loaded = load_dqn(
+        path, make_env(SMOKE), cls=RegimeDQN, learning_rate=3e-3, learning_starts=20, train_freq=4
+    )
     loaded.set_regime("expert", 80.0, SMOKE)
     assert loaded.policy.optimizer.param_groups[0]["lr"] == pytest.approx(SMOKE.dqn.learning_rate)
     loaded.learn(40)
@@ -110,3 +121,23 @@ def test_replay_buffer_is_not_in_the_checkpoint(tmp_path) -> None:
     loaded = load_dqn(path, make_env(SMOKE), cls=RegimeDQN)
     assert model.replay_buffer.size() > 0
     assert loaded.replay_buffer.size() == 0
+
+
+def test_expert_episodes_use_the_true_state_expert_for_any_threshold() -> None:
+    env = make_env(SMOKE.with_gap(100.0))
+    model = new_dqn(env, SMOKE, seed=0, stream="dqn_train", policy_kwargs={"net_arch": [16]})
+    model.set_regime("expert", 100.0, SMOKE)
+    inner = model.get_env().envs[0].unwrapped
+    rows = []
+    original = model._sample_action
+
+    def logged(*args, **kwargs):
+        expected = inner.expert_action(100.0)
+        actions, buffer = original(*args, **kwargs)
+        rows.append((int(actions[0]), expected))
+        return actions, buffer
+
+    model._sample_action = logged
+    model.learn(300)
+    assert len(rows) == 300 and all(a == e for a, e in rows)
+    assert {a for a, _ in rows} == {0, 1}

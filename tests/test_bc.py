@@ -8,18 +8,20 @@ from intersection_adapt.bc import bc_loss, collect, train_bc
 from intersection_adapt.config import load_scenario
 from intersection_adapt.curves import greedy
 from intersection_adapt.env import make_env
-from intersection_adapt.evaluate import eval_seeds, evaluate
+from intersection_adapt.evaluate import evaluate
 from intersection_adapt.expert import GapExpert
-from intersection_adapt.train import train_seeds
+from intersection_adapt.seeds import eval_seeds, stream_seeds
 
 GAP80 = load_scenario("gap80")
 
 
 def test_bc_on_a_small_expert_dataset_reaches_90_percent(tmp_path) -> None:
     env = make_env(GAP80)
-    model = new_dqn(env, GAP80, seed=0)
+    model = new_dqn(env, GAP80, seed=0, stream="bc_rollout")
     cfg = load_scenario("smoke").bc  # 40 roll-outs, 2 rounds
-    n = train_bc(model, env, GapExpert(80.0), train_seeds(0, cfg.episodes), cfg, seed=0)
+    n = train_bc(
+        model, env, GapExpert(80.0), stream_seeds("bc_rollout", 0, cfg.episodes), cfg, seed=0
+    )
     assert n > 100
     result = evaluate(
         greedy(model), make_env(GAP80), eval_seeds(GAP80.evaluation.seed_offset, 3, 50)

@@ -3,9 +3,10 @@
 import pytest
 
 from intersection_adapt.env import FIRST_FLAG, IN_CROSSING, make_env
-from intersection_adapt.evaluate import eval_seeds, evaluate
+from intersection_adapt.evaluate import evaluate
 from intersection_adapt.expert import GapExpert
 from intersection_adapt.policies import make_policy
+from intersection_adapt.seeds import eval_seeds
 
 
 @pytest.mark.parametrize("rule", ["gap80", "gap120"])
@@ -46,3 +47,29 @@ def test_expert_decision_is_a_function_of_the_observation(gap, flag) -> None:
 def test_expert_rejects_a_bad_threshold() -> None:
     with pytest.raises(ValueError):
         GapExpert(-1)
+
+
+def test_expert_works_for_a_threshold_with_no_observation_flag() -> None:
+    """Given a 22 m (110 px) gap arriving at the crossing, the 100-px expert goes and the 120-px
+    expert waits; neither reads an observation flag (there is none for 100 or 110 px)."""
+    from tests.conftest import scene
+
+    env = scene("gap80", [13.0, -9.0, -40.0], speed_mps=0.0)  # 13 - (-9) = 22 m = 110 px
+    crossing = env.unwrapped
+    assert 100.0 not in crossing.scenario.flag_gaps_px
+    gap_px = crossing.predict_go().gap_m * crossing.scenario.scene.px_per_m
+    assert 100.0 <= gap_px < 120.0
+    assert GapExpert(100.0).act(env) == crossing.expert_action(100.0) == 1
+    assert GapExpert(120.0).act(env) == 0
+
+
+@pytest.mark.parametrize(("gap", "least_accuracy"), [(100.0, 0.9), (140.0, 0.5)])
+def test_expert_is_never_unsafe_at_thresholds_without_a_flag(gap, least_accuracy) -> None:
+    """The true-state expert never crosses unsafely or crashes, whatever its threshold; at 140
+    px today's headways (at most 150 px) often bring no wide enough gap within 60 s, so the
+    rest of its episodes freeze (the task family of a later issue widens the headways)."""
+    env = make_env("gap80", gap_px=gap)
+    result = evaluate(make_policy("expert", env, gap), env, eval_seeds(1_000_000, 7, 20))
+    assert result.unsafe == 0.0 and result.collision == 0.0
+    assert result.accuracy >= least_accuracy
+    assert result.accuracy + result.frozen == pytest.approx(1.0)

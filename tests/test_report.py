@@ -1,8 +1,13 @@
 """The report's verdict rule and its generation from saved results."""
 
+import json
+
 import pytest
 
-from intersection_adapt.report import verdict_from_p
+from intersection_adapt.cli import UsageError
+from intersection_adapt.report import provenance_line, verdict_from_p
+
+CLEAN = {"commit": "a" * 40, "dirty": False}
 
 
 @pytest.mark.parametrize(
@@ -15,3 +20,37 @@ from intersection_adapt.report import verdict_from_p
 )
 def test_verdict_rule(p, verdict) -> None:
     assert verdict_from_p(p) == verdict
+
+
+def _records(root, *records) -> None:
+    for i, record in enumerate(records):
+        folder = root / "intersection" / f"seed{i}" / "adapt-dqn"
+        folder.mkdir(parents=True)
+        (folder / "summary.json").write_text(json.dumps(record))
+
+
+def test_report_names_one_clean_commit(tmp_path) -> None:
+    (tmp_path / "grid").mkdir()
+    (tmp_path / "grid" / "run.json").write_text(json.dumps(CLEAN))
+    _records(tmp_path, CLEAN, CLEAN)
+    line = provenance_line(tmp_path / "grid", tmp_path / "intersection", allow_mixed=False)
+    assert "a" * 40 in line and "3 run records" in line and "Mixed" not in line
+
+
+@pytest.mark.parametrize(
+    "other",
+    [
+        {"commit": "b" * 40, "dirty": False},
+        {"commit": "a" * 40, "dirty": True},
+        {"commit": "a" * 40 + "-dirty"},
+        {},
+    ],
+)
+def test_report_refuses_mixed_results_unless_allowed(tmp_path, other) -> None:
+    (tmp_path / "grid").mkdir()
+    (tmp_path / "grid" / "run.json").write_text(json.dumps(CLEAN))
+    _records(tmp_path, CLEAN, other)
+    with pytest.raises(UsageError, match="refusing to combine"):
+        provenance_line(tmp_path / "grid", tmp_path / "intersection", allow_mixed=False)
+    line = provenance_line(tmp_path / "grid", tmp_path / "intersection", allow_mixed=True)
+    assert line.startswith("**Mixed provenance**") and "2 provenance(s)" in line

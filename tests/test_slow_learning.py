@@ -5,7 +5,8 @@ import pytest
 from intersection_adapt.config import load_scenario
 from intersection_adapt.curves import greedy
 from intersection_adapt.env import make_env
-from intersection_adapt.evaluate import eval_seeds, evaluate
+from intersection_adapt.evaluate import evaluate
+from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.train import run_dqn
 
 

@@ -5,13 +5,22 @@ from pathlib import Path
 
 import pytest
 
+from intersection_adapt import provenance
+from intersection_adapt.cli import UsageError
 from intersection_adapt.study import main, plan, run_task
+
+CLEAN = {"commit": "a" * 40, "dirty": False}
 
 
 def test_plan_has_two_phases_per_seed(tmp_path) -> None:
     first, second = plan([0, 1], tmp_path, "smoke", "gap120")
-    assert sorted(t.name for t in first) == ["mc-q", "seed0/train-bc", "seed0/train-dqn",
-                                             "seed1/train-bc", "seed1/train-dqn"]  # fmt: skip
+    assert sorted(t.name for t in first) == [
+        "mc-q",
+        "seed0/train-bc",
+        "seed0/train-dqn",
+        "seed1/train-bc",
+        "seed1/train-dqn",
+    ]
     assert len(second) == 2 * 3 + 2 * 2
     assert {t.base for t in second if t.kind == "adapt"} == {"dqn", "bc", "scratch"}
 
@@ -27,8 +36,11 @@ def _summaries(root: Path) -> dict[str, object]:
     out = {}
     for path in sorted(root.rglob("summary.json")):
         data = json.loads(path.read_text())
-        keep = {k: data[k] for k in ("final_evaluation", "episodes", "env_steps", "mse_both",
-                                     "states") if k in data}  # fmt: skip
+        keep = {
+            k: data[k]
+            for k in ("final_evaluation", "episodes", "env_steps", "mse_both", "states")
+            if k in data
+        }
         if "curve" in data:
             keep["curve"] = data["curve"]
         out[str(path.relative_to(root))] = keep
@@ -38,15 +50,43 @@ def _summaries(root: Path) -> dict[str, object]:
 @pytest.fixture(scope="module")
 def local_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("local")
-    assert main(["--seeds", "2", "--out", str(out), "--scenario", "smoke",
-                 "--target-scenario", "smoke"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "--seeds",
+                "2",
+                "--out",
+                str(out),
+                "--scenario",
+                "smoke",
+                "--target-scenario",
+                "smoke",
+                "--allow-mixed",
+            ]
+        )
+        == 0
+    )
     return out
 
 
 def test_sweep_is_resumable(local_run) -> None:
     before = (local_run / "seed0" / "train-dqn" / "summary.json").read_text()
-    assert main(["--seeds", "2", "--out", str(local_run), "--scenario", "smoke",
-                 "--target-scenario", "smoke"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "--seeds",
+                "2",
+                "--out",
+                str(local_run),
+                "--scenario",
+                "smoke",
+                "--target-scenario",
+                "smoke",
+                "--allow-mixed",
+            ]
+        )
+        == 0
+    )
     record = json.loads((local_run / "study.json").read_text())
     assert {t["status"] for t in record["tasks"]} == {"skipped"}
     assert (local_run / "seed0" / "train-dqn" / "summary.json").read_text() == before
@@ -55,8 +95,63 @@ def test_sweep_is_resumable(local_run) -> None:
 def test_ray_executor_gives_the_same_summaries(local_run, tmp_path) -> None:
     pytest.importorskip("ray")
     out = tmp_path / "ray"
-    assert main(["--seeds", "2", "--out", str(out), "--scenario", "smoke",
-                 "--target-scenario", "smoke", "--executor", "ray"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "--seeds",
+                "2",
+                "--out",
+                str(out),
+                "--scenario",
+                "smoke",
+                "--target-scenario",
+                "smoke",
+                "--executor",
+                "ray",
+                "--allow-mixed",
+            ]
+        )
+        == 0
+    )
     local, remote = _summaries(local_run), _summaries(out)
     assert len(local) == 2 * 5 + 2 * 2 + 1
     assert local == remote
+
+
+@pytest.mark.parametrize(
+    ("here", "earlier", "refused"),
+    [
+        (CLEAN, None, False),  # a clean tree, nothing earlier
+        ({"commit": "a" * 40, "dirty": True}, None, True),  # a dirty tree
+        (CLEAN, {"commit": "b" * 40, "dirty": False}, True),  # results from another commit
+        (CLEAN, {"commit": "a" * 40 + "-dirty"}, True),  # an old-style dirty record
+        (CLEAN, {"settings": {}}, True),  # a record with no commit
+        (CLEAN, CLEAN, False),  # the same clean commit: resuming is fine
+    ],
+)
+def test_study_refuses_mixed_provenance(tmp_path, monkeypatch, here, earlier, refused) -> None:
+    monkeypatch.setattr(provenance, "provenance", lambda: dict(here))
+    if earlier is not None:
+        done = tmp_path / "seed0" / "train-dqn"
+        done.mkdir(parents=True)
+        (done / "summary.json").write_text(json.dumps(earlier))
+    argv = [
+        "--seeds",
+        "1",
+        "--out",
+        str(tmp_path),
+        "--scenario",
+        "smoke",
+        "--target-scenario",
+        "smoke",
+    ]
+    if refused:
+        with pytest.raises(UsageError, match="refusing to mix"):
+            main(argv)
+        with pytest.raises(UsageError, match="refusing to mix"):
+            main([*argv, "--executor", "local"])
+    else:
+        monkeypatch.setattr("intersection_adapt.study.execute", lambda *a, **k: [])
+        assert main(argv) == 0
+        record = json.loads((tmp_path / "study.json").read_text())
+        assert record["commit"] == here["commit"] and record["command"].startswith("python -m")

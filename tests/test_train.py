@@ -7,8 +7,9 @@ import sys
 from intersection_adapt.config import load_scenario
 from intersection_adapt.curves import greedy
 from intersection_adapt.env import make_env
-from intersection_adapt.evaluate import eval_seeds, evaluate
+from intersection_adapt.evaluate import evaluate
 from intersection_adapt.policies import make_policy
+from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.train import run_dqn
 
 SMOKE = load_scenario("smoke")
@@ -30,13 +31,32 @@ def test_short_expert_regime_dqn_beats_random() -> None:
 def test_train_cli_writes_a_checkpoint_and_its_record(tmp_path) -> None:
     out = tmp_path / "bc"
     res = subprocess.run(
-        [sys.executable, "-m", "intersection_adapt.train", "--base", "bc", "--gap", "80",
-         "--scenario", "smoke", "--out", str(out), "--no-progress"],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "intersection_adapt.train",
+            "--base",
+            "bc",
+            "--gap",
+            "80",
+            "--scenario",
+            "smoke",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert res.returncode == 0, res.stderr
     for name in ("model.zip", "curve.csv", "curve.png", "summary.json", "scenario.json"):
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
     assert summary["base"] == "bc" and summary["final_evaluation"]["episodes"] == 20
-    assert "stable-baselines3" in summary["versions"] and summary["command"][-1] == "--no-progress"
+    assert "stable-baselines3" in summary["versions"]
+    assert summary["command"] == (
+        f"python -m intersection_adapt.train --base bc --gap 80 --scenario smoke --out {out} "
+        "--no-progress"
+    )
+    assert len(summary["commit"]) == 40 and isinstance(summary["dirty"], bool)

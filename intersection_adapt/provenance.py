@@ -68,13 +68,16 @@ def is_clean(label: str) -> bool:
     return label != "unknown" and not label.endswith("-dirty")
 
 
+def _short(label: str) -> str:
+    sha, dirty = label.removesuffix("-dirty"), label.endswith("-dirty")
+    return sha if sha == "unknown" else sha[:12] + ("-dirty" if dirty else "")
+
+
 def mixture(labels: list[str]) -> str | None:
     """Why these provenance labels cannot be combined (several commits, a dirty tree or an
     unknown commit), or None if they all name one clean commit."""
     counts = Counter(labels)
     if len(counts) == 1 and is_clean(next(iter(counts))):
         return None
-    parts = ", ".join(
-        f"{label[:12] if is_clean(label) else label} x{n}" for label, n in counts.most_common()
-    )
+    parts = ", ".join(f"{_short(label)} x{n}" for label, n in counts.most_common())
     return f"results from {len(counts)} provenance(s): {parts}"

@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	# torch first, pinned: this is the CPU wheel the machine's pip resolves (an unpinned torch pulls CUDA).
 	$(PY) -m pip install --quiet --disable-pip-version-check torch==2.13.0
-	$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[test,ray]'
+	$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[test,ray,tensorboard]'
 	touch $(STAMP)
 
 ## run: the project's main job (adapt the shipped DQN base to the 120 px rule)
@@ -27,7 +27,8 @@ run: $(STAMP)
 test: lint
 	$(PY) -m pytest -m "not slow" -q
 
-## test-slow: the long learning tests, kept out of CI
+## test-slow: the long learning tests and the Ray fault test, kept out of CI (needs the ray extra,
+## which every target installs)
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow -q
 

@@ -31,10 +31,19 @@ from grid.tables import (
 from grid.world import ACTIONS, ORIGINAL, SWAPPED, TASKS
 
 OUTPUTS = (
-    "table1.md", "table1.csv", "table2.md", "table2.csv", "per_seed.csv", "true_q.csv",
-    "curves.npz", "figure1_true_q.png", "figure1_learned_q.png", "curves_table1.png",
-    "curves_table2.png", "run.json",
-)  # fmt: skip
+    "table1.md",
+    "table1.csv",
+    "table2.md",
+    "table2.csv",
+    "per_seed.csv",
+    "true_q.csv",
+    "curves.npz",
+    "figure1_true_q.png",
+    "figure1_learned_q.png",
+    "curves_table1.png",
+    "curves_table2.png",
+    "run.json",
+)
 QUICK = {"seeds": 3, "episodes": 2000}
 
 
@@ -71,20 +80,32 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         description="The paper's grid study: Tables 1 and 2 over seeds, with figures.",
     )
     p.add_argument("--out", type=Path, default=None, help="output folder (default results/grid)")
-    p.add_argument("--quick", action="store_true",
-                   help="a first look: 3 seeds, 2000 episodes")  # fmt: skip
+    p.add_argument("--quick", action="store_true", help="a first look: 3 seeds, 2000 episodes")
     p.add_argument("--seeds", type=_positive, default=None, help="number of seeds (default 10)")
     p.add_argument(
         "--first-seed", type=_non_negative, default=0, help="first study seed (default 0)"
     )
-    p.add_argument("--episodes", type=_positive, default=None,
-                   help="training episodes per network (default 20000)")  # fmt: skip
-    p.add_argument("--target-entry", choices=TARGET_ENTRIES, default="taken",
-                   help="entry of the Q-target replaced: taken action's or largest")  # fmt: skip
-    p.add_argument("--accuracy", choices=ACCURACY_MODES, default="exact",
-                   help="exact over the 7 starts, or random roll-outs")  # fmt: skip
-    p.add_argument("--rollouts", type=_positive, default=250,
-                   help="roll-outs per evaluation (default 250)")  # fmt: skip
+    p.add_argument(
+        "--episodes",
+        type=_positive,
+        default=None,
+        help="training episodes per network (default 20000)",
+    )
+    p.add_argument(
+        "--target-entry",
+        choices=TARGET_ENTRIES,
+        default="taken",
+        help="entry of the Q-target replaced: taken action's or largest",
+    )
+    p.add_argument(
+        "--accuracy",
+        choices=ACCURACY_MODES,
+        default="exact",
+        help="exact over the 7 starts, or random roll-outs",
+    )
+    p.add_argument(
+        "--rollouts", type=_positive, default=250, help="roll-outs per evaluation (default 250)"
+    )
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p.parse_args(argv)
@@ -104,7 +125,8 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
 
 
 def _write(path: Path, text: str) -> None:
-    """Write atomically: a temporary file, then rename."""
+    """Write atomically: a temporary file, then rename (the grid's own small copy of
+    ``intersection_adapt.atomic``; the package imports nothing from ``intersection_adapt``)."""
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
@@ -197,10 +219,12 @@ def write_outputs(result: StudyResult, out: Path, command: list[str], wall: floa
     )
     seed0 = cfg.seed_list[0]
     figure_q_tables(
-        [(f"{g.regime.number}. {g.regime.name} (seed {seed0})", g.q[0], ORIGINAL, g.q[0])
-         for g in result.table1],
+        [
+            (f"{g.regime.number}. {g.regime.name} (seed {seed0})", g.q[0], ORIGINAL, g.q[0])
+            for g in result.table1
+        ],
         out / "figure1_learned_q.png",
-    )  # fmt: skip
+    )
     ee = cfg.learner.eval_every
     figure_curves(
         [("Table 1: original task", [(g.regime.name, g.curves) for g in result.table1])],
@@ -243,8 +267,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"python -m grid: error: --out {out} exists and is not a folder", file=sys.stderr)
         return 2
     if (out / "run.json").exists() and not args.force:
-        print(f"python -m grid: error: {out} already holds a finished run (use --force to "
-              "overwrite)", file=sys.stderr)  # fmt: skip
+        print(
+            f"python -m grid: error: {out} already holds a finished run (use --force to overwrite)",
+            file=sys.stderr,
+        )
         return 2
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -261,9 +287,12 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     with tqdm(
-        total=total_episodes(cfg), unit="ep", unit_scale=True, disable=args.no_progress,
+        total=total_episodes(cfg),
+        unit="ep",
+        unit_scale=True,
+        disable=args.no_progress,
         desc=f"grid study ({cfg.seeds} seeds x {cfg.learner.episodes} episodes)",
-    ) as bar:  # fmt: skip
+    ) as bar:
         result = run_study(cfg, on_progress=bar.update)
     wall = time.perf_counter() - start
     write_outputs(result, out, command, wall)

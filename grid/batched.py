@@ -78,10 +78,34 @@ def _greedy_success(p, feats, starts, nxt, terminal, goal, brown, max_steps, pre
 
 @numba.njit(cache=True, parallel=True, fastmath=True, nogil=True)
 def _train_kernel(
-    params, behaviours, n_behaviours, supervised, target_max, stream_starts, stream_actions,
-    feats, starts, nxt, rewards, terminal, expert, goal, brown, oob_reward, frozen_reward,
-    max_steps, gamma, lr, beta1, beta2, eps, eval_every, success, progress, updates,
-):  # fmt: skip
+    params,
+    behaviours,
+    n_behaviours,
+    supervised,
+    target_max,
+    stream_starts,
+    stream_actions,
+    feats,
+    starts,
+    nxt,
+    rewards,
+    terminal,
+    expert,
+    goal,
+    brown,
+    oob_reward,
+    frozen_reward,
+    max_steps,
+    gamma,
+    lr,
+    beta1,
+    beta2,
+    eps,
+    eval_every,
+    success,
+    progress,
+    updates,
+):
     n_nets = params.shape[0]
     n_episodes = stream_starts.shape[1]
     one = np.float32(1.0)
@@ -101,8 +125,9 @@ def _train_kernel(
         tr_s2 = np.zeros(max_steps, dtype=np.int64)
         tr_d = np.zeros(max_steps, dtype=np.bool_)
         step = 0
-        _greedy_success(p, feats, starts, nxt, terminal, goal, brown, max_steps, pre, q,
-                        success[n, 0])  # fmt: skip
+        _greedy_success(
+            p, feats, starts, nxt, terminal, goal, brown, max_steps, pre, q, success[n, 0]
+        )
         for ep in range(n_episodes):
             behaviour = behaviours[n, ep % n_behaviours[n]]
             cell = starts[stream_starts[n, ep]]
@@ -177,8 +202,19 @@ def _train_kernel(
                     p[i] -= step_size * m1[i] / (np.sqrt(m2[i]) / sqrt_bc2 + eps)
             progress[n] = ep + 1
             if (ep + 1) % eval_every == 0:
-                _greedy_success(p, feats, starts, nxt, terminal, goal, brown, max_steps, pre, q,
-                                success[n, (ep + 1) // eval_every])  # fmt: skip
+                _greedy_success(
+                    p,
+                    feats,
+                    starts,
+                    nxt,
+                    terminal,
+                    goal,
+                    brown,
+                    max_steps,
+                    pre,
+                    q,
+                    success[n, (ep + 1) // eval_every],
+                )
 
 
 def train_batch(
@@ -226,12 +262,32 @@ def train_batch(
         updates = np.zeros(n, dtype=np.int64)
     f32 = np.float32
     _train_kernel(
-        params, behaviours, n_behaviours, supervised, cfg.target_entry == "max",
-        stream_starts, stream_actions, cell_features(), starts, world.next_cells(),
-        world.cell_rewards(), world.terminal_cells(), expert_actions(true_q(world)),
-        world.goal_cell, world.brown_cell, f32(world.out_of_bounds_reward),
-        f32(world.frozen_reward), world.max_steps, f32(cfg.gamma), f32(cfg.lr),
-        f32(cfg.adam_betas[0]), f32(cfg.adam_betas[1]), f32(cfg.adam_eps), cfg.eval_every,
-        success, progress, updates,
-    )  # fmt: skip
+        params,
+        behaviours,
+        n_behaviours,
+        supervised,
+        cfg.target_entry == "max",
+        stream_starts,
+        stream_actions,
+        cell_features(),
+        starts,
+        world.next_cells(),
+        world.cell_rewards(),
+        world.terminal_cells(),
+        expert_actions(true_q(world)),
+        world.goal_cell,
+        world.brown_cell,
+        f32(world.out_of_bounds_reward),
+        f32(world.frozen_reward),
+        world.max_steps,
+        f32(cfg.gamma),
+        f32(cfg.lr),
+        f32(cfg.adam_betas[0]),
+        f32(cfg.adam_betas[1]),
+        f32(cfg.adam_eps),
+        cfg.eval_every,
+        success,
+        progress,
+        updates,
+    )
     return params, success

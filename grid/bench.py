@@ -80,8 +80,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result))
     else:
         print(f"single-network torch loop : {result['single_updates_per_s']:>12,.0f} updates/s")
-        print(f"compiled, {result['batched_networks']} networks  : "
-              f"{result['batched_updates_per_s']:>12,.0f} updates/s")  # fmt: skip
+        print(
+            f"compiled, {result['batched_networks']} networks  : "
+            f"{result['batched_updates_per_s']:>12,.0f} updates/s"
+        )
         print(f"speed-up (median ratio)   : {result['speedup']:>12.1f}x")
     return 0
 

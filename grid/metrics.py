@@ -98,6 +98,9 @@ def bootstrap_ci(
 ) -> tuple[float, float, float]:
     """Mean and percentile-bootstrap confidence interval of ``values`` (shape ``(n,)``).
 
+    The grid keeps this small copy of ``intersection_adapt.analysis.stats.bootstrap_ci`` on
+    purpose: the package imports nothing from ``intersection_adapt``.
+
     Returns:
         (mean, low, high); NaNs for an empty input.
     """

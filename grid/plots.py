@@ -92,8 +92,14 @@ def figure_curves(
             mean = curves.mean(axis=0)
             se = curves.std(axis=0, ddof=1) / np.sqrt(len(curves)) if len(curves) > 1 else 0 * mean
             (line,) = ax.plot(episodes, mean, lw=1.0, label=label)
-            ax.fill_between(episodes, mean - 1.96 * se, mean + 1.96 * se, alpha=0.2, lw=0,
-                            color=line.get_color())  # fmt: skip
+            ax.fill_between(
+                episodes,
+                mean - 1.96 * se,
+                mean + 1.96 * se,
+                alpha=0.2,
+                lw=0,
+                color=line.get_color(),
+            )
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("training episodes")
         ax.set_ylabel("task accuracy (greedy policy)")

@@ -43,12 +43,20 @@ def table1_rows(result: StudyResult) -> list[dict[str, object]]:
                 "regime": g.regime.name,
                 "label": g.regime.label,
                 "seeds": len(g.mse_q),
-                "acc_mean": acc[0], "acc_lo": acc[1], "acc_hi": acc[2],
-                "mse_star_mean": ms[0], "mse_star_lo": ms[1], "mse_star_hi": ms[2],
-                "mse_q_mean": mq[0], "mse_q_lo": mq[1], "mse_q_hi": mq[2],
-                "paper_acc": p_acc, "paper_mse_star": p_ms, "paper_mse_q": p_mq,
+                "acc_mean": acc[0],
+                "acc_lo": acc[1],
+                "acc_hi": acc[2],
+                "mse_star_mean": ms[0],
+                "mse_star_lo": ms[1],
+                "mse_star_hi": ms[2],
+                "mse_q_mean": mq[0],
+                "mse_q_lo": mq[1],
+                "mse_q_hi": mq[2],
+                "paper_acc": p_acc,
+                "paper_mse_star": p_ms,
+                "paper_mse_q": p_mq,
             }
-        )  # fmt: skip
+        )
     return rows
 
 
@@ -76,14 +84,24 @@ def table2_rows(result: StudyResult) -> list[dict[str, object]]:
                 "regime": g.regime.name,
                 "label": g.regime.label,
                 "seeds": len(g.mse_q),
-                "epi_mean": epi[0], "epi_lo": epi[1], "epi_hi": epi[2],
+                "epi_mean": epi[0],
+                "epi_lo": epi[1],
+                "epi_hi": epi[2],
                 "outcomes": epi_summary(g.settling),
-                "final_acc_mean": acc[0], "final_acc_lo": acc[1], "final_acc_hi": acc[2],
-                "mse_star_mean": ms[0], "mse_star_lo": ms[1], "mse_star_hi": ms[2],
-                "mse_q_mean": mq[0], "mse_q_lo": mq[1], "mse_q_hi": mq[2],
-                "paper_epi": p_epi, "paper_mse_star": p_ms, "paper_mse_q": p_mq,
+                "final_acc_mean": acc[0],
+                "final_acc_lo": acc[1],
+                "final_acc_hi": acc[2],
+                "mse_star_mean": ms[0],
+                "mse_star_lo": ms[1],
+                "mse_star_hi": ms[2],
+                "mse_q_mean": mq[0],
+                "mse_q_lo": mq[1],
+                "mse_q_hi": mq[2],
+                "paper_epi": p_epi,
+                "paper_mse_star": p_ms,
+                "paper_mse_q": p_mq,
             }
-        )  # fmt: skip
+        )
     return rows
 
 

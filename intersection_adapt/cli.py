@@ -9,8 +9,8 @@ command says so). Every error is one line on stderr.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import os
 import platform
 import shlex
 import sys
@@ -94,22 +94,6 @@ def run_cli(main: Callable[[list[str] | None], int], argv: list[str] | None = No
         return 1
 
 
-def write_atomic(path: Path, data: str | bytes) -> None:
-    """Write a file through a temporary sibling and a rename: never half-written, and the
-    temporary file is removed if the write fails."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        if isinstance(data, bytes):
-            tmp.write_bytes(data)
-        else:
-            tmp.write_text(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def writable_dir(path: Path, what: str = "output folder") -> Path:
     """Create ``path`` (and its parents) if needed and check a file can be written in it.
 
@@ -126,6 +110,88 @@ def writable_dir(path: Path, what: str = "output folder") -> Path:
     except OSError as err:
         raise UsageError(f"{what} {path} cannot be used ({err.strerror or err})") from None
     return path
+
+
+def replaced(obj: Any, **changes: Any) -> Any:
+    """``dataclasses.replace`` of a config, its checks failing as bad input (``UsageError``)."""
+    try:
+        return dataclasses.replace(obj, **changes)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
+def request(cls: type, args: argparse.Namespace) -> Any:
+    """A request dataclass from parsed flags (the fields it has; the rest stay in ``args``)."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    return cls(**{k: v for k, v in vars(args).items() if k in names and v is not None})
+
+
+def regime(text: str) -> str:
+    """A behaviour regime name (``policy+expert``), checked."""
+    from intersection_adapt.agents.regimes import parse_regime
+
+    try:
+        parse_regime(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
+
+
+def add_run_arguments(p: argparse.ArgumentParser, resumable: bool = False) -> None:
+    """The flags every training command shares: progress bar, threads, TensorBoard, and
+    ``--force`` (or, for a ``resumable`` command, ``--force`` or ``--resume``)."""
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--force", action="store_true", help="overwrite a finished run")
+    if resumable:
+        group.add_argument("--resume", action="store_true", help="continue an interrupted run")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--threads",
+        type=positive_int,
+        default=1,
+        help="torch threads (default 1: two runs fit on two cores)",
+    )
+    p.add_argument(
+        "--tensorboard",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="log SB3's DQN training to DIR for TensorBoard (the [tensorboard] extra)",
+    )
+
+
+def add_video_arguments(p: argparse.ArgumentParser) -> None:
+    """``--video N``, ``--video-dir`` and ``--no-hud`` for commands that record the final model."""
+    p.add_argument(
+        "--video",
+        type=positive_int,
+        default=0,
+        metavar="N",
+        help="record N evaluation episodes of the final model to --video-dir",
+    )
+    p.add_argument("--video-dir", type=Path, default=Path("videos"))
+    p.add_argument("--no-hud", action="store_true", help="videos without the overlay")
+
+
+def require_module(name: str, message: str) -> None:
+    """Raise ``UsageError(message)`` unless ``name`` can be imported."""
+    import importlib.util
+
+    if importlib.util.find_spec(name) is None:
+        raise UsageError(message)
+
+
+def tensorboard_dir(path: Path | None) -> Path | None:
+    """Check a ``--tensorboard`` folder: the package is installed and the folder writable."""
+    if path is None:
+        return None
+    try:
+        import tensorboard  # noqa: F401
+    except ImportError:
+        raise UsageError(
+            "--tensorboard needs the [tensorboard] extra (pip install tensorboard)"
+        ) from None
+    return writable_dir(path, "--tensorboard folder")
 
 
 def command_line(module: str, argv: list[str] | None) -> str:
@@ -155,3 +221,42 @@ def run_record(command: str, settings: dict[str, Any], **extra: Any) -> str:
         **extra,
     }
     return json.dumps(record, indent=2, default=str) + "\n"
+
+
+def add_policy_arguments(p: argparse.ArgumentParser, episodes: int) -> None:
+    """The flags that choose a policy, its rule and its evaluation episodes."""
+    p.add_argument("--policy", required=True, help="expert, random, or an SB3 checkpoint .zip")
+    p.add_argument("--gap", type=positive_float, required=True, help="the rule judged by [px]")
+    p.add_argument(
+        "--expert-gap",
+        type=positive_float,
+        default=None,
+        help="the expert's own threshold [px] (default: --gap)",
+    )
+    p.add_argument("--episodes", type=block_episodes, default=episodes)
+    p.add_argument("--seed", type=seed_int, default=0, help="evaluation block (default 0)")
+    p.add_argument("--scenario", default="gap80", help="scenario name or path (default gap80)")
+
+
+class TaskProgress:
+    """A progress bar over a study's tasks, counting done, skipped and failed ones."""
+
+    def __init__(self, total: int):
+        from tqdm import tqdm
+
+        self._tqdm = tqdm
+        self.bar = tqdm(total=total, desc="study tasks", unit="task")
+        self.counts = {"done": 0, "skipped": 0, "failed": 0}
+
+    def __call__(self, result: dict) -> None:
+        failed = str(result["status"]).startswith("failed")
+        self.counts["failed" if failed else result["status"]] += 1
+        self.bar.update(1)
+        self.bar.set_postfix(self.counts)
+        if failed:
+            self._tqdm.write(f"task {result['task']} {result['status']}")
+
+    def close(self) -> str:
+        self.bar.close()
+        c = self.counts
+        return f"{c['done']} done, {c['skipped']} skipped, {c['failed']} failed"

@@ -53,7 +53,7 @@ def _fraction(obj: Any, *names: str) -> None:
 
 
 def _regime(obj: Any, name: str) -> None:
-    from intersection_adapt.regimes import parse_regime
+    from intersection_adapt.agents.regimes import parse_regime
 
     parse_regime(getattr(obj, name))
 

@@ -6,7 +6,7 @@ import gymnasium as gym
 import pytest
 
 from intersection_adapt.config import Scenario, load_scenario
-from intersection_adapt.env import GO, make_env
+from intersection_adapt.world.env import GO, make_env
 
 
 @pytest.fixture(scope="session")

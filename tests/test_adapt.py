@@ -11,7 +11,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from intersection_adapt import adapt
 from intersection_adapt.cli import run_cli
-from intersection_adapt.train import CHECKPOINT_DIR
+from intersection_adapt.harness.train import CHECKPOINT_DIR
 
 DQN_BASE = CHECKPOINT_DIR / "dqn-gap80.zip"
 ARTIFACTS = ("curve.csv", "curve.png", "summary.json", "model.zip", "scenario.json", "command.txt")
@@ -43,6 +43,10 @@ def test_adapt_runs_end_to_end_and_is_reproducible(tmp_path) -> None:
         runs.append(out)
     summary = json.loads((runs[0] / "summary.json").read_text())
     assert summary["env_steps"] == 600 and summary["regime"] == "policy+expert"
+    assert summary["final_evaluation"]["episodes"] == 20  # smoke's final_episodes
+    steps = [int(line.split(",")[0]) for line in (runs[0] / "curve.csv").read_text().split()[1:]]
+    assert steps == [0, 300, 600]  # smoke evaluates every 300 steps
+    assert summary["command"].startswith("python -m intersection_adapt.adapt --base dqn --gap 120")
     assert summary["curve"]["initial_accuracy"] is not None
     assert "numpy" in summary["versions"] and summary["settings"]["rule"]["gap_px"] == 120.0
     assert _curve_without_wall(runs[0] / "curve.csv") == _curve_without_wall(runs[1] / "curve.csv")
@@ -160,9 +164,9 @@ def test_bad_input_is_one_line_exit_2_and_overwrites_nothing(tmp_path) -> None:
 @pytest.mark.parametrize("base", ["dqn", "bc"])
 def test_shipped_base_still_meets_its_recorded_accuracy(base) -> None:
     """A regression guard on the checkpoint and the env: the recorded evaluation, exactly."""
-    from intersection_adapt.checkpoints import load_dqn
+    from intersection_adapt.agents.checkpoints import load_dqn
     from intersection_adapt.config import load_scenario
-    from intersection_adapt.train import final_evaluation
+    from intersection_adapt.harness.train import final_evaluation
 
     record = json.loads((CHECKPOINT_DIR / f"{base}-gap80.json").read_text())
     scenario = load_scenario("gap80")
@@ -175,3 +179,26 @@ def test_shipped_checkpoints_are_in_the_repository() -> None:
     for base in ("dqn", "bc"):
         assert (CHECKPOINT_DIR / f"{base}-gap80.zip").is_file()
         assert (CHECKPOINT_DIR / f"{base}-gap80.json").is_file()
+
+
+def test_tensorboard_logs_the_training(tmp_path, capsys) -> None:
+    pytest.importorskip("tensorboard")
+    logs = tmp_path / "tb"
+    argv = [
+        "--base",
+        "scratch",
+        "--gap",
+        "120",
+        "--scenario",
+        "smoke",
+        "--steps",
+        "400",
+        "--out",
+        str(tmp_path / "run"),
+        "--no-progress",
+        "--tensorboard",
+        str(logs),
+    ]
+    assert _in_process(argv, capsys) == (0, "")
+    events = list(logs.rglob("events.out.tfevents.*"))
+    assert events and events[0].stat().st_size > 0

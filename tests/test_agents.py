@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from intersection_adapt.adapt import retrain_overrides
-from intersection_adapt.agents import RegimeDQN, new_dqn
-from intersection_adapt.checkpoints import load_dqn
+from intersection_adapt.agents.checkpoints import load_dqn
+from intersection_adapt.agents.dqn import RegimeDQN, new_dqn
 from intersection_adapt.config import load_scenario
-from intersection_adapt.env import make_env
-from intersection_adapt.expert import expert_from_obs
+from intersection_adapt.harness.adapt import retrain_overrides
+from intersection_adapt.world.env import make_env
+from intersection_adapt.world.expert import expert_from_obs
 
 SMOKE = load_scenario("smoke")
 

@@ -192,7 +192,7 @@ def test_disk_full_at_write_time_is_one_line_and_leaves_nothing_half_written(
     real = pathlib.Path.write_text
 
     def full_for_summary(self, data, *args, **kwargs):
-        if self.name == ".summary.json.tmp":
+        if self.name == ".summary.tmp.json":
             real(self, data[: len(data) // 2])  # a partial write, then the disk is full
             raise OSError(errno.ENOSPC, "No space left on device", str(self))
         return real(self, data, *args, **kwargs)

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from intersection_adapt.config import SCENARIO_DIR, ScenarioError, deep_merge, load_scenario
-from intersection_adapt.env import make_env
+from intersection_adapt.world.env import make_env
 
 SCENARIOS = sorted(SCENARIO_DIR.glob("*.toml"))
 

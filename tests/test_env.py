@@ -7,7 +7,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from intersection_adapt.config import load_scenario
-from intersection_adapt.env import GO, IN_CROSSING, STOP, CrossingEnv, make_env
+from intersection_adapt.world.env import GO, IN_CROSSING, STOP, CrossingEnv, make_env
 from tests.conftest import drive, scene
 
 PX_PER_M = load_scenario("gap80").scene.px_per_m

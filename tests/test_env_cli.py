@@ -4,12 +4,16 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def _run(module: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", f"intersection_adapt.{module}", *args],
-        capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 def test_evaluate_prints_json() -> None:
@@ -26,16 +30,31 @@ def test_bench_prints_json() -> None:
     res = _run("bench", "--steps", "30", "--repeats", "1", "--json")
     assert res.returncode == 0, res.stderr
     report = json.loads(res.stdout)
-    assert set(report["steps_per_s"]) == {"stock_intersection_v0", "crossing"}
-    assert report["ratio_crossing_vs_stock"] > 0
+    rates = report["steps_per_s"]
+    assert set(rates) == {"stock_intersection_v0", "crossing"} and min(rates.values()) > 0
+    ratio = rates["crossing"] / rates["stock_intersection_v0"]
+    assert report["ratio_crossing_vs_stock"] == pytest.approx(ratio)
+    assert all(len(runs) == 1 for runs in report["all_runs"].values())
 
 
 def test_record_cli(tmp_path) -> None:
-    res = _run("record", "--policy", "expert", "--gap", "120", "--episodes", "1",
-               "--out", str(tmp_path), "--json")  # fmt: skip
+    res = _run(
+        "record",
+        "--policy",
+        "expert",
+        "--gap",
+        "120",
+        "--episodes",
+        "1",
+        "--out",
+        str(tmp_path),
+        "--json",
+    )
     assert res.returncode == 0, res.stderr
     (video,) = json.loads(res.stdout)
-    assert video["video"].endswith(".mp4")
+    assert video["video"].endswith(".mp4") and video["outcome"] == "safe"  # the expert's
+    assert (tmp_path / video["video"].split("/")[-1]).stat().st_size > 1000
+    assert video["frames"] == video["steps"] * 3 + 1  # 15 Hz simulation, 5 Hz policy
 
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path) -> None:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from intersection_adapt.config import SceneConfig
-from intersection_adapt.gaps import Geometry, extrapolate, gap_at_crossing, predict_go
+from intersection_adapt.world.gaps import Geometry, extrapolate, gap_at_crossing, predict_go
 
 GEO = Geometry.from_scene(SceneConfig())
 

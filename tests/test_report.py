@@ -4,8 +4,9 @@ import json
 
 import pytest
 
+from intersection_adapt.analysis.claims import verdict_from_p
+from intersection_adapt.analysis.report import provenance_line
 from intersection_adapt.cli import UsageError
-from intersection_adapt.report import provenance_line, verdict_from_p
 
 CLEAN = {"commit": "a" * 40, "dirty": False}
 

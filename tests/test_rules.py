@@ -3,8 +3,8 @@
 import pytest
 
 from intersection_adapt.config import RewardConfig
-from intersection_adapt.env import CrossingEnv, make_env
-from intersection_adapt.rules import GapRule, judge
+from intersection_adapt.world.env import CrossingEnv, make_env
+from intersection_adapt.world.rules import GapRule, judge
 
 R = RewardConfig()
 

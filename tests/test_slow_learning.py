@@ -3,18 +3,19 @@
 import pytest
 
 from intersection_adapt.config import load_scenario
-from intersection_adapt.curves import greedy
-from intersection_adapt.env import make_env
-from intersection_adapt.evaluate import evaluate
+from intersection_adapt.harness.curves import greedy
+from intersection_adapt.harness.evaluate import evaluate
+from intersection_adapt.harness.train import run_dqn
 from intersection_adapt.seeds import eval_seeds
-from intersection_adapt.train import run_dqn
+from intersection_adapt.world.env import make_env
 
 
 @pytest.mark.slow
 def test_dqn_base_learns_the_gap80_rule_with_the_default_regime() -> None:
     scenario = load_scenario("gap80")
     model, points = run_dqn(scenario, seed=1, steps=30_000, progress=False)
-    result = evaluate(greedy(model), make_env(scenario),
-                      eval_seeds(scenario.evaluation.seed_offset, 0, 200))  # fmt: skip
+    result = evaluate(
+        greedy(model), make_env(scenario), eval_seeds(scenario.evaluation.seed_offset, 0, 200)
+    )
     assert result.accuracy >= 0.9
     assert points[-1].accuracy >= 0.9

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from intersection_adapt.stats import (
+from intersection_adapt.analysis.stats import (
     bootstrap_ci,
     iqm,
     prob_improvement,
@@ -24,6 +24,11 @@ def test_bootstrap_ci_brackets_the_statistic() -> None:
     mean, lo, hi = bootstrap_ci(np.arange(10.0), np.mean, rng)
     assert lo < mean == 4.5 < hi
     assert bootstrap_ci(np.ones(4), np.mean, rng) == (1.0, 1.0, 1.0)
+    # the percentile CI of a mean of 100 values is close to mean +- 1.96 sd / sqrt(n)
+    x = np.arange(100.0)
+    mean, lo, hi = bootstrap_ci(x, np.mean, np.random.default_rng(1), resamples=4000)
+    half = 1.96 * x.std() / np.sqrt(len(x))
+    assert lo == pytest.approx(mean - half, abs=0.6) and hi == pytest.approx(mean + half, abs=0.6)
 
 
 @pytest.mark.parametrize(

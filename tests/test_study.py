@@ -6,14 +6,15 @@ from pathlib import Path
 import pytest
 
 from intersection_adapt import provenance
+from intersection_adapt.analysis.study import StudyRun, plan, run_task
 from intersection_adapt.cli import UsageError
-from intersection_adapt.study import main, plan, run_task
+from intersection_adapt.study import main
 
 CLEAN = {"commit": "a" * 40, "dirty": False}
 
 
 def test_plan_has_two_phases_per_seed(tmp_path) -> None:
-    first, second = plan([0, 1], tmp_path, "smoke", "gap120")
+    first, second = plan(StudyRun([0, 1], tmp_path, "smoke", "gap120"))
     assert sorted(t.name for t in first) == [
         "mc-q",
         "seed0/train-bc",
@@ -26,10 +27,14 @@ def test_plan_has_two_phases_per_seed(tmp_path) -> None:
 
 
 def test_a_failed_task_is_reported_not_raised(tmp_path) -> None:
-    (task,) = [t for t in plan([0], tmp_path, "smoke", "smoke")[1] if t.name == "seed0/adapt-dqn"]
+    (task,) = [
+        t for t in plan(StudyRun([0], tmp_path, "smoke", "smoke"))[1] if t.name == "seed0/adapt-dqn"
+    ]
     result = run_task(task)  # its base was never trained
-    assert result["status"].startswith("failed")
-    assert (Path(task.out) / "error.txt").is_file() or "exit 2" in result["status"]
+    assert result["status"].startswith("failed (UsageError: checkpoint")
+    assert "does not exist" in result["status"]
+    assert "Traceback" in (Path(task.out) / "error.txt").read_text()
+    assert not (Path(task.out) / "summary.json").exists()
 
 
 def _summaries(root: Path) -> dict[str, object]:
@@ -151,7 +156,7 @@ def test_study_refuses_mixed_provenance(tmp_path, monkeypatch, here, earlier, re
         with pytest.raises(UsageError, match="refusing to mix"):
             main([*argv, "--executor", "local"])
     else:
-        monkeypatch.setattr("intersection_adapt.study.execute", lambda *a, **k: [])
+        monkeypatch.setattr("intersection_adapt.analysis.study.execute", lambda *a, **k: [])
         assert main(argv) == 0
         record = json.loads((tmp_path / "study.json").read_text())
         assert record["commit"] == here["commit"] and record["command"].startswith("python -m")

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 from intersection_adapt.config import Scenario
-from intersection_adapt.env import FIRST_FLAG, GO, IN_CROSSING, CrossingEnv
+from intersection_adapt.world.env import FIRST_FLAG, GO, IN_CROSSING, CrossingEnv
 
 
 class GapExpert:

@@ -12,10 +12,19 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from intersection_adapt.evaluate import EvalResult, evaluate
+from intersection_adapt.atomic import atomic_path
+from intersection_adapt.harness.evaluate import EvalResult, evaluate
 
-COLUMNS = ("steps", "episodes", "wall_s", "accuracy", "collision", "unsafe", "frozen",
-           "mean_return")  # fmt: skip
+COLUMNS = (
+    "steps",
+    "episodes",
+    "wall_s",
+    "accuracy",
+    "collision",
+    "unsafe",
+    "frozen",
+    "mean_return",
+)
 
 
 @dataclass(frozen=True)
@@ -33,8 +42,9 @@ class CurvePoint:
 
     @classmethod
     def of(cls, steps: int, episodes: int, wall_s: float, r: EvalResult) -> CurvePoint:
-        return cls(steps, episodes, wall_s, r.accuracy, r.collision, r.unsafe, r.frozen,
-                   r.mean_return)  # fmt: skip
+        return cls(
+            steps, episodes, wall_s, r.accuracy, r.collision, r.unsafe, r.frozen, r.mean_return
+        )
 
 
 def greedy(model) -> Callable[[np.ndarray, gym.Env], int]:
@@ -158,7 +168,6 @@ def plot(points: list[CurvePoint], path, title: str, threshold: float) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    tmp.replace(path)

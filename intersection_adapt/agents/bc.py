@@ -19,7 +19,7 @@ import torch as th
 import torch.nn.functional as F
 
 from intersection_adapt.config import BCConfig
-from intersection_adapt.expert import GapExpert
+from intersection_adapt.world.expert import GapExpert
 
 
 def collect(

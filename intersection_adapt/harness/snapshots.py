@@ -27,7 +27,7 @@ import cloudpickle
 import numpy as np
 import torch as th
 
-from intersection_adapt.runs import RunDir, save_model
+from intersection_adapt.harness.runs import RunDir, save_model
 
 FOLDER = "checkpoint"
 STATE = "state.json"

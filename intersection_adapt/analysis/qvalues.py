@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from intersection_adapt.expert import GapExpert
-from intersection_adapt.rules import judge
 from intersection_adapt.seeds import stream_seed
+from intersection_adapt.world.expert import GapExpert
+from intersection_adapt.world.rules import judge
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,7 @@
 """The unprotected-crossing environment, its factory and its gymnasium registration.
 
 ``make_env`` is the only place environments are built; ``gymnasium.make(ENV_ID, scenario=...)``
-and ``SubprocVecEnv`` workers (``"intersection_adapt.env:intersection_adapt/Crossing-v0"``) go
+and ``SubprocVecEnv`` workers (``"intersection_adapt.world.env:intersection_adapt/Crossing-v0"``) go
 through it.
 """
 
@@ -17,8 +17,8 @@ from highway_env.envs.common.action import ActionType
 from highway_env.envs.common.observation import ObservationType
 
 from intersection_adapt.config import Scenario, load_scenario
-from intersection_adapt.gaps import Geometry, GoPrediction, predict_go
-from intersection_adapt.scene import CrossingRoad
+from intersection_adapt.world.gaps import Geometry, GoPrediction, predict_go
+from intersection_adapt.world.scene import CrossingRoad
 
 ENV_ID = "intersection_adapt/Crossing-v0"
 STOP, GO = 0, 1
@@ -34,7 +34,7 @@ class StopGoAction(ActionType):
 
     @property
     def vehicle_class(self):
-        from intersection_adapt.scene import EgoVehicle
+        from intersection_adapt.world.scene import EgoVehicle
 
         return EgoVehicle
 
@@ -260,7 +260,7 @@ def make_env(
         render_mode: ``None`` or ``"rgb_array"`` (headless frames).
         gap_px: override the scenario's rule threshold [px].
     """
-    from intersection_adapt.rules import GapRule
+    from intersection_adapt.world.rules import GapRule
 
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
@@ -271,4 +271,4 @@ def make_env(
 
 
 if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="intersection_adapt.env:make_env")
+    gym.register(id=ENV_ID, entry_point="intersection_adapt.world.env:make_env")

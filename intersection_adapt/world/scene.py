@@ -18,7 +18,7 @@ from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from intersection_adapt.config import SceneConfig
-from intersection_adapt.gaps import Geometry, gap_at_crossing
+from intersection_adapt.world.gaps import Geometry, gap_at_crossing
 
 EGO_COLOUR = (220, 40, 40)
 ADO_COLOURS = ((50, 110, 230), (40, 170, 90), (240, 170, 30), (150, 80, 200), (30, 180, 200))
@@ -54,9 +54,13 @@ class AdoVehicle(IDMVehicle):
 
     def __init__(self, road: CrossingRoad, position, speed: float, scene: SceneConfig, colour):
         super().__init__(
-            road, position, heading=np.pi / 2, speed=speed, target_speed=scene.ado_speed_mps,
+            road,
+            position,
+            heading=np.pi / 2,
+            speed=speed,
+            target_speed=scene.ado_speed_mps,
             enable_lane_change=False,
-        )  # fmt: skip
+        )
         # Per-instance IDM parameters (never the class attributes, which every IDM car shares).
         self.DISTANCE_WANTED = scene.idm_distance_wanted_m
         self.TIME_WANTED = scene.idm_time_wanted_s

@@ -17,8 +17,8 @@ import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import DQN
 
+from intersection_adapt.agents.regimes import parse_regime
 from intersection_adapt.config import DQNConfig, Scenario
-from intersection_adapt.regimes import parse_regime
 from intersection_adapt.seeds import stream_seed
 
 

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import shutil
 from pathlib import Path
 from typing import Any
 
-from intersection_adapt.cli import UsageError, writable_dir, write_atomic
+from intersection_adapt.atomic import atomic_path, write_atomic
+from intersection_adapt.cli import UsageError, writable_dir
 
 FINISHED = "summary.json"
 
@@ -68,22 +67,6 @@ class RunDir:
 
 def save_model(model, path: Path) -> Path:
     """Save an SB3 model to ``path`` (a ``.zip``) atomically."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.zip")
-    try:
+    with atomic_path(path) as tmp:
         model.save(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
-
-
-def copy_atomic(src: Path, dst: Path) -> None:
-    tmp = dst.with_name(f".{dst.name}.tmp")
-    try:
-        shutil.copyfile(src, tmp)
-        os.replace(tmp, dst)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    return Path(path)

@@ -1,0 +1,535 @@
+"""The paper's claims as records: its words, its evidence, and a pure function that measures.
+
+Each ``Claim`` maps loaded results (``GridResults``, ``CrossingResults``) to a ``Measurement``:
+the text of what we measured and a verdict by a rule stated in the function's docstring. The
+verdicts are ``holds``, ``partly`` (or ``partly (inconclusive at these seeds)`` for a
+probability whose CI straddles one half) and ``does not hold``. ``analysis/report.py`` loads the
+results and renders the records; ``tests/test_claims.py`` feeds each claim synthetic results.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from intersection_adapt.analysis.stats import (
+    bootstrap_ci,
+    iqm,
+    prob_improvement_ci,
+    spearman_ci,
+)
+from intersection_adapt.cli import UsageError
+from intersection_adapt.harness.curves import CurvePoint, from_csv
+
+HOLDS, PARTLY, FAILS = "holds", "partly", "does not hold"
+INCONCLUSIVE = "partly (inconclusive at these seeds)"
+ADAPT_BASES = ("dqn", "bc", "scratch")
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """Every number that decides a verdict or a statistic of the report."""
+
+    rng_seed: int = 2024  # each claim's bootstrap draws start from this seed
+    resamples: int = 2000  # bootstrap resamples
+    p_threshold: float = 0.5  # a probability of improvement whose CI lies above this holds
+    among_highest: int = 3  # "among the highest Q errors": a rank at most this (1 = highest)
+    settle_share: float = 0.5  # a grid regime "reaches 100%" unless fewer than this share settle
+    target_accuracy: float = 0.9  # the crossing's "settled"/"relapse" threshold
+
+
+@dataclass(frozen=True)
+class Measurement:
+    text: str
+    verdict: str
+
+
+@dataclass(frozen=True)
+class GridSeed:
+    """One row of the grid's ``per_seed.csv``: one network of one table cell.
+
+    Attributes:
+        table: 1 (original task) or 2 (retrained on the swapped task).
+        base: the base retrained (table 2: ``supervised`` or ``policy+expert``), else "".
+        regime: the training regime.
+        seed: the study seed.
+        final_acc: accuracy after the last episode.
+        epi: episodes after which accuracy stays at 100% (None: it never settled there).
+        mse_star, mse_q: MSE over optimal (state, action) pairs and over all of them.
+    """
+
+    table: int
+    base: str
+    regime: str
+    seed: int
+    final_acc: float
+    epi: int | None
+    mse_star: float
+    mse_q: float
+
+
+@dataclass(frozen=True)
+class GridResults:
+    rows: tuple[GridSeed, ...]
+
+    def cell(self, table: int, regime: str, base: str = "") -> list[GridSeed]:
+        return [r for r in self.rows if r.table == table and r.regime == regime and r.base == base]
+
+    def regimes(self, table: int) -> list[str]:
+        return list(dict.fromkeys(r.regime for r in self.rows if r.table == table))
+
+    def mean(self, table: int, regime: str, key: str, base: str = "") -> float:
+        return float(np.mean([getattr(r, key) for r in self.cell(table, regime, base)]))
+
+    def epi_mean(self, table: int, regime: str, base: str = "") -> float:
+        """Mean EPI over the seeds that settled at 100% (NaN if none did)."""
+        settled = [r.epi for r in self.cell(table, regime, base) if r.epi is not None]
+        return float(np.mean(settled)) if settled else float("nan")
+
+    def settled(self, table: int, regime: str, base: str = "") -> tuple[int, int]:
+        cell = self.cell(table, regime, base)
+        return sum(r.epi is not None for r in cell), len(cell)
+
+
+def load_grid(folder: Path) -> GridResults:
+    """The grid's per-seed results (``per_seed.csv`` written by ``python -m grid``)."""
+    path = Path(folder) / "per_seed.csv"
+    if not path.is_file():
+        raise UsageError(f"missing result file {path}: run python -m grid first")
+    rows = []
+    with path.open() as f:
+        for r in csv.DictReader(f):
+            rows.append(
+                GridSeed(
+                    table=int(r["table"]),
+                    base=r["base"],
+                    regime=r["regime"],
+                    seed=int(r["seed"]),
+                    final_acc=float(r["final_acc"]),
+                    epi=int(r["epi"]) if r["epi"].isdigit() else None,
+                    mse_star=float(r["mse_star"]),
+                    mse_q=float(r["mse_q"]),
+                )
+            )
+    return GridResults(tuple(rows))
+
+
+@dataclass(frozen=True)
+class CrossingResults:
+    """The crossing study's run summaries: ``runs[NAME][seed]`` (NAME like ``adapt-dqn``), each a
+    ``summary.json`` dict, with its curve as ``points`` (a list of ``CurvePoint``)."""
+
+    runs: dict[str, dict[int, dict]] = field(default_factory=dict)
+    study: dict = field(default_factory=dict)
+
+    def adapt_seeds(self) -> list[int]:
+        """Seeds with all three adaptations finished."""
+        sets = [set(self.runs.get(f"adapt-{b}", {})) for b in ADAPT_BASES]
+        return sorted(set.intersection(*sets))
+
+    def budget(self) -> int:
+        seeds = self.adapt_seeds()
+        return int(self.runs["adapt-dqn"][seeds[0]]["env_steps"])
+
+    def adapt(self, base: str, key: str) -> np.ndarray:
+        """Per adaptation seed: a curve summary's ``key`` (None -> the whole budget)."""
+        budget = self.budget()
+        return np.array(
+            [_or(self.runs[f"adapt-{base}"][s]["curve"][key], budget) for s in self.adapt_seeds()],
+            dtype=float,
+        )
+
+    def relapses(self, base: str, threshold: float) -> np.ndarray:
+        return np.array(
+            [
+                relapses(self.runs[f"adapt-{base}"][s]["points"], threshold)
+                for s in self.adapt_seeds()
+            ],
+            dtype=float,
+        )
+
+
+def _or(value, default) -> float:
+    """``value``, or ``default`` when it is None (0 is a value, not a missing one)."""
+    return float(default if value is None else value)
+
+
+def relapses(points: list[CurvePoint], threshold: float) -> int:
+    """Evaluations below ``threshold`` after the first one at or above it."""
+    first = next((i for i, p in enumerate(points) if p.accuracy >= threshold), len(points))
+    return sum(1 for p in points[first + 1 :] if p.accuracy < threshold)
+
+
+def load_crossing(root: Path) -> CrossingResults:
+    """Every ``seedS/NAME/summary.json`` under ``root``, with its ``curve.csv``."""
+    runs: dict[str, dict[int, dict]] = {}
+    for seed_dir in sorted(Path(root).glob("seed*")):
+        seed = int(seed_dir.name[4:])
+        for run in sorted(seed_dir.iterdir()):
+            summary = run / "summary.json"
+            if summary.is_file():
+                data = json.loads(summary.read_text())
+                if (run / "curve.csv").is_file():
+                    data["points"] = from_csv((run / "curve.csv").read_text())
+                runs.setdefault(run.name, {})[seed] = data
+    if not runs:
+        raise UsageError(f"no study results in {root}: run python -m intersection_adapt.study")
+    study_file = Path(root) / "study.json"
+    study = json.loads(study_file.read_text()) if study_file.is_file() else {}
+    results = CrossingResults(runs, study)
+    if not results.adapt_seeds():
+        raise UsageError(f"{root} has no seed with all three adaptations finished")
+    return results
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper and how we test it.
+
+    Attributes:
+        id: a short stable name.
+        words: the paper's claim, in our words.
+        evidence: what the paper shows for it.
+        experiment: ``grid`` or ``crossing`` (which results ``measure`` takes).
+        measure: results and the config -> the measurement and its verdict.
+    """
+
+    id: str
+    words: str
+    evidence: str
+    experiment: str
+    measure: Callable[..., Measurement]
+
+
+def fmt(x: float | None, digits: int = 2) -> str:
+    if x is None or (isinstance(x, float) and np.isnan(x)):
+        return "–"
+    return f"{x:,.{digits}f}"
+
+
+def ci_text(t: tuple[float, float, float], digits: int = 2) -> str:
+    return f"{fmt(t[0], digits)} [{fmt(t[1], digits)}, {fmt(t[2], digits)}]"
+
+
+def verdict_from_p(p: tuple[float, float, float], threshold: float = 0.5) -> str:
+    """Rule: the CI of a probability of improvement above ``threshold`` -> holds; below ->
+    does not hold; straddling it -> partly (not resolved by these seeds)."""
+    if p[1] > threshold:
+        return HOLDS
+    if p[2] < threshold:
+        return FAILS
+    return INCONCLUSIVE
+
+
+def by_count(hits: int, needed: int) -> str:
+    """Rule for a claim of several parts: all of them hold -> holds, none -> does not hold."""
+    return HOLDS if hits == needed else FAILS if hits == 0 else PARTLY
+
+
+# --- the grid -------------------------------------------------------------------------------
+def grid_full_accuracy(g: GridResults, cfg: ReportConfig) -> Measurement:
+    """Rule: exactly policy+expert and supervised reach accuracy 1.0 in every seed -> holds;
+    one of them with others or alone -> partly; neither -> does not hold."""
+    full = [r for r in g.regimes(1) if all(s.final_acc >= 1.0 for s in g.cell(1, r))]
+    paper = {"policy+expert", "supervised"}
+    verdict = HOLDS if set(full) == paper else PARTLY if paper & set(full) else FAILS
+    return Measurement(f"ACC 1.00 in every seed for: {', '.join(full) or 'none'}", verdict)
+
+
+def grid_op_ed_q_errors(g: GridResults, cfg: ReportConfig) -> Measurement:
+    """Rule: policy+expert has the lowest mean MSE* and a mean MSEq above the median of the
+    regimes' means: both -> holds, one -> partly."""
+    star = {r: g.mean(1, r, "mse_star") for r in g.regimes(1)}
+    q = {r: g.mean(1, r, "mse_q") for r in g.regimes(1)}
+    median_q = float(np.median(list(q.values())))
+    low_star = star["policy+expert"] == min(star.values())
+    high_q = q["policy+expert"] > median_q
+    text = (
+        f"MSE* {fmt(star['policy+expert'], 4)} (lowest: {low_star}); MSEq "
+        f"{fmt(q['policy+expert'])} vs the median over regimes {fmt(median_q)}"
+    )
+    return Measurement(text, by_count(low_star + high_q, 2))
+
+
+def grid_random_lowers_mseq(g: GridResults, cfg: ReportConfig) -> Measurement:
+    """Rule: every regime with random episodes has a lower mean MSEq than every regime without
+    -> holds; lower on average -> partly."""
+    q = {r: g.mean(1, r, "mse_q") for r in g.regimes(1)}
+    with_r = [v for r, v in q.items() if "random" in r]
+    without = [v for r, v in q.items() if "random" not in r]
+    text = (
+        f"MSEq with random episodes {fmt(min(with_r))}-{fmt(max(with_r))}; without "
+        f"{fmt(min(without))}-{fmt(max(without))}"
+    )
+    if max(with_r) < min(without):
+        return Measurement(text, HOLDS)
+    return Measurement(text, PARTLY if np.mean(with_r) < np.mean(without) else FAILS)
+
+
+def grid_supervised_fastest(base: str) -> Callable[[GridResults, ReportConfig], Measurement]:
+    def measure(g: GridResults, cfg: ReportConfig) -> Measurement:
+        """Rule: supervised retraining has the lowest mean EPI of the regimes that settle, and
+        its mean MSEq ranks among the ``among_highest`` highest: both -> holds, one -> partly."""
+        regimes = g.regimes(2)
+        epi = {r: g.epi_mean(2, r, base) for r in regimes}
+        settled = {r: v for r, v in epi.items() if not np.isnan(v)}
+        fastest = min(settled, key=settled.get) if settled else "none"
+        q = {r: g.mean(2, r, "mse_q", base) for r in regimes}
+        rank = 1 + sum(v > q["supervised"] for v in q.values())  # ties share the best rank
+        text = (
+            f"fastest to settle: {fastest}; supervised EPI {fmt(epi['supervised'], 0)}, "
+            f"MSEq rank {rank} of {len(regimes)} (1 = highest)"
+        )
+        return Measurement(
+            text, by_count((fastest == "supervised") + (rank <= cfg.among_highest), 2)
+        )
+
+    return measure
+
+
+def grid_single_behaviour_never_settles(base: str):
+    def measure(g: GridResults, cfg: ReportConfig) -> Measurement:
+        """Rule: a regime "does not reach 100%" when fewer than ``settle_share`` of its seeds
+        settle there; both policy and expert alone -> holds, one -> partly."""
+        parts, never = [], 0
+        for regime in ("policy", "expert"):
+            k, n = g.settled(2, regime, base)
+            parts.append(f"{regime}: settled at 100% in {k}/{n} seeds")
+            never += k < cfg.settle_share * n
+        return Measurement("; ".join(parts), by_count(never, 2))
+
+    return measure
+
+
+def grid_op_ed_converges(base: str):
+    def measure(g: GridResults, cfg: ReportConfig) -> Measurement:
+        """Rule: three parts (every seed settles; mean EPI at most the median of the regimes
+        that settle; the lowest mean MSE*): all -> holds, none -> does not hold."""
+        regimes = g.regimes(2)
+        k, n = g.settled(2, "policy+expert", base)
+        epi = {r: g.epi_mean(2, r, base) for r in regimes}
+        median = float(np.median([v for v in epi.values() if not np.isnan(v)]))
+        star = {r: g.mean(2, r, "mse_star", base) for r in regimes}
+        lowest = min(star, key=star.get)
+        hits = (k == n) + (epi["policy+expert"] <= median) + (lowest == "policy+expert")
+        text = (
+            f"EPI {fmt(epi['policy+expert'], 0)} (settled in {k}/{n} seeds) vs the median "
+            f"EPI of the regimes that settle, {fmt(median, 0)}; lowest MSE*: {lowest}"
+        )
+        return Measurement(text, by_count(hits, 3))
+
+    return measure
+
+
+def grid_dqn_base_lower_q_error(g: GridResults, cfg: ReportConfig) -> Measurement:
+    """Rule: mean MSEq after retraining is lower from the DQN base for every regime -> holds;
+    for more than half -> partly."""
+    regimes = g.regimes(2)
+    lower = sum(
+        g.mean(2, r, "mse_q", "policy+expert") < g.mean(2, r, "mse_q", "supervised")
+        for r in regimes
+    )
+    text = f"MSEq lower from the DQN base for {lower} of {len(regimes)} regimes"
+    if lower == len(regimes):
+        return Measurement(text, HOLDS)
+    return Measurement(text, PARTLY if lower > len(regimes) / 2 else FAILS)
+
+
+# --- the crossing ---------------------------------------------------------------------------
+def fewer_is_better(
+    what: str,
+    a: tuple[str, np.ndarray],
+    b: tuple[str, np.ndarray],
+    stat,
+    digits: int,
+    better: str,
+    cfg: ReportConfig,
+) -> Measurement:
+    """Condition ``a`` has smaller values than ``b``: the verdict of P(a < b), see
+    ``verdict_from_p``."""
+    rng = np.random.default_rng(cfg.rng_seed)
+    (a_name, a_vals), (b_name, b_vals) = a, b
+    p = prob_improvement_ci(-a_vals, -b_vals, rng, cfg.resamples)
+    a_ci = ci_text(bootstrap_ci(a_vals, stat, rng, cfg.resamples), digits)
+    b_ci = ci_text(bootstrap_ci(b_vals, stat, rng, cfg.resamples), digits)
+    text = f"{what}: {a_name} {a_ci}, {b_name} {b_ci}; P({better}) = {ci_text(p)}"
+    return Measurement(text, verdict_from_p(p, cfg.p_threshold))
+
+
+def base_episodes_to_reach(c: CrossingResults, base: str) -> np.ndarray:
+    """Episodes the base needed to first reach the threshold (NaN: it never did)."""
+    runs = c.runs.get(f"train-{base}", {})
+    return np.array([_or(r["curve"]["episodes_to_reach"], np.nan) for r in runs.values()])
+
+
+def crossing_bc_learns_faster(c: CrossingResults, cfg: ReportConfig) -> Measurement:
+    """Rule: P(BC needs fewer episodes to first reach 90% than DQN) with its CI above 0.5
+    holds (``verdict_from_p``); a base that never reached it has no value (NaN)."""
+    bc, dqn = base_episodes_to_reach(c, "bc"), base_episodes_to_reach(c, "dqn")
+    return fewer_is_better("episodes to 90%", ("BC", bc), ("DQN", dqn), iqm, 0, "BC faster", cfg)
+
+
+def crossing_dqn_settles_sooner(c: CrossingResults, cfg: ReportConfig) -> Measurement:
+    """Rule: P(the DQN base settles at >= 90% in fewer steps than the BC base), CI above 0.5
+    -> holds; a run settled from step 0 counts 0 steps, one that never settled the budget."""
+    a, b = c.adapt("dqn", "steps_to_settle"), c.adapt("bc", "steps_to_settle")
+    return fewer_is_better("steps to settle", ("DQN", a), ("BC", b), iqm, 0, "DQN sooner", cfg)
+
+
+def crossing_bc_less_stable(c: CrossingResults, cfg: ReportConfig) -> Measurement:
+    """Rule: P(the DQN base relapses below 90% fewer times than the BC base after first
+    reaching it), CI above 0.5 -> holds."""
+    t = cfg.target_accuracy
+    a, b = c.relapses("dqn", t), c.relapses("bc", t)
+    what = f"evaluations below {t:.0%} after first reaching it"
+    return fewer_is_better(what, ("DQN", a), ("BC", b), np.mean, 1, "DQN fewer", cfg)
+
+
+def crossing_dqn_beats_scratch(c: CrossingResults, cfg: ReportConfig) -> Measurement:
+    """Rule: P(the DQN base settles in fewer steps than a fresh network), CI above 0.5 ->
+    holds (same counting as ``crossing_dqn_settles_sooner``)."""
+    a, b = c.adapt("dqn", "steps_to_settle"), c.adapt("scratch", "steps_to_settle")
+    what = "steps to settle"
+    return fewer_is_better(what, ("DQN base", a), ("scratch", b), iqm, 0, "DQN sooner", cfg)
+
+
+def q_error_pairs(c: CrossingResults) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(base Q error over both actions, steps to settle, kind) for every base with both."""
+    seeds = c.adapt_seeds()
+    xs, ys, kinds = [], [], []
+    for base in ("dqn", "bc"):
+        errors = c.runs.get(f"qerror-{base}", {})
+        settle = dict(zip(seeds, c.adapt(base, "steps_to_settle"), strict=True))
+        for s in seeds:
+            if s in errors:
+                xs.append(errors[s]["mse_both"])
+                ys.append(settle[s])
+                kinds.append(base)
+    return np.array(xs, dtype=float), np.array(ys, dtype=float), kinds
+
+
+def crossing_closer_q_adapts_faster(c: CrossingResults, cfg: ReportConfig) -> Measurement:
+    """Rule: Spearman rho(Q error, steps to settle) over all bases with its CI above 0 -> holds,
+    below 0 -> does not hold, else partly. (Pooled over the kinds of base: a later issue tests
+    the association within each kind.)"""
+    rng = np.random.default_rng(cfg.rng_seed)
+    xs, ys, kinds = q_error_pairs(c)
+    q = {k: xs[np.array(kinds) == k] for k in ("dqn", "bc")}
+    lower = prob_improvement_ci(-q["dqn"], -q["bc"], rng, cfg.resamples)
+    rho = spearman_ci(xs, ys, rng, cfg.resamples)
+    text = (
+        f"P(DQN base has the lower Q error) = {ci_text(lower)}; Spearman rho(Q error, steps "
+        f"to settle) over {len(xs)} bases = {ci_text(rho)} (rule: CI above 0 -> holds)"
+    )
+    verdict = HOLDS if rho[1] > 0 else FAILS if rho[2] < 0 else INCONCLUSIVE
+    return Measurement(text, verdict)
+
+
+def _per_base(base: str, title: str) -> list[Claim]:
+    return [
+        Claim(
+            f"grid-{base}-supervised-fastest",
+            f"Grid, {title}: supervised retraining settles at 100% fastest but has among the "
+            "highest Q errors",
+            "Table 2: supervised EPI 1300 / 60, MSEq among the highest",
+            "grid",
+            grid_supervised_fastest(base),
+        ),
+        Claim(
+            f"grid-{base}-single-behaviour",
+            f"Grid, {title}: on-policy alone or expert demos alone do not reach 100% in "
+            "20,000 episodes",
+            "Table 2: they settle at 0-23%",
+            "grid",
+            grid_single_behaviour_never_settles(base),
+        ),
+        Claim(
+            f"grid-{base}-op-ed-converges",
+            f"Grid, {title}: on-policy + expert converges quickly and has the lowest MSE*",
+            "Table 2: EPI 3320 / 1590, MSE* 0.0036 / 1.77",
+            "grid",
+            grid_op_ed_converges(base),
+        ),
+    ]
+
+
+CLAIMS: tuple[Claim, ...] = (
+    Claim(
+        "grid-full-accuracy",
+        "Grid: after 20,000 episodes only on-policy + expert (and supervised learning) reach 100%",
+        "Table 1: ACC 1.00 for rows 6 and 8 only",
+        "grid",
+        grid_full_accuracy,
+    ),
+    Claim(
+        "grid-op-ed-q-errors",
+        "Grid: on-policy + expert has a very low MSE* but a high MSEq",
+        "Table 1 row 6: MSE* 0.0019 (lowest), MSEq 1100.96",
+        "grid",
+        grid_op_ed_q_errors,
+    ),
+    Claim(
+        "grid-random-lowers-mseq",
+        "Grid: random exploration gives more accurate Q-values over all states (lower MSEq)",
+        "Table 1: regime 4 has the lowest MSEq; the text credits random exploration",
+        "grid",
+        grid_random_lowers_mseq,
+    ),
+    *_per_base("supervised", "one-hot base"),
+    *_per_base("policy+expert", "DQN base"),
+    Claim(
+        "grid-dqn-base-lower-q-error",
+        "Grid: retraining from the DQN base gives much lower Q errors than from the one-hot base",
+        "Table 2: lower MSE* and MSEq from the DQN base in every row",
+        "grid",
+        grid_dqn_base_lower_q_error,
+    ),
+    Claim(
+        "crossing-bc-learns-faster",
+        "Crossing: the supervised (BC) model learns the original task far faster than Q-learning",
+        "BC: 100% within 10,000 episodes; DQN: 1.5M episodes to exceed 75%",
+        "crossing",
+        crossing_bc_learns_faster,
+    ),
+    Claim(
+        "crossing-dqn-settles-sooner",
+        "Crossing: adapting from the DQN base settles above 90% sooner than from the BC base",
+        "Figure 4: DQN base settles almost instantly; BC base varies more",
+        "crossing",
+        crossing_dqn_settles_sooner,
+    ),
+    Claim(
+        "crossing-bc-less-stable",
+        "Crossing: adaptation from the BC base is less stable (more variance)",
+        "Figure 4: more variance, does not fully converge",
+        "crossing",
+        crossing_bc_less_stable,
+    ),
+    Claim(
+        "crossing-dqn-beats-scratch",
+        "Crossing: starting from the trained DQN helps compared with a fresh network (our control)",
+        "not tested in the paper (no scratch control)",
+        "crossing",
+        crossing_dqn_beats_scratch,
+    ),
+    Claim(
+        "crossing-closer-q-adapts-faster",
+        "Closer to the true Q-values adapts faster",
+        "Conclusions; the grid caveat says the intersection's Q error could not be measured",
+        "crossing",
+        crossing_closer_q_adapts_faster,
+    ),
+)
+
+
+def evaluate_claims(
+    grid: GridResults, crossing: CrossingResults, cfg: ReportConfig
+) -> list[tuple[Claim, Measurement]]:
+    """Every claim with its measurement."""
+    data = {"grid": grid, "crossing": crossing}
+    return [(c, c.measure(data[c.experiment], cfg)) for c in CLAIMS]

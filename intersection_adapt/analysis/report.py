@@ -1,0 +1,263 @@
+"""The claim-by-claim report: load saved results, measure every claim, render REPORT.md.
+
+Reads only saved results (the grid study's ``per_seed.csv``, the crossing study's run folders),
+evaluates every claim record of ``analysis/claims.py``, computes the crossing's tables, draws the
+figures next to the report and writes ``REPORT.md``; the headline table also goes into the
+README between ``<!-- claims:start -->`` and ``<!-- claims:end -->``. Results whose run records
+name different commits, a dirty tree or no commit are refused unless ``allow_mixed``; the
+report's header names the commit(s) either way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from intersection_adapt import provenance
+from intersection_adapt.analysis.claims import (
+    ADAPT_BASES,
+    Claim,
+    CrossingResults,
+    Measurement,
+    ReportConfig,
+    base_episodes_to_reach,
+    ci_text,
+    evaluate_claims,
+    load_crossing,
+    load_grid,
+    q_error_pairs,
+)
+from intersection_adapt.analysis.stats import bootstrap_ci, iqm
+from intersection_adapt.atomic import atomic_path, write_atomic
+from intersection_adapt.cli import UsageError, writable_dir
+
+README_START, README_END = "<!-- claims:start -->", "<!-- claims:end -->"
+Q_COLUMNS = ("mse_expert_action", "mse_both", "mse_both_expert_states", "mse_both_random_states")
+
+
+@dataclass(frozen=True)
+class ReportRequest:
+    """Where the results are and where the report goes."""
+
+    grid: Path = field(default_factory=lambda: Path("results/grid"))
+    intersection: Path = field(default_factory=lambda: Path("results/intersection"))
+    out: Path = field(default_factory=lambda: Path("results/REPORT.md"))
+    readme: Path | None = None
+    allow_mixed: bool = False
+    config: ReportConfig = field(default_factory=ReportConfig)
+
+
+def provenance_line(grid: Path, intersection: Path, allow_mixed: bool) -> str:
+    """The report's provenance sentence; refuses mixed results unless ``allow_mixed``.
+
+    Reads the commit of every run record: the grid's ``run.json`` and each ``summary.json``
+    under the crossing study.
+
+    Raises:
+        UsageError: several commits, a dirty tree or an unknown commit, without ``allow_mixed``.
+    """
+    records = [grid / "run.json", *sorted(intersection.rglob("summary.json"))]
+    labels = [provenance.of_file(r) for r in records if r.is_file()]
+    if not labels:
+        raise UsageError(f"no run records under {grid} or {intersection}: run the studies first")
+    problem = provenance.mixture(labels)
+    if problem is None:
+        return f"Every result comes from commit `{labels[0]}` ({len(labels)} run records).\n"
+    if not allow_mixed:
+        raise UsageError(
+            f"refusing to combine {problem} (rerun from one clean commit, or pass --allow-mixed)"
+        )
+    return (
+        f"**Mixed provenance** (generated with `--allow-mixed`): {problem}. The numbers "
+        "below were not all produced by one clean commit.\n"
+    )
+
+
+def claims_table(measured: list[tuple[Claim, Measurement]]) -> str:
+    """The headline table: one row per claim."""
+    rows = ["| claim | the paper's evidence | our measurement | verdict |", "|---|---|---|---|"]
+    rows += [f"| {c.words} | {c.evidence} | {m.text} | **{m.verdict}** |" for c, m in measured]
+    return "\n".join(rows) + "\n"
+
+
+def crossing_tables(c: CrossingResults, cfg: ReportConfig) -> str:
+    """The crossing's adaptation, base and Q-error tables (IQM and bootstrap CIs over seeds)."""
+    rng = np.random.default_rng(cfg.rng_seed)
+
+    def cell(values, stat, digits: int) -> str:
+        return ci_text(
+            bootstrap_ci(np.asarray(values, dtype=float), stat, rng, cfg.resamples), digits
+        )
+
+    seeds = c.adapt_seeds()
+    lines = [
+        f"Seeds: {', '.join(map(str, seeds))}. Budget {c.budget():,} env steps; a run that never "
+        "settles counts as the whole budget. IQM and 95% stratified-bootstrap CIs.\n",
+        "| base | steps to first 90% | steps to settle >= 90% | episodes to settle | "
+        "final accuracy (500 ep.) | normalised AUC | relapses below 90% |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for b in ADAPT_BASES:
+        runs = [c.runs[f"adapt-{b}"][s] for s in seeds]
+        episodes = [r["curve"]["episodes_to_settle"] for r in runs]
+        episodes = [r["episodes"] if e is None else e for e, r in zip(episodes, runs, strict=True)]
+        cells = [
+            cell(c.adapt(b, "steps_to_reach"), iqm, 0),
+            cell(c.adapt(b, "steps_to_settle"), iqm, 0),
+            cell(episodes, iqm, 0),
+            cell([r["final_evaluation"]["accuracy"] for r in runs], iqm, 3),
+            cell([r["curve"]["normalised_auc"] for r in runs], iqm, 3),
+            cell(c.relapses(b, cfg.target_accuracy), np.mean, 1),
+        ]
+        lines.append(f"| {b} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "| base (gap 80) | episodes to first 90% | final accuracy (500 ep.) |",
+        "|---|---|---|",
+    ]
+    for b in ("dqn", "bc"):
+        runs = list(c.runs.get(f"train-{b}", {}).values())
+        accuracy = [r["final_evaluation"]["accuracy"] for r in runs]
+        lines.append(
+            f"| {b} | {cell(base_episodes_to_reach(c, b), iqm, 0)} | {cell(accuracy, iqm, 3)} |"
+        )
+    lines += [
+        "",
+        "| base | Q MSE, expert's action | Q MSE, both actions | both, expert states | "
+        "both, random states |",
+        "|---|---|---|---|---|",
+    ]
+    for b in ("dqn", "bc"):
+        runs = [c.runs.get(f"qerror-{b}", {}).get(s) for s in seeds]
+        runs = [r for r in runs if r is not None]
+        lines.append(
+            f"| {b} | " + " | ".join(cell([r[k] for r in runs], iqm, 3) for k in Q_COLUMNS) + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def crossing_figures(c: CrossingResults, figdir: Path) -> list[str]:
+    """Draw the three crossing figures into ``figdir``; their file names."""
+    seeds = c.adapt_seeds()
+    original = []
+    for b, title in (("bc", "supervised"), ("dqn", "Q-learning")):
+        runs = [r["points"] for r in c.runs.get(f"train-{b}", {}).values()]
+        original.append((f"original task (gap 80): {title}", [(b, runs, "episodes")]))
+    _curves_figure(original, figdir / "fig_original_task.png", "env steps")
+    adapting = [
+        (b, [c.runs[f"adapt-{b}"][s]["points"] for s in seeds], "steps") for b in ADAPT_BASES
+    ]
+    _curves_figure([("adapting to gap 120", adapting)], figdir / "fig_adaptation.png", "env steps")
+    xs, ys, kinds = q_error_pairs(c)
+    _scatter(xs, ys, kinds, figdir / "fig_qerror_vs_adaptation.png")
+    return ["fig_original_task.png", "fig_adaptation.png", "fig_qerror_vs_adaptation.png"]
+
+
+def replace_between(text: str, start: str, end: str, body: str) -> str:
+    """``text`` with the part between the markers ``start`` and ``end`` replaced by ``body``.
+
+    Raises:
+        UsageError: a marker is missing or out of order.
+    """
+    i, j = text.find(start), text.find(end)
+    if i < 0 or j < i:
+        raise UsageError(f"the README has no '{start}' ... '{end}' block for the claims table")
+    return text[: i + len(start)] + "\n" + body + text[j:]
+
+
+def build_report(request: ReportRequest) -> list[tuple[Claim, Measurement]]:
+    """Measure every claim from the saved results and write the report (and the README block)."""
+    origin = provenance_line(request.grid, request.intersection, request.allow_mixed)
+    if request.out.is_dir():
+        raise UsageError(f"--out {request.out} is a folder; name the report file")
+    readme = None
+    if request.readme is not None:
+        if not request.readme.is_file():
+            raise UsageError(f"--readme {request.readme} does not exist")
+        readme = request.readme.read_text()
+    figdir = writable_dir(request.out.parent / "report_figures", "report folder")
+    grid, crossing = load_grid(request.grid), load_crossing(request.intersection)
+    cfg = request.config
+    measured = evaluate_claims(grid, crossing, cfg)
+    figures = crossing_figures(crossing, figdir)
+    rel = figdir.relative_to(request.out.parent)
+    command = crossing.study.get("command", "?")
+    if isinstance(command, list):  # records written before commands were kept as typed
+        command = " ".join(["python", *command[1:]])
+    text = [
+        "# Report: does the paper's every claim hold?\n",
+        "Generated by `python -m intersection_adapt.report` from saved results only "
+        f"(`{request.grid}`, `{request.intersection}`); no number here is typed by hand. Verdict "
+        "rules: a probability of improvement whose 95% CI lies above 0.5 *holds*, below 0.5 "
+        "*does not hold*, and across 0.5 is *partly* (these seeds do not resolve it); each "
+        "claim's rule is the docstring of its function in `intersection_adapt/analysis/claims.py`"
+        "; grid claims read the grid's per-seed results.\n",
+        f"Crossing study: `{command}`, wall {crossing.study.get('wall_s', float('nan')) / 60:.0f} "
+        "min.\n",
+        origin,
+        claims_table(measured),
+        "## The crossing, in numbers\n",
+        crossing_tables(crossing, cfg),
+        *(f"![{name}]({rel}/{name})\n" for name in figures),
+        "The grid's tables and figures are in `results/grid/` (see docs/grid.md).\n",
+    ]
+    write_atomic(request.out, "\n".join(text))
+    if readme is not None:
+        write_atomic(
+            request.readme,
+            replace_between(readme, README_START, README_END, claims_table(measured)),
+        )
+    return measured
+
+
+def _curves_figure(panels, path: Path, xlabel: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
+    for ax, (title, series) in zip(axes[0], panels, strict=True):
+        for label, runs, xkey in series:
+            aligned = [r for r in runs if len(r) == len(runs[0])]
+            # x: the mean over seeds (episode counts at an evaluation differ a little by seed)
+            xs = np.array([[getattr(p, xkey) for p in r] for r in aligned], dtype=float).mean(0)
+            acc = np.array([[p.accuracy for p in r] for r in aligned])
+            mean = acc.mean(axis=0)
+            se = acc.std(axis=0, ddof=1) / np.sqrt(len(acc)) if len(acc) > 1 else 0 * mean
+            (line,) = ax.plot(xs, mean, lw=1.5, label=f"{label} (n={len(acc)})")
+            lo, hi = np.clip(mean - 1.96 * se, 0, 1), np.clip(mean + 1.96 * se, 0, 1)
+            ax.fill_between(xs, lo, hi, alpha=0.2, color=line.get_color(), lw=0)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel(xlabel if xkey == "steps" else "training episodes")
+        ax.set_ylabel("accuracy (safe crossings)")
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+
+
+def _scatter(xs, ys, labels, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for lab in sorted(set(labels)):
+        m = np.array(labels) == lab
+        ax.scatter(np.array(xs)[m], np.array(ys)[m], label=lab)
+    ax.set_xscale("log")
+    ax.set_xlabel("base Q error: MSE vs Monte-Carlo expert Q (both actions)")
+    ax.set_ylabel("env steps to settle at >= 90% (gap 120)")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,309 @@
+"""The multi-seed study of the crossing, as tasks run on a local process pool or on Ray.
+
+Per seed it trains the DQN and BC bases on the original rule, adapts each of them and a fresh
+network (``scratch``) to the target rule, and measures the bases' Q-value error against a
+Monte-Carlo estimate of the expert's Q (``analysis/qvalues.py``). Each task calls the harness
+(``train_base``, ``run_adaptation``) in its own folder ``seedS/NAME``; a finished task (its
+``summary.json`` exists) is skipped on restart, a failed one is reported and does not stop the
+others. On Ray a task lost with its node is retried elsewhere (``RAY_TASK_RETRIES``). Every
+task's record carries its commit; ``check_provenance`` refuses to mix commits.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from intersection_adapt import provenance
+from intersection_adapt.atomic import atomic_path
+from intersection_adapt.cli import UsageError, run_record
+from intersection_adapt.config import load_scenario
+
+ADAPT_BASES = ("dqn", "bc", "scratch")
+TRAIN_BASES = ("dqn", "bc")
+RAY_TASK_RETRIES = 3  # a task whose worker or node dies is run again, up to this many times
+#: Test hook (``tests/test_study_ray.py``): a worker that sees this variable kills its own Ray
+#: node (its raylet) the first time a task starts there; the value is a marker file's path.
+KILL_NODE_ENV = "INTERSECTION_ADAPT_TEST_KILL_NODE"
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run: ``train`` a base, ``adapt`` from a base, ``qerror`` of a base, or ``mcq``.
+
+    Attributes:
+        kind, seed, base: what runs.
+        out: its folder.
+        scenario, target_scenario: the original and the adapted task's scenarios.
+        command: the study's command as typed (every task's record names it).
+    """
+
+    kind: str
+    seed: int
+    base: str
+    out: str
+    scenario: str
+    target_scenario: str
+    command: str = ""
+
+    @property
+    def name(self) -> str:
+        return f"seed{self.seed}/{self.kind}-{self.base}" if self.kind != "mcq" else "mc-q"
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """A whole study: its seeds, folder, scenarios and executor."""
+
+    seeds: list[int]
+    out: Path
+    scenario: str = "gap80"
+    target_scenario: str = "gap120"
+    executor: str = "local"
+    workers: int = 1
+    address: str | None = None
+    command: str = ""
+
+
+def plan(study: StudyRun) -> list[list[Task]]:
+    """Two phases: bases and the Q estimate, then adaptations and base Q errors."""
+
+    def task(kind: str, seed: int, base: str) -> Task:
+        name = f"seed{seed}/{kind}-{base}" if kind != "mcq" else "mc-q"
+        out = str(study.out / name)
+        return Task(kind, seed, base, out, study.scenario, study.target_scenario, study.command)
+
+    seeds = study.seeds
+    first = [task("train", s, b) for s in seeds for b in TRAIN_BASES] + [task("mcq", 0, "expert")]
+    second = [task("adapt", s, b) for s in seeds for b in ADAPT_BASES]
+    second += [task("qerror", s, b) for s in seeds for b in TRAIN_BASES]
+    return [first, second]
+
+
+def validate(study: StudyRun) -> None:
+    """Check seeds, scenarios, executor and output folder before any work.
+
+    Raises:
+        UsageError, ScenarioError: bad input.
+    """
+    from intersection_adapt.cli import require_module, writable_dir
+    from intersection_adapt.seeds import MAX_SEED
+
+    if max(study.seeds) >= MAX_SEED:
+        raise UsageError(f"--first-seed + --seeds must not exceed {MAX_SEED}")
+    for name in (study.scenario, study.target_scenario):
+        load_scenario(name)
+    if study.executor == "ray":
+        require_module("ray", "--executor ray needs the [ray] extra (pip install ray)")
+    elif study.address:
+        raise UsageError("--address is for --executor ray")
+    writable_dir(study.out, "--out")
+
+
+def check_provenance(study: StudyRun, allow_mixed: bool) -> dict[str, object]:
+    """This checkout's provenance; refuses a dirty tree or earlier results from another commit.
+
+    Raises:
+        UsageError: a mixture, without ``allow_mixed``.
+    """
+    here = provenance.provenance()
+    earlier = [
+        provenance.of_file(Path(t.out) / "summary.json")
+        for phase in plan(study)
+        for t in phase
+        if (Path(t.out) / "summary.json").is_file()
+    ]
+    problem = provenance.mixture([provenance.of_record(here), *earlier])
+    if problem and not allow_mixed:
+        raise UsageError(
+            f"refusing to mix {problem}; commit your changes, use a fresh --out, "
+            "or pass --allow-mixed"
+        )
+    return here
+
+
+def _base_checkpoint(task: Task) -> Path:
+    return Path(task.out).parent / f"train-{task.base}" / "model.zip"
+
+
+def run_task(task: Task) -> dict[str, object]:
+    """Run one task in this process; returns its status (never raises)."""
+    import torch
+
+    torch.set_num_threads(1)
+    out = Path(task.out)
+    if (out / "summary.json").is_file():
+        return {"task": task.name, "status": "skipped", "provenance": _task_provenance(task)}
+    _maybe_kill_own_node()
+    start = time.perf_counter()
+    runners = {"train": _run_train, "adapt": _run_adapt, "mcq": _run_mcq, "qerror": _run_qerror}
+    try:
+        runners[task.kind](task)
+        status = "done"
+    except BaseException as err:  # a failed task is reported, the others go on
+        status = f"failed ({type(err).__name__}: {err})"
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "error.txt").write_text(traceback.format_exc())
+    return {
+        "task": task.name,
+        "status": status,
+        "seconds": time.perf_counter() - start,
+        "provenance": _task_provenance(task),
+    }
+
+
+def _task_provenance(task: Task) -> str:
+    return provenance.of_file(Path(task.out) / "summary.json")
+
+
+def _maybe_kill_own_node() -> None:
+    """The fault-injection hook (``KILL_NODE_ENV``): SIGKILL this worker's raylet, once."""
+    marker = os.environ.get(KILL_NODE_ENV)
+    if not marker:
+        return
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return
+    os.write(fd, f"{os.getpid()} {os.getppid()}\n".encode())
+    os.close(fd)
+    os.kill(os.getppid(), signal.SIGKILL)  # the raylet that started this worker
+    os._exit(1)
+
+
+def _task_command(task: Task) -> str:
+    return f"{task.command} (task {task.name})" if task.command else f"study task {task.name}"
+
+
+def _run_train(task: Task) -> None:
+    from intersection_adapt.harness.runs import RunDir
+    from intersection_adapt.harness.train import TrainRun, train_base
+
+    scenario = load_scenario(task.scenario)
+    run = RunDir(Path(task.out))
+    run.prepare(force=True)
+    steps = scenario.train.steps
+    train_base(TrainRun(task.base, scenario, task.seed, steps, run, command=_task_command(task)))
+
+
+def _run_adapt(task: Task) -> None:
+    from intersection_adapt.harness.adapt import AdaptRequest, prepare, run_adaptation
+
+    target = load_scenario(task.target_scenario)
+    request = AdaptRequest(
+        base=task.base,
+        gap=target.rule.gap_px,
+        seed=task.seed,
+        base_checkpoint=None if task.base == "scratch" else _base_checkpoint(task),
+        scenario=task.target_scenario,
+        out=Path(task.out),
+        force=True,
+        no_progress=True,
+    )
+    run_adaptation(prepare(request, _task_command(task)))
+
+
+def _run_mcq(task: Task) -> None:
+    from intersection_adapt.analysis.qvalues import estimate
+    from intersection_adapt.harness.runs import RunDir
+    from intersection_adapt.seeds import eval_seeds
+    from intersection_adapt.world.env import make_env
+
+    scenario = load_scenario(task.scenario)
+    cfg = scenario.study
+    run = RunDir(Path(task.out))
+    run.prepare(force=True)
+    seeds = eval_seeds(scenario.evaluation.seed_offset, cfg.q_block, cfg.q_episodes)
+    env = make_env(scenario)
+    table = estimate(env, seeds, cfg.q_rollouts, scenario.dqn.gamma, cfg.q_every, seed=0)
+    with atomic_path(run.file("qtable.npz")) as tmp:
+        table.save(tmp)
+    extra = {"states": len(table.q), "mean_se": float(table.se.mean())}
+    run.write("summary.json", run_record(_task_command(task), asdict(cfg), **extra))
+
+
+def _run_qerror(task: Task) -> None:
+    from intersection_adapt.agents.checkpoints import load_dqn
+    from intersection_adapt.analysis.qvalues import QTable, q_errors
+    from intersection_adapt.harness.runs import RunDir
+
+    table = QTable.load(Path(task.out).parent.parent / "mc-q" / "qtable.npz")
+    model = load_dqn(_base_checkpoint(task))
+    run = RunDir(Path(task.out))
+    run.prepare(force=True)
+    settings = {"base_checkpoint": str(_base_checkpoint(task))}
+    extra = {"base": task.base, "seed": task.seed, **q_errors(model, table)}
+    run.write("summary.json", run_record(_task_command(task), settings, **extra))
+
+
+def execute(
+    tasks: list[Task],
+    executor: str,
+    workers: int,
+    on_result: Callable[[dict], None],
+    address: str | None = None,
+) -> list[dict]:
+    """Run tasks locally (a process pool) or on Ray; results in completion order.
+
+    On Ray a task whose worker or node dies is retried (``RAY_TASK_RETRIES``); one lost for
+    good is reported as failed, like a task that raised.
+    """
+    results: list[dict] = []
+    if executor == "ray":
+        import ray
+
+        if not ray.is_initialized():
+            if address:
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(run_task)
+        pending = {remote.remote(t): t for t in tasks}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                task = pending.pop(ref)
+                try:
+                    results.append(ray.get(ref))
+                except Exception as err:  # lost with its node after every retry
+                    message = str(err).splitlines()[0] if str(err) else type(err).__name__
+                    results.append({"task": task.name, "status": f"failed (ray: {message})"})
+                on_result(results[-1])
+        return results
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for future in as_completed([pool.submit(run_task, t) for t in tasks]):
+            results.append(future.result())
+            on_result(results[-1])
+    return results
+
+
+def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) -> dict:
+    """Run both phases; write and return ``study.json`` (provenance, tasks, wall time)."""
+    import json
+
+    start = time.perf_counter()
+    results: list[dict] = []
+    for phase in plan(study):
+        results += execute(phase, study.executor, study.workers, on_result, study.address)
+    labels = [r.get("provenance", "unknown") for r in results]
+    record = {
+        "command": study.command,
+        **here,
+        "mixed": provenance.mixture(labels),
+        "seeds": study.seeds,
+        "executor": study.executor,
+        "workers": study.workers,
+        "wall_s": time.perf_counter() - start,
+        "tasks": sorted(results, key=lambda r: r["task"]),
+    }
+    from intersection_adapt.atomic import write_atomic
+
+    write_atomic(study.out / "study.json", json.dumps(record, indent=2) + "\n")
+    return record

@@ -1,0 +1,264 @@
+"""Adaptation: retrain a base on a changed rule with deep Q-learning, resumable exactly.
+
+Every base is retrained with the same settings (the scenario's ``[dqn]`` and ``[adapt]``
+tables): the exploration schedule is replaced at load time by a constant
+``adapt.exploration_eps`` (SB3 would otherwise restart epsilon at 1.0), the regime acts from the
+first step (no uniformly random warm-up), the replay buffer starts empty (it is not in the
+checkpoint), and a changed learning rate reaches the optimiser at the first gradient step. Any
+target gap up to the scenario's largest spawned gap works: the expert decides from the
+simulator's state, not from an observation flag.
+
+The run folder gets ``curve.csv``, ``curve.png``, ``summary.json``, ``model.zip``,
+``scenario.json`` and ``command.txt``. While it runs, ``checkpoint/`` and ``state.json`` hold a
+snapshot taken after every evaluation (``intersection_adapt.harness.snapshots``); resuming from
+it gives exactly the run an uninterrupted one gives.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+from intersection_adapt.agents.checkpoints import check_checkpoint_file, load_dqn
+from intersection_adapt.agents.dqn import RegimeDQN, dqn_kwargs, new_dqn, seed_run
+from intersection_adapt.cli import UsageError, run_record, tensorboard_dir, writable_dir
+from intersection_adapt.config import Scenario, as_dict, load_scenario
+from intersection_adapt.harness import snapshots
+from intersection_adapt.harness.curves import CurveCallback, from_csv, plot, summarise, to_csv
+from intersection_adapt.harness.runs import RunDir, save_model
+from intersection_adapt.harness.train import final_evaluation, shipped_checkpoint
+from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.world.env import make_env
+
+BASES = ("dqn", "bc", "scratch")
+BASE_GAP_PX = 80.0  # the shipped bases were trained on the original rule
+
+
+@dataclass(frozen=True)
+class AdaptRun:
+    """One adaptation run, resolved: what ``run_adaptation`` needs.
+
+    Attributes:
+        base: ``dqn``, ``bc`` or ``scratch``.
+        base_path: the checkpoint retrained (None for scratch).
+        scenario: the target scenario, its rule set to the target gap.
+        regime: the retraining regime.
+        steps: env steps of retraining.
+        seed: the run seed (``intersection_adapt.seeds``).
+        out: the run folder, prepared.
+        resume: continue the snapshot in ``out``.
+        progress: show SB3's progress bar.
+        command: the command as typed (for the record).
+        videos: evaluation episodes of the final model to record.
+        video_dir: where the videos go.
+        hud: draw the overlay on the videos.
+        tensorboard: SB3's TensorBoard log folder (None: no log).
+    """
+
+    base: str
+    base_path: Path | None
+    scenario: Scenario
+    regime: str
+    steps: int
+    seed: int
+    out: RunDir
+    resume: bool = False
+    progress: bool = False
+    command: str = ""
+    videos: int = 0
+    video_dir: Path = field(default_factory=lambda: Path("videos"))
+    hud: bool = True
+    tensorboard: Path | None = None
+
+
+@dataclass(frozen=True)
+class AdaptRequest:
+    """An adaptation as asked for (the command's flags); ``prepare`` checks and resolves it."""
+
+    base: str
+    gap: float
+    regime: str | None = None
+    steps: int | None = None
+    seed: int = 0
+    base_checkpoint: Path | None = None
+    scenario: str = "gap120"
+    out: Path | None = None
+    video: int = 0
+    video_dir: Path = field(default_factory=lambda: Path("videos"))
+    no_hud: bool = False
+    force: bool = False
+    resume: bool = False
+    no_progress: bool = False
+    tensorboard: Path | None = None
+
+
+def prepare(request: AdaptRequest, command: str) -> AdaptRun:
+    """Check the request and the scenario and prepare the run folder, before any work.
+
+    Raises:
+        UsageError, ScenarioError: bad input (nothing is written).
+    """
+    r = request
+    scenario = load_scenario(r.scenario).with_gap(r.gap)
+    path = r.base_checkpoint
+    if r.base == "scratch" and path is not None:
+        raise UsageError("--base scratch takes no --base-checkpoint")
+    if path is None and r.base != "scratch":
+        path = shipped_checkpoint(r.base, BASE_GAP_PX)
+    if path is not None and not r.resume:
+        check_checkpoint_file(path)
+    if r.video:
+        writable_dir(r.video_dir, "--video-dir")
+    tensorboard = tensorboard_dir(r.tensorboard)
+    out = RunDir(r.out or Path("runs") / f"adapt-{r.base}-gap{r.gap:g}-seed{r.seed}")
+    out.prepare(force=r.force, resume=r.resume)
+    return AdaptRun(
+        base=r.base,
+        base_path=path,
+        scenario=scenario,
+        regime=r.regime or scenario.adapt.regime,
+        steps=r.steps or scenario.adapt.steps,
+        seed=r.seed,
+        out=out,
+        resume=r.resume,
+        progress=not r.no_progress,
+        command=command,
+        videos=r.video,
+        video_dir=r.video_dir,
+        hud=not r.no_hud,
+        tensorboard=tensorboard,
+    )
+
+
+def retrain_overrides(scenario: Scenario) -> dict[str, object]:
+    """Settings every base is retrained with (applied at load time, before set-up)."""
+    kwargs = dqn_kwargs(scenario.dqn)
+    kwargs.pop("policy_kwargs")  # the network comes from the checkpoint
+    eps = scenario.adapt.exploration_eps
+    kwargs |= {
+        "exploration_initial_eps": eps,
+        "exploration_final_eps": eps,
+        "learning_starts": scenario.adapt.learning_starts,
+    }
+    return kwargs
+
+
+def load_base(base: str, path: Path | None, env, scenario: Scenario, seed: int) -> RegimeDQN:
+    """The starting network: the checkpoint at ``path``, or a fresh one for ``scratch``."""
+    overrides = retrain_overrides(scenario)
+    if base == "scratch":
+        model = new_dqn(env, scenario, seed, "adapt", **overrides)
+    else:
+        model = load_dqn(path, env, cls=RegimeDQN, **overrides)
+        model.loss = scenario.dqn.loss
+        seed_run(model, seed, "adapt")
+    return model
+
+
+class _SnapshotAfterEvaluation(BaseCallback):
+    """Takes a snapshot at the first rollout start after each new evaluation point."""
+
+    def __init__(self, curve: CurveCallback, run: AdaptRun, wall_before: float):
+        super().__init__()
+        self.curve, self.run, self.wall_before = curve, run, wall_before
+        self.saved = len(curve.points)
+        self.start = time.perf_counter()
+
+    def _on_rollout_start(self) -> None:
+        if len(self.curve.points) > self.saved:
+            out = self.run.out
+            out.write("checkpoint-curve.csv", to_csv(self.curve.points))
+            snapshots.save_snapshot(
+                self.model,
+                out,
+                {
+                    "steps": self.run.steps,
+                    "regime": self.run.regime,
+                    "wall_s": self.wall_before + time.perf_counter() - self.start,
+                },
+            )
+            self.saved = len(self.curve.points)
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -> dict:
+    """Retrain ``run.base`` on ``run.scenario``'s rule; write the run folder; return the summary.
+
+    Args:
+        run: the resolved run.
+        callbacks: extra SB3 callbacks (after the evaluation and snapshot ones), e.g. a test's.
+    """
+    scenario, out = run.scenario, run.out
+    gap = scenario.rule.gap_px
+    env = make_env(scenario)
+    wall_before, points = 0.0, []
+    if run.resume:
+        model, state = snapshots.load_snapshot(out, RegimeDQN, **retrain_overrides(scenario))
+        model.loss = scenario.dqn.loss
+        points = from_csv(out.file("checkpoint-curve.csv").read_text())
+        wall_before = float(state["wall_s"])
+        regime, steps = state["regime"], int(state["steps"])
+    else:
+        model = load_base(run.base, run.base_path, env, scenario, run.seed)
+        regime, steps = run.regime, run.steps
+    model.set_regime(regime, gap, scenario)
+    model.tensorboard_log = None if run.tensorboard is None else str(run.tensorboard)
+    if run.resume:
+        snapshots.restore_rng(model)
+    out.write_json("scenario.json", as_dict(scenario))
+    out.write("command.txt", run.command + "\n")
+
+    ev = scenario.evaluation
+    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+    curve = CurveCallback(
+        make_env(scenario), seeds, scenario.adapt.eval_every_steps, points, wall_before
+    )
+    snap = _SnapshotAfterEvaluation(curve, run, wall_before)
+    start = time.perf_counter()
+    remaining = steps - model.num_timesteps if run.resume else steps  # a base has its own count
+    if remaining > 0:
+        model.learn(
+            remaining,
+            callback=[curve, snap, *(callbacks or [])],
+            reset_num_timesteps=not run.resume,
+            progress_bar=run.progress,
+        )
+    if curve.points[-1].steps < model.num_timesteps:
+        curve.evaluate_now()
+    wall = wall_before + time.perf_counter() - start
+
+    save_model(model, out.file("model.zip"))
+    out.write("curve.csv", to_csv(curve.points))
+    threshold = ev.target_accuracy
+    title = f"adapt from {run.base} to gap {gap:g} px ({regime}), seed {run.seed}"
+    plot(curve.points, out.file("curve.png"), title, threshold)
+    videos = []
+    if run.videos:
+        from intersection_adapt.harness.record import record
+
+        model_path = str(out.file("model.zip"))
+        videos = record(scenario, model_path, gap, run.videos, 0, run.video_dir, run.hud)
+    summary = {
+        "base": run.base,
+        "base_checkpoint": None if run.base_path is None else str(run.base_path),
+        "gap_px": gap,
+        "regime": regime,
+        "seed": run.seed,
+        "env_steps": model.num_timesteps,
+        "episodes": curve.points[-1].episodes,
+        "wall_s": wall,
+        "steps_per_s": model.num_timesteps / wall if wall > 0 else None,
+        "resumed": run.resume,
+        "curve": summarise(curve.points, threshold),
+        "final_evaluation": final_evaluation(model, scenario),
+        "videos": videos,
+    }
+    out.write("summary.json", run_record(run.command, as_dict(scenario), **summary))
+    snapshots.clear(out)
+    out.file("checkpoint-curve.csv").unlink(missing_ok=True)
+    return summary

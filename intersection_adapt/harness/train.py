@@ -1,0 +1,160 @@
+"""Base training on one rule: Q-learning (``dqn``) or behaviour cloning (``bc``).
+
+Both write the same artifact, an SB3 DQN checkpoint (``model.zip``), into a run folder with
+``curve.csv``, ``curve.png``, ``summary.json`` (final evaluation on
+``evaluation.final_episodes`` episodes, steps, episodes, wall time, settings, versions,
+provenance, command) and ``scenario.json``. ``ship`` copies the model and its summary to
+``checkpoints/BASE-gapG.zip`` / ``.json``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+from intersection_adapt.agents.bc import train_bc
+from intersection_adapt.agents.dqn import new_dqn
+from intersection_adapt.atomic import copy_atomic
+from intersection_adapt.cli import run_record
+from intersection_adapt.config import Scenario, as_dict
+from intersection_adapt.harness.curves import (
+    CurveCallback,
+    CurvePoint,
+    greedy,
+    plot,
+    summarise,
+    to_csv,
+)
+from intersection_adapt.harness.evaluate import evaluate
+from intersection_adapt.harness.runs import RunDir, save_model
+from intersection_adapt.seeds import eval_seeds, stream_seeds
+from intersection_adapt.world.env import make_env
+from intersection_adapt.world.expert import GapExpert
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent.parent.parent / "checkpoints"
+BASES = ("dqn", "bc")
+
+
+@dataclass(frozen=True)
+class TrainRun:
+    """One base training run, resolved.
+
+    Attributes:
+        base: ``dqn`` or ``bc``.
+        scenario: the scenario, its rule the one trained on (its ``[bc]`` table as resolved).
+        seed: the run seed.
+        steps: DQN env steps (ignored by BC, which uses ``bc.episodes`` roll-outs).
+        out: the run folder, prepared.
+        progress: show SB3's progress bar.
+        command: the command as typed.
+        ship: also copy the checkpoint to ``checkpoints/``.
+        tensorboard: SB3's TensorBoard log folder for DQN learning (None: no log).
+    """
+
+    base: str
+    scenario: Scenario
+    seed: int
+    steps: int
+    out: RunDir
+    progress: bool = False
+    command: str = ""
+    ship: bool = False
+    tensorboard: Path | None = None
+
+
+def shipped_checkpoint(base: str, gap_px: float) -> Path:
+    """Where ``ship`` puts a base: ``checkpoints/BASE-gapG.zip`` (its record beside it)."""
+    return CHECKPOINT_DIR / f"{base}-gap{gap_px:g}.zip"
+
+
+def final_evaluation(model, scenario: Scenario) -> dict[str, object]:
+    """The greedy policy on evaluation block 0 (``evaluation.final_episodes`` episodes)."""
+    ev = scenario.evaluation
+    env = make_env(scenario)
+    return asdict(evaluate(greedy(model), env, eval_seeds(ev.seed_offset, 0, ev.final_episodes)))
+
+
+def run_dqn(
+    scenario: Scenario,
+    seed: int,
+    steps: int,
+    progress: bool,
+    callbacks: list[BaseCallback] | None = None,
+    tensorboard: Path | None = None,
+):
+    """Q-learning with the scenario's ``[train]`` regime; returns (model, curve points)."""
+    env = make_env(scenario)
+    model = new_dqn(env, scenario, seed, stream="dqn_train")
+    model.tensorboard_log = None if tensorboard is None else str(tensorboard)
+    model.set_regime(scenario.train.regime, scenario.rule.gap_px, scenario)
+    ev = scenario.evaluation
+    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+    cb = CurveCallback(make_env(scenario), seeds, scenario.train.eval_every_steps)
+    model.learn(steps, callback=[cb, *(callbacks or [])], progress_bar=progress)
+    if cb.points[-1].steps < model.num_timesteps:
+        cb.evaluate_now()
+    return model, cb.points
+
+
+def run_bc(scenario: Scenario, seed: int):
+    """Behaviour cloning (``[bc]``) into a fresh DQN network; returns (model, curve points)."""
+    env = make_env(scenario)
+    model = new_dqn(env, scenario, seed, stream="bc_rollout")
+    model.regime = "bc"
+    model.expert_gap_px = scenario.rule.gap_px
+    ev = scenario.evaluation
+    eval_env = make_env(scenario)
+    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+    points: list[CurvePoint] = []
+    start = time.perf_counter()
+
+    def after_round(n_states: int, episodes: int, loss: float) -> None:
+        r = evaluate(greedy(model), eval_env, seeds)
+        points.append(CurvePoint.of(n_states, episodes, time.perf_counter() - start, r))
+
+    after_round(0, 0, float("nan"))
+    cfg = scenario.bc
+    rollouts = stream_seeds("bc_rollout", seed, cfg.episodes)
+    train_bc(model, env, GapExpert(scenario.rule.gap_px), rollouts, cfg, seed, after_round)
+    return model, points
+
+
+def train_base(run: TrainRun) -> dict[str, object]:
+    """Train ``run.base``, write its run folder (and ship it); return the summary."""
+    scenario, out = run.scenario, run.out
+    gap = scenario.rule.gap_px
+    out.write_json("scenario.json", as_dict(scenario))
+    start = time.perf_counter()
+    if run.base == "dqn":
+        model, points = run_dqn(scenario, run.seed, run.steps, run.progress, None, run.tensorboard)
+    else:
+        model, points = run_bc(scenario, run.seed)
+    wall = time.perf_counter() - start
+    save_model(model, out.file("model.zip"))
+    out.write("curve.csv", to_csv(points))
+    threshold = scenario.evaluation.target_accuracy
+    title = f"{run.base} base, gap {gap:g} px, seed {run.seed}"
+    plot(points, out.file("curve.png"), title, threshold)
+    dqn = run.base == "dqn"
+    summary = {
+        "base": run.base,
+        "gap_px": gap,
+        "seed": run.seed,
+        "env_steps": points[-1].steps if dqn else None,
+        "episodes": points[-1].episodes,
+        "labelled_states": None if dqn else points[-1].steps,
+        "wall_s": wall,
+        "steps_per_s": points[-1].steps / wall if dqn else None,
+        "final_evaluation": final_evaluation(model, scenario),
+        "curve": summarise(points, threshold),
+        "shipped_to": str(shipped_checkpoint(run.base, gap)) if run.ship else None,
+    }
+    out.write("summary.json", run_record(run.command, as_dict(scenario), **summary))
+    if run.ship:
+        target = shipped_checkpoint(run.base, gap)
+        copy_atomic(out.file("model.zip"), target)
+        copy_atomic(out.file("summary.json"), target.with_suffix(".json"))
+    return summary

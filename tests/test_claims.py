@@ -1,0 +1,245 @@
+"""Each claim record on synthetic results: the verdict its rule gives, with the edge cases
+(a run settled at step 0, a run that never settled, ties, exactly half the seeds)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from intersection_adapt.analysis import claims as C
+from intersection_adapt.harness.curves import CurvePoint
+
+CFG = C.ReportConfig(resamples=500)
+REGIMES = (
+    "policy",
+    "random",
+    "expert",
+    "random+policy",
+    "random+expert",
+    "policy+expert",
+    "random+policy+expert",
+    "supervised",
+)
+
+
+def grid(table1: dict | None = None, table2: dict | None = None, seeds: int = 4) -> C.GridResults:
+    """Table-1 cells default to final accuracy 0.5, EPI None, MSE* 10, MSEq 100; ``table1`` maps
+    a regime to overrides (a value or a per-seed list). Table 2 likewise, keyed (base, regime)."""
+    rows = []
+
+    def add(table: int, base: str, regime: str, over: dict) -> None:
+        for s in range(seeds):
+            values = {"final_acc": 0.5, "epi": None, "mse_star": 10.0, "mse_q": 100.0}
+            for k, v in over.items():
+                values[k] = v[s] if isinstance(v, list) else v
+            rows.append(C.GridSeed(table, base, regime, s, **values))
+
+    for r in REGIMES:
+        add(1, "", r, (table1 or {}).get(r, {}))
+    for base in ("supervised", "policy+expert"):
+        for r in REGIMES:
+            add(2, base, r, (table2 or {}).get((base, r), {}))
+    return C.GridResults(tuple(rows))
+
+
+@pytest.mark.parametrize(
+    ("full", "verdict"),
+    [
+        ({"policy+expert", "supervised"}, C.HOLDS),
+        ({"policy+expert", "supervised", "random"}, C.PARTLY),
+        ({"supervised"}, C.PARTLY),
+        ({"random"}, C.FAILS),
+        (set(), C.FAILS),
+    ],
+)
+def test_full_accuracy(full, verdict) -> None:
+    g = grid({r: {"final_acc": 1.0} for r in full})
+    assert C.grid_full_accuracy(g, CFG).verdict == verdict
+
+
+def test_full_accuracy_needs_every_seed() -> None:
+    g = grid(
+        {"policy+expert": {"final_acc": [1.0, 1.0, 1.0, 0.99]}, "supervised": {"final_acc": 1.0}}
+    )
+    assert C.grid_full_accuracy(g, CFG).verdict == C.PARTLY
+
+
+@pytest.mark.parametrize(
+    ("star", "q", "verdict"),
+    [
+        (0.001, 5000.0, C.HOLDS),
+        (0.001, 50.0, C.PARTLY),
+        (50.0, 5000.0, C.PARTLY),
+        (50.0, 50.0, C.FAILS),
+    ],
+)
+def test_op_ed_q_errors(star, q, verdict) -> None:
+    g = grid({"policy+expert": {"mse_star": star, "mse_q": q}})
+    assert C.grid_op_ed_q_errors(g, CFG).verdict == verdict
+
+
+def test_op_ed_q_errors_tie_for_lowest_counts_as_lowest() -> None:
+    g = grid({"policy+expert": {"mse_q": 5000.0}})  # every MSE* equal: a tie for the lowest
+    assert C.grid_op_ed_q_errors(g, CFG).verdict == C.HOLDS
+
+
+def test_random_lowers_mseq() -> None:
+    with_random = {r: {"mse_q": 50.0} for r in REGIMES if "random" in r}
+    assert C.grid_random_lowers_mseq(grid(with_random), CFG).verdict == C.HOLDS
+    mixed = dict(with_random, expert={"mse_q": 10.0})  # lower on average, not everywhere
+    assert C.grid_random_lowers_mseq(grid(mixed), CFG).verdict == C.PARTLY
+    assert C.grid_random_lowers_mseq(grid(), CFG).verdict == C.FAILS  # all equal: a tie
+
+
+def test_supervised_fastest_and_among_highest_errors() -> None:
+    base = "supervised"
+    cells = {(base, r): {"epi": 5000} for r in REGIMES}
+    cells[(base, "supervised")] = {"epi": 60, "mse_q": 9000.0}
+    measure = C.grid_supervised_fastest(base)
+    assert measure(grid(table2=cells), CFG).verdict == C.HOLDS
+    cells[(base, "supervised")] = {"epi": 60, "mse_q": 1.0}  # fastest, but the lowest error
+    assert measure(grid(table2=cells), CFG).verdict == C.PARTLY
+
+
+def test_supervised_fastest_when_nothing_settles() -> None:
+    m = C.grid_supervised_fastest("supervised")(grid(), CFG)
+    assert "fastest to settle: none" in m.text and m.verdict == C.PARTLY  # rank 1 of 8 (ties)
+
+
+@pytest.mark.parametrize(
+    ("policy_epi", "expert_epi", "verdict"),
+    [
+        ([None] * 4, [None] * 4, C.HOLDS),
+        ([100, None, None, None], [None] * 4, C.HOLDS),  # 1 of 4 settle: fewer than half
+        ([100, 100, None, None], [None] * 4, C.PARTLY),  # exactly half: it reaches 100%
+        ([100] * 4, [100] * 4, C.FAILS),
+    ],
+)
+def test_single_behaviour_never_settles(policy_epi, expert_epi, verdict) -> None:
+    base = "policy+expert"
+    g = grid(table2={(base, "policy"): {"epi": policy_epi}, (base, "expert"): {"epi": expert_epi}})
+    assert C.grid_single_behaviour_never_settles(base)(g, CFG).verdict == verdict
+
+
+def test_op_ed_converges_counts_its_three_parts() -> None:
+    base = "supervised"
+    cells = {(base, r): {"epi": 3000} for r in REGIMES}
+    cells[(base, "policy+expert")] = {"epi": 3000, "mse_star": 0.001}  # a tie with the median
+    measure = C.grid_op_ed_converges(base)
+    assert measure(grid(table2=cells), CFG).verdict == C.HOLDS
+    cells[(base, "policy+expert")] = {"epi": [3000, 3000, 3000, None], "mse_star": 0.001}
+    assert measure(grid(table2=cells), CFG).verdict == C.PARTLY  # one seed never settled
+    cells[(base, "policy+expert")] = {"epi": [9000, 9000, 9000, None], "mse_star": 99.0}
+    assert measure(grid(table2=cells), CFG).verdict == C.FAILS
+
+
+def test_dqn_base_lower_q_error_ties_do_not_count() -> None:
+    lower = {("policy+expert", r): {"mse_q": 10.0} for r in REGIMES}
+    assert C.grid_dqn_base_lower_q_error(grid(table2=lower), CFG).verdict == C.HOLDS
+    five = {k: v for k, v in lower.items() if k[1] in REGIMES[:5]}
+    assert C.grid_dqn_base_lower_q_error(grid(table2=five), CFG).verdict == C.PARTLY
+    assert C.grid_dqn_base_lower_q_error(grid(), CFG).verdict == C.FAILS  # every row tied
+
+
+# --- the crossing ---------------------------------------------------------------------------
+BUDGET = 10_000
+
+
+def _points(accuracies: list[float]) -> list[CurvePoint]:
+    return [
+        CurvePoint(i * 1000, i * 100, 0.0, a, 0.0, 1 - a, 0.0, 0.0)
+        for i, a in enumerate(accuracies)
+    ]
+
+
+def crossing(
+    settle: dict,
+    reach_episodes: dict | None = None,
+    q: dict | None = None,
+    curves: dict | None = None,
+) -> C.CrossingResults:
+    """``settle[base]`` per seed (None: never settled); ``reach_episodes[base]`` per seed for the
+    base training; ``q[base]`` per seed; ``curves[base]`` a list of accuracies (every seed)."""
+    runs: dict = {}
+    for base, values in settle.items():
+        runs[f"adapt-{base}"] = {
+            s: {
+                "env_steps": BUDGET,
+                "episodes": 1000,
+                "curve": {"steps_to_settle": v, "steps_to_reach": v, "episodes_to_settle": v},
+                "final_evaluation": {"accuracy": 0.9},
+                "points": _points((curves or {}).get(base, [0.5, 0.95, 0.95])),
+            }
+            for s, v in enumerate(values)
+        }
+    for base, values in (reach_episodes or {}).items():
+        runs[f"train-{base}"] = {
+            s: {"curve": {"episodes_to_reach": v}} for s, v in enumerate(values)
+        }
+    for base, values in (q or {}).items():
+        runs[f"qerror-{base}"] = {s: {"mse_both": v} for s, v in enumerate(values)}
+    return C.CrossingResults(runs)
+
+
+def test_a_run_settled_at_step_zero_counts_zero_steps_not_the_budget() -> None:
+    c = crossing({"dqn": [0, 0, 0, 0, 0], "bc": [5000] * 5, "scratch": [None] * 5})
+    np.testing.assert_array_equal(c.adapt("dqn", "steps_to_settle"), np.zeros(5))
+    np.testing.assert_array_equal(c.adapt("scratch", "steps_to_settle"), np.full(5, BUDGET))
+    assert C.crossing_dqn_settles_sooner(c, CFG).verdict == C.HOLDS
+    assert C.crossing_dqn_beats_scratch(c, CFG).verdict == C.HOLDS
+
+
+@pytest.mark.parametrize(
+    ("dqn", "bc", "verdict"),
+    [
+        ([1000] * 5, [8000] * 5, C.HOLDS),
+        ([8000] * 5, [1000] * 5, C.FAILS),
+        ([3000] * 5, [3000] * 5, C.INCONCLUSIVE),  # ties: P = 0.5
+        ([None] * 5, [None] * 5, C.INCONCLUSIVE),  # never settled: both the whole budget
+    ],
+)
+def test_dqn_settles_sooner(dqn, bc, verdict) -> None:
+    c = crossing({"dqn": dqn, "bc": bc, "scratch": [None] * 5})
+    assert C.crossing_dqn_settles_sooner(c, CFG).verdict == verdict
+
+
+def test_bc_learns_faster_treats_zero_episodes_as_a_value() -> None:
+    c = crossing({b: [1] * 4 for b in C.ADAPT_BASES}, {"bc": [0, 0, 0, 0], "dqn": [500] * 4})
+    np.testing.assert_array_equal(C.base_episodes_to_reach(c, "bc"), np.zeros(4))
+    assert C.crossing_bc_learns_faster(c, CFG).verdict == C.HOLDS
+
+
+def test_relapses_count_dips_after_first_reaching() -> None:
+    assert C.relapses(_points([0.5, 0.95, 0.8, 0.95, 0.85]), 0.9) == 2
+    assert C.relapses(_points([0.5, 0.6]), 0.9) == 0  # never reached: nothing to relapse from
+    assert C.relapses(_points([0.9, 0.9]), 0.9) == 0  # at the threshold is not below it
+    c = crossing(
+        {"dqn": [1] * 5, "bc": [1] * 5, "scratch": [1] * 5},
+        curves={"dqn": [0.95, 0.95, 0.95], "bc": [0.95, 0.5, 0.95]},
+    )
+    assert C.crossing_bc_less_stable(c, CFG).verdict == C.HOLDS
+
+
+@pytest.mark.parametrize(("sign", "verdict"), [(1, C.HOLDS), (-1, C.FAILS)])
+def test_closer_q_adapts_faster_follows_the_rank_correlation(sign, verdict) -> None:
+    settle = np.arange(1, 11) * 900
+    q = np.arange(1, 11) * 2.0 if sign > 0 else np.arange(10, 0, -1) * 2.0
+    c = crossing(
+        {"dqn": list(settle[:5]), "bc": list(settle[5:]), "scratch": [None] * 5},
+        q={"dqn": list(q[:5]), "bc": list(q[5:])},
+    )
+    assert C.crossing_closer_q_adapts_faster(c, CFG).verdict == verdict
+
+
+def test_every_claim_has_an_id_words_evidence_and_a_stated_rule() -> None:
+    ids = [c.id for c in C.CLAIMS]
+    assert len(ids) == len(set(ids)) == 15
+    for claim in C.CLAIMS:
+        assert claim.words and claim.evidence and claim.experiment in ("grid", "crossing")
+        assert "Rule" in (claim.measure.__doc__ or ""), claim.id
+
+
+def test_verdict_rule_threshold_is_data() -> None:
+    assert C.verdict_from_p((0.9, 0.7, 1.0)) == C.HOLDS
+    assert C.verdict_from_p((0.9, 0.7, 1.0), threshold=0.8) == C.INCONCLUSIVE
+    assert C.verdict_from_p((0.1, 0.0, 0.3)) == C.FAILS

@@ -255,6 +255,26 @@ class DQNConfig:
 
 
 @dataclass(frozen=True)
+class SimConfig:
+    """Which simulator trains and evaluates (the highway-env env always records videos).
+
+    ``batched``: ``n_envs`` scenes in numpy (``world/batched.py``), equal to the highway-env
+    scene; SB3 then takes one VecEnv step per ``n_envs`` transitions, with ``train_freq`` 1 and
+    ``n_envs * gradient_steps / train_freq`` gradient steps per VecEnv step, so that the number
+    of gradient steps per transition is the ``[dqn]`` table's. ``highway``: one highway-env env,
+    the reference path.
+    """
+
+    backend: str = "batched"
+    n_envs: int = 20  # scenes stepped together (a divisor of every evaluation interval)
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("batched", "highway"):
+            raise ValueError(f"sim.backend must be 'batched' or 'highway', not {self.backend!r}")
+        _positive(self, "n_envs")
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Base DQN training by Q-learning."""
 
@@ -341,11 +361,18 @@ class Scenario:
     bc: BCConfig = field(default_factory=BCConfig)
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
     study: StudyConfig = field(default_factory=StudyConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
     flag_gaps_px: tuple[float, ...] = (80.0, 120.0)  # the observation's "gap of at least" flags
 
     def __post_init__(self) -> None:
         if any(not (math.isfinite(g) and g > 0) for g in self.flag_gaps_px):
             raise ValueError(f"'flag_gaps_px' must be positive numbers, not {self.flag_gaps_px}")
+        n, d = self.sim.n_envs, self.dqn
+        if self.sim.backend == "batched" and (n * d.gradient_steps) % d.train_freq:
+            raise ValueError(
+                f"sim.n_envs ({n}) x dqn.gradient_steps ({d.gradient_steps}) must be a multiple "
+                f"of dqn.train_freq ({d.train_freq}) to keep the gradient steps per transition"
+            )
 
     def with_gap(self, gap_px: float) -> Scenario:
         """The same scenario under another gap rule.

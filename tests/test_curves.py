@@ -15,6 +15,7 @@ from intersection_adapt.harness.curves import (
     summarise,
     to_csv,
 )
+from intersection_adapt.harness.evaluate import evaluate, greedy
 from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.world.env import GO, make_env
 
@@ -69,8 +70,8 @@ class _AlwaysGo:
 
 
 def test_callback_evaluates_at_start_then_every_k_steps() -> None:
-    env = make_env("smoke")
-    cb = CurveCallback(env, eval_seeds(1_000_000, 4, 3), every_steps=250)
+    env, seeds = make_env("smoke"), eval_seeds(1_000_000, 4, 3)
+    cb = CurveCallback(lambda m: evaluate(greedy(m), env, seeds), every_steps=250)
     model = _AlwaysGo()
     cb.init_callback(model)
     cb.on_training_start({}, {})

@@ -32,8 +32,8 @@ def load_dqn(path: str | Path, env: gym.Env | None = None, cls: type | None = No
 
     Args:
         path: the ``.zip`` file.
-        env: if given, the observation and action spaces must match it, and the model is
-            attached to it.
+        env: if given (a gym env or a VecEnv of any number of scenes), the observation and
+            action spaces must match it, and the model is attached to it.
         cls: the class to load as (default ``stable_baselines3.DQN``).
         kwargs: attribute overrides passed to ``load`` (applied before the model is set up,
             so exploration settings given here replace the saved schedule).
@@ -60,5 +60,7 @@ def load_dqn(path: str | Path, env: gym.Env | None = None, cls: type | None = No
             raise UsageError(
                 f"checkpoint {path} acts in {model.action_space}, the scenario {env.action_space}"
             )
-        model.set_env(env)
+        # loaded again with the env: SB3 then sizes the model (and its replay buffer) for the
+        # env's number of scenes, which ``set_env`` cannot change
+        model = (cls or DQN).load(path, env=env, device="cpu", **kwargs)
     return model

@@ -51,17 +51,32 @@ class RegimeDQN(DQN):
 
     def _sample_action(self, learning_starts, action_noise=None, n_envs: int = 1):
         obs = self._last_obs
-        policy_actions, _ = self.predict(obs, deterministic=False)
+        behaviours = [self.behaviour(i) for i in range(n_envs)]
+        if n_envs == 1:  # SB3's epsilon-greedy: the single-env path draws exactly as before
+            policy_actions, _ = self.predict(obs, deterministic=False)
+        else:
+            policy_actions = self._epsilon_greedy(obs)
+        expert = None
+        if "expert" in behaviours:  # the simulator's true state, for any threshold
+            expert = self.env.env_method("expert_action", self.expert_gap_px)
         actions = np.empty(n_envs, dtype=np.int64)
-        for i in range(n_envs):
-            b = self.behaviour(i)
+        for i, b in enumerate(behaviours):
             if b == "policy":
                 actions[i] = policy_actions[i]
             elif b == "random":
                 actions[i] = self.action_space.sample()
-            else:  # the expert reads the simulator's true state, for any threshold
-                (actions[i],) = self.env.env_method("expert_action", self.expert_gap_px, indices=i)
+            else:
+                actions[i] = expert[i]
         return actions, actions
+
+    def _epsilon_greedy(self, obs: np.ndarray) -> np.ndarray:
+        """Greedy actions, each replaced with probability epsilon by a uniform one: per env (SB3's
+        ``predict`` explores with all envs at once), ``(n_envs,)``."""
+        actions, _ = self.policy.predict(obs, deterministic=True)
+        actions = np.array(actions, dtype=np.int64).reshape(-1)
+        for i in np.flatnonzero(np.random.rand(len(actions)) < self.exploration_rate):
+            actions[i] = self.action_space.sample()
+        return actions
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
@@ -94,16 +109,25 @@ class RegimeDQN(DQN):
         return [*super()._excluded_save_params(), "_scenario", "_behaviours"]
 
 
-def dqn_kwargs(cfg: DQNConfig) -> dict[str, Any]:
-    """SB3 ``DQN`` keyword arguments from the scenario's ``[dqn]`` table."""
+def dqn_kwargs(cfg: DQNConfig, n_envs: int = 1) -> dict[str, Any]:
+    """SB3 ``DQN`` keyword arguments from the scenario's ``[dqn]`` table.
+
+    With ``n_envs`` > 1, one VecEnv step collects ``n_envs`` transitions: ``train_freq`` becomes
+    1 and ``gradient_steps`` ``n_envs * gradient_steps / train_freq``, the same gradient steps
+    per transition (SB3 already counts ``learning_starts``, the exploration schedule and the
+    target update in transitions).
+    """
+    train_freq, gradient_steps = cfg.train_freq, cfg.gradient_steps
+    if n_envs > 1:
+        train_freq, gradient_steps = 1, n_envs * cfg.gradient_steps // cfg.train_freq
     return {
         "learning_rate": cfg.learning_rate,
         "buffer_size": cfg.buffer_size,
         "learning_starts": cfg.learning_starts,
         "batch_size": cfg.batch_size,
         "gamma": cfg.gamma,
-        "train_freq": cfg.train_freq,
-        "gradient_steps": cfg.gradient_steps,
+        "train_freq": train_freq,
+        "gradient_steps": gradient_steps,
         "target_update_interval": cfg.target_update_interval,
         "exploration_fraction": cfg.exploration_fraction,
         "exploration_initial_eps": cfg.exploration_initial_eps,
@@ -123,7 +147,8 @@ def seed_run(model: DQN, seed: int, stream: str) -> None:
 def new_dqn(env, scenario: Scenario, seed: int, stream: str, **overrides: Any) -> RegimeDQN:
     """A freshly initialised ``RegimeDQN`` on ``env`` with the scenario's hyperparameters; the
     env's episodes come from ``stream`` (see ``seed_run``)."""
-    kwargs = dqn_kwargs(scenario.dqn) | overrides
+    n_envs = getattr(env, "num_envs", 1)
+    kwargs = dqn_kwargs(scenario.dqn, n_envs) | overrides
     model = RegimeDQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
     model.loss = scenario.dqn.loss
     seed_run(model, seed, stream)

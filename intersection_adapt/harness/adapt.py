@@ -29,9 +29,8 @@ from intersection_adapt.config import Scenario, as_dict, load_scenario
 from intersection_adapt.harness import snapshots
 from intersection_adapt.harness.curves import CurveCallback, from_csv, plot, summarise, to_csv
 from intersection_adapt.harness.runs import RunDir, save_model
-from intersection_adapt.harness.train import final_evaluation, shipped_checkpoint
-from intersection_adapt.seeds import eval_seeds
-from intersection_adapt.world.env import make_env
+from intersection_adapt.harness.train import curve_callback, final_evaluation, shipped_checkpoint
+from intersection_adapt.harness.vecenv import make_vec_env, n_envs
 
 BASES = ("dqn", "bc", "scratch")
 BASE_GAP_PX = 80.0  # the shipped bases were trained on the original rule
@@ -135,7 +134,7 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
 
 def retrain_overrides(scenario: Scenario) -> dict[str, object]:
     """Settings every base is retrained with (applied at load time, before set-up)."""
-    kwargs = dqn_kwargs(scenario.dqn)
+    kwargs = dqn_kwargs(scenario.dqn, n_envs(scenario))
     kwargs.pop("policy_kwargs")  # the network comes from the checkpoint
     eps = scenario.adapt.exploration_eps
     kwargs |= {
@@ -195,7 +194,7 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     """
     scenario, out = run.scenario, run.out
     gap = scenario.rule.gap_px
-    env = make_env(scenario)
+    env = make_vec_env(scenario)
     wall_before, points = 0.0, []
     if run.resume:
         model, state = snapshots.load_snapshot(out, RegimeDQN, **retrain_overrides(scenario))
@@ -214,10 +213,7 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     out.write("command.txt", run.command + "\n")
 
     ev = scenario.evaluation
-    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
-    curve = CurveCallback(
-        make_env(scenario), seeds, scenario.adapt.eval_every_steps, points, wall_before
-    )
+    curve = curve_callback(scenario, scenario.adapt.eval_every_steps, points, wall_before)
     snap = _SnapshotAfterEvaluation(curve, run, wall_before)
     start = time.perf_counter()
     remaining = steps - model.num_timesteps if run.resume else steps  # a base has its own count

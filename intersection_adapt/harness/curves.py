@@ -8,12 +8,11 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
-import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from intersection_adapt.atomic import atomic_path
-from intersection_adapt.harness.evaluate import EvalResult, evaluate
+from intersection_adapt.harness.evaluate import EvalResult, greedy  # noqa: F401  (re-export)
 
 COLUMNS = (
     "steps",
@@ -47,39 +46,34 @@ class CurvePoint:
         )
 
 
-def greedy(model) -> Callable[[np.ndarray, gym.Env], int]:
-    return lambda obs, env: int(model.predict(obs, deterministic=True)[0])
-
-
 class CurveCallback(BaseCallback):
     """Evaluate the greedy policy at the start and every ``every_steps`` env steps.
 
     Args:
-        eval_env: a separate env (with the rule being trained).
-        seeds: the fixed evaluation seeds.
-        every_steps: env steps between evaluations.
+        evaluator: ``model -> EvalResult`` on the fixed evaluation episodes
+            (``harness.evaluate.model_evaluator``).
+        every_steps: env steps between evaluations (with ``n`` envs, at the first VecEnv step
+            at or after each multiple).
         points: curve points so far (continued on resume).
         wall_offset_s: wall time already spent before this ``learn`` call (resume).
     """
 
     def __init__(
         self,
-        eval_env: gym.Env,
-        seeds: list[int],
+        evaluator: Callable[[object], EvalResult],
         every_steps: int,
         points: list[CurvePoint] | None = None,
         wall_offset_s: float = 0.0,
     ):
         super().__init__()
-        self.eval_env = eval_env
-        self.seeds = seeds
+        self.evaluator = evaluator
         self.every_steps = every_steps
         self.points = list(points or [])
         self.wall_offset_s = wall_offset_s
         self._start = time.perf_counter()
 
     def evaluate_now(self) -> CurvePoint:
-        result = evaluate(greedy(self.model), self.eval_env, self.seeds)
+        result = self.evaluator(self.model)
         episodes = int(np.sum(getattr(self.model, "episodes_started", 0)))
         wall = self.wall_offset_s + time.perf_counter() - self._start
         point = CurvePoint.of(self.model.num_timesteps, episodes, wall, result)

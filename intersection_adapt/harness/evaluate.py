@@ -7,6 +7,7 @@ training stream (``intersection_adapt.seeds``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -15,7 +16,12 @@ import numpy as np
 from intersection_adapt.agents.policies import Policy, make_policy
 from intersection_adapt.config import Scenario
 from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 from intersection_adapt.world.env import make_env
+
+#: A batched policy: (observations of the scenes still running ``(m, d)``, the simulator,
+#: their mask ``(n,)``) -> actions ``(m,)``.
+BatchPolicy = Callable[[np.ndarray, BatchedCrossing, np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -52,8 +58,7 @@ class EvalRequest:
 
 def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
     """Run one episode per seed and tally the outcomes."""
-    counts = {"safe": 0, "collision": 0, "unsafe": 0, "frozen": 0}
-    returns, lengths = [], []
+    outcomes, returns, lengths = [], [], []
     for s in seeds:
         obs, info = env.reset(seed=s)
         total, steps, done = 0.0, 0, False
@@ -62,19 +67,70 @@ def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
             total += info["reward_unscaled"]
             steps += 1
             done = terminated or truncated
-        counts[info["outcome"]] = counts.get(info["outcome"], 0) + 1
+        outcomes.append(info["outcome"])
         returns.append(total)
         lengths.append(steps)
-    n = len(seeds)
+    return _tally(outcomes, returns, lengths)
+
+
+def greedy(model) -> Policy:
+    """A model's greedy action for one observation."""
+    return lambda obs, env: int(model.predict(obs, deterministic=True)[0])
+
+
+def greedy_batch(model) -> BatchPolicy:
+    """A model's greedy actions for a batch of observations: one forward pass."""
+    return lambda obs, sim, active: np.asarray(model.predict(obs, deterministic=True)[0])
+
+
+def expert_batch(gap_px: float) -> BatchPolicy:
+    """The true-state expert of threshold ``gap_px``, for every running scene."""
+    return lambda obs, sim, active: sim.expert_actions(gap_px)[active]
+
+
+def _tally(outcomes: list[str], returns, lengths) -> EvalResult:
+    n = len(outcomes)
     return EvalResult(
         episodes=n,
-        accuracy=counts["safe"] / n,
-        collision=counts["collision"] / n,
-        unsafe=counts["unsafe"] / n,
-        frozen=counts["frozen"] / n,
+        accuracy=outcomes.count("safe") / n,
+        collision=outcomes.count("collision") / n,
+        unsafe=outcomes.count("unsafe") / n,
+        frozen=outcomes.count("frozen") / n,
         mean_return=float(np.mean(returns)),
         mean_length=float(np.mean(lengths)),
     )
+
+
+def evaluate_batched(policy: BatchPolicy, scenario: Scenario, seeds: list[int]) -> EvalResult:
+    """One episode per seed, all in one ``BatchedCrossing``: the same episodes as ``evaluate``
+    on the highway-env env with those seeds, stepping the scenes still running together."""
+    n = len(seeds)
+    sim = BatchedCrossing(scenario, n)
+    for i, s in enumerate(seeds):
+        sim.reset_scene(i, s)
+    obs, active = sim.observe(), np.ones(n, bool)
+    returns, lengths = np.zeros(n), np.zeros(n, np.int64)
+    outcome = np.zeros(n, np.int64)
+    while active.any():
+        actions = np.zeros(n, np.int64)
+        actions[active] = policy(obs[active], sim, active)
+        out = sim.step(actions, active)
+        returns[active] += out["reward"][active]
+        lengths[active] += 1
+        ended = active & out["terminated"]
+        outcome[ended] = out["outcome"][ended]
+        active &= ~ended
+        obs = out["obs"]
+    return _tally([OUTCOMES[k] for k in outcome], returns, lengths)
+
+
+def model_evaluator(scenario: Scenario, seeds: list[int], sim: str | None = None):
+    """``model -> EvalResult`` of the greedy policy on ``seeds``, on the scenario's simulator
+    (``sim.backend``, or ``sim``): batched, or the highway-env env."""
+    if (sim or scenario.sim.backend) == "highway":
+        env = make_env(scenario)
+        return lambda model: evaluate(greedy(model), env, seeds)
+    return lambda model: evaluate_batched(greedy_batch(model), scenario, seeds)
 
 
 def evaluate_policy(request: EvalRequest) -> EvalResult:

@@ -23,13 +23,13 @@ from intersection_adapt.config import Scenario, as_dict
 from intersection_adapt.harness.curves import (
     CurveCallback,
     CurvePoint,
-    greedy,
     plot,
     summarise,
     to_csv,
 )
-from intersection_adapt.harness.evaluate import evaluate
+from intersection_adapt.harness.evaluate import model_evaluator
 from intersection_adapt.harness.runs import RunDir, save_model
+from intersection_adapt.harness.vecenv import make_vec_env
 from intersection_adapt.seeds import eval_seeds, stream_seeds
 from intersection_adapt.world.env import make_env
 from intersection_adapt.world.expert import GapExpert
@@ -71,10 +71,18 @@ def shipped_checkpoint(base: str, gap_px: float) -> Path:
 
 
 def final_evaluation(model, scenario: Scenario) -> dict[str, object]:
-    """The greedy policy on evaluation block 0 (``evaluation.final_episodes`` episodes)."""
+    """The greedy policy on evaluation block 0 (``evaluation.final_episodes`` episodes), on the
+    scenario's simulator."""
     ev = scenario.evaluation
-    env = make_env(scenario)
-    return asdict(evaluate(greedy(model), env, eval_seeds(ev.seed_offset, 0, ev.final_episodes)))
+    seeds = eval_seeds(ev.seed_offset, 0, ev.final_episodes)
+    return asdict(model_evaluator(scenario, seeds)(model))
+
+
+def curve_callback(scenario: Scenario, every_steps: int, points=None, wall_offset_s: float = 0.0):
+    """Test-while-train on the curve block's fixed episodes (``evaluation.curve_block``)."""
+    ev = scenario.evaluation
+    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+    return CurveCallback(model_evaluator(scenario, seeds), every_steps, points, wall_offset_s)
 
 
 def run_dqn(
@@ -86,13 +94,10 @@ def run_dqn(
     tensorboard: Path | None = None,
 ):
     """Q-learning with the scenario's ``[train]`` regime; returns (model, curve points)."""
-    env = make_env(scenario)
-    model = new_dqn(env, scenario, seed, stream="dqn_train")
+    model = new_dqn(make_vec_env(scenario), scenario, seed, stream="dqn_train")
     model.tensorboard_log = None if tensorboard is None else str(tensorboard)
     model.set_regime(scenario.train.regime, scenario.rule.gap_px, scenario)
-    ev = scenario.evaluation
-    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
-    cb = CurveCallback(make_env(scenario), seeds, scenario.train.eval_every_steps)
+    cb = curve_callback(scenario, scenario.train.eval_every_steps)
     model.learn(steps, callback=[cb, *(callbacks or [])], progress_bar=progress)
     if cb.points[-1].steps < model.num_timesteps:
         cb.evaluate_now()
@@ -106,13 +111,14 @@ def run_bc(scenario: Scenario, seed: int):
     model.regime = "bc"
     model.expert_gap_px = scenario.rule.gap_px
     ev = scenario.evaluation
-    eval_env = make_env(scenario)
-    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+    evaluator = model_evaluator(
+        scenario, eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+    )
     points: list[CurvePoint] = []
     start = time.perf_counter()
 
     def after_round(n_states: int, episodes: int, loss: float) -> None:
-        r = evaluate(greedy(model), eval_env, seeds)
+        r = evaluator(model)
         points.append(CurvePoint.of(n_states, episodes, time.perf_counter() - start, r))
 
     after_round(0, 0, float("nan"))

@@ -1,0 +1,121 @@
+"""Training envs for SB3: the batched crossing as a ``VecEnv``, or highway-env's env in a
+``DummyVecEnv``; one factory picks by the scenario's ``[sim]`` table.
+
+``BatchedVecEnv`` behaves as SB3's ``DummyVecEnv`` of ``Monitor``-wrapped crossing envs: the
+same spaces, rewards (scaled by ``rewards.scale``), ``info`` keys (``crossed``, ``crashed``,
+``frozen``, ``gap_px``, ``progress``, ``in_crossing``, ``is_success``, ``outcome``,
+``reward_unscaled``, ``episode`` at an episode's end), auto-reset with
+``terminal_observation``, and ``seed(s)`` giving env ``i`` the seed ``s + i`` at the next
+reset. ``env_method("expert_action", G)`` answers for every scene in one vectorised call.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv
+
+from intersection_adapt.config import Scenario
+from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
+from intersection_adapt.world.env import make_env
+
+
+class BatchedVecEnv(VecEnv):
+    """``n`` crossing scenes of ``scenario`` as one SB3 ``VecEnv`` (numpy, no highway-env)."""
+
+    def __init__(self, scenario: Scenario, n: int):
+        self.sim = BatchedCrossing(scenario, n)
+        self.scenario = scenario
+        obs_space = spaces.Box(low=-1.0, high=1.0, shape=(self.sim.obs_size,), dtype=np.float32)
+        super().__init__(n, obs_space, spaces.Discrete(2))
+        self._seeds: list[int | None] = [None] * n
+        self._actions = np.zeros(n, dtype=np.int64)
+        self._returns = np.zeros(n)
+        self._lengths = np.zeros(n, dtype=np.int64)
+        self.render_mode = None
+
+    def reset(self) -> np.ndarray:
+        for i in range(self.num_envs):
+            self.sim.reset_scene(i, self._seeds[i])
+        self._seeds = [None] * self.num_envs
+        self._returns[:], self._lengths[:] = 0.0, 0
+        return self.sim.observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+
+    def step_wait(self):
+        out = self.sim.step(self._actions)
+        scale = self.scenario.rewards.scale
+        rewards = (out["reward"] * scale).astype(np.float32)
+        self._returns += rewards
+        self._lengths += 1
+        dones = out["terminated"].copy()
+        in_crossing = self.sim.in_crossing()
+        infos: list[dict[str, Any]] = []
+        for i in range(self.num_envs):
+            gap = out["gap_px"][i]
+            info = {
+                "crossed": bool(out["crossed"][i]),
+                "crashed": bool(out["crashed"][i]),
+                "frozen": bool(out["frozen"][i]),
+                "gap_px": None if np.isnan(gap) else float(gap),
+                "progress": bool(out["progress"][i]),
+                "in_crossing": bool(in_crossing[i]),
+                "is_success": bool(out["success"][i]),
+                "outcome": OUTCOMES[out["outcome"][i]],
+                "reward_unscaled": float(out["reward"][i]),
+                "TimeLimit.truncated": False,
+            }
+            if dones[i]:
+                info["terminal_observation"] = out["obs"][i]
+                info["episode"] = {"r": float(self._returns[i]), "l": int(self._lengths[i])}
+                self._returns[i], self._lengths[i] = 0.0, 0
+                self.sim.reset_scene(i, self._seeds[i])
+                self._seeds[i] = None
+            infos.append(info)
+        obs = self.sim.observe() if dones.any() else out["obs"]
+        return obs, rewards, dones, infos
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        if seed is None:
+            return [None] * self.num_envs
+        self._seeds = [seed + i for i in range(self.num_envs)]
+        return list(self._seeds)
+
+    def close(self) -> None:
+        return None
+
+    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list[Any]:
+        if method_name != "expert_action":
+            raise AttributeError(f"BatchedVecEnv has no env method {method_name!r}")
+        actions = self.sim.expert_actions(*args, **kwargs)
+        return [int(actions[i]) for i in self._get_indices(indices)]
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None for _ in self._get_indices(indices)]
+        raise AttributeError(f"BatchedVecEnv has no attribute {attr_name!r}")
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(f"BatchedVecEnv cannot set {attr_name!r}")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+def n_envs(scenario: Scenario) -> int:
+    """Transitions per VecEnv step on the scenario's simulator: ``sim.n_envs`` batched, else 1."""
+    return scenario.sim.n_envs if scenario.sim.backend == "batched" else 1
+
+
+def make_vec_env(scenario: Scenario):
+    """The training env: a ``BatchedVecEnv`` of ``sim.n_envs`` scenes, or (``sim.backend =
+    "highway"``) one highway-env crossing, which SB3 wraps in ``Monitor`` and ``DummyVecEnv``
+    exactly as before the batched simulator existed (the reference path)."""
+    if scenario.sim.backend == "highway":
+        return make_env(scenario)
+    return BatchedVecEnv(scenario, scenario.sim.n_envs)

@@ -1,0 +1,405 @@
+"""N crossing scenes advanced together in numpy: the highway-env scene's dynamics, batched.
+
+The highway-env env (``world/env.py``) stays the reference, the registered gymnasium id and the
+renderer; this is its twin for training, with every scene's state held as arrays of shape
+``(n,)`` (the ego) or ``(n, capacity)`` (the ado car slots). It reproduces, frame by frame and in
+highway-env's order of operations:
+
+- the action: the ego's speed is set at the first frame of each policy step;
+- ``Road.act``: every ado car's IDM acceleration from the frame's start (highway-env's
+  ``IDMVehicle.acceleration`` and ``desired_gap`` with the scene's per-car jam distance and time
+  headway; the car ahead in its column is its front vehicle), clipped to +-6 m/s^2;
+- ``Vehicle.step``: ``clip_actions`` (a crashed car brakes with ``-speed``), the kinematic update
+  with zero steering, a pending collision impact, then the speed update;
+- ``handle_collisions`` of the ego with each ado car near it: highway-env's separating-axis test
+  on the two rotated rectangles with their displacements, setting ``crashed`` and the impacts
+  applied at the next frame;
+- ``CrossingRoad.update_traffic``: the entry gap, despawning past the end, spawning upstream with
+  the scene's own generator (``np.random.default_rng(seed)``, as gymnasium seeds an env).
+
+The observation, the rule's rewards, the termination flags and ``gap_px`` are computed as
+``CrossingEnv`` and ``GapRule`` compute them. ``tests/test_batched.py`` plays the same seeds and
+actions in both and requires agreement within 1e-9.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from intersection_adapt.config import Scenario
+from intersection_adapt.world.env import EGO_X, FIRST_FLAG, GO, IN_CROSSING, TO_FAR_SIDE
+from intersection_adapt.world.gaps import Geometry
+
+# highway-env's constants (vehicle/kinematics.py, vehicle/behavior.py, road/lane.py)
+COMFORT_ACC_MAX = 3.0  # [m/s^2]
+COMFORT_ACC_MIN = -5.0  # [m/s^2]
+ACC_MAX = 6.0  # [m/s^2]
+IDM_DELTA = 4.0
+LANE_SPEED_LIMIT = 20.0  # StraightLane's default [m/s]
+NOT_ZERO_EPS = 1e-2  # utils.not_zero
+ADO_HEADING = np.pi / 2
+OUTCOMES = ("safe", "unsafe", "collision", "frozen", "progress", "waiting")
+
+
+def _not_zero(x: np.ndarray) -> np.ndarray:
+    """highway-env's ``utils.not_zero``, elementwise."""
+    return np.where(np.abs(x) > NOT_ZERO_EPS, x, np.where(x >= 0, NOT_ZERO_EPS, -NOT_ZERO_EPS))
+
+
+def _extrapolate(y: np.ndarray, v: np.ndarray, a: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``world.gaps.extrapolate`` over ``(n, c)`` arrays with a per-scene time ``t`` ``(n, 1)``."""
+    negative = a < 0
+    t_stop = np.where(negative, -v / np.where(negative, a, -1.0), np.inf)
+    tt = np.minimum(t, t_stop)
+    return y + v * tt + 0.5 * a * tt**2
+
+
+def _gap_at_crossing(y: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """``world.gaps.gap_at_crossing`` per scene: ``(n,)``, inf where a side has no car."""
+    past = np.where(alive & (y >= 0), y, np.inf).min(axis=1)
+    before = np.where(alive & (y < 0), y, -np.inf).max(axis=1)
+    gap = past - before
+    return np.where(np.isfinite(past) & np.isfinite(before), gap, np.inf)
+
+
+class BatchedCrossing:
+    """``n`` independent crossing scenes of one scenario, stepped together.
+
+    Args:
+        scenario: the scenario (its scene, rule, rewards, expert and flag thresholds).
+        n: number of scenes.
+    """
+
+    def __init__(self, scenario: Scenario, n: int):
+        scene = scenario.scene
+        self.scenario, self.n = scenario, int(n)
+        self.g = g = Geometry.from_scene(scene)
+        self.dt = 1 / scene.simulation_hz
+        self.frames = int(scene.simulation_hz // scene.policy_hz)
+        self.spawn_y = -scene.ado_lane_length_m / 2 + g.car_length_m
+        self.despawn_y = scene.ado_lane_length_m / 2 - g.car_length_m
+        self.lane_start_y = -scene.ado_lane_length_m / 2
+        jam = min(scene.idm_distance_wanted_m, scene.headway_min_m)
+        self.capacity = math.ceil(scene.ado_lane_length_m / max(jam, 1.0)) + 4
+        self.obs_size = scene.observed_ado + 4 + len(scenario.flag_gaps_px)
+        self.crossing_length = g.crossed_x_m - g.ego_start_x_m
+        self.diagonal = math.sqrt(g.car_length_m**2 + g.car_width_m**2)
+        self.cos_ado, self.sin_ado = np.cos(ADO_HEADING), np.sin(ADO_HEADING)
+        n, c = self.n, self.capacity
+        self.rngs = [np.random.default_rng() for _ in range(n)]
+        self.y, self.x = np.zeros((n, c)), np.zeros((n, c))
+        self.v, self.acc = np.zeros((n, c)), np.zeros((n, c))
+        self.alive, self.crashed = np.zeros((n, c), bool), np.zeros((n, c), bool)
+        self.impact = np.full((n, c, 2), np.nan)
+        self.leader = np.full((n, c), -1)
+        self.order = np.zeros((n, c), np.int64)  # spawn counter: highway-env's list order
+        self.ego_x, self.ego_y, self.ego_v = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.ego_acc, self.ego_crashed = np.zeros(n), np.zeros(n, bool)
+        self.ego_impact = np.full((n, 2), np.nan)
+        self.entry_gap = np.full(n, np.nan)  # NaN: not logged yet
+        self.next_headway = np.zeros(n)
+        self.last = np.full(n, -1)  # the most upstream car's slot
+        self.spawned = np.zeros(n, np.int64)
+        self.time = np.zeros(n)
+        self.steps = np.zeros(n, np.int64)
+
+    # --- scene set-up -------------------------------------------------------------------------
+    def _spawn(self, i: int, y: float) -> None:
+        free = np.flatnonzero(~self.alive[i])
+        if free.size == 0:
+            raise RuntimeError(f"scene {i}: more than {self.capacity} ado cars")
+        k = int(free[0])
+        self.alive[i, k], self.crashed[i, k] = True, False
+        self.y[i, k], self.x[i, k] = float(y), 0.0
+        self.v[i, k], self.acc[i, k] = self.scenario.scene.ado_speed_mps, 0.0
+        self.impact[i, k] = np.nan
+        self.leader[i, k] = self.last[i]
+        self.order[i, k] = self.spawned[i]
+        self.spawned[i] += 1
+        self.last[i] = k
+
+    def _headway(self, i: int) -> float:
+        s = self.scenario.scene
+        return float(self.rngs[i].uniform(s.headway_min_m, s.headway_max_m))
+
+    def reset_scene(self, i: int, seed: int | None = None) -> None:
+        """A new episode in scene ``i`` (re-seeded if ``seed`` is given, as ``env.reset``)."""
+        if seed is not None:
+            self.rngs[i] = np.random.default_rng(seed)
+        self.alive[i] = False
+        self.leader[i], self.last[i], self.spawned[i] = -1, -1, 0
+        self.ego_x[i], self.ego_v[i], self.ego_acc[i] = self.g.ego_start_x_m, 0.0, 0.0
+        self.ego_y[i] = 0.0
+        self.ego_crashed[i], self.ego_impact[i] = False, np.nan
+        self.entry_gap[i], self.time[i], self.steps[i] = np.nan, 0.0, 0
+        scene = self.scenario.scene
+        y = self.despawn_y - self.rngs[i].uniform(0, scene.headway_max_m)
+        ys = []
+        while y >= self.spawn_y:
+            ys.append(y)
+            y -= self._headway(i)
+        m = len(ys)
+        if m > self.capacity:
+            raise RuntimeError(f"scene {i}: more than {self.capacity} ado cars")
+        self.alive[i, :m], self.crashed[i, :m] = True, False
+        self.y[i, :m], self.x[i, :m] = ys, 0.0
+        self.v[i, :m], self.acc[i, :m] = scene.ado_speed_mps, 0.0
+        self.impact[i, :m] = np.nan
+        self.leader[i, :m] = np.arange(-1, m - 1)
+        self.order[i, :m] = np.arange(m)
+        self.spawned[i], self.last[i] = m, m - 1
+        self.next_headway[i] = self._headway(i)
+
+    # --- one simulation frame -------------------------------------------------------------------
+    def _idm(self) -> np.ndarray:
+        """Every car's IDM acceleration from the frame's start (``IDMVehicle.act``)."""
+        scene = self.scenario.scene
+        v = self.v
+        target = np.clip(scene.ado_speed_mps, 0, LANE_SPEED_LIMIT)
+        speed_ratio = np.maximum(v, 0) / abs(_not_zero(np.asarray(target)))
+        free = COMFORT_ACC_MAX * (1 - np.power(speed_ratio, IDM_DELTA))
+        has_front = self.leader >= 0
+        lead = np.where(has_front, self.leader, 0)
+        yf = np.take_along_axis(self.y, lead, axis=1)
+        vf = np.take_along_axis(v, lead, axis=1)
+        d = (yf - self.lane_start_y) - (self.y - self.lane_start_y)
+        c, s = self.cos_ado, self.sin_ado
+        dv = (v * c - vf * c) * c + (v * s - vf * s) * s
+        ab = -COMFORT_ACC_MAX * COMFORT_ACC_MIN
+        d_star = (
+            scene.idm_distance_wanted_m + v * scene.idm_time_wanted_s + v * dv / (2 * np.sqrt(ab))
+        )
+        interaction = COMFORT_ACC_MAX * np.power(d_star / _not_zero(d), 2)
+        acc = np.where(has_front, free - interaction, free)
+        return np.clip(acc, -ACC_MAX, ACC_MAX)
+
+    def _collide(self) -> None:
+        """The ego against each ado car near it (``EgoVehicle.handle_collisions``)."""
+        g, dt = self.g, self.dt
+        reach = (g.conflict_y_m + 2.0 + self.ego_v * dt)[:, None]
+        near = self.alive & (np.abs(self.y) < reach)
+        dist = np.hypot(self.x - self.ego_x[:, None], self.y - self.ego_y[:, None])
+        near &= ~(dist > self.diagonal + (self.ego_v * dt)[:, None])
+        scenes, slots = np.nonzero(near)
+        if scenes.size == 0:
+            return
+        ex, ey, ev = self.ego_x[scenes], self.ego_y[scenes], self.ego_v[scenes]
+        ax, ay, av = self.x[scenes, slots], self.y[scenes, slots], self.v[scenes, slots]
+        ego_poly = self._polygon(ex, ey, 1.0, 0.0)
+        ado_poly = self._polygon(ax, ay, self.cos_ado, self.sin_ado)
+        disp_a = np.stack([ev * 1.0 * dt, ev * 0.0 * dt], axis=1)
+        disp_b = np.stack([av * self.cos_ado * dt, av * self.sin_ado * dt], axis=1)
+        hit, will, translation = _sat(ego_poly, ado_poly, disp_a, disp_b)
+        # impacts: each pair in highway-env's list order; the ego keeps the last one's
+        for k in np.argsort(self.order[scenes, slots], kind="stable"):
+            i, j = scenes[k], slots[k]
+            if will[k]:
+                self.ego_impact[i] = translation[k] / 2
+                self.impact[i, j] = -translation[k] / 2
+            if hit[k]:
+                self.ego_crashed[i] = True
+                self.crashed[i, j] = True
+
+    def _polygon(self, x, y, c, s) -> np.ndarray:
+        """``RoadObject.polygon``: 5 corners (the first repeated), ``(m, 5, 2)``."""
+        half_l, half_w = self.g.car_length_m / 2, self.g.car_width_m / 2
+        px = np.array([-half_l, -half_l, half_l, half_l])
+        py = np.array([-half_w, half_w, half_w, -half_w])
+        cx = (c * px + (-s) * py)[None, :] + np.asarray(x)[:, None]
+        cy = (s * px + c * py)[None, :] + np.asarray(y)[:, None]
+        pts = np.stack([cx, cy], axis=2)
+        return np.concatenate([pts, pts[:, :1]], axis=1)
+
+    def _frame(self, first: bool, speed_cmd: np.ndarray, active: np.ndarray) -> None:
+        dt = self.dt
+        if first:
+            self.ego_v = np.where(active, speed_cmd, self.ego_v)
+        # Road.act: IDM for the cars that are not crashed (a crashed car keeps its action)
+        idm = self._idm()
+        self.acc = np.where(self.alive & ~self.crashed, idm, self.acc)
+        # Vehicle.step: clip_actions, kinematics, pending impact, speed
+        self.acc = np.where(self.crashed, -1.0 * self.v, self.acc)
+        self.ego_acc = np.where(self.ego_crashed, -1.0 * self.ego_v, self.ego_acc)
+        ego_x = self.ego_x + self.ego_v * 1.0 * dt
+        ego_y = self.ego_y + self.ego_v * 0.0 * dt
+        pending = ~np.isnan(self.ego_impact[:, 0])
+        ego_x = np.where(pending, ego_x + self.ego_impact[:, 0], ego_x)
+        ego_y = np.where(pending, ego_y + self.ego_impact[:, 1], ego_y)
+        self.ego_crashed |= pending & active
+        self.ego_impact[pending] = np.nan
+        self.x = self.x + self.v * self.cos_ado * dt
+        self.y = self.y + self.v * self.sin_ado * dt
+        pend = ~np.isnan(self.impact[..., 0])
+        self.x = np.where(pend, self.x + self.impact[..., 0], self.x)
+        self.y = np.where(pend, self.y + self.impact[..., 1], self.y)
+        self.crashed |= pend
+        self.impact[pend] = np.nan
+        self.v = self.v + self.acc * dt
+        ego_v = self.ego_v + self.ego_acc * dt
+        self.ego_x = np.where(active, ego_x, self.ego_x)
+        self.ego_y = np.where(active, ego_y, self.ego_y)
+        self.ego_v = np.where(active, ego_v, self.ego_v)
+        self._collide()
+        self._traffic(active)
+
+    def _traffic(self, active: np.ndarray) -> None:
+        """``CrossingRoad.update_traffic``: entry gap, despawn, spawn."""
+        log = active & np.isnan(self.entry_gap) & (self.ego_x >= self.g.entry_x_m)
+        if log.any():
+            self.entry_gap[log] = _gap_at_crossing(self.y[log], self.alive[log])
+        gone = self.alive & (self.y > self.despawn_y)
+        if gone.any():
+            self.alive &= ~gone
+            lead = np.where(self.leader >= 0, self.leader, 0)
+            lost = (self.leader >= 0) & np.take_along_axis(gone, lead, axis=1)
+            self.leader[lost] = -1
+            self.last[gone[np.arange(self.n), np.maximum(self.last, 0)] & (self.last >= 0)] = -1
+        rows = np.arange(self.n)
+        last_y = np.where(self.last >= 0, self.y[rows, np.maximum(self.last, 0)], -np.inf)
+        for i in np.flatnonzero((last_y - self.spawn_y >= self.next_headway) & active):
+            self._spawn(int(i), self.spawn_y)
+            self.next_headway[i] = self._headway(int(i))
+
+    # --- the env step ---------------------------------------------------------------------------
+    def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """One policy step of every ``active`` scene (default all).
+
+        Returns:
+            ``obs`` ``(n, d)`` float32, ``reward`` (the rule's, unscaled) ``(n,)``, ``success``,
+            ``crossed``, ``crashed``, ``frozen``, ``terminated``, ``progress`` (bool ``(n,)``),
+            ``gap_px`` (NaN until logged) and ``outcome`` (indices into ``OUTCOMES``).
+        """
+        active = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
+        scene = self.scenario.scene
+        self.time = np.where(active, self.time + 1 / scene.policy_hz, self.time)
+        last_x = self.ego_x.copy()
+        go = np.asarray(actions) == GO
+        speed_cmd = np.where(go, scene.ego_go_speed_mps, 0.0)
+        for frame in range(self.frames):
+            self._frame(frame == 0, speed_cmd, active)
+        self.steps = np.where(active, self.steps + self.frames, self.steps)
+        return self._outcome(last_x)
+
+    def _outcome(self, last_x: np.ndarray) -> dict[str, np.ndarray]:
+        g, scenario = self.g, self.scenario
+        crossed = self.ego_x >= g.crossed_x_m
+        crashed = self.ego_crashed.copy()
+        frozen = (self.time >= scenario.scene.max_duration_s - 1e-9) & ~crossed & ~crashed
+        progress = self.ego_x > last_x + 1e-9
+        gap_px = self.entry_gap * scenario.scene.px_per_m
+        rule, r = scenario.rule.gap_px, scenario.rewards
+        safe = crossed & ~crashed & (gap_px >= rule)
+        outcome = np.select(
+            [crashed, crossed & safe, crossed, frozen, progress], [2, 0, 1, 3, 4], default=5
+        )
+        table = np.array(
+            [
+                r.safe_crossing,
+                r.unsafe_crossing,
+                r.collision,
+                r.frozen,
+                r.progress_step,
+                r.no_progress_step,
+            ]
+        )
+        return {
+            "obs": self.observe(),
+            "reward": table[outcome],
+            "success": outcome == 0,
+            "crossed": crossed,
+            "crashed": crashed,
+            "frozen": frozen,
+            "terminated": crossed | crashed | frozen,
+            "progress": progress,
+            "gap_px": gap_px,
+            "outcome": outcome,
+        }
+
+    # --- what the ego sees and what the expert does ------------------------------------------
+    def in_crossing(self) -> np.ndarray:
+        return np.abs(self.ego_x) < self.g.half_lane_m + self.g.car_length_m / 2
+
+    def predict_go(self) -> tuple[np.ndarray, np.ndarray]:
+        """``world.gaps.predict_go`` for every scene: (gap the ego would enter [m], fits)."""
+        g, scene = self.g, self.scenario.scene
+        go, margin, frame = scene.ego_go_speed_mps, self.scenario.expert.safety_margin_m, self.dt
+        t_enter = np.maximum(0.0, (g.entry_x_m - self.ego_x) / go)
+        t_enter = np.ceil(t_enter / frame - 1e-9) * frame
+        gap = _gap_at_crossing(_extrapolate(self.y, self.v, self.acc, t_enter[:, None]), self.alive)
+        t_in = np.maximum(0.0, (-g.conflict_x_m - margin - self.ego_x) / go)
+        t_out = np.maximum(0.0, (g.conflict_x_m + margin - self.ego_x) / go)
+        reach = g.conflict_y_m + margin
+        left = _extrapolate(self.y, self.v, self.acc, t_in[:, None]) >= reach
+        after = _extrapolate(self.y, self.v, self.acc, t_out[:, None]) <= -reach
+        fits = np.all(left | after | ~self.alive, axis=1)
+        return gap, fits
+
+    def gap_open(self, gap_px: float, prediction=None) -> np.ndarray:
+        gap, fits = prediction or self.predict_go()
+        return fits & (gap * self.scenario.scene.px_per_m >= gap_px)
+
+    def expert_actions(self, gap_px: float) -> np.ndarray:
+        """``CrossingEnv.expert_action`` for every scene, ``(n,)`` int64."""
+        started = self.ego_x > self.g.ego_start_x_m + 1e-6
+        go = started | self.in_crossing() | self.gap_open(gap_px)
+        return go.astype(np.int64) * GO
+
+    def observe(self) -> np.ndarray:
+        """``CrossingEnv.features`` for every scene, ``(n, obs_size)`` float32."""
+        scene = self.scenario.scene
+        k, r = scene.observed_ado, scene.observation_range_m
+        out = np.ones((self.n, self.obs_size))
+        # the k cars nearest the crossing (in highway-env's list order for ties), ascending y
+        key = np.where(self.alive, np.abs(self.y), np.inf)
+        rank = np.lexsort((self.order, key), axis=1)[:, :k]
+        rows = np.arange(self.n)[:, None]
+        near = np.where(np.isfinite(key[rows, rank]), self.y[rows, rank], np.inf)
+        near = np.sort(near, axis=1)
+        out[:, :k] = np.where(np.isfinite(near), np.clip(near / r, -1.0, 1.0), 1.0)
+        out[:, k + EGO_X] = np.clip(self.ego_x / r, -1.0, 1.0)
+        out[:, k + EGO_X + 1] = np.clip(self.ego_y / r, -1.0, 1.0)
+        left = np.maximum(0.0, self.g.crossed_x_m - self.ego_x) / self.crossing_length
+        out[:, k + TO_FAR_SIDE] = np.minimum(1.0, left)
+        out[:, k + IN_CROSSING] = self.in_crossing()
+        prediction = self.predict_go()
+        for i, flag_gap in enumerate(self.scenario.flag_gaps_px):
+            out[:, k + FIRST_FLAG + i] = self.gap_open(flag_gap, prediction)
+        return out.astype(np.float32)
+
+
+def _interval_distance(min_a, max_a, min_b, max_b) -> np.ndarray:
+    """``utils.interval_distance``: negative where the intervals overlap."""
+    return np.where(min_a < min_b, min_b - max_a, min_a - max_b)
+
+
+def _sat(a: np.ndarray, b: np.ndarray, disp_a: np.ndarray, disp_b: np.ndarray):
+    """``utils.are_polygons_intersecting`` for ``m`` pairs of ``(m, 5, 2)`` polygons.
+
+    Returns (intersecting, will intersect, translation ``(m, 2)``). All 8 edge normals (those of
+    ``a``, then of ``b``) are tested at once: highway-env's loop stops early only once both
+    answers are False, when its translation is discarded, so the results are the same; the
+    translation is along the first normal with the smallest ``|distance|``, as its strict ``<``.
+    """
+    p1 = np.concatenate([a[:, :4], b[:, :4]], axis=1)
+    p2 = np.concatenate([a[:, 1:], b[:, 1:]], axis=1)
+    normal = np.stack([-p2[..., 1] + p1[..., 1], p2[..., 0] - p1[..., 0]], axis=2)  # (m, 8, 2)
+    normal = normal / np.sqrt((normal * normal).sum(axis=2, keepdims=True))
+    proj_a = a[:, None, :, 0] * normal[..., 0:1] + a[:, None, :, 1] * normal[..., 1:2]
+    proj_b = b[:, None, :, 0] * normal[..., 0:1] + b[:, None, :, 1] * normal[..., 1:2]
+    min_a, max_a = proj_a.min(axis=2), proj_a.max(axis=2)
+    min_b, max_b = proj_b.min(axis=2), proj_b.max(axis=2)
+    intersecting = ~(_interval_distance(min_a, max_a, min_b, max_b) > 0).any(axis=1)
+    rel = disp_a - disp_b
+    vp = normal[..., 0] * rel[:, None, 0] + normal[..., 1] * rel[:, None, 1]
+    min_a = np.where(vp < 0, min_a + vp, min_a)
+    max_a = np.where(vp < 0, max_a, max_a + vp)
+    distance = _interval_distance(min_a, max_a, min_b, max_b)
+    will = ~(distance > 0).any(axis=1)
+    best = np.argmin(np.abs(distance), axis=1)
+    rows = np.arange(a.shape[0])
+    axis = normal[rows, best]
+    center = a[:, :-1].mean(axis=1) - b[:, :-1].mean(axis=1)
+    sign = np.where((center * axis).sum(axis=1) > 0, 1.0, -1.0)[:, None]
+    return intersecting, will, np.abs(distance[rows, best])[:, None] * (sign * axis)

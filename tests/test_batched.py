@@ -1,0 +1,106 @@
+"""The batched simulator against the highway-env scene: the same seeds and actions give the same
+observations, rewards, terminations and gap, over whole episodes, for every rule; and the VecEnv
+around it behaves as SB3's DummyVecEnv of highway-env crossings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from intersection_adapt.config import load_scenario
+from intersection_adapt.harness.evaluate import evaluate, evaluate_batched, expert_batch
+from intersection_adapt.harness.vecenv import BatchedVecEnv
+from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
+from intersection_adapt.world.env import make_env
+from intersection_adapt.world.expert import GapExpert
+
+TOL = 1e-9
+SEEDS = list(range(8))
+POLICIES = ("expert", "random", "go", "stop")  # safe crossings, mixed, collisions, frozen
+
+
+def _actions(policy: str, sim: BatchedCrossing, gap: float, rng) -> np.ndarray:
+    if policy == "expert":
+        return sim.expert_actions(gap)
+    if policy == "random":
+        return (rng.random(sim.n) < 0.15).astype(np.int64)
+    return np.full(sim.n, 1 if policy == "go" else 0)
+
+
+@pytest.mark.parametrize("gap", [80.0, 100.0, 120.0])
+@pytest.mark.parametrize("policy", POLICIES)
+def test_whole_episodes_agree_with_the_highway_env_scene(gap, policy) -> None:
+    scenario = load_scenario("smoke" if policy == "stop" else "gap80").with_gap(gap)
+    sim = BatchedCrossing(scenario, len(SEEDS))
+    envs = [make_env(scenario) for _ in SEEDS]
+    reference = []
+    for i, seed in enumerate(SEEDS):
+        sim.reset_scene(i, seed)
+        reference.append(envs[i].reset(seed=seed)[0])
+    np.testing.assert_allclose(sim.observe(), np.array(reference), atol=TOL, rtol=0)
+    rng, done, outcomes, steps = np.random.default_rng(7), np.zeros(len(SEEDS), bool), {}, 0
+    while not done.all():
+        actions = _actions(policy, sim, gap, rng)
+        out = sim.step(actions, active=~done)
+        for i in np.flatnonzero(~done):
+            if policy == "expert":
+                assert actions[i] == GapExpert(gap).act(envs[i])
+            obs, _, terminated, _, info = envs[i].step(int(actions[i]))
+            np.testing.assert_allclose(out["obs"][i], obs, atol=TOL, rtol=0)
+            assert out["reward"][i] == info["reward_unscaled"]
+            assert bool(out["terminated"][i]) == terminated
+            assert OUTCOMES[out["outcome"][i]] == info["outcome"]
+            if info["gap_px"] is None:
+                assert np.isnan(out["gap_px"][i])
+            else:
+                assert abs(out["gap_px"][i] - info["gap_px"]) <= TOL or out["gap_px"][i] == np.inf
+            if terminated:
+                done[i] = True
+                outcomes[i] = info["outcome"]
+        steps += 1
+        assert steps < 400
+    expected = {"expert": {"safe"}, "go": {"collision", "safe", "unsafe"}, "stop": {"frozen"}}
+    if policy in expected:
+        assert set(outcomes.values()) <= expected[policy]
+    if policy == "go":
+        assert "collision" in outcomes.values()  # crashes and their impacts are covered
+
+
+def test_the_vecenv_matches_a_dummy_vecenv_of_highway_envs_across_resets() -> None:
+    scenario = load_scenario("smoke")
+    n = 4
+    batched, reference = BatchedVecEnv(scenario, n), DummyVecEnv([lambda: make_env(scenario)] * n)
+    batched.seed(100)
+    reference.seed(100)
+    np.testing.assert_allclose(batched.reset(), reference.reset(), atol=TOL, rtol=0)
+    rng, ends = np.random.default_rng(3), 0
+    for _ in range(150):  # several episodes per env: auto-reset continues each generator
+        actions = (rng.random(n) < 0.3).astype(np.int64)
+        ob, rb, db, ib = batched.step(actions)
+        orf, rr, dr, ir = reference.step(actions)
+        np.testing.assert_allclose(ob, orf, atol=TOL, rtol=0)
+        np.testing.assert_allclose(rb, rr, atol=1e-6, rtol=0)  # float32 rewards
+        np.testing.assert_array_equal(db, dr)
+        for b, r in zip(ib, ir, strict=True):
+            assert b["outcome"] == r["outcome"] and b["is_success"] == r["is_success"]
+            if "terminal_observation" in r:
+                np.testing.assert_allclose(
+                    b["terminal_observation"], r["terminal_observation"], atol=TOL, rtol=0
+                )
+        ends += int(db.sum())
+    assert ends >= 8
+    experts = batched.env_method("expert_action", 80.0)
+    assert experts == [int(a) for a in reference.env_method("expert_action", 80.0)]
+
+
+def test_batched_evaluation_is_the_highway_evaluation() -> None:
+    scenario = load_scenario("gap120")
+    seeds = eval_seeds(scenario.evaluation.seed_offset, 3, 24)
+    env = make_env(scenario)
+    expert = GapExpert(80.0)  # the 80-px expert under the 120 rule: safe and unsafe outcomes
+    slow = evaluate(lambda obs, e: expert.act(e), env, seeds)
+    fast = evaluate_batched(expert_batch(80.0), scenario, seeds)
+    assert fast == slow
+    assert 0 < slow.accuracy < 1 and slow.unsafe > 0

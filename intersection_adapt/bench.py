@@ -6,7 +6,8 @@
 
 Default: env steps/s of stock ``intersection-v0`` and of the crossing (``--plain`` adds the
 crossing without its overrides), medians of alternating runs and their ratio. ``--training``:
-SB3 DQN learning steps/s on a null env and on the crossing, at train_freq 1 and 4. ``--memory``:
+base training and adaptation on the highway-env path and the batched one, the gradient step
+alone and the limit it sets, the speedup, and the env alone. ``--memory``:
 resident memory through a long adaptation; exits 1 unless it stays flat once the replay buffer
 is full. What each measures: ``harness/bench.py``.
 """
@@ -49,9 +50,13 @@ def main(argv: list[str] | None = None) -> int:
         rows = {f"rss at {r['steps']:,} steps [MiB]": r["rss_mb"] for r in result["rss_mb"]}
         rows["growth after the buffer filled"] = f"{result['growth_after_full']:+.2%}"
     elif args.training:
-        rates = bench.bench_training(scenario, args.steps, args.repeats)
-        result = {"steps": args.steps, "repeats": args.repeats, "steps_per_s": rates}
-        rows = {f"{k} [steps/s]": f"{v:,.0f}" for k, v in rates.items()}
+        result = bench.bench_training(scenario, args.steps, args.repeats, args.seed)
+        rows = {f"{k} [env steps/s]": f"{v:,.0f}" for k, v in result["env_steps_per_s"].items()}
+        rows |= {
+            f"{k} [ms/gradient step]": f"{v:.3f}" for k, v in result["ms_per_gradient_step"].items()
+        }
+        for key in ("limit_env_steps_per_s", "training_speedup", "fraction_of_limit"):
+            rows[key] = f"{result[key]:,.2f}"
     else:
         result = bench.bench_env(scenario, args.steps, args.repeats, args.seed, args.plain)
         rows = {f"{k} [steps/s]": f"{v:,.0f}" for k, v in result["steps_per_s"].items()}

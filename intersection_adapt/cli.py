@@ -146,6 +146,12 @@ def add_run_arguments(p: argparse.ArgumentParser, resumable: bool = False) -> No
         group.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
+        "--sim",
+        choices=("batched", "highway"),
+        default=None,
+        help="simulator: batched numpy scenes or the highway-env env (default: the scenario's)",
+    )
+    p.add_argument(
         "--threads",
         type=positive_int,
         default=1,

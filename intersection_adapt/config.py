@@ -227,6 +227,7 @@ class DQNConfig:
     exploration_final_eps: float = 0.05
     max_grad_norm: float = 10.0
     loss: str = "huber"  # "huber" (SB3's) or "mse" (the paper's)
+    fused_adam: bool = True  # torch's fused CPU Adam kernel (the same update, one pass)
 
     def __post_init__(self) -> None:
         if self.loss not in ("huber", "mse"):
@@ -383,6 +384,19 @@ class Scenario:
         """
         check_gap(self, gap_px)
         return dataclasses.replace(self, rule=RuleConfig(gap_px=float(gap_px)))
+
+    def with_sim(self, backend: str | None) -> Scenario:
+        """The same scenario on another simulator (``batched`` or ``highway``; None: unchanged).
+
+        Raises:
+            ScenarioError: an unknown backend, or scenes that break the gradient-step ratio.
+        """
+        if backend is None:
+            return self
+        try:
+            return dataclasses.replace(self, sim=dataclasses.replace(self.sim, backend=backend))
+        except ValueError as err:
+            raise ScenarioError(str(err)) from None
 
 
 def check_gap(scenario: Scenario, gap_px: float, what: str = "gap") -> float:

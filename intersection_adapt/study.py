@@ -33,6 +33,7 @@ FLAGS = {
     "--scenario": {"default": "gap80", "help": "the original task (default gap80)"},
     "--target-scenario": {"default": "gap120", "help": "the adapted task (default gap120)"},
     "--allow-mixed": {"action": "store_true", "help": "mix commits or run from a dirty tree"},
+    "--sim": {"choices": ("batched", "highway"), "help": "simulator (default: the scenario's)"},
 }
 
 
@@ -52,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         args.workers,
         args.address,
         command,
+        args.sim,
     )
     validate(study)
     here = check_provenance(study, args.allow_mixed)

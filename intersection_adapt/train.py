@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ship", action="store_true", help="also copy to checkpoints/")
     cli.add_run_arguments(p)
     args = p.parse_args(argv)
-    scenario = load_scenario(args.scenario).with_gap(args.gap)
+    scenario = load_scenario(args.scenario).with_gap(args.gap).with_sim(args.sim)
     if args.episodes:
         bc = cli.replaced(scenario.bc, episodes=args.episodes)
         scenario = dataclasses.replace(scenario, bc=bc)

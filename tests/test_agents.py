@@ -141,3 +141,35 @@ def test_expert_episodes_use_the_true_state_expert_for_any_threshold() -> None:
     model.learn(300)
     assert len(rows) == 300 and all(a == e for a, e in rows)
     assert {a for a, _ in rows} == {0, 1}
+
+
+def _weights_after(model, step, gradient_steps: int = 30) -> list[np.ndarray]:
+    import copy
+
+    state = copy.deepcopy(model.policy.state_dict())
+    opt_state = copy.deepcopy(model.policy.optimizer.state_dict())
+    rng = np.random.get_state()
+    step(gradient_steps, 64)
+    after = [p.detach().numpy().copy() for p in model.q_net.parameters()]
+    model.policy.load_state_dict(state)
+    model.policy.optimizer.load_state_dict(opt_state)
+    np.random.set_state(rng)
+    return after
+
+
+def test_our_train_is_sb3s_update_and_fused_adam_the_same_update() -> None:
+    from stable_baselines3 import DQN
+
+    model = _tiny("random+expert", learning_starts=50)
+    model.learn(400)
+    before = [p.detach().numpy().copy() for p in model.q_net.parameters()]
+    sb3 = _weights_after(model, lambda g, b: DQN.train(model, g, b))
+    assert any(not np.array_equal(a, b) for a, b in zip(before, sb3, strict=True))  # it trained
+    model.fused_adam = False
+    ours = _weights_after(model, model.train)
+    for a, b in zip(sb3, ours, strict=True):
+        np.testing.assert_array_equal(a, b)  # bit for bit
+    model.fused_adam = True
+    fused = _weights_after(model, model.train)
+    for a, b in zip(sb3, fused, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)

@@ -74,3 +74,23 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path) -> None:
         assert "Traceback" not in res.stderr, args
         lines = [line for line in res.stderr.splitlines() if "error" in line]
         assert len(lines) == 1, (args, res.stderr)
+
+
+def test_bench_training_reports_both_paths_the_limit_and_the_speedup() -> None:
+    res = _run(
+        "bench", "--training", "--steps", "200", "--repeats", "1", "--scenario", "smoke", "--json"
+    )
+    assert res.returncode == 0, res.stderr
+    r = json.loads(res.stdout)
+    rates = r["env_steps_per_s"]
+    assert set(rates) == {"base_highway", "base_batched", "adapt_highway", "adapt_batched"}
+    assert min(rates.values()) > 0
+    speedups = {k: rates[f"{k}_batched"] / rates[f"{k}_highway"] for k in ("base", "adapt")}
+    assert r["speedups"] == pytest.approx(speedups)
+    assert r["training_speedup"] == pytest.approx(min(speedups.values()))
+    per_step_s = r["ms_per_gradient_step"]["sb3_train"] / 1e3
+    assert r["limit_env_steps_per_s"] == pytest.approx(4 / per_step_s)  # train_freq 4, 1 step
+    assert r["fraction_of_limit"] == pytest.approx(
+        rates["adapt_batched"] / r["limit_env_steps_per_s"]
+    )
+    assert r["n_envs"] == 20 and set(r["env_alone_steps_per_s"]) == {"highway", "batched_n64"}

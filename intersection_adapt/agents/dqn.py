@@ -34,6 +34,7 @@ class RegimeDQN(DQN):
     regime: str = "policy"
     expert_gap_px: float = 80.0
     loss: str = "huber"
+    fused_adam: bool = False
     episodes_started: np.ndarray | None = None
 
     def set_regime(self, regime: str, expert_gap_px: float, scenario: Scenario) -> None:
@@ -54,8 +55,10 @@ class RegimeDQN(DQN):
         behaviours = [self.behaviour(i) for i in range(n_envs)]
         if n_envs == 1:  # SB3's epsilon-greedy: the single-env path draws exactly as before
             policy_actions, _ = self.predict(obs, deterministic=False)
-        else:
+        elif "policy" in behaviours:
             policy_actions = self._epsilon_greedy(obs)
+        else:  # no scene is in a policy episode: no forward pass
+            policy_actions = None
         expert = None
         if "expert" in behaviours:  # the simulator's true state, for any threshold
             expert = self.env.env_method("expert_action", self.expert_gap_px)
@@ -72,8 +75,9 @@ class RegimeDQN(DQN):
     def _epsilon_greedy(self, obs: np.ndarray) -> np.ndarray:
         """Greedy actions, each replaced with probability epsilon by a uniform one: per env (SB3's
         ``predict`` explores with all envs at once), ``(n_envs,)``."""
-        actions, _ = self.policy.predict(obs, deterministic=True)
-        actions = np.array(actions, dtype=np.int64).reshape(-1)
+        with th.no_grad():  # the policy's greedy action (QNetwork._predict), without its wrapping
+            q = self.q_net(th.as_tensor(obs, dtype=th.float32))
+        actions = q.argmax(dim=1).numpy().astype(np.int64)
         for i in np.flatnonzero(np.random.rand(len(actions)) < self.exploration_rate):
             actions[i] = self.action_space.sample()
         return actions
@@ -83,27 +87,39 @@ class RegimeDQN(DQN):
         self.episodes_started += np.asarray(dones, dtype=np.int64)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        if self.loss == "huber":
-            return super().train(gradient_steps, batch_size)
-        # The same 1-step update as SB3's DQN.train, with the MSE loss of the paper.
+        """SB3's ``DQN.train``, step for step (sample, target network's max, 1-step target,
+        gather, loss, zero_grad, backward, clip, Adam step), with three differences in cost,
+        not in the update: the loss is Huber (SB3's) or MSE (the paper's, ``loss = "mse"``);
+        the clipped parameters are the Q-network's, listed once (SB3 walks the whole policy,
+        whose target network has no gradients); the mean loss is read once per call, not
+        once per step. With ``fused_adam`` Adam runs torch's fused CPU kernel (the same update
+        in one pass; SB3's default on CPU is the per-tensor loop).
+        """
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
+        optimizer = self.policy.optimizer
+        for group in optimizer.param_groups:
+            group["fused"] = bool(self.fused_adam) or None
+            group["foreach"] = False if self.fused_adam else None
+        params = [p for p in self.q_net.parameters() if p.requires_grad]
+        loss_fn = F.smooth_l1_loss if self.loss == "huber" else F.mse_loss
         losses = []
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            discounts = data.discounts if data.discounts is not None else self.gamma
             with th.no_grad():
                 next_q = self.q_net_target(data.next_observations).max(dim=1).values
-                target = data.rewards + (1 - data.dones) * self.gamma * next_q.reshape(-1, 1)
-            current = th.gather(self.q_net(data.observations), 1, data.actions.long())
-            loss = F.mse_loss(current, target)
-            losses.append(loss.item())
-            self.policy.optimizer.zero_grad()
+                target = data.rewards + (1 - data.dones) * discounts * next_q.reshape(-1, 1)
+            current = th.gather(self.q_net(data.observations), dim=1, index=data.actions.long())
+            loss = loss_fn(current, target)
+            losses.append(loss.detach())
+            optimizer.zero_grad()
             loss.backward()
-            th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
+            th.nn.utils.clip_grad_norm_(params, self.max_grad_norm)
+            optimizer.step()
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("train/loss", float(np.mean(losses)))
+        self.logger.record("train/loss", float(th.stack(losses).mean()) if losses else float("nan"))
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_scenario", "_behaviours"]
@@ -151,5 +167,6 @@ def new_dqn(env, scenario: Scenario, seed: int, stream: str, **overrides: Any) -
     kwargs = dqn_kwargs(scenario.dqn, n_envs) | overrides
     model = RegimeDQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
     model.loss = scenario.dqn.loss
+    model.fused_adam = scenario.dqn.fused_adam
     seed_run(model, seed, stream)
     return model

@@ -50,6 +50,7 @@ class Task:
     scenario: str
     target_scenario: str
     command: str = ""
+    sim: str | None = None
 
     @property
     def name(self) -> str:
@@ -68,6 +69,7 @@ class StudyRun:
     workers: int = 1
     address: str | None = None
     command: str = ""
+    sim: str | None = None
 
 
 def plan(study: StudyRun) -> list[list[Task]]:
@@ -76,7 +78,9 @@ def plan(study: StudyRun) -> list[list[Task]]:
     def task(kind: str, seed: int, base: str) -> Task:
         name = f"seed{seed}/{kind}-{base}" if kind != "mcq" else "mc-q"
         out = str(study.out / name)
-        return Task(kind, seed, base, out, study.scenario, study.target_scenario, study.command)
+        return Task(
+            kind, seed, base, out, study.scenario, study.target_scenario, study.command, study.sim
+        )
 
     seeds = study.seeds
     first = [task("train", s, b) for s in seeds for b in TRAIN_BASES] + [task("mcq", 0, "expert")]
@@ -184,7 +188,7 @@ def _run_train(task: Task) -> None:
     from intersection_adapt.harness.runs import RunDir
     from intersection_adapt.harness.train import TrainRun, train_base
 
-    scenario = load_scenario(task.scenario)
+    scenario = load_scenario(task.scenario).with_sim(task.sim)
     run = RunDir(Path(task.out))
     run.prepare(force=True)
     steps = scenario.train.steps
@@ -204,6 +208,7 @@ def _run_adapt(task: Task) -> None:
         out=Path(task.out),
         force=True,
         no_progress=True,
+        sim=task.sim,
     )
     run_adaptation(prepare(request, _task_command(task)))
 
@@ -299,6 +304,7 @@ def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) ->
         "mixed": provenance.mixture(labels),
         "seeds": study.seeds,
         "executor": study.executor,
+        "sim": study.sim,
         "workers": study.workers,
         "wall_s": time.perf_counter() - start,
         "tasks": sorted(results, key=lambda r: r["task"]),

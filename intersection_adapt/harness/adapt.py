@@ -92,6 +92,7 @@ class AdaptRequest:
     resume: bool = False
     no_progress: bool = False
     tensorboard: Path | None = None
+    sim: str | None = None
 
 
 def prepare(request: AdaptRequest, command: str) -> AdaptRun:
@@ -101,7 +102,7 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         UsageError, ScenarioError: bad input (nothing is written).
     """
     r = request
-    scenario = load_scenario(r.scenario).with_gap(r.gap)
+    scenario = load_scenario(r.scenario).with_gap(r.gap).with_sim(r.sim)
     path = r.base_checkpoint
     if r.base == "scratch" and path is not None:
         raise UsageError("--base scratch takes no --base-checkpoint")
@@ -152,7 +153,7 @@ def load_base(base: str, path: Path | None, env, scenario: Scenario, seed: int) 
         model = new_dqn(env, scenario, seed, "adapt", **overrides)
     else:
         model = load_dqn(path, env, cls=RegimeDQN, **overrides)
-        model.loss = scenario.dqn.loss
+        model.loss, model.fused_adam = scenario.dqn.loss, scenario.dqn.fused_adam
         seed_run(model, seed, "adapt")
     return model
 
@@ -198,7 +199,7 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     wall_before, points = 0.0, []
     if run.resume:
         model, state = snapshots.load_snapshot(out, RegimeDQN, **retrain_overrides(scenario))
-        model.loss = scenario.dqn.loss
+        model.loss, model.fused_adam = scenario.dqn.loss, scenario.dqn.fused_adam
         points = from_csv(out.file("checkpoint-curve.csv").read_text())
         wall_before = float(state["wall_s"])
         regime, steps = state["regime"], int(state["steps"])

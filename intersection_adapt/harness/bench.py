@@ -21,8 +21,6 @@ import numpy as np
 
 from intersection_adapt.world.env import make_env
 
-NULL_EPISODE_STEPS = 20  # the null env's episode length [steps]
-TRAIN_FREQS = (1, 4)  # train_freq values --training compares [env steps per gradient step]
 BENCH_LEARNING_STARTS = 100  # --training: transitions before the first gradient step
 
 
@@ -50,57 +48,133 @@ def make_stock() -> gym.Env:
         return gym.make("intersection-v0")
 
 
-class NullEnv(gym.Env):
-    """The crossing's spaces with no simulation: what SB3 alone costs."""
-
-    def __init__(self, like: gym.Env, episode_steps: int = NULL_EPISODE_STEPS):
-        self.observation_space = like.observation_space
-        self.action_space = like.action_space
-        self._obs = np.zeros(like.observation_space.shape, dtype=np.float32)
-        self._episode_steps = episode_steps
-        self._t = 0
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        self._t = 0
-        return self._obs, {}
-
-    def step(self, action):
-        self._t += 1
-        return self._obs, 0.0, self._t >= self._episode_steps, False, {}
+def _bench_scenario(scenario, sim: str, learning_starts: int):
+    """The scenario on ``sim`` with ``learning_starts`` (a multiple of the scenes) everywhere."""
+    sc = scenario.with_sim(sim)
+    return dataclasses.replace(
+        sc,
+        dqn=dataclasses.replace(sc.dqn, learning_starts=learning_starts),
+        adapt=dataclasses.replace(sc.adapt, learning_starts=learning_starts),
+    )
 
 
-def training_steps_per_second(scenario, env: gym.Env, steps: int, train_freq: int) -> float:
-    """SB3 DQN (the scenario's network) learning on ``env`` for ``steps`` steps."""
-    from stable_baselines3 import DQN
+def training_rate(scenario, kind: str, sim: str, steps: int, seed: int = 0) -> float:
+    """Env steps/s of SB3 learning, without evaluations: ``base`` training (a fresh network,
+    the ``[train]`` regime) or ``adapt`` (the shipped gap-80 DQN base, the ``[adapt]`` regime
+    and exploration), on ``sim``, past the first gradient step (``BENCH_LEARNING_STARTS``)."""
+    from intersection_adapt.agents.dqn import new_dqn
+    from intersection_adapt.harness.adapt import BASE_GAP_PX, load_base
+    from intersection_adapt.harness.train import shipped_checkpoint
+    from intersection_adapt.harness.vecenv import make_vec_env, n_envs
 
-    from intersection_adapt.agents.dqn import dqn_kwargs
-
-    kwargs = dqn_kwargs(scenario.dqn) | {
-        "train_freq": train_freq,
-        "learning_starts": BENCH_LEARNING_STARTS,
-    }
-    model = DQN("MlpPolicy", env, seed=0, device="cpu", **kwargs)
+    n = n_envs(scenario.with_sim(sim))
+    sc = _bench_scenario(scenario, sim, -(-BENCH_LEARNING_STARTS // n) * n)
+    env, gap = make_vec_env(sc), sc.rule.gap_px
+    if kind == "base":
+        model = new_dqn(env, sc, seed, stream="dqn_train")
+        model.set_regime(sc.train.regime, gap, sc)
+    else:
+        model = load_base("dqn", shipped_checkpoint("dqn", BASE_GAP_PX), env, sc, seed)
+        model.set_regime(sc.adapt.regime, gap, sc)
     start = time.perf_counter()
     model.learn(steps)
     return steps / (time.perf_counter() - start)
 
 
-def bench_training(scenario, steps: int, repeats: int) -> dict[str, float]:
-    """Median steps/s of DQN learning: on a null env and on the crossing, train_freq 1 and 4."""
+def gradient_step_ms(scenario, steps: int = 200) -> dict[str, float]:
+    """Milliseconds per gradient step at batch ``dqn.batch_size``: SB3's ``train()`` on a filled
+    replay buffer, and the bare torch step (forward, target pass, Huber loss, backward, clip,
+    Adam) on the same network."""
+    import torch as th
+    import torch.nn.functional as F
+
+    from intersection_adapt.agents.dqn import new_dqn
+    from intersection_adapt.harness.vecenv import make_vec_env
+
+    sc = _bench_scenario(scenario, "batched", scenario.dqn.batch_size * 4)
+    model = new_dqn(make_vec_env(sc), sc, 0, stream="dqn_train")
+    model.set_regime(sc.train.regime, sc.rule.gap_px, sc)
+    model.learn(sc.dqn.batch_size * 8)
+    start = time.perf_counter()
+    model.train(gradient_steps=steps, batch_size=sc.dqn.batch_size)
+    sb3 = (time.perf_counter() - start) / steps * 1e3
+    q, target, opt = model.q_net, model.q_net_target, model.policy.optimizer
+    data = model.replay_buffer.sample(sc.dqn.batch_size)
+    start = time.perf_counter()
+    for _ in range(steps):
+        with th.no_grad():
+            next_q = target(data.next_observations).max(dim=1).values.reshape(-1, 1)
+            y = data.rewards + (1 - data.dones) * sc.dqn.gamma * next_q
+        current = th.gather(q(data.observations), 1, data.actions.long())
+        loss = F.smooth_l1_loss(current, y)
+        opt.zero_grad()
+        loss.backward()
+        th.nn.utils.clip_grad_norm_(q.parameters(), sc.dqn.max_grad_norm)
+        opt.step()
+    raw = (time.perf_counter() - start) / steps * 1e3
+    return {"sb3_train": sb3, "raw_torch": raw}
+
+
+def env_alone_rates(scenario, steps: int, seed: int, n: int = 64) -> dict[str, float]:
+    """Env steps/s without learning: the highway-env env, and ``n`` batched scenes (uniformly
+    random actions, auto-resetting)."""
+    from intersection_adapt.world.batched import BatchedCrossing
+
+    highway = steps_per_second(make_env(scenario), steps, seed)
+    sim = BatchedCrossing(scenario, n)
+    for i in range(n):
+        sim.reset_scene(i, seed + i)
+    rng = np.random.default_rng(seed)
+    start, done = time.perf_counter(), 0
+    while done < steps * 10:
+        out = sim.step(rng.integers(0, 2, n))
+        for i in np.flatnonzero(out["terminated"]):
+            sim.reset_scene(int(i))
+        done += n
+    return {"highway": highway, f"batched_n{n}": done / (time.perf_counter() - start)}
+
+
+def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[str, object]:
+    """Everything ``bench --training`` reports, measured side by side in alternating repeats
+    (medians): both paths for base training and for adaptation, the gradient step alone, the
+    limit it sets (``train_freq / gradient_steps`` env steps per gradient step), the speedup
+    and the share of the limit reached, and the env alone."""
     import torch
 
+    from intersection_adapt.harness.vecenv import n_envs
+
     torch.set_num_threads(1)
-    crossing = make_env(scenario)
     rates: dict[str, list[float]] = {}
+    grads: dict[str, list[float]] = {}
+    alone: dict[str, list[float]] = {}
     for _ in range(repeats):
-        for freq in TRAIN_FREQS:
-            for name, env in (("null_env", NullEnv(crossing)), ("crossing", crossing)):
-                key = f"{name}_train_freq_{freq}"
-                rates.setdefault(key, []).append(
-                    training_steps_per_second(scenario, env, steps, freq)
+        for kind in ("base", "adapt"):
+            for sim in ("highway", "batched"):
+                rates.setdefault(f"{kind}_{sim}", []).append(
+                    training_rate(scenario, kind, sim, steps, seed)
                 )
-    return {k: statistics.median(v) for k, v in rates.items()}
+        for k, v in gradient_step_ms(scenario).items():
+            grads.setdefault(k, []).append(v)
+        for k, v in env_alone_rates(scenario, steps, seed).items():
+            alone.setdefault(k, []).append(v)
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    ms = {k: statistics.median(v) for k, v in grads.items()}
+    per_gradient = scenario.dqn.train_freq / scenario.dqn.gradient_steps
+    limit = per_gradient / (ms["sb3_train"] / 1e3)
+    speedups = {k: med[f"{k}_batched"] / med[f"{k}_highway"] for k in ("base", "adapt")}
+    return {
+        "steps": steps,
+        "repeats": repeats,
+        "n_envs": n_envs(scenario.with_sim("batched")),
+        "env_steps_per_s": med,
+        "all_runs": rates,
+        "ms_per_gradient_step": ms,
+        "limit_env_steps_per_s": limit,
+        "speedups": speedups,
+        "training_speedup": min(speedups.values()),
+        "fraction_of_limit": med["adapt_batched"] / limit,
+        "env_alone_steps_per_s": {k: statistics.median(v) for k, v in alone.items()},
+    }
 
 
 def rss_mb() -> float:

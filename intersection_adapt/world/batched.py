@@ -104,6 +104,7 @@ class BatchedCrossing:
         self.spawned = np.zeros(n, np.int64)
         self.time = np.zeros(n)
         self.steps = np.zeros(n, np.int64)
+        self._prediction = None  # predict_go of the current state, once computed
 
     # --- scene set-up -------------------------------------------------------------------------
     def _spawn(self, i: int, y: float) -> None:
@@ -126,6 +127,7 @@ class BatchedCrossing:
 
     def reset_scene(self, i: int, seed: int | None = None) -> None:
         """A new episode in scene ``i`` (re-seeded if ``seed`` is given, as ``env.reset``)."""
+        self._prediction = None
         if seed is not None:
             self.rngs[i] = np.random.default_rng(seed)
         self.alive[i] = False
@@ -272,6 +274,7 @@ class BatchedCrossing:
             ``gap_px`` (NaN until logged) and ``outcome`` (indices into ``OUTCOMES``).
         """
         active = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
+        self._prediction = None
         scene = self.scenario.scene
         self.time = np.where(active, self.time + 1 / scene.policy_hz, self.time)
         last_x = self.ego_x.copy()
@@ -322,7 +325,14 @@ class BatchedCrossing:
         return np.abs(self.ego_x) < self.g.half_lane_m + self.g.car_length_m / 2
 
     def predict_go(self) -> tuple[np.ndarray, np.ndarray]:
-        """``world.gaps.predict_go`` for every scene: (gap the ego would enter [m], fits)."""
+        """``world.gaps.predict_go`` for every scene: (gap the ego would enter [m], fits).
+
+        Computed once per state (the observation and the expert share it)."""
+        if self._prediction is None:
+            self._prediction = self._predict_go()
+        return self._prediction
+
+    def _predict_go(self) -> tuple[np.ndarray, np.ndarray]:
         g, scene = self.g, self.scenario.scene
         go, margin, frame = scene.ego_go_speed_mps, self.scenario.expert.safety_margin_m, self.dt
         t_enter = np.maximum(0.0, (g.entry_x_m - self.ego_x) / go)

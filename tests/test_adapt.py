@@ -71,19 +71,8 @@ def _in_process(argv: list[str], capsys, callbacks=None) -> tuple[int, str]:
 
 
 def test_interrupt_then_resume_gives_the_uninterrupted_run_exactly(tmp_path, capsys) -> None:
-    common = [
-        "--base",
-        "scratch",
-        "--gap",
-        "100",
-        "--scenario",
-        "smoke",
-        "--steps",
-        "1500",
-        "--seed",
-        "3",
-        "--no-progress",
-    ]
+    common = ["--base", "scratch", "--gap", "100", "--scenario", "smoke", "--steps", "1500"]
+    common += ["--seed", "3", "--no-progress"]
     whole, cut = tmp_path / "whole", tmp_path / "cut"
     assert _in_process([*common, "--out", str(whole)], capsys) == (0, "")
     # smoke evaluates every 300 steps: the interrupt at 1000 falls after the 900-step snapshot

@@ -199,19 +199,8 @@ def test_disk_full_at_write_time_is_one_line_and_leaves_nothing_half_written(
 
     monkeypatch.setattr(pathlib.Path, "write_text", full_for_summary)
     out = tmp_path / "run"
-    argv = [
-        "--base",
-        "scratch",
-        "--gap",
-        "100",
-        "--scenario",
-        "smoke",
-        "--steps",
-        "300",
-        "--out",
-        str(out),
-        "--no-progress",
-    ]
+    argv = ["--base", "scratch", "--gap", "100", "--scenario", "smoke", "--steps", "300"]
+    argv += ["--no-progress", "--out", str(out)]
     code = run_cli(adapt.main, argv)
     err = capsys.readouterr().err
     assert code == 1 and "No space left on device" in err, err

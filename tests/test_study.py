@@ -11,6 +11,7 @@ from intersection_adapt.cli import UsageError
 from intersection_adapt.study import main
 
 CLEAN = {"commit": "a" * 40, "dirty": False}
+SMOKE_STUDY = ["--seeds", "2", "--scenario", "smoke", "--target-scenario", "smoke", "--allow-mixed"]
 
 
 def test_plan_has_two_phases_per_seed(tmp_path) -> None:
@@ -55,43 +56,13 @@ def _summaries(root: Path) -> dict[str, object]:
 @pytest.fixture(scope="module")
 def local_run(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("local")
-    assert (
-        main(
-            [
-                "--seeds",
-                "2",
-                "--out",
-                str(out),
-                "--scenario",
-                "smoke",
-                "--target-scenario",
-                "smoke",
-                "--allow-mixed",
-            ]
-        )
-        == 0
-    )
+    assert main([*SMOKE_STUDY, "--out", str(out)]) == 0
     return out
 
 
 def test_sweep_is_resumable(local_run) -> None:
     before = (local_run / "seed0" / "train-dqn" / "summary.json").read_text()
-    assert (
-        main(
-            [
-                "--seeds",
-                "2",
-                "--out",
-                str(local_run),
-                "--scenario",
-                "smoke",
-                "--target-scenario",
-                "smoke",
-                "--allow-mixed",
-            ]
-        )
-        == 0
-    )
+    assert main([*SMOKE_STUDY, "--out", str(local_run)]) == 0
     record = json.loads((local_run / "study.json").read_text())
     assert {t["status"] for t in record["tasks"]} == {"skipped"}
     assert (local_run / "seed0" / "train-dqn" / "summary.json").read_text() == before
@@ -100,24 +71,7 @@ def test_sweep_is_resumable(local_run) -> None:
 def test_ray_executor_gives_the_same_summaries(local_run, tmp_path) -> None:
     pytest.importorskip("ray")
     out = tmp_path / "ray"
-    assert (
-        main(
-            [
-                "--seeds",
-                "2",
-                "--out",
-                str(out),
-                "--scenario",
-                "smoke",
-                "--target-scenario",
-                "smoke",
-                "--executor",
-                "ray",
-                "--allow-mixed",
-            ]
-        )
-        == 0
-    )
+    assert main([*SMOKE_STUDY, "--out", str(out), "--executor", "ray"]) == 0
     local, remote = _summaries(local_run), _summaries(out)
     assert len(local) == 2 * 5 + 2 * 2 + 1
     assert local == remote

@@ -30,8 +30,9 @@ from intersection_adapt.analysis.claims import (
     q_error_pairs,
 )
 from intersection_adapt.analysis.stats import bootstrap_ci, iqm
-from intersection_adapt.atomic import atomic_path, write_atomic
+from intersection_adapt.atomic import write_atomic
 from intersection_adapt.cli import UsageError, writable_dir
+from intersection_adapt.harness.curves import save_figure
 
 README_START, README_END = "<!-- claims:start -->", "<!-- claims:end -->"
 Q_COLUMNS = ("mse_expert_action", "mse_both", "mse_both_expert_states", "mse_both_random_states")
@@ -236,10 +237,7 @@ def _curves_figure(panels, path: Path, xlabel: str) -> None:
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def _scatter(xs, ys, labels, path: Path) -> None:
@@ -257,7 +255,4 @@ def _scatter(xs, ys, labels, path: Path) -> None:
     ax.set_ylabel("env steps to settle at >= 90% (gap 120)")
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)

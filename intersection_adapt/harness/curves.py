@@ -161,7 +161,14 @@ def plot(points: list[CurvePoint], path, title: str, threshold: float) -> None:
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
+    save_figure(fig, path)
+
+
+def save_figure(fig, path, dpi: int = 120) -> None:
+    """Lay out, save atomically as PNG and close a matplotlib figure."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
+        fig.savefig(tmp, dpi=dpi)
     plt.close(fig)

@@ -1,8 +1,8 @@
 """The unprotected-crossing environment, its factory and its gymnasium registration.
 
-``make_env`` is the only place environments are built; ``gymnasium.make(ENV_ID, scenario=...)``
-and ``SubprocVecEnv`` workers (``"intersection_adapt.world.env:intersection_adapt/Crossing-v0"``) go
-through it.
+``make_env`` is the only place highway-env environments are built; ``gymnasium.make(ENV_ID,
+scenario=...)`` goes through it. Training uses its batched twin (``world/batched.py``), which a
+test holds equal to this env; videos always come from this one.
 """
 
 from __future__ import annotations

@@ -1,0 +1,35 @@
+"""Compare two crossing studies: ``python -m intersection_adapt.compare REFERENCE NEW``.
+
+Prints, per base and metric, the IQM and 95% CI of both studies and whether the new IQM lies
+inside the reference CI (``analysis/compare.py``); ``--out FILE`` also writes the table.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from intersection_adapt import cli
+from intersection_adapt.analysis.claims import ReportConfig, load_crossing
+from intersection_adapt.analysis.compare import compare, markdown
+from intersection_adapt.atomic import write_atomic
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = cli.Parser(prog="python -m intersection_adapt.compare", description=__doc__.split("\n")[0])
+    p.add_argument("reference", type=Path, help="the reference study folder")
+    p.add_argument("new", type=Path, help="the study folder to check against it")
+    p.add_argument("--out", type=Path, default=None, help="also write the table here")
+    args = p.parse_args(argv)
+    if args.out is not None:
+        cli.writable_dir(args.out.parent, "--out folder")
+    rows = compare(load_crossing(args.reference), load_crossing(args.new), ReportConfig())
+    text = markdown(rows, str(args.reference), str(args.new))
+    if args.out is not None:
+        write_atomic(args.out, text)
+    print(text, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli.run_cli(main))

@@ -88,7 +88,7 @@ def test_bench_training_reports_both_paths_the_limit_and_the_speedup() -> None:
     speedups = {k: rates[f"{k}_batched"] / rates[f"{k}_highway"] for k in ("base", "adapt")}
     assert r["speedups"] == pytest.approx(speedups)
     assert r["training_speedup"] == pytest.approx(min(speedups.values()))
-    per_step_s = r["ms_per_gradient_step"]["sb3_train"] / 1e3
+    per_step_s = r["ms_per_gradient_step"]["train"] / 1e3
     assert r["limit_env_steps_per_s"] == pytest.approx(4 / per_step_s)  # train_freq 4, 1 step
     assert r["fraction_of_limit"] == pytest.approx(
         rates["adapt_batched"] / r["limit_env_steps_per_s"]

@@ -82,9 +82,9 @@ def training_rate(scenario, kind: str, sim: str, steps: int, seed: int = 0) -> f
 
 
 def gradient_step_ms(scenario, steps: int = 200) -> dict[str, float]:
-    """Milliseconds per gradient step at batch ``dqn.batch_size``: SB3's ``train()`` on a filled
-    replay buffer, and the bare torch step (forward, target pass, Huber loss, backward, clip,
-    Adam) on the same network."""
+    """Milliseconds per gradient step at batch ``dqn.batch_size``: the learner's ``train()``
+    (SB3's update, ``RegimeDQN.train``) on a filled replay buffer, and the bare torch step
+    (forward, target pass, Huber loss, backward, clip, Adam) on the same network."""
     import torch as th
     import torch.nn.functional as F
 
@@ -97,7 +97,7 @@ def gradient_step_ms(scenario, steps: int = 200) -> dict[str, float]:
     model.learn(sc.dqn.batch_size * 8)
     start = time.perf_counter()
     model.train(gradient_steps=steps, batch_size=sc.dqn.batch_size)
-    sb3 = (time.perf_counter() - start) / steps * 1e3
+    ours = (time.perf_counter() - start) / steps * 1e3
     q, target, opt = model.q_net, model.q_net_target, model.policy.optimizer
     data = model.replay_buffer.sample(sc.dqn.batch_size)
     start = time.perf_counter()
@@ -112,7 +112,7 @@ def gradient_step_ms(scenario, steps: int = 200) -> dict[str, float]:
         th.nn.utils.clip_grad_norm_(q.parameters(), sc.dqn.max_grad_norm)
         opt.step()
     raw = (time.perf_counter() - start) / steps * 1e3
-    return {"sb3_train": sb3, "raw_torch": raw}
+    return {"train": ours, "raw_torch": raw}
 
 
 def env_alone_rates(scenario, steps: int, seed: int, n: int = 64) -> dict[str, float]:
@@ -160,7 +160,7 @@ def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
     med = {k: statistics.median(v) for k, v in rates.items()}
     ms = {k: statistics.median(v) for k, v in grads.items()}
     per_gradient = scenario.dqn.train_freq / scenario.dqn.gradient_steps
-    limit = per_gradient / (ms["sb3_train"] / 1e3)
+    limit = per_gradient / (ms["train"] / 1e3)
     speedups = {k: med[f"{k}_batched"] / med[f"{k}_highway"] for k in ("base", "adapt")}
     return {
         "steps": steps,

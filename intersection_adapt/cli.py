@@ -191,12 +191,9 @@ def tensorboard_dir(path: Path | None) -> Path | None:
     """Check a ``--tensorboard`` folder: the package is installed and the folder writable."""
     if path is None:
         return None
-    try:
-        import tensorboard  # noqa: F401
-    except ImportError:
-        raise UsageError(
-            "--tensorboard needs the [tensorboard] extra (pip install tensorboard)"
-        ) from None
+    require_module(
+        "tensorboard", "--tensorboard needs the [tensorboard] extra (pip install tensorboard)"
+    )
     return writable_dir(path, "--tensorboard folder")
 
 

@@ -3,8 +3,7 @@
 import pytest
 
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.curves import greedy
-from intersection_adapt.harness.evaluate import evaluate
+from intersection_adapt.harness.evaluate import evaluate, greedy
 from intersection_adapt.harness.train import run_dqn
 from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.world.env import make_env

@@ -6,8 +6,7 @@ import sys
 
 from intersection_adapt.agents.policies import make_policy
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.curves import greedy
-from intersection_adapt.harness.evaluate import evaluate
+from intersection_adapt.harness.evaluate import evaluate, greedy
 from intersection_adapt.harness.train import run_dqn
 from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.world.env import make_env

@@ -12,7 +12,7 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from intersection_adapt.atomic import atomic_path
-from intersection_adapt.harness.evaluate import EvalResult, greedy  # noqa: F401  (re-export)
+from intersection_adapt.harness.evaluate import EvalResult
 
 COLUMNS = (
     "steps",

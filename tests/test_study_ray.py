@@ -48,7 +48,11 @@ def test_study_survives_a_killed_worker_node(tmp_path, monkeypatch) -> None:
         out = tmp_path / "ray"
         assert main([*ARGS, "--out", str(out), "--executor", "ray", "--workers", "2"]) == 0
         assert marker.is_file(), "no task ever started on the worker node"
-        assert len([n for n in ray.nodes() if n["Alive"]]) == 1  # the node really died
+        # the hook SIGKILLed that node's raylet: it is gone, or a zombie its parent (this
+        # process, which started the node) has not reaped yet; no waiting on Ray's health check
+        raylet = int(marker.read_text().split()[1])
+        status = Path(f"/proc/{raylet}/status")
+        assert not status.exists() or "State:\tZ" in status.read_text()
     finally:
         ray.shutdown()
         cluster.shutdown()

@@ -169,17 +169,12 @@ class _SnapshotAfterEvaluation(BaseCallback):
 
     def _on_rollout_start(self) -> None:
         if len(self.curve.points) > self.saved:
-            out = self.run.out
-            out.write("checkpoint-curve.csv", to_csv(self.curve.points))
-            snapshots.save_snapshot(
-                self.model,
-                out,
-                {
-                    "steps": self.run.steps,
-                    "regime": self.run.regime,
-                    "wall_s": self.wall_before + time.perf_counter() - self.start,
-                },
-            )
+            state = {
+                "steps": self.run.steps,
+                "regime": self.run.regime,
+                "wall_s": self.wall_before + time.perf_counter() - self.start,
+            }
+            snapshots.save_snapshot(self.model, self.run.out, state, to_csv(self.curve.points))
             self.saved = len(self.curve.points)
 
     def _on_step(self) -> bool:
@@ -198,9 +193,11 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     env = make_vec_env(scenario)
     wall_before, points = 0.0, []
     if run.resume:
-        model, state = snapshots.load_snapshot(out, RegimeDQN, **retrain_overrides(scenario))
+        model, state, curve_csv = snapshots.load_snapshot(
+            out, RegimeDQN, **retrain_overrides(scenario)
+        )
         model.loss, model.fused_adam = scenario.dqn.loss, scenario.dqn.fused_adam
-        points = from_csv(out.file("checkpoint-curve.csv").read_text())
+        points = from_csv(curve_csv)
         wall_before = float(state["wall_s"])
         regime, steps = state["regime"], int(state["steps"])
     else:
@@ -257,5 +254,4 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     }
     out.write("summary.json", run_record(run.command, as_dict(scenario), **summary))
     snapshots.clear(out)
-    out.file("checkpoint-curve.csv").unlink(missing_ok=True)
     return summary

@@ -7,7 +7,8 @@ A snapshot is a folder ``checkpoint/STEPS/`` holding:
 - ``env.pkl``: the training ``VecEnv`` itself, mid-episode (the simulator's full state and its
   random generator);
 - ``rng.pkl``: the global numpy, Python and torch generators, the action space's generator and
-  the regime's per-env episode counters.
+  the regime's per-env episode counters;
+- ``curve.csv``: the test-while-train curve so far.
 
 It is taken between two rollouts (after a rollout's transitions are stored and its gradient
 steps are done), where the next thing SB3 does is choose the next action. A snapshot becomes the
@@ -33,8 +34,8 @@ FOLDER = "checkpoint"
 STATE = "state.json"
 
 
-def save_snapshot(model, run: RunDir, state: dict[str, Any]) -> Path:
-    """Write a snapshot of ``model`` and make it current with ``state`` (plus its folder).
+def save_snapshot(model, run: RunDir, state: dict[str, Any], curve_csv: str) -> Path:
+    """Write a snapshot of ``model`` and its curve, and make it current with ``state``.
 
     Returns:
         The snapshot's folder. Older snapshot folders are removed once it is current.
@@ -57,6 +58,7 @@ def save_snapshot(model, run: RunDir, state: dict[str, Any]) -> Path:
     }
     with open(folder / "rng.pkl", "wb") as f:
         pickle.dump(rng, f)
+    (folder / "curve.csv").write_text(curve_csv)
     run.write_json(
         STATE,
         {**state, "snapshot": f"{FOLDER}/{folder.name}", "num_timesteps": model.num_timesteps},
@@ -74,7 +76,8 @@ def load_snapshot(run: RunDir, cls: type, **overrides: Any):
     must be called after ``set_regime`` (which resets the counters) and before ``learn``.
 
     Returns:
-        (model, state): the model and the ``state.json`` it was saved with.
+        (model, state, curve_csv): the model, the ``state.json`` it was saved with, and the
+        curve up to it.
     """
     state = run.read_json(STATE)
     folder = run.file(state["snapshot"])
@@ -85,7 +88,7 @@ def load_snapshot(run: RunDir, cls: type, **overrides: Any):
     model.load_replay_buffer(folder / "replay.pkl")
     with open(folder / "rng.pkl", "rb") as f:
         model._snapshot_rng = pickle.load(f)
-    return model, state
+    return model, state, (folder / "curve.csv").read_text()
 
 
 def restore_rng(model) -> None:

@@ -20,7 +20,7 @@ import sys
 import torch
 
 from intersection_adapt import cli
-from intersection_adapt.config import load_scenario
+from intersection_adapt.config import FLAG_MODES, load_scenario
 from intersection_adapt.harness import bench
 
 FLAGS = {
@@ -30,6 +30,7 @@ FLAGS = {
     "--plain": {"action": "store_true", "help": "also the crossing without overrides"},
     "--seed": {"type": cli.seed_int, "default": 0},
     "--json": {"action": "store_true", "help": "print one JSON object"},
+    "--flags": {"choices": FLAG_MODES, "help": "observation mode (default: the scenario's)"},
     "--training": {"action": "store_true", "help": "time DQN learning instead"},
     "--memory": {"action": "store_true", "help": "sample RSS through a long adaptation"},
     "--memory-steps": {"type": cli.positive_int, "default": 200_000, "help": "--memory steps"},
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     for flag, options in FLAGS.items():
         p.add_argument(flag, **options)
     args = p.parse_args(argv)
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario).with_flags(args.flags)
     torch.set_num_threads(1)
     if args.memory:
         result = bench.bench_memory(scenario, args.memory_steps, args.every, args.max_growth)

@@ -145,6 +145,7 @@ def add_run_arguments(p: argparse.ArgumentParser, resumable: bool = False) -> No
     if resumable:
         group.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_flags_argument(p)
     p.add_argument(
         "--sim",
         choices=("batched", "highway"),
@@ -163,6 +164,18 @@ def add_run_arguments(p: argparse.ArgumentParser, resumable: bool = False) -> No
         default=None,
         metavar="DIR",
         help="log SB3's DQN training to DIR for TensorBoard (the [tensorboard] extra)",
+    )
+
+
+def add_flags_argument(p: argparse.ArgumentParser) -> None:
+    """``--flags oracle|paper|none``: the observation mode (default: the scenario's)."""
+    from intersection_adapt.config import FLAG_MODES
+
+    p.add_argument(
+        "--flags",
+        choices=FLAG_MODES,
+        default=None,
+        help="observation threshold inputs: oracle, paper or none (default: the scenario's)",
     )
 
 
@@ -239,6 +252,7 @@ def add_policy_arguments(p: argparse.ArgumentParser, episodes: int) -> None:
     p.add_argument("--episodes", type=block_episodes, default=episodes)
     p.add_argument("--seed", type=seed_int, default=0, help="evaluation block (default 0)")
     p.add_argument("--scenario", default="gap80", help="scenario name or path (default gap80)")
+    add_flags_argument(p)
 
 
 class TaskProgress:

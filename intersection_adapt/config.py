@@ -255,6 +255,27 @@ class DQNConfig:
         )
 
 
+FLAG_MODES = ("oracle", "paper", "none")
+
+
+@dataclass(frozen=True)
+class ObservationConfig:
+    """What the observation's threshold inputs say (one per ``flag_gaps_px`` threshold).
+
+    ``oracle``: "going now enters a gap of at least G px and the crossing fits", the expert's
+    own decision (the shipped bases were trained on it). ``paper``: the paper's literal
+    feature, "the two ado cars on either side of the ego's path (the last one past it and the
+    next one to arrive) are at least G px apart, centre to centre, now", with no prediction of
+    the ego's motion. ``none``: no threshold inputs at all.
+    """
+
+    flags: str = "oracle"
+
+    def __post_init__(self) -> None:
+        if self.flags not in FLAG_MODES:
+            raise ValueError(f"observation.flags must be one of {FLAG_MODES}, not {self.flags!r}")
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Which simulator trains and evaluates (the highway-env env always records videos).
@@ -363,6 +384,7 @@ class Scenario:
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
     study: StudyConfig = field(default_factory=StudyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    observation: ObservationConfig = field(default_factory=ObservationConfig)
     flag_gaps_px: tuple[float, ...] = (80.0, 120.0)  # the observation's "gap of at least" flags
 
     def __post_init__(self) -> None:
@@ -384,6 +406,26 @@ class Scenario:
         """
         check_gap(self, gap_px)
         return dataclasses.replace(self, rule=RuleConfig(gap_px=float(gap_px)))
+
+    @property
+    def obs_size(self) -> int:
+        """Observation length: the ado cars, 4 ego features, and the threshold inputs (none in
+        ``none`` mode)."""
+        flags = 0 if self.observation.flags == "none" else len(self.flag_gaps_px)
+        return self.scene.observed_ado + 4 + flags
+
+    def with_flags(self, mode: str | None) -> Scenario:
+        """The same scenario with another observation mode (None: unchanged).
+
+        Raises:
+            ScenarioError: an unknown mode.
+        """
+        if mode is None:
+            return self
+        try:
+            return dataclasses.replace(self, observation=ObservationConfig(flags=mode))
+        except ValueError as err:
+            raise ScenarioError(str(err)) from None
 
     def with_sim(self, backend: str | None) -> Scenario:
         """The same scenario on another simulator (``batched`` or ``highway``; None: unchanged).

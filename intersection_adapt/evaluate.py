@@ -28,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     add_policy_arguments(p, episodes=100)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
-    scenario = load_scenario(args.scenario).with_gap(args.gap)
+    scenario = load_scenario(args.scenario).with_gap(args.gap).with_flags(args.flags)
     expert_gap = check_gap(scenario, args.expert_gap or args.gap, "expert's gap")
     request = EvalRequest(args.policy, scenario, expert_gap, args.seed, args.episodes)
     result = evaluate_policy(request)

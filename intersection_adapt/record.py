@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-hud", action="store_true", help="videos without the overlay")
     p.add_argument("--json", action="store_true", help="print the outcomes as JSON")
     args = p.parse_args(argv)
-    scenario = load_scenario(args.scenario).with_gap(args.gap)
+    scenario = load_scenario(args.scenario).with_gap(args.gap).with_flags(args.flags)
     expert_gap = check_gap(scenario, args.expert_gap or args.gap, "expert's gap")
     if args.policy not in ("expert", "random"):
         check_checkpoint_file(Path(args.policy))

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from intersection_adapt import cli
 from intersection_adapt.analysis.study import StudyRun, check_provenance, plan, run_study, validate
+from intersection_adapt.config import FLAG_MODES
 
 FLAGS = {
     "--seeds": {"type": cli.positive_int, "default": 5},
@@ -34,6 +35,7 @@ FLAGS = {
     "--target-scenario": {"default": "gap120", "help": "the adapted task (default gap120)"},
     "--allow-mixed": {"action": "store_true", "help": "mix commits or run from a dirty tree"},
     "--sim": {"choices": ("batched", "highway"), "help": "simulator (default: the scenario's)"},
+    "--flags": {"choices": FLAG_MODES, "help": "observation mode (default: the scenario's)"},
 }
 
 
@@ -54,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         args.address,
         command,
         args.sim,
+        args.flags,
     )
     validate(study)
     here = check_provenance(study, args.allow_mixed)

@@ -41,6 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     cli.add_run_arguments(p)
     args = p.parse_args(argv)
     scenario = load_scenario(args.scenario).with_gap(args.gap).with_sim(args.sim)
+    scenario = scenario.with_flags(args.flags)
     if args.episodes:
         bc = cli.replaced(scenario.bc, episodes=args.episodes)
         scenario = dataclasses.replace(scenario, bc=bc)

@@ -1,6 +1,6 @@
 """The batched simulator against the highway-env scene: the same seeds and actions give the same
-observations, rewards, terminations and gap, over whole episodes, for every rule; and the VecEnv
-around it behaves as SB3's DummyVecEnv of highway-env crossings."""
+observations, rewards, terminations and gap, over whole episodes, for every rule and observation
+mode; and the VecEnv around it behaves as SB3's DummyVecEnv of highway-env crossings."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from intersection_adapt.config import load_scenario
+from intersection_adapt.config import FLAG_MODES, load_scenario
 from intersection_adapt.harness.evaluate import evaluate, evaluate_batched, expert_batch
 from intersection_adapt.harness.vecenv import BatchedVecEnv
 from intersection_adapt.seeds import eval_seeds
@@ -29,10 +29,12 @@ def _actions(policy: str, sim: BatchedCrossing, gap: float, rng) -> np.ndarray:
     return np.full(sim.n, 1 if policy == "go" else 0)
 
 
+@pytest.mark.parametrize("flags", FLAG_MODES)
 @pytest.mark.parametrize("gap", [80.0, 100.0, 120.0])
 @pytest.mark.parametrize("policy", POLICIES)
-def test_whole_episodes_agree_with_the_highway_env_scene(gap, policy) -> None:
+def test_whole_episodes_agree_with_the_highway_env_scene(gap, policy, flags) -> None:
     scenario = load_scenario("smoke" if policy == "stop" else "gap80").with_gap(gap)
+    scenario = scenario.with_flags(flags)
     sim = BatchedCrossing(scenario, len(SEEDS))
     envs = [make_env(scenario) for _ in SEEDS]
     reference = []

@@ -79,6 +79,8 @@ CASES = {
         ["--base", "dqn", "--gap", "120", "--base-checkpoint", "{missing_zip}"],
         ["--base", "scratch", "--gap", "120", "--base-checkpoint", "{missing_zip}"],
         ["--base", "dqn", "--gap", "120", "--resume", "--force"],
+        ["--base", "dqn", "--gap", "120", "--flags", "psychic"],
+        ["--base", "dqn", "--gap", "120", "--flags", "none"],  # the oracle base: other spaces
         *(["--base", "dqn", "--gap", "120", "--scenario", f"{{{n}}}"] for n in BAD_TOML),
     ],
     "train": [
@@ -104,6 +106,7 @@ CASES = {
         ["--policy", "{missing_zip}", "--gap", "80"],
         ["--policy", "{file}", "--gap", "80"],
         ["--policy", "expert", "--gap", "80", "--scenario", "{zero_rate}"],
+        ["--policy", "expert", "--gap", "80", "--flags", "some"],
     ],
     "record": [
         ["--policy", "expert", "--gap", "80", "--out", "{under_file}"],

@@ -122,3 +122,34 @@ def test_fast_path_matches_plain_highway_env(gap80, seed) -> None:
     fast_t, plain_t = _trajectory(gap80, seed, actions), _trajectory(plain, seed, actions)
     assert fast_t.shape == plain_t.shape
     np.testing.assert_allclose(fast_t, plain_t, rtol=0, atol=1e-9)
+
+
+def test_paper_flags_say_what_gap_is_there_now_and_predict_nothing() -> None:
+    """Worked example of docs/crossing.md: cars 13 m past and 9 m before the ego's path, the
+    upstream one at full speed. Now the gap is 22 m = 110 px, so the paper's 80-px input is 1
+    and its 120-px input 0; but going now would not fit (the coming car arrives while the ego
+    crosses), so both oracle inputs are 0."""
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.world.env import FIRST_FLAG
+
+    base = load_scenario("gap80")
+    k = base.scene.observed_ado
+    flags = {}
+    for mode in ("oracle", "paper"):
+        env = scene(base.with_flags(mode), [13.0, -9.0, -40.0], speed_mps=9.0)
+        obs = env.unwrapped.features()
+        flags[mode] = tuple(obs[k + FIRST_FLAG : k + FIRST_FLAG + 2])
+        assert env.unwrapped.gap_now_px() == pytest.approx(110.0)
+    assert flags["paper"] == (1.0, 0.0)
+    assert flags["oracle"] == (0.0, 0.0)
+
+
+def test_none_mode_has_no_threshold_inputs() -> None:
+    from intersection_adapt.config import load_scenario
+
+    scenario = load_scenario("gap80").with_flags("none")
+    env = make_env(scenario)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (scenario.scene.observed_ado + 4,) == env.observation_space.shape
+    full, _ = make_env("gap80").reset(seed=0)
+    np.testing.assert_array_equal(obs, full[: obs.shape[0]])  # the same inputs, less the flags

@@ -27,6 +27,19 @@ def check_checkpoint_file(path: Path) -> None:
         raise UsageError(f"checkpoint {path} is not a stable-baselines3 model (no data/policy.pth)")
 
 
+def check_spaces(model, path: Path, observation_space, action_space) -> None:
+    """Raise ``UsageError`` unless the loaded ``model`` has these spaces."""
+    if model.observation_space != observation_space:
+        raise UsageError(
+            f"checkpoint {path} observes {model.observation_space}, the scenario "
+            f"{observation_space}"
+        )
+    if model.action_space != action_space:
+        raise UsageError(
+            f"checkpoint {path} acts in {model.action_space}, the scenario {action_space}"
+        )
+
+
 def load_dqn(path: str | Path, env: gym.Env | None = None, cls: type | None = None, **kwargs: Any):
     """Load an SB3 DQN checkpoint, checking it against ``env``'s spaces.
 
@@ -51,15 +64,7 @@ def load_dqn(path: str | Path, env: gym.Env | None = None, cls: type | None = No
         message = str(err).splitlines()[0] if str(err) else type(err).__name__
         raise UsageError(f"checkpoint {path} could not be loaded as a DQN ({message})") from None
     if env is not None:
-        if model.observation_space != env.observation_space:
-            raise UsageError(
-                f"checkpoint {path} observes {model.observation_space}, the scenario "
-                f"{env.observation_space}"
-            )
-        if model.action_space != env.action_space:
-            raise UsageError(
-                f"checkpoint {path} acts in {model.action_space}, the scenario {env.action_space}"
-            )
+        check_spaces(model, path, env.observation_space, env.action_space)
         # loaded again with the env: SB3 then sizes the model (and its replay buffer) for the
         # env's number of scenes, which ``set_env`` cannot change
         model = (cls or DQN).load(path, env=env, device="cpu", **kwargs)

@@ -51,6 +51,7 @@ class Task:
     target_scenario: str
     command: str = ""
     sim: str | None = None
+    flags: str | None = None
 
     @property
     def name(self) -> str:
@@ -70,6 +71,7 @@ class StudyRun:
     address: str | None = None
     command: str = ""
     sim: str | None = None
+    flags: str | None = None
 
 
 def plan(study: StudyRun) -> list[list[Task]]:
@@ -79,7 +81,15 @@ def plan(study: StudyRun) -> list[list[Task]]:
         name = f"seed{seed}/{kind}-{base}" if kind != "mcq" else "mc-q"
         out = str(study.out / name)
         return Task(
-            kind, seed, base, out, study.scenario, study.target_scenario, study.command, study.sim
+            kind,
+            seed,
+            base,
+            out,
+            study.scenario,
+            study.target_scenario,
+            study.command,
+            study.sim,
+            study.flags,
         )
 
     seeds = study.seeds
@@ -188,7 +198,7 @@ def _run_train(task: Task) -> None:
     from intersection_adapt.harness.runs import RunDir
     from intersection_adapt.harness.train import TrainRun, train_base
 
-    scenario = load_scenario(task.scenario).with_sim(task.sim)
+    scenario = load_scenario(task.scenario).with_sim(task.sim).with_flags(task.flags)
     run = RunDir(Path(task.out))
     run.prepare(force=True)
     steps = scenario.train.steps
@@ -209,6 +219,7 @@ def _run_adapt(task: Task) -> None:
         force=True,
         no_progress=True,
         sim=task.sim,
+        flags=task.flags,
     )
     run_adaptation(prepare(request, _task_command(task)))
 
@@ -219,7 +230,7 @@ def _run_mcq(task: Task) -> None:
     from intersection_adapt.seeds import eval_seeds
     from intersection_adapt.world.env import make_env
 
-    scenario = load_scenario(task.scenario)
+    scenario = load_scenario(task.scenario).with_flags(task.flags)
     cfg = scenario.study
     run = RunDir(Path(task.out))
     run.prepare(force=True)
@@ -305,6 +316,7 @@ def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) ->
         "seeds": study.seeds,
         "executor": study.executor,
         "sim": study.sim,
+        "flags": study.flags,
         "workers": study.workers,
         "wall_s": time.perf_counter() - start,
         "tasks": sorted(results, key=lambda r: r["task"]),

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from intersection_adapt.agents.checkpoints import check_checkpoint_file, load_dqn
+from intersection_adapt.agents.checkpoints import check_checkpoint_file, check_spaces, load_dqn
 from intersection_adapt.agents.dqn import RegimeDQN, dqn_kwargs, new_dqn, seed_run
 from intersection_adapt.cli import UsageError, run_record, tensorboard_dir, writable_dir
 from intersection_adapt.config import Scenario, as_dict, load_scenario
@@ -30,7 +30,7 @@ from intersection_adapt.harness import snapshots
 from intersection_adapt.harness.curves import CurveCallback, from_csv, plot, summarise, to_csv
 from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.train import curve_callback, final_evaluation, shipped_checkpoint
-from intersection_adapt.harness.vecenv import make_vec_env, n_envs
+from intersection_adapt.harness.vecenv import BatchedVecEnv, make_vec_env, n_envs
 
 BASES = ("dqn", "bc", "scratch")
 BASE_GAP_PX = 80.0  # the shipped bases were trained on the original rule
@@ -93,6 +93,7 @@ class AdaptRequest:
     no_progress: bool = False
     tensorboard: Path | None = None
     sim: str | None = None
+    flags: str | None = None
 
 
 def prepare(request: AdaptRequest, command: str) -> AdaptRun:
@@ -102,7 +103,7 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         UsageError, ScenarioError: bad input (nothing is written).
     """
     r = request
-    scenario = load_scenario(r.scenario).with_gap(r.gap).with_sim(r.sim)
+    scenario = load_scenario(r.scenario).with_gap(r.gap).with_sim(r.sim).with_flags(r.flags)
     path = r.base_checkpoint
     if r.base == "scratch" and path is not None:
         raise UsageError("--base scratch takes no --base-checkpoint")
@@ -110,6 +111,8 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         path = shipped_checkpoint(r.base, BASE_GAP_PX)
     if path is not None and not r.resume:
         check_checkpoint_file(path)
+        spaces = BatchedVecEnv.spaces_of(scenario)
+        check_spaces(load_dqn(path), path, *spaces)
     if r.video:
         writable_dir(r.video_dir, "--video-dir")
     tensorboard = tensorboard_dir(r.tensorboard)

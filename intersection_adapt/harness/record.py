@@ -139,15 +139,14 @@ def record(
     env = make_env(scenario, render_mode="rgb_array")
     policy = make_policy(policy_spec, env, expert_gap_px, seed=seed)
     label = "expert" if policy_spec == "expert" else Path(policy_spec).stem
-    flags = "/".join(f"{g:g}" for g in scenario.flag_gaps_px)
+    mode, gaps = scenario.observation.flags, "/".join(f"{g:g}" for g in scenario.flag_gaps_px)
+    flags = "no flags" if mode == "none" else f"{mode} flags {gaps} px"
     fps = scenario.scene.simulation_hz
     out.mkdir(parents=True, exist_ok=True)
     results = []
     for i, s in enumerate(eval_seeds(scenario.evaluation.seed_offset, seed, episodes)):
         path = out / f"{label}-gap{scenario.rule.gap_px:g}-seed{seed}-ep{i}.mp4"
-        state = (
-            HudState(f"gap >= {scenario.rule.gap_px:g} px", f"flags {flags} px") if hud else None
-        )
+        state = HudState(f"gap >= {scenario.rule.gap_px:g} px", flags) if hud else None
         results.append(record_episode(env, policy, s, path, fps, state))
     env.close()
     return results

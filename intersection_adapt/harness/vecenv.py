@@ -29,13 +29,18 @@ class BatchedVecEnv(VecEnv):
     def __init__(self, scenario: Scenario, n: int):
         self.sim = BatchedCrossing(scenario, n)
         self.scenario = scenario
-        obs_space = spaces.Box(low=-1.0, high=1.0, shape=(self.sim.obs_size,), dtype=np.float32)
-        super().__init__(n, obs_space, spaces.Discrete(2))
+        super().__init__(n, *self.spaces_of(scenario))
         self._seeds: list[int | None] = [None] * n
         self._actions = np.zeros(n, dtype=np.int64)
         self._returns = np.zeros(n)
         self._lengths = np.zeros(n, dtype=np.int64)
         self.render_mode = None
+
+    @staticmethod
+    def spaces_of(scenario: Scenario) -> tuple[spaces.Box, spaces.Discrete]:
+        """The crossing's observation and action spaces (as ``CrossingEnv`` defines them)."""
+        box = spaces.Box(low=-1.0, high=1.0, shape=(scenario.obs_size,), dtype=np.float32)
+        return box, spaces.Discrete(2)
 
     def reset(self) -> np.ndarray:
         for i in range(self.num_envs):

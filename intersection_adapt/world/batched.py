@@ -83,7 +83,7 @@ class BatchedCrossing:
         self.lane_start_y = -scene.ado_lane_length_m / 2
         jam = min(scene.idm_distance_wanted_m, scene.headway_min_m)
         self.capacity = math.ceil(scene.ado_lane_length_m / max(jam, 1.0)) + 4
-        self.obs_size = scene.observed_ado + 4 + len(scenario.flag_gaps_px)
+        self.obs_size = scenario.obs_size
         self.crossing_length = g.crossed_x_m - g.ego_start_x_m
         self.diagonal = math.sqrt(g.car_length_m**2 + g.car_width_m**2)
         self.cos_ado, self.sin_ado = np.cos(ADO_HEADING), np.sin(ADO_HEADING)
@@ -373,9 +373,15 @@ class BatchedCrossing:
         left = np.maximum(0.0, self.g.crossed_x_m - self.ego_x) / self.crossing_length
         out[:, k + TO_FAR_SIDE] = np.minimum(1.0, left)
         out[:, k + IN_CROSSING] = self.in_crossing()
-        prediction = self.predict_go()
-        for i, flag_gap in enumerate(self.scenario.flag_gaps_px):
-            out[:, k + FIRST_FLAG + i] = self.gap_open(flag_gap, prediction)
+        mode = self.scenario.observation.flags
+        if mode == "oracle":
+            prediction = self.predict_go()
+            for i, flag_gap in enumerate(self.scenario.flag_gaps_px):
+                out[:, k + FIRST_FLAG + i] = self.gap_open(flag_gap, prediction)
+        elif mode == "paper":
+            gap = _gap_at_crossing(self.y, self.alive) * scene.px_per_m
+            for i, flag_gap in enumerate(self.scenario.flag_gaps_px):
+                out[:, k + FIRST_FLAG + i] = gap >= flag_gap
         return out.astype(np.float32)
 
 

@@ -17,7 +17,7 @@ from highway_env.envs.common.action import ActionType
 from highway_env.envs.common.observation import ObservationType
 
 from intersection_adapt.config import Scenario, load_scenario
-from intersection_adapt.world.gaps import Geometry, GoPrediction, predict_go
+from intersection_adapt.world.gaps import Geometry, GoPrediction, gap_at_crossing, predict_go
 from intersection_adapt.world.scene import CrossingRoad
 
 ENV_ID = "intersection_adapt/Crossing-v0"
@@ -103,7 +103,7 @@ class CrossingEnv(AbstractEnv):
         self.scenario = scenario or load_scenario("gap80")
         scene = self.scenario.scene
         self.geometry = Geometry.from_scene(scene)
-        self.obs_size = scene.observed_ado + 4 + len(self.scenario.flag_gaps_px)
+        self.obs_size = self.scenario.obs_size
         self._crossing_length_m = self.geometry.crossed_x_m - self.geometry.ego_start_x_m
         self._last_x = self.geometry.ego_start_x_m
         super().__init__(config=self._highway_config(), render_mode=render_mode)
@@ -209,10 +209,23 @@ class CrossingEnv(AbstractEnv):
         left = max(0.0, self.geometry.crossed_x_m - x) / self._crossing_length_m
         out[k + TO_FAR_SIDE] = min(1.0, left)
         out[k + IN_CROSSING] = float(self.in_crossing)
-        prediction = self.predict_go()
-        for i, g in enumerate(self.scenario.flag_gaps_px):
-            out[k + FIRST_FLAG + i] = float(self.gap_open(g, prediction))
+        mode = self.scenario.observation.flags
+        if mode == "oracle":
+            prediction = self.predict_go()
+            for i, g in enumerate(self.scenario.flag_gaps_px):
+                out[k + FIRST_FLAG + i] = float(self.gap_open(g, prediction))
+        elif mode == "paper":
+            gap = self.gap_now_px()
+            for i, g in enumerate(self.scenario.flag_gaps_px):
+                out[k + FIRST_FLAG + i] = float(gap >= g)
         return out
+
+    def gap_now_px(self) -> float:
+        """The gap at the ego's path now [px]: centre to centre between the last ado car past
+        it (smallest ``y >= 0``) and the next one to arrive (largest ``y < 0``); ``inf`` if a
+        side has no car. The ``paper`` observation's feature: no prediction of anyone's motion."""
+        y = np.array([c.position[1] for c in self.road.ado])
+        return gap_at_crossing(y) * self.scenario.scene.px_per_m
 
     # --- gymnasium ----------------------------------------------------------------------------
     def _reward(self, action) -> float:

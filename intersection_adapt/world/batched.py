@@ -103,23 +103,25 @@ class BatchedCrossing:
         self.last = np.full(n, -1)  # the most upstream car's slot
         self.spawned = np.zeros(n, np.int64)
         self.time = np.zeros(n)
-        self.steps = np.zeros(n, np.int64)
         self._prediction = None  # predict_go of the current state, once computed
 
     # --- scene set-up -------------------------------------------------------------------------
-    def _spawn(self, i: int, y: float) -> None:
+    def _place(self, i: int, ys: list[float]) -> None:
+        """New ado cars at ``ys`` (downstream first) in free slots of scene ``i``, each
+        following the one before it (``CrossingRoad._spawn``, once per car)."""
         free = np.flatnonzero(~self.alive[i])
-        if free.size == 0:
+        m = len(ys)
+        if m > free.size:
             raise RuntimeError(f"scene {i}: more than {self.capacity} ado cars")
-        k = int(free[0])
-        self.alive[i, k], self.crashed[i, k] = True, False
-        self.y[i, k], self.x[i, k] = float(y), 0.0
-        self.v[i, k], self.acc[i, k] = self.scenario.scene.ado_speed_mps, 0.0
-        self.impact[i, k] = np.nan
-        self.leader[i, k] = self.last[i]
-        self.order[i, k] = self.spawned[i]
-        self.spawned[i] += 1
-        self.last[i] = k
+        slots = free[:m]
+        self.alive[i, slots], self.crashed[i, slots] = True, False
+        self.y[i, slots], self.x[i, slots] = ys, 0.0
+        self.v[i, slots], self.acc[i, slots] = self.scenario.scene.ado_speed_mps, 0.0
+        self.impact[i, slots] = np.nan
+        self.leader[i, slots] = np.concatenate([[self.last[i]], slots[:-1]])
+        self.order[i, slots] = self.spawned[i] + np.arange(m)
+        self.spawned[i] += m
+        self.last[i] = slots[-1]
 
     def _headway(self, i: int) -> float:
         s = self.scenario.scene
@@ -135,23 +137,15 @@ class BatchedCrossing:
         self.ego_x[i], self.ego_v[i], self.ego_acc[i] = self.g.ego_start_x_m, 0.0, 0.0
         self.ego_y[i] = 0.0
         self.ego_crashed[i], self.ego_impact[i] = False, np.nan
-        self.entry_gap[i], self.time[i], self.steps[i] = np.nan, 0.0, 0
+        self.entry_gap[i], self.time[i] = np.nan, 0.0
         scene = self.scenario.scene
         y = self.despawn_y - self.rngs[i].uniform(0, scene.headway_max_m)
         ys = []
         while y >= self.spawn_y:
             ys.append(y)
             y -= self._headway(i)
-        m = len(ys)
-        if m > self.capacity:
-            raise RuntimeError(f"scene {i}: more than {self.capacity} ado cars")
-        self.alive[i, :m], self.crashed[i, :m] = True, False
-        self.y[i, :m], self.x[i, :m] = ys, 0.0
-        self.v[i, :m], self.acc[i, :m] = scene.ado_speed_mps, 0.0
-        self.impact[i, :m] = np.nan
-        self.leader[i, :m] = np.arange(-1, m - 1)
-        self.order[i, :m] = np.arange(m)
-        self.spawned[i], self.last[i] = m, m - 1
+        if ys:
+            self._place(i, ys)
         self.next_headway[i] = self._headway(i)
 
     # --- one simulation frame -------------------------------------------------------------------
@@ -261,7 +255,7 @@ class BatchedCrossing:
         rows = np.arange(self.n)
         last_y = np.where(self.last >= 0, self.y[rows, np.maximum(self.last, 0)], -np.inf)
         for i in np.flatnonzero((last_y - self.spawn_y >= self.next_headway) & active):
-            self._spawn(int(i), self.spawn_y)
+            self._place(int(i), [self.spawn_y])
             self.next_headway[i] = self._headway(int(i))
 
     # --- the env step ---------------------------------------------------------------------------
@@ -282,7 +276,6 @@ class BatchedCrossing:
         speed_cmd = np.where(go, scene.ego_go_speed_mps, 0.0)
         for frame in range(self.frames):
             self._frame(frame == 0, speed_cmd, active)
-        self.steps = np.where(active, self.steps + self.frames, self.steps)
         return self._outcome(last_x)
 
     def _outcome(self, last_x: np.ndarray) -> dict[str, np.ndarray]:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from intersection_adapt.agents.checkpoints import check_checkpoint_file, check_spaces, load_dqn
+from intersection_adapt.agents.checkpoints import check_spaces, load_dqn
 from intersection_adapt.agents.dqn import RegimeDQN, dqn_kwargs, new_dqn, seed_run
 from intersection_adapt.cli import UsageError, run_record, tensorboard_dir, writable_dir
 from intersection_adapt.config import Scenario, as_dict, load_scenario
@@ -110,14 +110,14 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
     if path is None and r.base != "scratch":
         path = shipped_checkpoint(r.base, BASE_GAP_PX)
     if path is not None and not r.resume:
-        check_checkpoint_file(path)
-        spaces = BatchedVecEnv.spaces_of(scenario)
-        check_spaces(load_dqn(path), path, *spaces)
+        check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
     if r.video:
         writable_dir(r.video_dir, "--video-dir")
     tensorboard = tensorboard_dir(r.tensorboard)
     out = RunDir(r.out or Path("runs") / f"adapt-{r.base}-gap{r.gap:g}-seed{r.seed}")
-    out.prepare(force=r.force, resume=r.resume)
+    if r.resume and not out.finished:  # a finished run is refused by prepare
+        snapshots.current(out)
+    out.prepare(force=r.force)
     return AdaptRun(
         base=r.base,
         base_path=path,
@@ -193,10 +193,9 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     """
     scenario, out = run.scenario, run.out
     gap = scenario.rule.gap_px
-    env = make_vec_env(scenario)
     wall_before, points = 0.0, []
-    if run.resume:
-        model, state, curve_csv = snapshots.load_snapshot(
+    if run.resume:  # the snapshot brings its own training env, mid-episode
+        model, state, curve_csv, rng = snapshots.load_snapshot(
             out, RegimeDQN, **retrain_overrides(scenario)
         )
         model.loss, model.fused_adam = scenario.dqn.loss, scenario.dqn.fused_adam
@@ -204,12 +203,12 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
         wall_before = float(state["wall_s"])
         regime, steps = state["regime"], int(state["steps"])
     else:
-        model = load_base(run.base, run.base_path, env, scenario, run.seed)
+        model = load_base(run.base, run.base_path, make_vec_env(scenario), scenario, run.seed)
         regime, steps = run.regime, run.steps
     model.set_regime(regime, gap, scenario)
     model.tensorboard_log = None if run.tensorboard is None else str(run.tensorboard)
     if run.resume:
-        snapshots.restore_rng(model)
+        snapshots.restore_rng(model, rng)
     out.write_json("scenario.json", as_dict(scenario))
     out.write("command.txt", run.command + "\n")
 

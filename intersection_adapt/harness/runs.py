@@ -22,12 +22,12 @@ class RunDir:
     def finished(self) -> bool:
         return (self.path / FINISHED).is_file()
 
-    def prepare(self, force: bool = False, resume: bool = False) -> None:
+    def prepare(self, force: bool = False) -> None:
         """Create the folder; refuse a finished run unless ``force``.
 
         Raises:
-            UsageError: the path is a file, or it holds a finished run and ``force`` is off, or
-                ``resume`` is asked for with nothing to resume.
+            UsageError: the path is a file, cannot be written, or holds a finished run and
+                ``force`` is off.
         """
         if self.path.exists() and not self.path.is_dir():
             raise UsageError(f"output {self.path} exists and is not a folder")
@@ -35,17 +35,6 @@ class RunDir:
             raise UsageError(
                 f"{self.path} already holds a finished run (use --force to overwrite, or --out)"
             )
-        if resume:
-            try:
-                snapshot = (
-                    self.path / json.loads((self.path / "state.json").read_text())["snapshot"]
-                )
-            except (OSError, ValueError, KeyError, TypeError):
-                raise UsageError(
-                    f"nothing to resume in {self.path} (no readable state.json)"
-                ) from None
-            if not (snapshot / "model.zip").is_file():
-                raise UsageError(f"nothing to resume in {self.path} ({snapshot} is missing)")
         writable_dir(self.path, "output folder")
         if force and self.finished:
             (self.path / FINISHED).unlink()

@@ -28,6 +28,7 @@ import cloudpickle
 import numpy as np
 import torch as th
 
+from intersection_adapt.cli import UsageError
 from intersection_adapt.harness.runs import RunDir, save_model
 
 FOLDER = "checkpoint"
@@ -69,34 +70,48 @@ def save_snapshot(model, run: RunDir, state: dict[str, Any], curve_csv: str) -> 
     return folder
 
 
+def current(run: RunDir) -> tuple[dict[str, Any], Path]:
+    """The current snapshot's ``state.json`` and folder.
+
+    Raises:
+        UsageError: there is none to resume (no readable ``state.json``, or its folder is gone).
+    """
+    try:
+        state = run.read_json(STATE)
+        folder = run.file(state["snapshot"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise UsageError(f"nothing to resume in {run.path} (no readable {STATE})") from None
+    if not (folder / "model.zip").is_file():
+        raise UsageError(f"nothing to resume in {run.path} ({folder} is missing)")
+    return state, folder
+
+
 def load_snapshot(run: RunDir, cls: type, **overrides: Any):
     """The model of the current snapshot, attached to its env (not reset) and its replay buffer.
 
-    Its generators and the regime's episode counters are put back by ``restore_rng``, which
-    must be called after ``set_regime`` (which resets the counters) and before ``learn``.
+    Its generators and the regime's episode counters (``rng``) are put back by ``restore_rng``,
+    which must be called after ``set_regime`` (which resets the counters) and before ``learn``.
 
     Returns:
-        (model, state, curve_csv): the model, the ``state.json`` it was saved with, and the
-        curve up to it.
+        (model, state, curve_csv, rng): the model, the ``state.json`` it was saved with, the
+        curve up to it, and the saved generators.
     """
-    state = run.read_json(STATE)
-    folder = run.file(state["snapshot"])
+    state, folder = current(run)
     model = cls.load(folder / "model.zip", device="cpu", **overrides)
     with open(folder / "env.pkl", "rb") as f:
         venv = pickle.load(f)
     model.set_env(venv, force_reset=False)
     model.load_replay_buffer(folder / "replay.pkl")
     with open(folder / "rng.pkl", "rb") as f:
-        model._snapshot_rng = pickle.load(f)
-    return model, state, (folder / "curve.csv").read_text()
+        rng = pickle.load(f)
+    return model, state, (folder / "curve.csv").read_text(), rng
 
 
-def restore_rng(model) -> None:
-    """Put back the generators and counters saved with the snapshot ``model`` came from.
+def restore_rng(model, rng: dict[str, Any]) -> None:
+    """Put back the generators and counters ``rng`` saved with the snapshot ``model`` came from.
 
     Call it last, after everything that seeds or draws (loading, ``set_regime``).
     """
-    rng = model.__dict__.pop("_snapshot_rng")
     np.random.set_state(rng["numpy"])
     random.setstate(rng["random"])
     th.set_rng_state(rng["torch"])

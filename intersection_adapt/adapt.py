@@ -30,6 +30,7 @@ FLAGS = {
     "--base-checkpoint": {"type": Path, "help": "the checkpoint to retrain"},
     "--scenario": {"default": "gap120", "help": "scenario name or path (default gap120)"},
     "--out": {"type": Path, "help": "run folder (default runs/adapt-BASE-gapG-seedS)"},
+    "--scratch-reference": {"type": Path, "help": "finished scratch run: transfer_ratio"},
 }
 
 

@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -75,6 +78,13 @@ class SceneConfig:
     ado_speed_mps: float = 9.0  # ado target (and initial) speed
     headway_min_m: float = 10.0  # ado headways, centre to centre, uniform in [min, max]
     headway_max_m: float = 30.0
+    # Free cars (Cowan's M3 headway model): this share of headways is instead
+    # long_headway_min_m + an exponential excess of mean long_headway_mean_m, capped at
+    # long_headway_max_m. At share 0 (every shipped scenario but the family) it is never drawn.
+    long_headway_share: float = 0.0
+    long_headway_min_m: float = 16.0
+    long_headway_mean_m: float = 14.0  # mean of the exponential excess over the minimum
+    long_headway_max_m: float = 50.0
     idm_distance_wanted_m: float = 6.0  # ado IDM jam distance, centre to centre
     idm_time_wanted_s: float = 0.5  # ado IDM time headway
     max_duration_s: float = 60.0  # frozen after this long without crossing
@@ -104,11 +114,17 @@ class SceneConfig:
             "observation_range_m",
         )
         _at_least(self, 0.0, "stop_line_gap_m")
-        if self.headway_min_m > self.headway_max_m:
-            raise ValueError(
-                f"'headway_min_m' ({self.headway_min_m:g}) must not exceed "
-                f"'headway_max_m' ({self.headway_max_m:g})"
-            )
+        _positive(self, "long_headway_min_m", "long_headway_mean_m", "long_headway_max_m")
+        _fraction(self, "long_headway_share")
+        for low, high in (
+            ("headway_min_m", "headway_max_m"),
+            ("long_headway_min_m", "long_headway_max_m"),
+        ):
+            if getattr(self, low) > getattr(self, high):
+                raise ValueError(
+                    f"'{low}' ({getattr(self, low):g}) must not exceed "
+                    f"'{high}' ({getattr(self, high):g})"
+                )
         if self.simulation_hz % self.policy_hz:
             raise ValueError(
                 f"'simulation_hz' ({self.simulation_hz}) must be a multiple of "
@@ -116,9 +132,27 @@ class SceneConfig:
             )
 
     @property
+    def largest_headway_m(self) -> float:
+        """The widest headway the ado stream spawns [m]."""
+        if self.long_headway_share > 0:
+            return max(self.headway_max_m, self.long_headway_max_m)
+        return self.headway_max_m
+
+    @property
     def largest_gap_px(self) -> float:
-        """The widest gap the ado stream spawns: ``headway_max_m`` in pixels."""
-        return self.headway_max_m * self.px_per_m
+        """The widest gap the ado stream spawns [px]: ``largest_headway_m`` in pixels."""
+        return self.largest_headway_m * self.px_per_m
+
+    def draw_headway(self, rng: np.random.Generator) -> float:
+        """One headway [m]: a bunched car's, uniform in ``[headway_min_m, headway_max_m]``; or,
+        with probability ``long_headway_share``, a free car's, ``long_headway_min_m`` plus an
+        exponential of mean ``long_headway_mean_m``, capped at ``long_headway_max_m``
+        (platoons with occasional long gaps). At share 0 it draws exactly one number per
+        headway, as the shipped scenarios always have."""
+        if self.long_headway_share > 0 and rng.uniform() < self.long_headway_share:
+            excess = rng.exponential(self.long_headway_mean_m)
+            return float(min(self.long_headway_max_m, self.long_headway_min_m + excess))
+        return float(rng.uniform(self.headway_min_m, self.headway_max_m))
 
 
 @dataclass(frozen=True)
@@ -188,6 +222,9 @@ class EvalConfig:
     curve_episodes: int = 50
     final_episodes: int = 500
     target_accuracy: float = 0.9  # "steps to reach" and "settle at or above" this accuracy
+    # The transfer metrics' robust criterion: an evaluation counts as at the target accuracy
+    # when its Wilson 95% lower bound is at least this (0.85 over 200 episodes: >= 90% safe).
+    settle_lower_bound: float = 0.85
 
     def __post_init__(self) -> None:
         from intersection_adapt import seeds
@@ -205,8 +242,8 @@ class EvalConfig:
                 raise ValueError(
                     f"'{name}' must be in [1, {seeds.SEEDS_PER_BLOCK}], not {getattr(self, name)}"
                 )
-        _positive(self, "target_accuracy")
-        _fraction(self, "target_accuracy")
+        _positive(self, "target_accuracy", "settle_lower_bound")
+        _fraction(self, "target_accuracy", "settle_lower_bound")
 
 
 @dataclass(frozen=True)
@@ -367,6 +404,47 @@ class StudyConfig:
 
 
 @dataclass(frozen=True)
+class TransferStudyConfig:
+    """The transfer study of a task family (``analysis/study.py``, ``--design transfer``).
+
+    Headline: every base of ``bases`` x every mode of ``modes`` x every target of
+    ``targets_px``, retrained with ``regime``, for every seed. Ablation: the bases of
+    ``ablation_bases`` in ``ablation_mode`` to ``ablation_target_px`` under each regime of
+    ``ablation_regimes``, for the first ``ablation_seeds`` seeds.
+    Bases come from the shipped checkpoints of the family (``bases_folder``); every run's budget
+    is ``[adapt] steps``; a base's transfer ratio is against scratch of the same seed, mode
+    and target (scratch runs first).
+    """
+
+    modes: tuple[str, ...] = ("paper", "none")
+    targets_px: tuple[float, ...] = (120.0, 160.0)
+    bases: tuple[str, ...] = ("dqn", "bc", "scratch")
+    regime: str = "policy+expert"
+    ablation_bases: tuple[str, ...] = ("dqn", "bc")
+    ablation_mode: str = "paper"
+    ablation_target_px: float = 120.0
+    ablation_regimes: tuple[str, ...] = ("policy", "random+expert")
+    ablation_seeds: int = 5  # the ablation runs on the study's first this-many seeds
+
+    def __post_init__(self) -> None:
+        _positive(self, "ablation_seeds")
+        for mode in (*self.modes, self.ablation_mode):
+            if mode not in FLAG_MODES:
+                raise ValueError(f"transfer_study modes must be in {FLAG_MODES}, not {mode!r}")
+        for base in (*self.bases, *self.ablation_bases):
+            if base not in ("dqn", "bc", "scratch"):
+                raise ValueError(f"transfer_study bases must be dqn, bc or scratch, not {base!r}")
+        if any(
+            not (math.isfinite(g) and g > 0) for g in (*self.targets_px, self.ablation_target_px)
+        ):
+            raise ValueError("transfer_study targets must be positive numbers of pixels")
+        for regime in (self.regime, *self.ablation_regimes):
+            from intersection_adapt.agents.regimes import parse_regime
+
+            parse_regime(regime)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Everything one run needs to know about its world and rule."""
 
@@ -383,11 +461,18 @@ class Scenario:
     bc: BCConfig = field(default_factory=BCConfig)
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
     study: StudyConfig = field(default_factory=StudyConfig)
+    transfer_study: TransferStudyConfig = field(default_factory=TransferStudyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     flag_gaps_px: tuple[float, ...] = (80.0, 120.0)  # the observation's "gap of at least" flags
+    bases_folder: str = ""  # the shipped bases of this world: checkpoints/<bases_folder>/
 
     def __post_init__(self) -> None:
+        if self.bases_folder and not re.fullmatch(r"[A-Za-z0-9_-]+", self.bases_folder):
+            raise ValueError(
+                f"'bases_folder' must be a folder name of letters, digits, '-' and '_', "
+                f"not {self.bases_folder!r}"
+            )
         if any(not (math.isfinite(g) and g > 0) for g in self.flag_gaps_px):
             raise ValueError(f"'flag_gaps_px' must be positive numbers, not {self.flag_gaps_px}")
         n, d = self.sim.n_envs, self.dqn
@@ -454,8 +539,8 @@ def check_gap(scenario: Scenario, gap_px: float, what: str = "gap") -> float:
     if gap > largest:
         raise ScenarioError(
             f"the {what} of {gap:g} px is wider than any gap scenario '{scenario.name}' spawns: "
-            f"the largest reachable gap is {largest:g} px (headway_max_m "
-            f"{scenario.scene.headway_max_m:g} m x {scenario.scene.px_per_m:g} px/m)"
+            f"the largest reachable gap is {largest:g} px (largest headway "
+            f"{scenario.scene.largest_headway_m:g} m x {scenario.scene.px_per_m:g} px/m)"
         )
     return gap
 

@@ -3,11 +3,14 @@
     python -m intersection_adapt.study --seeds 5 --out results/intersection
         [--executor local|ray] [--address HOST:PORT] [--workers N] [--scenario gap80]
         [--target-scenario gap120] [--allow-mixed]
+    python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
 
 Runs every base training, adaptation and Q-error task (``analysis/study.py``) on a local process
-pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra). It refuses
-to start from a dirty tree, or to add to results made at another commit, unless
-``--allow-mixed``. ``python -m intersection_adapt.report`` turns the results into the report.
+pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra);
+``--design transfer`` runs the task family's transfer study instead (``[transfer_study]`` of
+``--scenario``, default ``family``). It refuses to start from a dirty tree, or to add to results
+made at another commit, unless ``--allow-mixed``. ``python -m intersection_adapt.report`` turns
+the results into the report.
 """
 
 from __future__ import annotations
@@ -31,7 +34,8 @@ FLAGS = {
         "default": os.cpu_count() or 1,
         "help": "tasks at once",
     },
-    "--scenario": {"default": "gap80", "help": "the original task (default gap80)"},
+    "--design": {"choices": ("reproduction", "transfer"), "default": "reproduction"},
+    "--scenario": {"help": "the original task (default gap80; transfer: family)"},
     "--target-scenario": {"default": "gap120", "help": "the adapted task (default gap120)"},
     "--allow-mixed": {"action": "store_true", "help": "mix commits or run from a dirty tree"},
     "--sim": {"choices": ("batched", "highway"), "help": "simulator (default: the scenario's)"},
@@ -49,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     study = StudyRun(
         seeds,
         args.out,
-        args.scenario,
+        args.scenario or ("family" if args.design == "transfer" else "gap80"),
         args.target_scenario,
         args.executor,
         args.workers,
@@ -57,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         command,
         args.sim,
         args.flags,
+        args.design,
     )
     validate(study)
     here = check_provenance(study, args.allow_mixed)

@@ -191,3 +191,55 @@ def test_tensorboard_logs_the_training(tmp_path, capsys) -> None:
     assert _in_process(argv, capsys) == (0, "")
     events = list(logs.rglob("events.out.tfevents.*"))
     assert events and events[0].stat().st_size > 0
+
+
+TRANSFER_KEYS = {
+    "jumpstart",
+    "steps_to_reach",
+    "steps_to_settle",
+    "auc",
+    "final_accuracy",
+    "final_accuracy_ci",
+    "transfer_ratio",
+    "total_env_steps",
+    "training_outcomes",
+    "forgetting",
+    "source_accuracy_after",
+}
+
+
+def test_every_run_writes_its_transfer_metrics_and_pairs_with_scratch(tmp_path) -> None:
+    smoke = ("--gap", "120", "--scenario", "smoke")
+    scratch, dqn = tmp_path / "scratch", tmp_path / "dqn"
+    assert _adapt("--base", "scratch", *smoke, "--out", str(scratch)).returncode == 0
+    res = _adapt("--base", "dqn", *smoke, "--out", str(dqn), "--scratch-reference", str(scratch))
+    assert res.returncode == 0, res.stderr
+    s = json.loads((scratch / "summary.json").read_text())["transfer"]
+    d = json.loads((dqn / "summary.json").read_text())["transfer"]
+    assert set(s) >= TRANSFER_KEYS and set(d) >= TRANSFER_KEYS
+    assert s["jumpstart"] == 0.0 and s["transfer_ratio"] == 1.0 and s["forgetting"] is None
+    assert d["scratch_auc"] == s["auc"] and d["transfer_ratio"] == pytest.approx(
+        d["auc"] / s["auc"]
+    )
+    # jumpstart is against the same seed's fresh network on the same episodes
+    assert d["scratch_initial_accuracy"] == s["initial_accuracy"]
+    assert d["total_env_steps"] == 60000 + 600  # the shipped base's record + this budget
+    episodes = json.loads((dqn / "summary.json").read_text())["episodes"]
+    assert sum(d["training_outcomes"].values()) <= episodes
+    assert set(d["training_outcomes_by_behaviour"]) == {"policy", "expert"}
+    assert d["training_outcomes_by_behaviour"]["expert"]["collision"] == 0  # the expert is safe
+    assert d["forgetting"] == pytest.approx(
+        d["source_accuracy_before"] - d["source_accuracy_after"]
+    )
+
+
+def test_a_scratch_reference_of_another_run_is_refused(tmp_path) -> None:
+    smoke = ("--gap", "120", "--scenario", "smoke")
+    other = tmp_path / "other"
+    assert _adapt("--base", "scratch", *smoke, "--seed", "1", "--out", str(other)).returncode == 0
+    out = tmp_path / "dqn"
+    res = _adapt("--base", "dqn", *smoke, "--out", str(out), "--scratch-reference", str(other))
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "need scratch, seed 0" in res.stderr and not (out / "summary.json").exists()
+    res = _adapt("--base", "dqn", *smoke, "--out", str(out), "--scratch-reference", str(out))
+    assert res.returncode == 2 and "no finished adaptation run" in res.stderr

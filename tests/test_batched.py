@@ -70,6 +70,30 @@ def test_whole_episodes_agree_with_the_highway_env_scene(gap, policy, flags) -> 
         assert "collision" in outcomes.values()  # crashes and their impacts are covered
 
 
+@pytest.mark.parametrize("flags", FLAG_MODES)
+@pytest.mark.parametrize("gap", [100.0, 160.0])
+def test_the_family_scene_agrees_with_the_highway_env_scene(gap, flags) -> None:
+    """The family's mixed headways (bunched and free cars) are drawn alike in both simulators,
+    at the first fill and at every spawn, over whole expert episodes of up to 120 s."""
+    scenario = load_scenario("family").with_gap(gap).with_flags(flags)
+    seeds = list(range(4))
+    sim = BatchedCrossing(scenario, len(seeds))
+    envs = [make_env(scenario) for _ in seeds]
+    for i, seed in enumerate(seeds):
+        sim.reset_scene(i, seed)
+        envs[i].reset(seed=seed)
+    done = np.zeros(len(seeds), bool)
+    while not done.all():
+        actions = sim.expert_actions(gap)
+        out = sim.step(actions, active=~done)
+        for i in np.flatnonzero(~done):
+            obs, _, terminated, _, info = envs[i].step(int(actions[i]))
+            np.testing.assert_allclose(out["obs"][i], obs, atol=TOL, rtol=0)
+            assert OUTCOMES[out["outcome"][i]] == info["outcome"]
+            done[i] = terminated
+    assert all(envs[i].unwrapped.crossed for i in range(len(seeds)))
+
+
 def test_the_vecenv_matches_a_dummy_vecenv_of_highway_envs_across_resets() -> None:
     scenario = load_scenario("smoke")
     n = 4

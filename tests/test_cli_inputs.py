@@ -12,7 +12,7 @@ import pathlib
 import pytest
 
 import grid.__main__ as grid_cli
-from intersection_adapt import adapt, bench, evaluate, record, report, study, train
+from intersection_adapt import adapt, bench, calibrate, evaluate, record, report, study, train
 from intersection_adapt.cli import run_cli
 from intersection_adapt.seeds import MAX_SEED
 
@@ -71,6 +71,7 @@ CASES = {
         ["--base", "dqn", "--gap", "151"],  # wider than the smoke stream's largest gap
         ["--base", "ppo", "--gap", "120"],
         ["--base", "dqn", "--gap", "120", "--regime", "greedy"],
+        ["--base", "dqn", "--gap", "120", "--scratch-reference", "{root}"],
         ["--base", "dqn", "--gap", "120", "--threads", "0"],
         ["--base", "dqn", "--gap", "120", "--video", "-1"],
         ["--base", "dqn", "--gap", "120", "--video", "1", "--video-dir", "{under_file}"],
@@ -148,8 +149,19 @@ CASES = {
         ["--out", "{under_file}"],
         ["--out", "{file}"],
     ],
+    "calibrate": [
+        ["--rules", "300"],  # wider than the family's largest gap (250 px)
+        ["--rules", "0"],
+        ["--rules", "80", "nan"],
+        ["--episodes", "0"],
+        ["--search-episodes", "20000"],
+        ["--scenario", "nope"],
+        ["--out", "{file}"],
+        ["--out", "{under_file}"],
+    ],
 }
 MAINS = {
+    "calibrate": calibrate.main,
     "adapt": adapt.main,
     "train": train.main,
     "evaluate": evaluate.main,

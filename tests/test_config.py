@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from intersection_adapt.config import SCENARIO_DIR, ScenarioError, deep_merge, load_scenario
@@ -71,3 +72,22 @@ def test_bad_files_name_the_problem_and_the_file(tmp_path: Path, text: str, mess
 def test_missing_scenario() -> None:
     with pytest.raises(ScenarioError, match="no such scenario file"):
         load_scenario("no-such-scenario")
+
+
+def test_share_zero_draws_headways_exactly_as_the_shipped_scenarios_did() -> None:
+    scene = load_scenario("gap80").scene
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    drawn = [scene.draw_headway(a) for _ in range(50)]
+    assert drawn == [float(b.uniform(10.0, 30.0)) for _ in range(50)]
+    assert scene.largest_gap_px == 150.0
+
+
+def test_the_family_mixes_bunched_and_free_headways() -> None:
+    scene = load_scenario("family").scene
+    rng = np.random.default_rng(0)
+    h = np.array([scene.draw_headway(rng) for _ in range(20000)])
+    free = h > scene.headway_max_m
+    assert h.min() >= 10.0 and h.max() <= 50.0 and scene.largest_gap_px == 250.0
+    # P(free draw) = 0.33, of which P(excess > 2 m) = exp(-2 / 14): the free cars above 18 m
+    assert free.mean() == pytest.approx(0.33 * np.exp(-2 / 14), abs=0.015)
+    assert (h == 50.0).mean() == pytest.approx(0.33 * np.exp(-34 / 14), abs=0.01)  # the cap

@@ -13,7 +13,17 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "intersection_adapt"
 LAYERS = {"world": 0, "agents": 1, "harness": 2, "analysis": 3}
-COMMANDS = ("adapt", "train", "evaluate", "record", "bench", "study", "report", "compare")
+COMMANDS = (
+    "adapt",
+    "train",
+    "evaluate",
+    "record",
+    "bench",
+    "study",
+    "report",
+    "compare",
+    "calibrate",
+)
 MAX_COMMAND_LINES = 80
 
 

@@ -114,3 +114,35 @@ def test_study_refuses_mixed_provenance(tmp_path, monkeypatch, here, earlier, re
         assert main(argv) == 0
         record = json.loads((tmp_path / "study.json").read_text())
         assert record["commit"] == here["commit"] and record["command"].startswith("python -m")
+
+
+def test_the_transfer_plan_runs_scratch_first_and_pairs_every_base_with_it(tmp_path) -> None:
+    first, second = plan(StudyRun([0, 1, 2, 3, 4, 5], tmp_path, "family", design="transfer"))
+    # headline: 2 modes x 2 targets x 6 seeds; scratch first, then dqn and bc
+    assert len(first) == 2 * 2 * 6 and {t.base for t in first} == {"scratch"}
+    headline = [t for t in second if t.regime == "policy+expert"]
+    ablation = [t for t in second if t.regime != "policy+expert"]
+    assert len(headline) == 2 * 2 * 6 * 2
+    # ablation: dqn and bc, paper flags, target 120, two regimes, the first 5 seeds only
+    assert len(ablation) == 2 * 2 * 5 and {t.seed for t in ablation} == set(range(5))
+    assert {(t.flags, t.gap) for t in ablation} == {("paper", 120.0)}
+    scratch_dirs = {t.out for t in first}
+    for t in second:
+        assert t.scratch in scratch_dirs
+        ref = next(s for s in first if s.out == t.scratch)
+        assert (ref.seed, ref.flags, ref.gap) == (t.seed, t.flags, t.gap)
+    names = [t.name for phase in (first, second) for t in phase]
+    assert len(set(names)) == len(names)
+    assert "none/gap160/policy+expert/seed3/bc" in names
+
+
+def test_the_transfer_study_refuses_missing_bases_before_any_work(tmp_path) -> None:
+    scenario = tmp_path / "fam.toml"
+    family = Path(__file__).resolve().parent.parent / "scenarios" / "family.toml"
+    scenario.write_text(f'extends = "{family}"\nbases_folder = "nowhere"\n')
+    out = tmp_path / "out"
+    argv = ["--design", "transfer", "--scenario", str(scenario), "--out", str(out)]
+    from intersection_adapt.cli import run_cli
+
+    assert run_cli(main, [*argv, "--allow-mixed"]) == 2
+    assert not any(p.is_dir() for p in out.glob("*"))

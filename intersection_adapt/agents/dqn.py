@@ -21,6 +21,8 @@ from intersection_adapt.agents.regimes import parse_regime
 from intersection_adapt.config import DQNConfig, Scenario
 from intersection_adapt.seeds import stream_seed
 
+END_OUTCOMES = ("safe", "unsafe", "collision", "frozen")  # how a training episode can end
+
 
 class RegimeDQN(DQN):
     """SB3 DQN with a per-episode behaviour regime.
@@ -29,6 +31,8 @@ class RegimeDQN(DQN):
         regime: the regime name, e.g. ``"random+expert"``.
         expert_gap_px: the threshold of the expert that demonstrates.
         loss: ``"huber"`` or ``"mse"``.
+        training_outcomes: ``{behaviour: {outcome: episodes}}`` of the episodes ended since
+            ``set_regime`` (the safety cost of learning).
     """
 
     regime: str = "policy"
@@ -36,6 +40,7 @@ class RegimeDQN(DQN):
     loss: str = "huber"
     fused_adam: bool = False
     episodes_started: np.ndarray | None = None
+    training_outcomes: dict[str, dict[str, int]] | None = None
 
     def set_regime(self, regime: str, expert_gap_px: float, scenario: Scenario) -> None:
         """Choose the behaviour cycle and the expert for the next ``learn`` call."""
@@ -44,6 +49,9 @@ class RegimeDQN(DQN):
         self.expert_gap_px = float(expert_gap_px)
         self._scenario = scenario
         self.episodes_started = np.zeros(self.n_envs, dtype=np.int64)
+        self.training_outcomes = {
+            b: dict.fromkeys(END_OUTCOMES, 0) for b in dict.fromkeys(self._behaviours)
+        }
 
     def behaviour(self, env_index: int) -> str:
         """The behaviour collecting the current episode of environment ``env_index``."""
@@ -84,6 +92,10 @@ class RegimeDQN(DQN):
 
     def _store_transition(self, replay_buffer, buffer_action, new_obs, reward, dones, infos):
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        if self.training_outcomes is not None:
+            for i in np.flatnonzero(dones):
+                counts = self.training_outcomes[self.behaviour(int(i))]
+                counts[infos[i]["outcome"]] = counts.get(infos[i]["outcome"], 0) + 1
         self.episodes_started += np.asarray(dones, dtype=np.int64)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:

@@ -52,9 +52,15 @@ class Task:
     command: str = ""
     sim: str | None = None
     flags: str | None = None
+    gap: float | None = None  # transfer tasks: the target rule [px]
+    regime: str | None = None  # transfer tasks: the retraining regime
+    scratch: str | None = None  # transfer tasks: the scratch run of the same seed (its folder)
+    label: str = ""  # transfer tasks: the name (its folder under the study's)
 
     @property
     def name(self) -> str:
+        if self.label:
+            return self.label
         return f"seed{self.seed}/{self.kind}-{self.base}" if self.kind != "mcq" else "mc-q"
 
 
@@ -72,10 +78,60 @@ class StudyRun:
     command: str = ""
     sim: str | None = None
     flags: str | None = None
+    design: str = "reproduction"  # or "transfer": the family's study (``transfer_plan``)
+
+
+def transfer_label(flags: str, gap: float, regime: str, seed: int, base: str) -> str:
+    """A transfer task's name and folder: ``FLAGS/gapG/REGIME/seedS/BASE``."""
+    return f"{flags}/gap{gap:g}/{regime}/seed{seed}/{base}"
+
+
+def transfer_plan(study: StudyRun) -> list[list[Task]]:
+    """The family's transfer study (``[transfer_study]``): scratch runs first, then the bases'
+    (each pointed at the scratch run of its seed, mode and target, for its transfer ratio)."""
+    cfg = load_scenario(study.scenario).transfer_study
+
+    def task(flags: str, gap: float, regime: str, seed: int, base: str) -> Task:
+        label = transfer_label(flags, gap, regime, seed, base)
+        scratch = study.out / transfer_label(flags, gap, cfg.regime, seed, "scratch")
+        return Task(
+            "transfer",
+            seed,
+            base,
+            str(study.out / label),
+            study.scenario,
+            study.scenario,
+            study.command,
+            study.sim,
+            flags,
+            gap,
+            regime,
+            None if base == "scratch" or "scratch" not in cfg.bases else str(scratch),
+            label,
+        )
+
+    headline = [
+        task(m, g, cfg.regime, s, b)
+        for m in cfg.modes
+        for g in cfg.targets_px
+        for s in study.seeds
+        for b in cfg.bases
+    ]
+    ablation = [
+        task(cfg.ablation_mode, cfg.ablation_target_px, r, s, b)
+        for r in cfg.ablation_regimes
+        for s in study.seeds[: cfg.ablation_seeds]
+        for b in cfg.ablation_bases
+    ]
+    first = [t for t in headline if t.base == "scratch"]
+    return [first, [t for t in headline if t.base != "scratch"] + ablation]
 
 
 def plan(study: StudyRun) -> list[list[Task]]:
-    """Two phases: bases and the Q estimate, then adaptations and base Q errors."""
+    """Two phases: bases and the Q estimate, then adaptations and base Q errors (or, for the
+    ``transfer`` design, ``transfer_plan``)."""
+    if study.design == "transfer":
+        return transfer_plan(study)
 
     def task(kind: str, seed: int, base: str) -> Task:
         name = f"seed{seed}/{kind}-{base}" if kind != "mcq" else "mc-q"
@@ -112,11 +168,33 @@ def validate(study: StudyRun) -> None:
         raise UsageError(f"--first-seed + --seeds must not exceed {MAX_SEED}")
     for name in (study.scenario, study.target_scenario):
         load_scenario(name)
+    if study.design == "transfer":
+        _check_transfer_bases(study)
     if study.executor == "ray":
         require_module("ray", "--executor ray needs the [ray] extra (pip install ray)")
     elif study.address:
         raise UsageError("--address is for --executor ray")
     writable_dir(study.out, "--out")
+
+
+def _check_transfer_bases(study: StudyRun) -> None:
+    """Every shipped base and target the transfer plan needs exists and fits, before any work.
+
+    Raises:
+        UsageError, ScenarioError: a missing base, a target no gap reaches, or a bad mode.
+    """
+    from intersection_adapt.agents.checkpoints import check_spaces
+    from intersection_adapt.harness.adapt import BASE_GAP_PX
+    from intersection_adapt.harness.train import shipped_checkpoint
+    from intersection_adapt.harness.vecenv import BatchedVecEnv
+
+    base = load_scenario(study.scenario)
+    for phase in transfer_plan(study):
+        for t in phase:
+            scenario = base.with_flags(t.flags).with_gap(t.gap)
+            if t.base != "scratch":
+                path = shipped_checkpoint(t.base, BASE_GAP_PX, scenario)
+                check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
 
 
 def check_provenance(study: StudyRun, allow_mixed: bool) -> dict[str, object]:
@@ -155,7 +233,13 @@ def run_task(task: Task) -> dict[str, object]:
         return {"task": task.name, "status": "skipped", "provenance": _task_provenance(task)}
     _maybe_kill_own_node()
     start = time.perf_counter()
-    runners = {"train": _run_train, "adapt": _run_adapt, "mcq": _run_mcq, "qerror": _run_qerror}
+    runners = {
+        "train": _run_train,
+        "adapt": _run_adapt,
+        "mcq": _run_mcq,
+        "qerror": _run_qerror,
+        "transfer": _run_transfer,
+    }
     try:
         runners[task.kind](task)
         status = "done"
@@ -220,6 +304,25 @@ def _run_adapt(task: Task) -> None:
         no_progress=True,
         sim=task.sim,
         flags=task.flags,
+    )
+    run_adaptation(prepare(request, _task_command(task)))
+
+
+def _run_transfer(task: Task) -> None:
+    from intersection_adapt.harness.adapt import AdaptRequest, prepare, run_adaptation
+
+    request = AdaptRequest(
+        base=task.base,
+        gap=task.gap,
+        regime=task.regime,
+        seed=task.seed,
+        scenario=task.scenario,
+        out=Path(task.out),
+        force=True,
+        no_progress=True,
+        sim=task.sim,
+        flags=task.flags,
+        scratch_reference=None if task.scratch is None else Path(task.scratch),
     )
     run_adaptation(prepare(request, _task_command(task)))
 
@@ -317,6 +420,7 @@ def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) ->
         "executor": study.executor,
         "sim": study.sim,
         "flags": study.flags,
+        "design": study.design,
         "workers": study.workers,
         "wall_s": time.perf_counter() - start,
         "tasks": sorted(results, key=lambda r: r["task"]),

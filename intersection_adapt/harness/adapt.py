@@ -28,9 +28,12 @@ from intersection_adapt.cli import UsageError, run_record, tensorboard_dir, writ
 from intersection_adapt.config import Scenario, as_dict, load_scenario
 from intersection_adapt.harness import snapshots
 from intersection_adapt.harness.curves import CurveCallback, from_csv, plot, summarise, to_csv
+from intersection_adapt.harness.evaluate import model_evaluator
 from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.train import curve_callback, final_evaluation, shipped_checkpoint
+from intersection_adapt.harness.transfer import base_env_steps, transfer_metrics
 from intersection_adapt.harness.vecenv import BatchedVecEnv, make_vec_env, n_envs
+from intersection_adapt.seeds import eval_seeds
 
 BASES = ("dqn", "bc", "scratch")
 BASE_GAP_PX = 80.0  # the shipped bases were trained on the original rule
@@ -71,6 +74,7 @@ class AdaptRun:
     video_dir: Path = field(default_factory=lambda: Path("videos"))
     hud: bool = True
     tensorboard: Path | None = None
+    scratch_reference: dict | None = None
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,7 @@ class AdaptRequest:
     tensorboard: Path | None = None
     sim: str | None = None
     flags: str | None = None
+    scratch_reference: Path | None = None
 
 
 def prepare(request: AdaptRequest, command: str) -> AdaptRun:
@@ -108,12 +113,16 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
     if r.base == "scratch" and path is not None:
         raise UsageError("--base scratch takes no --base-checkpoint")
     if path is None and r.base != "scratch":
-        path = shipped_checkpoint(r.base, BASE_GAP_PX)
+        path = shipped_checkpoint(r.base, BASE_GAP_PX, scenario)
     if path is not None and not r.resume:
         check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
     if r.video:
         writable_dir(r.video_dir, "--video-dir")
     tensorboard = tensorboard_dir(r.tensorboard)
+    steps = r.steps or scenario.adapt.steps
+    reference = None
+    if r.scratch_reference is not None:
+        reference = scratch_reference(r.scratch_reference, r.seed, scenario.rule.gap_px, steps)
     out = RunDir(r.out or Path("runs") / f"adapt-{r.base}-gap{r.gap:g}-seed{r.seed}")
     if r.resume and not out.finished:  # a finished run is refused by prepare
         snapshots.current(out)
@@ -123,7 +132,7 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         base_path=path,
         scenario=scenario,
         regime=r.regime or scenario.adapt.regime,
-        steps=r.steps or scenario.adapt.steps,
+        steps=steps,
         seed=r.seed,
         out=out,
         resume=r.resume,
@@ -133,7 +142,30 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         video_dir=r.video_dir,
         hud=not r.no_hud,
         tensorboard=tensorboard,
+        scratch_reference=reference,
     )
+
+
+def scratch_reference(path: Path, seed: int, gap_px: float, steps: int) -> dict:
+    """The summary of a finished scratch run with this seed, target and budget (for
+    ``transfer_ratio``).
+
+    Raises:
+        UsageError: no such run, or one of another base, seed, target or budget.
+    """
+    run = RunDir(path)
+    try:
+        summary = run.read_json("summary.json")
+        found = (summary["base"], summary["seed"], summary["gap_px"], summary["env_steps"])
+        summary["transfer"]["auc"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise UsageError(f"--scratch-reference {path}: no finished adaptation run there") from None
+    if found[:3] != ("scratch", seed, gap_px) or found[3] < steps:
+        raise UsageError(
+            f"--scratch-reference {path} is base {found[0]}, seed {found[1]}, gap {found[2]:g}, "
+            f"{found[3]} steps; need scratch, seed {seed}, gap {gap_px:g}, {steps} steps"
+        )
+    return summary
 
 
 def retrain_overrides(scenario: Scenario) -> dict[str, object]:
@@ -239,6 +271,7 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
 
         model_path = str(out.file("model.zip"))
         videos = record(scenario, model_path, gap, run.videos, 0, run.video_dir, run.hud)
+    transfer = _transfer(run, model, curve.points)
     summary = {
         "base": run.base,
         "base_checkpoint": None if run.base_path is None else str(run.base_path),
@@ -251,9 +284,42 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
         "steps_per_s": model.num_timesteps / wall if wall > 0 else None,
         "resumed": run.resume,
         "curve": summarise(curve.points, threshold),
-        "final_evaluation": final_evaluation(model, scenario),
+        "final_evaluation": transfer.pop("_final"),
+        "transfer": transfer,
         "videos": videos,
     }
     out.write("summary.json", run_record(run.command, as_dict(scenario), **summary))
     snapshots.clear(out)
     return summary
+
+
+def _transfer(run: AdaptRun, model: RegimeDQN, points: list) -> dict:
+    """The transfer metrics (``harness.transfer``), computed after training so that nothing
+    here draws from the run's generators before it ends (an exact resume stays exact)."""
+    scenario = run.scenario
+    ev = scenario.evaluation
+    final = final_evaluation(model, scenario)
+    source = scenario.with_gap(BASE_GAP_PX)
+    after = final_evaluation(model, source)["accuracy"]
+    if run.base == "scratch":
+        scratch_initial, before = points[0].accuracy, None
+    else:
+        fresh = new_dqn(make_vec_env(scenario), scenario, run.seed, "adapt")
+        seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+        scratch_initial = model_evaluator(scenario, seeds)(fresh).accuracy
+        base = load_dqn(run.base_path, make_vec_env(scenario), cls=RegimeDQN)
+        before = final_evaluation(base, source)["accuracy"]
+    metrics = transfer_metrics(
+        points,
+        ev.curve_episodes,
+        ev.settle_lower_bound,
+        final,
+        scratch_initial,
+        run.scratch_reference,
+        base_env_steps(run.base_path),
+        model.training_outcomes or {},
+        {"gap_px": BASE_GAP_PX, "before": before, "after": after},
+    )
+    if run.base == "scratch":
+        metrics["scratch_auc"], metrics["transfer_ratio"] = metrics["auc"], 1.0
+    return {**metrics, "_final": final}

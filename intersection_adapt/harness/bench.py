@@ -74,7 +74,7 @@ def training_rate(scenario, kind: str, sim: str, steps: int, seed: int = 0) -> f
         model = new_dqn(env, sc, seed, stream="dqn_train")
         model.set_regime(sc.train.regime, gap, sc)
     else:
-        model = load_base("dqn", shipped_checkpoint("dqn", BASE_GAP_PX), env, sc, seed)
+        model = load_base("dqn", shipped_checkpoint("dqn", BASE_GAP_PX, sc), env, sc, seed)
         model.set_regime(sc.adapt.regime, gap, sc)
     start = time.perf_counter()
     model.learn(steps)
@@ -208,7 +208,7 @@ def bench_memory(scenario, steps: int, every: int, max_growth: float) -> dict[st
     with tempfile.TemporaryDirectory() as tmp:
         run = RunDir(Path(tmp) / "run")
         run.prepare()
-        path = shipped_checkpoint("dqn", BASE_GAP_PX)
+        path = shipped_checkpoint("dqn", BASE_GAP_PX, scenario)
         job = AdaptRun("dqn", path, scenario, scenario.adapt.regime, steps, 0, run, command="bench")
         samples.append((0, rss_mb()))
         start = time.perf_counter()

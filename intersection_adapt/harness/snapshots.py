@@ -18,6 +18,7 @@ an interrupt at any moment leaves the previous snapshot current and whole.
 
 from __future__ import annotations
 
+import copy
 import pickle
 import random
 import shutil
@@ -56,6 +57,7 @@ def save_snapshot(model, run: RunDir, state: dict[str, Any], curve_csv: str) -> 
         "torch": th.get_rng_state(),
         "action_space": model.action_space.np_random.bit_generator.state,
         "episodes_started": np.array(model.episodes_started),
+        "training_outcomes": copy.deepcopy(model.training_outcomes),
     }
     with open(folder / "rng.pkl", "wb") as f:
         pickle.dump(rng, f)
@@ -117,6 +119,7 @@ def restore_rng(model, rng: dict[str, Any]) -> None:
     th.set_rng_state(rng["torch"])
     model.action_space.np_random.bit_generator.state = rng["action_space"]
     model.episodes_started = np.array(rng["episodes_started"])
+    model.training_outcomes = copy.deepcopy(rng["training_outcomes"])
 
 
 def clear(run: RunDir) -> None:

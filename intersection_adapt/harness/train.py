@@ -65,9 +65,17 @@ class TrainRun:
     tensorboard: Path | None = None
 
 
-def shipped_checkpoint(base: str, gap_px: float) -> Path:
-    """Where ``ship`` puts a base: ``checkpoints/BASE-gapG.zip`` (its record beside it)."""
-    return CHECKPOINT_DIR / f"{base}-gap{gap_px:g}.zip"
+def shipped_checkpoint(base: str, gap_px: float, scenario: Scenario | None = None) -> Path:
+    """Where ``ship`` puts a base, and where ``adapt --base dqn|bc`` finds it (its record
+    beside it as ``.json``): ``checkpoints/[BASES_FOLDER/]BASE-gapG[-FLAGS].zip``, the folder
+    the scenario's ``bases_folder`` and the suffix its observation mode (none for ``oracle``,
+    so that the reproduction's two bases keep their names)."""
+    folder, suffix = CHECKPOINT_DIR, ""
+    if scenario is not None:
+        folder = folder / scenario.bases_folder if scenario.bases_folder else folder
+        flags = scenario.observation.flags
+        suffix = "" if flags == "oracle" else f"-{flags}"
+    return folder / f"{base}-gap{gap_px:g}{suffix}.zip"
 
 
 def final_evaluation(model, scenario: Scenario) -> dict[str, object]:
@@ -156,11 +164,12 @@ def train_base(run: TrainRun) -> dict[str, object]:
         "steps_per_s": points[-1].steps / wall if dqn else None,
         "final_evaluation": final_evaluation(model, scenario),
         "curve": summarise(points, threshold),
-        "shipped_to": str(shipped_checkpoint(run.base, gap)) if run.ship else None,
+        "shipped_to": str(shipped_checkpoint(run.base, gap, scenario)) if run.ship else None,
     }
     out.write("summary.json", run_record(run.command, as_dict(scenario), **summary))
     if run.ship:
-        target = shipped_checkpoint(run.base, gap)
+        target = shipped_checkpoint(run.base, gap, scenario)
+        target.parent.mkdir(parents=True, exist_ok=True)
         copy_atomic(out.file("model.zip"), target)
         copy_atomic(out.file("summary.json"), target.with_suffix(".json"))
     return summary

@@ -105,6 +105,42 @@ class BatchedCrossing:
         self.time = np.zeros(n)
         self._prediction = None  # predict_go of the current state, once computed
 
+    #: Every attribute holding one row per scene (the rest is shared by all scenes).
+    PER_SCENE = (
+        "y",
+        "x",
+        "v",
+        "acc",
+        "alive",
+        "crashed",
+        "impact",
+        "leader",
+        "order",
+        "ego_x",
+        "ego_y",
+        "ego_v",
+        "ego_acc",
+        "ego_crashed",
+        "ego_impact",
+        "entry_gap",
+        "next_headway",
+        "last",
+        "spawned",
+        "time",
+    )
+
+    def take(self, rows: np.ndarray) -> BatchedCrossing:
+        """A simulator of scenes ``rows`` only, in their current state: each scene goes on
+        exactly as it would have here (scenes never interact), at the cost of ``len(rows)``."""
+        rows = np.asarray(rows, dtype=np.int64)
+        new = object.__new__(BatchedCrossing)
+        new.__dict__.update(self.__dict__)
+        for name in self.PER_SCENE:
+            setattr(new, name, getattr(self, name)[rows].copy())
+        new.rngs = [self.rngs[int(i)] for i in rows]
+        new.n, new._prediction = len(rows), None
+        return new
+
     # --- scene set-up -------------------------------------------------------------------------
     def _place(self, i: int, ys: list[float]) -> None:
         """New ado cars at ``ys`` (downstream first) in free slots of scene ``i``, each
@@ -124,8 +160,7 @@ class BatchedCrossing:
         self.last[i] = slots[-1]
 
     def _headway(self, i: int) -> float:
-        s = self.scenario.scene
-        return float(self.rngs[i].uniform(s.headway_min_m, s.headway_max_m))
+        return self.scenario.scene.draw_headway(self.rngs[i])
 
     def reset_scene(self, i: int, seed: int | None = None) -> None:
         """A new episode in scene ``i`` (re-seeded if ``seed`` is given, as ``env.reset``)."""

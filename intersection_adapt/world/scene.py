@@ -112,7 +112,7 @@ class CrossingRoad(Road):
         return self.ego
 
     def _headway(self) -> float:
-        return float(self.np_random.uniform(self.scene.headway_min_m, self.scene.headway_max_m))
+        return self.scene.draw_headway(self.np_random)
 
     def _spawn(self, y: float) -> AdoVehicle:
         colour = ADO_COLOURS[self._colour_index % len(ADO_COLOURS)]

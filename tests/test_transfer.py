@@ -1,0 +1,92 @@
+"""Transfer metrics: Wilson bounds, robust reach/settle, AUC, and the summary block."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+
+from intersection_adapt.harness.curves import CurvePoint
+from intersection_adapt.harness.transfer import (
+    auc,
+    base_env_steps,
+    robust_reach,
+    robust_settle,
+    transfer_metrics,
+    wilson,
+)
+
+
+def _curve(accs: list[float], every: int = 1000) -> list[CurvePoint]:
+    return [CurvePoint(i * every, i, 0.0, a, 0.0, 0.0, 1 - a, 0.0) for i, a in enumerate(accs)]
+
+
+@pytest.mark.parametrize("k, n", [(0, 10), (9, 10), (180, 200), (500, 500), (37, 113)])
+def test_wilson_matches_scipy(k, n) -> None:
+    ci = binomtest(k, n).proportion_ci(method="wilson")
+    assert wilson(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+
+
+def test_wilson_lower_bound_of_90_percent_over_200_episodes_is_085() -> None:
+    # the documented equivalence: over 200 episodes, lower bound >= 0.85 iff >= 90% safe
+    assert wilson(180, 200)[0] >= 0.85 > wilson(179, 200)[0]
+
+
+def test_one_lucky_evaluation_does_not_reach_or_settle() -> None:
+    # 50 episodes at 0.92 has a lower bound of 0.81: not enough; 200 episodes at 0.92 is.
+    lucky = _curve([0.5, 0.92, 0.6, 0.7])
+    assert robust_reach(lucky, 50, 0.85) is None
+    assert robust_reach(lucky, 200, 0.85) == 1000
+    assert robust_settle(lucky, 200, 0.85) is None  # it fell back
+
+
+def test_settle_is_the_first_evaluation_after_which_the_bound_stays_up() -> None:
+    points = _curve([0.2, 0.95, 0.5, 0.93, 0.96, 0.95])
+    assert robust_reach(points, 200, 0.85) == 1000
+    assert robust_settle(points, 200, 0.85) == 3000
+    assert robust_settle(_curve([0.95, 0.96]), 200, 0.85) == 0
+
+
+def test_auc_is_the_normalised_trapezoid() -> None:
+    assert auc(_curve([0.0, 1.0])) == pytest.approx(0.5)
+    assert auc(_curve([1.0, 1.0, 1.0])) == pytest.approx(1.0)
+    assert auc(_curve([0.0, 0.5, 1.0, 1.0])) == pytest.approx((0.25 + 0.75 + 1.0) / 3)
+
+
+def test_base_env_steps_reads_the_record_beside_the_checkpoint(tmp_path) -> None:
+    zip_ = tmp_path / "dqn-gap80.zip"
+    zip_.write_bytes(b"")
+    assert base_env_steps(zip_) is None
+    (tmp_path / "dqn-gap80.json").write_text(json.dumps({"env_steps": 60000}))
+    assert base_env_steps(zip_) == 60000
+    (tmp_path / "dqn-gap80.json").write_text(json.dumps({"env_steps": None, "labelled_states": 7}))
+    assert base_env_steps(zip_) == 7
+    assert base_env_steps(None) == 0
+
+
+def test_the_transfer_block() -> None:
+    points = _curve([0.6, 0.8, 0.95, 0.96])
+    safety = {
+        "policy": {"safe": 3, "collision": 2, "unsafe": 1, "frozen": 0},
+        "expert": {"safe": 5},
+    }
+    m = transfer_metrics(
+        points,
+        200,
+        0.85,
+        {"accuracy": 0.9, "episodes": 500},
+        0.1,
+        {"transfer": {"auc": 0.4}},
+        60000,
+        safety,
+        {"gap_px": 80.0, "before": 0.97, "after": 0.7},
+    )
+    assert m["jumpstart"] == pytest.approx(0.5)
+    assert m["steps_to_reach"] == 2000 and m["steps_to_settle"] == 2000
+    assert m["transfer_ratio"] == pytest.approx(m["auc"] / 0.4)
+    assert m["total_env_steps"] == 63000 and m["adapt_env_steps"] == 3000
+    assert m["training_outcomes"] == {"safe": 8, "unsafe": 1, "collision": 2, "frozen": 0}
+    assert m["forgetting"] == pytest.approx(0.27)
+    lo, hi = m["final_accuracy_ci"]
+    assert lo < 0.9 < hi and hi - lo < 0.06
+    assert np.isfinite(m["auc"])

@@ -64,13 +64,14 @@ def main(argv: list[str] | None = None) -> int:
         args.ship,
         args.tensorboard,
     )
-    final = train_base(run)["final_evaluation"]
+    summary = train_base(run)
+    final = summary["final_evaluation"]
     print(
         f"{args.base} base: accuracy {final['accuracy']:.3f} on {final['episodes']} "
         f"evaluation episodes; outputs in {out.path}/"
     )
     if args.ship:
-        print(f"shipped to {CHECKPOINT_DIR}")
+        print(f"shipped to {summary['shipped_to']}")
     return 0
 
 

@@ -233,13 +233,56 @@ def test_every_run_writes_its_transfer_metrics_and_pairs_with_scratch(tmp_path) 
     )
 
 
-def test_a_scratch_reference_of_another_run_is_refused(tmp_path) -> None:
-    smoke = ("--gap", "120", "--scenario", "smoke")
+def test_a_scratch_reference_of_another_run_is_refused(tmp_path, capsys) -> None:
     other = tmp_path / "other"
-    assert _adapt("--base", "scratch", *smoke, "--seed", "1", "--out", str(other)).returncode == 0
+    other.mkdir()
+    record = {"base": "scratch", "seed": 1, "gap_px": 120.0, "env_steps": 600}
+    (other / "summary.json").write_text(json.dumps({**record, "transfer": {"auc": 0.5}}))
     out = tmp_path / "dqn"
-    res = _adapt("--base", "dqn", *smoke, "--out", str(out), "--scratch-reference", str(other))
-    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
-    assert "need scratch, seed 0" in res.stderr and not (out / "summary.json").exists()
-    res = _adapt("--base", "dqn", *smoke, "--out", str(out), "--scratch-reference", str(out))
-    assert res.returncode == 2 and "no finished adaptation run" in res.stderr
+    argv = ["--base", "dqn", "--gap", "120", "--scenario", "smoke", "--out", str(out)]
+    code, err = _in_process([*argv, "--scratch-reference", str(other)], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "is base scratch, seed 1" in err and "need scratch, seed 0" in err
+    code, err = _in_process([*argv, "--scratch-reference", str(tmp_path)], capsys)
+    assert code == 2 and "no finished adaptation run" in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+FAMILY_BASES = CHECKPOINT_DIR / "family"
+
+
+def test_the_family_ships_a_dqn_and_a_bc_base_per_mode() -> None:
+    for base in ("dqn", "bc"):
+        for mode in ("paper", "none"):
+            record = json.loads((FAMILY_BASES / f"{base}-gap80-{mode}.json").read_text())
+            assert (FAMILY_BASES / f"{base}-gap80-{mode}.zip").is_file()
+            assert record["settings"]["observation"]["flags"] == mode
+            assert record["settings"]["name"] == "family" and record["dirty"] is False
+            assert record["final_evaluation"]["accuracy"] >= 0.9
+
+
+def test_the_family_paper_dqn_base_still_meets_its_recorded_accuracy() -> None:
+    from intersection_adapt.agents.checkpoints import load_dqn
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.harness.train import final_evaluation
+
+    record = json.loads((FAMILY_BASES / "dqn-gap80-paper.json").read_text())
+    model = load_dqn(FAMILY_BASES / "dqn-gap80-paper.zip")
+    assert final_evaluation(model, load_scenario("family")) == record["final_evaluation"]
+
+
+@pytest.mark.parametrize(("mode", "gap"), [("paper", "160"), ("none", "140")])
+def test_adapt_picks_the_family_base_of_its_mode(mode, gap, tmp_path, capsys) -> None:
+    family = Path(__file__).resolve().parent.parent / "scenarios" / "family.toml"
+    small = tmp_path / "family_small.toml"
+    small.write_text(
+        f'extends = "{family}"\n[evaluation]\ncurve_episodes = 10\nfinal_episodes = 20\n'
+        "[adapt]\nsteps = 400\nlearning_starts = 100\neval_every_steps = 200\n"
+    )
+    out = tmp_path / "run"
+    argv = ["--base", "dqn", "--gap", gap, "--flags", mode, "--scenario", str(small)]
+    assert _in_process([*argv, "--out", str(out), "--no-progress"], capsys) == (0, "")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["base_checkpoint"] == str(FAMILY_BASES / f"dqn-gap80-{mode}.zip")
+    assert set(summary["transfer"]) >= TRANSFER_KEYS
+    assert summary["transfer"]["total_env_steps"] == 600000 + 400

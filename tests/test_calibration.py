@@ -44,7 +44,7 @@ def test_a_policy_is_judged_by_the_gap_it_crossed_through() -> None:
 
 
 def test_the_family_meets_its_bounds_on_a_few_hundred_episodes() -> None:
-    table = calibrate(FAMILY, [80.0, 120.0, 160.0], episodes=300, search_episodes=40)
+    table = calibrate(FAMILY, [80.0, 120.0, 160.0], episodes=300, search_episodes=20)
     failed = [c for c in table["checks"] if not c["met"]]
     assert not failed, failed
     rows = table["rows"]

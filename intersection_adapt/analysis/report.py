@@ -48,18 +48,23 @@ class ReportRequest:
     readme: Path | None = None
     allow_mixed: bool = False
     config: ReportConfig = field(default_factory=ReportConfig)
+    family: Path = field(default_factory=lambda: Path("results/family"))
+    calibration: Path = field(default_factory=lambda: Path("results/calibration"))
 
 
-def provenance_line(grid: Path, intersection: Path, allow_mixed: bool) -> str:
+def provenance_line(grid: Path, intersection: Path, allow_mixed: bool, *more: Path) -> str:
     """The report's provenance sentence; refuses mixed results unless ``allow_mixed``.
 
-    Reads the commit of every run record: the grid's ``run.json`` and each ``summary.json``
-    under the crossing study.
+    Reads the commit of every run record: the grid's ``run.json``, each ``summary.json`` under
+    the crossing study and under the folders ``more`` (the family's study), and their
+    ``calibration.json``.
 
     Raises:
         UsageError: several commits, a dirty tree or an unknown commit, without ``allow_mixed``.
     """
     records = [grid / "run.json", *sorted(intersection.rglob("summary.json"))]
+    for folder in more:
+        records += [*sorted(folder.rglob("summary.json")), folder / "calibration.json"]
     labels = [provenance.of_file(r) for r in records if r.is_file()]
     if not labels:
         raise UsageError(f"no run records under {grid} or {intersection}: run the studies first")
@@ -170,7 +175,13 @@ def replace_between(text: str, start: str, end: str, body: str) -> str:
 
 def build_report(request: ReportRequest) -> list[tuple[Claim, Measurement]]:
     """Measure every claim from the saved results and write the report (and the README block)."""
-    origin = provenance_line(request.grid, request.intersection, request.allow_mixed)
+    origin = provenance_line(
+        request.grid,
+        request.intersection,
+        request.allow_mixed,
+        request.family,
+        request.calibration,
+    )
     if request.out.is_dir():
         raise UsageError(f"--out {request.out} is a folder; name the report file")
     readme = None
@@ -203,6 +214,7 @@ def build_report(request: ReportRequest) -> list[tuple[Claim, Measurement]]:
         crossing_tables(crossing, cfg),
         *(f"![{name}]({rel}/{name})\n" for name in figures),
         "The grid's tables and figures are in `results/grid/` (see docs/grid.md).\n",
+        *family_section(request, figdir, rel),
     ]
     write_atomic(request.out, "\n".join(text))
     if readme is not None:
@@ -211,6 +223,43 @@ def build_report(request: ReportRequest) -> list[tuple[Claim, Measurement]]:
             replace_between(readme, README_START, README_END, claims_table(measured)),
         )
     return measured
+
+
+def family_section(request: ReportRequest, figdir: Path, rel: Path) -> list[str]:
+    """The task family: its calibration, the transfer claims per mode and target, the transfer
+    metrics and the regime ablation (nothing if the family study has not been run)."""
+    from intersection_adapt.analysis import family
+
+    f = family.load_family(request.family)
+    if not f.runs:
+        return []
+    cfg = request.config
+    out = ["## The task family: transfer where the task needs learning\n"]
+    calibration = request.calibration / "calibration.md"
+    if calibration.is_file():
+        out += [
+            "### Calibration (`python -m intersection_adapt.calibrate`)\n",
+            calibration.read_text(),
+        ]
+    command = f.study.get("command", "?")
+    out += [
+        "### Does starting from a base help? (docs/family.md)\n",
+        f"Study: `{command}`, {len(f.runs)} runs, wall "
+        f"{f.study.get('wall_s', float('nan')) / 60:.0f} min. Verdict rule, fixed before the runs: "
+        "the probability that one base's AUC beats the other's over seeds, with its 95% bootstrap "
+        "CI; above 0.5 *holds*, below *does not hold*, across *inconclusive at these seeds*.\n",
+        "| claim | where | our measurement | verdict |\n|---|---|---|---|",
+        *(f"| {c} | {w} | {m} | **{v}** |" for c, w, m, v in family.claims_rows(f, cfg)),
+        "",
+        "### Transfer metrics (mean [95% bootstrap CI] over seeds)\n",
+        family.metrics_table(f, cfg),
+    ]
+    ablation = family.ablation_table(f, cfg)
+    if ablation:
+        out += ["### Regime ablation\n", ablation]
+    family.curves_figure(f, figdir / "family_curves.png")
+    out.append(f"![family curves]({rel}/family_curves.png)\n")
+    return out
 
 
 def _curves_figure(panels, path: Path, xlabel: str) -> None:

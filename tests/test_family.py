@@ -1,0 +1,73 @@
+"""The transfer study's analysis: claims by AUC per mode and target, tables and the figure."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from intersection_adapt.analysis import family
+from intersection_adapt.analysis.claims import FAILS, HOLDS, INCONCLUSIVE, ReportConfig
+from intersection_adapt.harness.curves import CurvePoint, to_csv
+
+
+def _run(root: Path, flags: str, gap: float, regime: str, seed: int, base: str, auc: float):
+    folder = root / flags / f"gap{gap:g}" / regime / f"seed{seed}" / base
+    folder.mkdir(parents=True)
+    points = [CurvePoint(s, s // 10, 0.0, auc, 0.0, 0.0, 0.0, 0.0) for s in (0, 500, 1000)]
+    (folder / "curve.csv").write_text(to_csv(points))
+    transfer = {
+        "auc": auc,
+        "jumpstart": auc - 0.2,
+        "transfer_ratio": None,
+        "final_accuracy": auc,
+        "forgetting": None if base == "scratch" else 0.01,
+        "steps_to_reach": 500 if auc > 0.9 else None,
+        "steps_to_settle": None,
+        "training_outcomes": {"safe": 5, "unsafe": 1, "collision": 3, "frozen": 0},
+    }
+    (folder / "summary.json").write_text(json.dumps({"commit": "a" * 40, "transfer": transfer}))
+
+
+@pytest.fixture
+def study(tmp_path) -> Path:
+    rng = np.random.default_rng(0)
+    for seed in range(6):
+        for flags in ("paper", "none"):
+            _run(tmp_path, flags, 120.0, "policy+expert", seed, "dqn", 0.9 + 0.01 * seed)
+            _run(tmp_path, flags, 120.0, "policy+expert", seed, "scratch", 0.3 + 0.01 * seed)
+            _run(tmp_path, flags, 120.0, "policy+expert", seed, "bc", 0.2 + 0.2 * rng.random())
+        _run(tmp_path, "paper", 120.0, "policy", seed, "dqn", 0.5)
+    return tmp_path
+
+
+def test_claims_follow_the_auc_per_mode_and_target(study) -> None:
+    f = family.load_family(study)
+    rows = {(c, w): v for c, w, _, v in family.claims_rows(f, ReportConfig())}
+    assert rows[(family.CLAIMS[0][0], "paper, 80 -> 120 px")] == HOLDS  # dqn > scratch always
+    assert rows[(family.CLAIMS[2][0], "none, 80 -> 120 px")] == HOLDS  # dqn > bc always
+    bc = rows[(family.CLAIMS[1][0], "paper, 80 -> 120 px")]  # bc around scratch's 0.3
+    assert bc in (INCONCLUSIVE, FAILS)
+    assert len(rows) == 3 * 2
+
+
+def test_a_base_that_is_worse_everywhere_does_not_hold(tmp_path) -> None:
+    for seed in range(5):
+        _run(tmp_path, "paper", 160.0, "policy+expert", seed, "dqn", 0.1)
+        _run(tmp_path, "paper", 160.0, "policy+expert", seed, "scratch", 0.6)
+    f = family.load_family(tmp_path)
+    _, verdict = family.compare(
+        f, "paper", 160.0, "dqn", "scratch", ReportConfig(), "policy+expert"
+    )
+    assert verdict == FAILS
+
+
+def test_tables_and_figure(study, tmp_path) -> None:
+    f = family.load_family(study)
+    table = family.metrics_table(f, ReportConfig())
+    assert table.count("\n") == 2 + 6  # header, rule, 2 modes x 3 bases
+    assert "| paper, 120 px | dqn | 6 |" in table
+    ablation = family.ablation_table(f, ReportConfig())
+    assert "| paper, 120 px | dqn | policy | 6 |" in ablation
+    family.curves_figure(f, tmp_path / "fig.png")
+    assert (tmp_path / "fig.png").stat().st_size > 0

@@ -105,6 +105,8 @@ def _train_kernel(
     success,
     progress,
     updates,
+    snap_every,
+    snaps,
 ):
     n_nets = params.shape[0]
     n_episodes = stream_starts.shape[1]
@@ -201,6 +203,8 @@ def _train_kernel(
                     m2[i] = beta2 * m2[i] + (one - beta2) * gi * gi
                     p[i] -= step_size * m1[i] / (np.sqrt(m2[i]) / sqrt_bc2 + eps)
             progress[n] = ep + 1
+            if snap_every > 0 and (ep + 1) % snap_every == 0:
+                snaps[n, (ep + 1) // snap_every - 1, :] = p
             if (ep + 1) % eval_every == 0:
                 _greedy_success(
                     p,
@@ -225,6 +229,7 @@ def train_batch(
     streams: list[Streams],
     progress: np.ndarray | None = None,
     updates: np.ndarray | None = None,
+    snapshots: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Train ``n`` networks, each on ``world`` with its own regime and random streams.
 
@@ -237,6 +242,9 @@ def train_batch(
         progress: optional int64 array ``(n,)``; the kernel writes each network's finished
             episodes into it while it runs (it releases the GIL, so another thread can poll).
         updates: optional int64 array ``(n,)``; receives each network's gradient-step count.
+        snapshots: optional float32 array ``(n, k, N_PARAMS)``; receives each network's
+            parameters after every ``cfg.episodes // k`` episodes (the last one is the final
+            network). Taken inside the run, so Adam's state is never reset.
 
     Returns:
         (final parameters ``(n, N_PARAMS)`` float32, success ``(n, cfg.n_evals, 7)`` bool).
@@ -260,6 +268,16 @@ def train_batch(
         progress = np.zeros(n, dtype=np.int64)
     if updates is None:
         updates = np.zeros(n, dtype=np.int64)
+    snap_every = 0
+    if snapshots is None:
+        snapshots = np.zeros((n, 0, N_PARAMS), dtype=np.float32)
+    elif snapshots.shape[1]:
+        if (
+            snapshots.shape != (n, snapshots.shape[1], N_PARAMS)
+            or cfg.episodes % snapshots.shape[1]
+        ):
+            raise ValueError("snapshots must be (n, k, N_PARAMS) with k dividing the episodes")
+        snap_every = cfg.episodes // snapshots.shape[1]
     f32 = np.float32
     _train_kernel(
         params,
@@ -289,5 +307,7 @@ def train_batch(
         success,
         progress,
         updates,
+        snap_every,
+        snapshots,
     )
     return params, success

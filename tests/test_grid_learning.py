@@ -88,3 +88,26 @@ def test_same_seed_same_result() -> None:
     np.testing.assert_array_equal(a[1], b[1])
     c = _train("random+policy", 300, seed=6)
     assert not np.array_equal(a[1], c[1])
+
+
+def test_snapshots_along_training_are_the_shorter_runs_exactly() -> None:
+    """A snapshot after k episodes is the network a k-episode run gives (Adam state and all):
+    what lets a dose-response study take bases of several budgets from one run."""
+    cfg = LearnerConfig(episodes=40)
+    seeds = [network_seed(5, r.number) for r in REGIMES[:3]]
+    rows = init_rows(seeds)
+    streams = [draw_streams(s, cfg.episodes, ORIGINAL.max_steps, 7) for s in seeds]
+    snaps = np.zeros((3, 4, rows.shape[1]), dtype=np.float32)
+    params, _ = batched.train_batch(
+        rows, list(REGIMES[:3]), ORIGINAL, cfg, streams, snapshots=snaps
+    )
+    np.testing.assert_array_equal(snaps[:, -1], params)
+    short, _ = batched.train_batch(
+        rows, list(REGIMES[:3]), ORIGINAL, LearnerConfig(episodes=20), streams
+    )
+    np.testing.assert_array_equal(snaps[:, 1], short)
+    assert np.abs(snaps[:, 0] - snaps[:, 1]).max() > 0
+    with pytest.raises(ValueError, match="k dividing the episodes"):
+        batched.train_batch(
+            rows, list(REGIMES[:3]), ORIGINAL, cfg, streams, snapshots=snaps[:, :3].copy()
+        )

@@ -25,7 +25,7 @@ run: $(STAMP)
 
 ## test: lint, then the fast test suite (what CI runs)
 test: lint
-	$(PY) -m pytest -m "not slow" -q
+	$(PY) -m pytest -m "not slow" -q -n auto
 
 ## test-slow: the long learning tests and the Ray fault test, kept out of CI (needs the ray extra,
 ## which every target installs)

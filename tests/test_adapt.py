@@ -271,7 +271,7 @@ def test_the_family_paper_dqn_base_still_meets_its_recorded_accuracy() -> None:
     assert final_evaluation(model, load_scenario("family")) == record["final_evaluation"]
 
 
-@pytest.mark.parametrize(("mode", "gap"), [("paper", "160"), ("none", "140")])
+@pytest.mark.parametrize(("mode", "gap"), [("paper", "160"), ("none", "140"), ("paper", "100")])
 def test_adapt_picks_the_family_base_of_its_mode(mode, gap, tmp_path, capsys) -> None:
     family = Path(__file__).resolve().parent.parent / "scenarios" / "family.toml"
     small = tmp_path / "family_small.toml"

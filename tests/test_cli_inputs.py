@@ -47,6 +47,13 @@ def paths(tmp_path_factory) -> dict[str, str]:
     out["under_file"] = str(afile / "run")  # a folder under a file: NotADirectoryError
     out["missing_zip"] = str(root / "missing.zip")
     out["root"] = str(root)
+    # results of two commits: the report must refuse to combine them
+    mixed = root / "mixed"
+    for i, commit in enumerate(("a" * 40, "b" * 40)):
+        run = mixed / f"seed{i}" / "adapt-dqn"
+        run.mkdir(parents=True)
+        (run / "summary.json").write_text(f'{{"commit": "{commit}", "dirty": false}}')
+    out["mixed"] = str(mixed)
     return out
 
 
@@ -137,7 +144,7 @@ CASES = {
     "report": [
         ["--out", "{under_file}/REPORT.md", "--allow-mixed", *RESULTS],
         ["--out", "{root}", "--allow-mixed", *RESULTS],
-        ["--out", "{root}/REPORT.md", *RESULTS],  # the shipped results are mixed: refused
+        ["--out", "{root}/REPORT.md", "--grid", "{root}", "--intersection", "{mixed}"],
         ["--grid", "{under_file}", "--intersection", "{under_file}"],
     ],
     "grid": [

@@ -1,7 +1,8 @@
 """The claim-by-claim report: ``python -m intersection_adapt.report``.
 
     python -m intersection_adapt.report [--grid results/grid] [--intersection results/intersection]
-        [--out results/REPORT.md] [--readme README.md | --no-readme] [--allow-mixed]
+        [--family results/family] [--calibration results/calibration] [--out results/REPORT.md]
+        [--readme README.md | --no-readme] [--allow-mixed]
 
 Measures each claim of the paper from saved results only (``analysis/claims.py``), writes
 ``REPORT.md`` with its figures, and puts the headline table into the README between its
@@ -19,6 +20,8 @@ from intersection_adapt.analysis.report import ReportRequest, build_report
 FLAGS = {
     "--grid": {"type": Path, "default": Path("results/grid")},
     "--intersection": {"type": Path, "default": Path("results/intersection")},
+    "--family": {"type": Path, "default": Path("results/family")},
+    "--calibration": {"type": Path, "default": Path("results/calibration")},
     "--out": {"type": Path, "default": Path("results/REPORT.md")},
     "--readme": {"type": Path, "default": Path("README.md"), "help": "README to update"},
     "--no-readme": {"action": "store_true", "help": "leave the README alone"},
@@ -32,7 +35,15 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument(flag, **options)
     args = p.parse_args(argv)
     readme = None if args.no_readme else args.readme
-    request = ReportRequest(args.grid, args.intersection, args.out, readme, args.allow_mixed)
+    request = ReportRequest(
+        args.grid,
+        args.intersection,
+        args.out,
+        readme,
+        args.allow_mixed,
+        family=args.family,
+        calibration=args.calibration,
+    )
     measured = build_report(request)
     print(f"report written to {args.out} ({len(measured)} claims)")
     if readme is not None:

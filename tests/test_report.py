@@ -55,3 +55,20 @@ def test_report_refuses_mixed_results_unless_allowed(tmp_path, other) -> None:
         provenance_line(tmp_path / "grid", tmp_path / "intersection", allow_mixed=False)
     line = provenance_line(tmp_path / "grid", tmp_path / "intersection", allow_mixed=True)
     assert line.startswith("**Mixed provenance**") and "2 provenance(s)" in line
+
+
+def test_the_family_study_and_calibration_count_towards_provenance(tmp_path) -> None:
+    (tmp_path / "grid").mkdir()
+    (tmp_path / "grid" / "run.json").write_text(json.dumps(CLEAN))
+    _records(tmp_path, CLEAN, CLEAN)
+    family, calibration = tmp_path / "family", tmp_path / "calibration"
+    run = family / "paper" / "gap120" / "policy+expert" / "seed0" / "dqn"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps(CLEAN))
+    calibration.mkdir()
+    (calibration / "calibration.json").write_text(json.dumps({"commit": "b" * 40, "dirty": False}))
+    grid, crossing = tmp_path / "grid", tmp_path / "intersection"
+    with pytest.raises(UsageError, match="refusing to combine"):
+        provenance_line(grid, crossing, False, family, calibration)
+    (calibration / "calibration.json").write_text(json.dumps(CLEAN))
+    assert "5 run records" in provenance_line(grid, crossing, False, family, calibration)

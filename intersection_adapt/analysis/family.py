@@ -41,8 +41,10 @@ class FamilyRun:
 
 @dataclass(frozen=True)
 class FamilyResults:
+    """The runs, and the records of the study invocations that made them (``study*.json``)."""
+
     runs: tuple[FamilyRun, ...]
-    study: dict
+    studies: tuple[dict, ...] = ()
 
     def cell(self, flags: str, gap: float, regime: str, base: str) -> list[FamilyRun]:
         return sorted(
@@ -89,8 +91,9 @@ def load_family(root: Path) -> FamilyResults:
                 provenance.of_file(summary),
             )
         )
-    study = root / "study.json"
-    return FamilyResults(tuple(runs), json.loads(study.read_text()) if study.is_file() else {})
+    studies = [json.loads(p.read_text()) for p in sorted(root.glob("study*.json"))]
+    unique = {json.dumps(s, sort_keys=True): s for s in studies}  # a copy kept beside the last
+    return FamilyResults(tuple(runs), tuple(unique.values()))
 
 
 def compare(

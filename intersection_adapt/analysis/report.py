@@ -241,13 +241,16 @@ def family_section(request: ReportRequest, figdir: Path, rel: Path) -> list[str]
             "### Calibration (`python -m intersection_adapt.calibrate`)\n",
             calibration.read_text(),
         ]
-    command = f.study.get("command", "?")
+    commands = "; ".join(
+        f"`{st.get('command', '?')}` ({st.get('wall_s', float('nan')) / 60:.0f} min)"
+        for st in f.studies
+    )
     out += [
         "### Does starting from a base help? (docs/family.md)\n",
-        f"Study: `{command}`, {len(f.runs)} runs, wall "
-        f"{f.study.get('wall_s', float('nan')) / 60:.0f} min. Verdict rule, fixed before the runs: "
-        "the probability that one base's AUC beats the other's over seeds, with its 95% bootstrap "
-        "CI; above 0.5 *holds*, below *does not hold*, across *inconclusive at these seeds*.\n",
+        f"{len(f.runs)} runs, made by {commands or 'an unrecorded study'}. Verdict rule, fixed "
+        "before the runs: the probability that one base's AUC beats the other's over seeds, with "
+        "its 95% bootstrap CI; above 0.5 *holds*, below *does not hold*, across *inconclusive "
+        "at these seeds*.\n",
         "| claim | where | our measurement | verdict |\n|---|---|---|---|",
         *(f"| {c} | {w} | {m} | **{v}** |" for c, w, m, v in family.claims_rows(f, cfg)),
         "",

@@ -106,6 +106,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--rollouts", type=_positive, default=250, help="roll-outs per evaluation (default 250)"
     )
+    p.add_argument(
+        "--dose",
+        action="store_true",
+        help="the dose-response study instead (grid/dose.py; default out results/grid-dose)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p.parse_args(argv)
@@ -255,14 +260,44 @@ def write_outputs(result: StudyResult, out: Path, command: list[str], wall: floa
     _write(out / "run.json", json.dumps(record, indent=2) + "\n")
 
 
+def write_dose_outputs(result: dict, cfg, out: Path, command: str, wall: float) -> None:
+    """The dose-response study's ``bases.csv``, ``runs.csv`` and ``run.json``."""
+    lines = ["base,kind,seed,episodes,mse_star,mse_q"]
+    lines += [
+        f"{b.index},{b.kind},{b.seed},{b.episodes},{b.mse_star:.6g},{b.mse_q:.6g}"
+        for b in result["bases"]
+    ]
+    _write(out / "bases.csv", "\n".join(lines) + "\n")
+    keys = ("base", "regime", "retrain_seed", "epi", "epi_censored", "final_accuracy", "auc")
+    rows = [",".join(keys)]
+    rows += [",".join("" if r[k] is None else f"{r[k]}" for k in keys) for r in result["runs"]]
+    _write(out / "runs.csv", "\n".join(rows) + "\n")
+    record = {
+        "command": command,
+        "settings": dataclasses.asdict(cfg),
+        "bases": len(result["bases"]),
+        "runs": len(result["runs"]),
+        "versions": _versions(),
+        "wall_seconds": {"total": wall, **result["wall_seconds"]},
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
+        **_provenance(),
+    }
+    _write(out / "run.json", json.dumps(record, indent=2) + "\n")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         cfg = config_from_args(args)
+        if args.dose:
+            from grid.dose import DoseConfig
+
+            dose_cfg = DoseConfig(retrain_seeds=args.seeds or 10, learner=cfg.learner)
     except ValueError as err:
         print(f"python -m grid: error: {err}", file=sys.stderr)
         return 2
-    out = args.out or Path("results/grid-quick" if args.quick else "results/grid")
+    default = "results/grid-dose" if args.dose else "results/grid"
+    out = args.out or Path("results/grid-quick" if args.quick else default)
     if out.exists() and not out.is_dir():
         print(f"python -m grid: error: --out {out} exists and is not a folder", file=sys.stderr)
         return 2
@@ -284,6 +319,18 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     command = shlex.join(["python", "-m", "grid", *(argv if argv is not None else sys.argv[1:])])
     start = time.perf_counter()
+    if args.dose:
+        from grid.dose import run_dose
+
+        result = run_dose(dose_cfg)
+        wall = time.perf_counter() - start
+        write_dose_outputs(result, dose_cfg, out, command, wall)
+        n_bases, n_runs = len(result["bases"]), len(result["runs"])
+        print(
+            f"grid dose study: {n_bases} bases, {n_runs} retraining runs in {wall:.1f} s; "
+            f"outputs in {out}/"
+        )
+        return 0
     from tqdm import tqdm
 
     with tqdm(

@@ -62,8 +62,35 @@ def test_the_stratified_statistics_reduce_to_the_usual_ones_for_one_kind() -> No
 def test_the_permutation_test_shuffles_only_within_kinds() -> None:
     kinds = _kinds(6, 2)
     q = np.concatenate([np.arange(6.0), np.arange(6.0) + 100])
-    with pytest.raises(ValueError, match="same number of bases per kind"):
-        dose.within_kind_permutation(q[:11], q[:11], kinds[:11])
     # within-kind perfect order: only the identity pairing (per kind) reaches rho = 1
     p = dose.within_kind_permutation(q, q, kinds, resamples=999)
     assert p < 0.01
+    # unequal kinds: the same test by hand; the kinds' offsets alone give no evidence
+    unequal = dose.within_kind_permutation(q[:11], q[:11], kinds[:11], resamples=999)
+    assert unequal < 0.01
+    rng = np.random.default_rng(4)
+    noise = np.where(kinds == "kind0", 0.0, 100.0) + rng.random(12)
+    assert dose.within_kind_permutation(q[:11], noise[:11], kinds[:11], resamples=999) > 0.05
+
+
+def test_the_grid_dose_study_end_to_end(tmp_path, capsys) -> None:
+    """A tiny budget through both commands: every base is retrained by every regime and seed,
+    and the verdict table names each kind's number of bases."""
+    import grid.__main__ as grid_cli
+    from intersection_adapt import dose as dose_cli
+    from intersection_adapt.cli import run_cli
+
+    out = tmp_path / "dose"
+    argv = ["--dose", "--episodes", "100", "--seeds", "2", "--out", str(out), "--no-progress"]
+    assert grid_cli.main(argv) == 0
+    bases = (out / "bases.csv").read_text().splitlines()
+    runs = (out / "runs.csv").read_text().splitlines()
+    assert len(bases) - 1 == 2 * (6 + 2 * 10)  # 2 seeds: 6 finals + 2 ladders of 10
+    assert len(runs) - 1 == (len(bases) - 1) * 2 * 2  # 2 regimes x 2 retraining seeds
+    assert run_cli(dose_cli.main, ["--grid", str(out), "--resamples", "100"]) == 0
+    table = (out / "dose.md").read_text()
+    assert "policy+expert 20" in table and table.count("**") == 2 * 4
+    assert (out / "dose_policy+expert.png").is_file()
+    capsys.readouterr()
+    assert run_cli(dose_cli.main, ["--grid", str(tmp_path)]) == 2
+    assert "no bases.csv" in capsys.readouterr().err

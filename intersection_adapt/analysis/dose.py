@@ -12,8 +12,8 @@ Here every statistic is taken *within* kinds:
 - ``within_kind_ci``: a bootstrap CI that resamples bases within each kind (``scipy.stats.
   bootstrap`` with one sample per kind, resampled independently, BCa);
 - ``within_kind_permutation``: a permutation test that shuffles Q errors only within each kind
-  (``scipy.stats.permutation_test``, ``permutation_type="pairings"``, one sample per kind; it
-  needs kinds of equal size, which the studies are designed to have);
+  (``scipy.stats.permutation_test``, ``permutation_type="pairings"``, one sample per kind, for
+  kinds of equal size; the same Monte-Carlo test by hand for unequal kinds);
 - ``kind_regression``: least squares of cost on Q error with one intercept per kind; the slope's
   bootstrap CI (within kinds).
 
@@ -107,15 +107,13 @@ def within_kind_ci(statistic, q, cost, kinds, seed: int = 0, resamples: int = 20
 
 def within_kind_permutation(q, cost, kinds, seed: int = 0, resamples: int = 9999) -> float:
     """One-sided p-value of the stratified Spearman (H1: positive), Q errors shuffled only within
-    kinds.
-
-    Raises:
-        ValueError: kinds of different sizes (scipy's "pairings" permutes equal-length samples).
-    """
+    kinds: ``scipy.stats.permutation_test`` for kinds of equal size; for unequal kinds the same
+    Monte-Carlo test by hand (``stratified_permutation``), since scipy's "pairings" permutes
+    equal-length samples only."""
     q, cost = np.asarray(q, float), np.asarray(cost, float)
     groups = _groups(kinds)
     if len({len(g) for g in groups}) != 1:
-        raise ValueError("the within-kind permutation test needs the same number of bases per kind")
+        return stratified_permutation(q, cost, kinds, seed, resamples)
     order = np.concatenate(groups)
     labels = np.asarray(kinds)[order]
     c = cost[order]
@@ -135,6 +133,21 @@ def within_kind_permutation(q, cost, kinds, seed: int = 0, resamples: int = 9999
     return float(res.pvalue)
 
 
+def stratified_permutation(q, cost, kinds, seed: int = 0, resamples: int = 9999) -> float:
+    """``within_kind_permutation`` by hand: Q errors shuffled within each kind ``resamples``
+    times; p = (1 + #{statistic >= observed}) / (1 + resamples), scipy's Monte-Carlo formula."""
+    q, cost = np.asarray(q, float), np.asarray(cost, float)
+    groups, rng = _groups(kinds), np.random.default_rng(seed)
+    observed = stratified_spearman(q, cost, kinds)
+    hits = 0
+    for _ in range(resamples):
+        shuffled = q.copy()
+        for g in groups:
+            shuffled[g] = q[rng.permutation(g)]
+        hits += stratified_spearman(shuffled, cost, kinds) >= observed - 1e-12
+    return (1 + hits) / (1 + resamples)
+
+
 @dataclass(frozen=True)
 class DoseResult:
     """The within-kind statistics of one experiment's bases."""
@@ -144,23 +157,31 @@ class DoseResult:
     spearman: tuple[float, float, float]  # stratified, with its CI
     kendall: tuple[float, float, float]
     slope: tuple[float, float, float]  # cost per unit Q error, kind intercepts
-    permutation_p: float | None
+    permutation_p: float
     per_kind_spearman: dict[str, float]
     verdict: str
 
 
 def analyse(q, cost, kinds, seed: int = 0, resamples: int = 2000) -> DoseResult:
-    """Every statistic of the module for one experiment, and its verdict."""
+    """Every statistic of the module for one experiment, and its verdict. A BCa interval that
+    cannot be computed (a degenerate bootstrap distribution, e.g. a kind whose costs are all
+    equal) is NaN, and a NaN interval is *inconclusive*."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        warnings.simplefilter("ignore", stats.ConstantInputWarning)
+        return _analyse(q, cost, kinds, seed, resamples)
+
+
+def _analyse(q, cost, kinds, seed: int, resamples: int) -> DoseResult:
     q, cost, kinds = np.asarray(q, float), np.asarray(cost, float), np.asarray(kinds)
     groups = _groups(kinds)
     names = list(dict.fromkeys(kinds.tolist()))
     spearman = within_kind_ci(stratified_spearman, q, cost, kinds, seed, resamples)
     kendall = within_kind_ci(stratified_kendall, q, cost, kinds, seed, resamples)
     slope = within_kind_ci(kind_slope, q, cost, kinds, seed, resamples)
-    try:
-        p = within_kind_permutation(q, cost, kinds, seed, resamples)
-    except ValueError:
-        p = None
+    p = within_kind_permutation(q, cost, kinds, seed, resamples)
     per_kind = {
         n: float(stats.spearmanr(q[g], cost[g]).statistic) if len(g) > 2 else float("nan")
         for n, g in zip(names, groups, strict=True)
@@ -194,3 +215,82 @@ def combined_verdict(verdicts: list[str]) -> str:
     if any(v == FAILS for v in verdicts):
         return FAILS
     return INCONCLUSIVE
+
+
+def load_grid_dose(folder) -> dict[str, dict[str, np.ndarray]]:
+    """``python -m grid --dose``'s folder as arrays per retraining regime: ``kind``, ``mse_q``,
+    ``mse_star`` per base and ``cost`` (mean episodes to settle, never-settled runs counted as
+    the whole budget) and ``auc`` (mean) over the base's retraining seeds."""
+    import csv
+    from pathlib import Path
+
+    folder = Path(folder)
+    with open(folder / "bases.csv") as f:
+        bases = list(csv.DictReader(f))
+    with open(folder / "runs.csv") as f:
+        runs = list(csv.DictReader(f))
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for regime in dict.fromkeys(r["regime"] for r in runs):
+        cost, auc = [], []
+        for b in bases:
+            mine = [r for r in runs if r["regime"] == regime and r["base"] == b["base"]]
+            cost.append(np.mean([float(r["epi_censored"]) for r in mine]))
+            auc.append(np.mean([float(r["auc"]) for r in mine]))
+        out[regime] = {
+            "kind": np.array([b["kind"] for b in bases]),
+            "mse_q": np.array([float(b["mse_q"]) for b in bases]),
+            "mse_star": np.array([float(b["mse_star"]) for b in bases]),
+            "cost": np.array(cost),
+            "auc": np.array(auc),
+        }
+    return out
+
+
+def figure(q, cost, kinds, path, title: str, xlabel: str, ylabel: str) -> None:
+    """Adaptation cost against Q error, one colour per kind, each kind's least-squares line."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from intersection_adapt.harness.curves import save_figure
+
+    q, cost, kinds = np.asarray(q, float), np.asarray(cost, float), np.asarray(kinds)
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for g in _groups(kinds):
+        (dots,) = ax.plot(np.log10(q[g]), cost[g], "o", ms=4, label=f"{kinds[g[0]]} (n={len(g)})")
+        if len(g) > 2 and np.ptp(q[g]) > 0:
+            slope, icpt = np.polyfit(np.log10(q[g]), cost[g], 1)
+            xs = np.linspace(np.log10(q[g]).min(), np.log10(q[g]).max(), 2)
+            ax.plot(xs, slope * xs + icpt, "-", color=dots.get_color(), lw=1)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    save_figure(fig, path)
+
+
+def to_markdown(results: dict[str, dict[str, DoseResult]], source: str) -> str:
+    """One row per (retraining regime, Q-error measure)."""
+    lines = [
+        f"Dose-response of `{source}` (verdict rule: docs/dose.md).",
+        "",
+        "| retraining | Q error | bases per kind | pooled rho | within-kind rho [95% BCa] "
+        "| within-kind tau [95% BCa] | slope per unit Q error [95% BCa] | permutation p "
+        "| verdict |",
+        "|---|---|---|---:|---|---|---|---:|---|",
+    ]
+    for regime, by_measure in results.items():
+        for measure, r in by_measure.items():
+            kinds = ", ".join(f"{k} {n}" for k, n in r.n_per_kind.items())
+            cells = [
+                f"{r.spearman[0]:.2f} [{r.spearman[1]:.2f}, {r.spearman[2]:.2f}]",
+                f"{r.kendall[0]:.2f} [{r.kendall[1]:.2f}, {r.kendall[2]:.2f}]",
+                f"{r.slope[0]:.3g} [{r.slope[1]:.3g}, {r.slope[2]:.3g}]",
+            ]
+            lines.append(
+                f"| {regime} | {measure} | {kinds} | {r.pooled_spearman:.2f} | "
+                f"{' | '.join(cells)} | {r.permutation_p:.4f} | **{r.verdict}** |"
+            )
+    return "\n".join(lines) + "\n"

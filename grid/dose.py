@@ -1,0 +1,136 @@
+"""The grid's dose-response study (issue 12): many bases with their Q errors, each retrained.
+
+Bases: every Table-1 regime trained on the original task for ``base_seeds`` seeds, plus the
+budget ladders of ``ladder_regimes`` (their snapshots after every ``episodes / ladder_points``
+episodes, taken inside the run: ``batched.train_batch(snapshots=...)``). Each base has its MSE*
+and MSEq against the original task's exact Q-values. Retraining: every base on the swapped task
+under each of ``retrain_regimes`` for ``retrain_seeds`` seeds, all in one batched call. The
+adaptation cost of a run is its episodes to settle at 100% (the paper's EPI; a run that never
+settles counts as the whole budget) and ``1 - AUC`` of its accuracy curve.
+
+The kind of a base is its training regime; ``intersection_adapt.analysis.dose`` (via
+``python -m intersection_adapt.dose``) tests the within-kind association. Phases 4 and 5 of
+``network_seed`` keep every stream disjoint from the Table study's phases 1-3.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from grid.batched import train_batch
+from grid.dp import true_q
+from grid.learning import LearnerConfig, draw_streams, network_seed
+from grid.metrics import exact_accuracy, mse_q, mse_star, settling
+from grid.network import N_PARAMS, init_rows, q_table
+from grid.regimes import BY_NAME, REGIMES
+from grid.world import ORIGINAL, SWAPPED, cell_features
+
+PHASE_BASE, PHASE_RETRAIN = 4, 5
+
+
+@dataclass(frozen=True)
+class DoseConfig:
+    """The dose-response study's design (counts; the learner's settings are Table 1's)."""
+
+    base_seeds: int = 2
+    ladder_regimes: tuple[str, ...] = ("policy+expert", "random+policy")
+    ladder_points: int = 10  # snapshots per ladder run, the last one the final network
+    retrain_seeds: int = 10
+    retrain_regimes: tuple[str, ...] = ("policy+expert", "random+expert")
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+
+    def __post_init__(self) -> None:
+        unknown = [r for r in (*self.ladder_regimes, *self.retrain_regimes) if r not in BY_NAME]
+        if unknown:
+            raise ValueError(f"unknown regime(s): {unknown}")
+        if min(self.base_seeds, self.ladder_points, self.retrain_seeds) < 1:
+            raise ValueError("base_seeds, ladder_points and retrain_seeds must be at least 1")
+        if self.learner.episodes % self.ladder_points:
+            raise ValueError("ladder_points must divide the training episodes")
+
+
+@dataclass(frozen=True)
+class Base:
+    """One base network: its kind (training regime), seed, training episodes and Q errors."""
+
+    index: int
+    kind: str
+    seed: int
+    episodes: int
+    mse_star: float
+    mse_q: float
+
+
+def train_bases(cfg: DoseConfig) -> tuple[list[Base], np.ndarray]:
+    """Every base and its parameters ``(n_bases, N_PARAMS)``."""
+    lc, world = cfg.learner, ORIGINAL
+    regimes = [r for _ in range(cfg.base_seeds) for r in REGIMES]
+    seeds = [s for s in range(cfg.base_seeds) for _ in REGIMES]
+    net_seeds = [network_seed(s, PHASE_BASE, r.number) for s, r in zip(seeds, regimes, strict=True)]
+    streams = [draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds]
+    snaps = np.zeros((len(regimes), cfg.ladder_points, N_PARAMS), dtype=np.float32)
+    train_batch(init_rows(net_seeds), regimes, world, lc, streams, snapshots=snaps)
+    every = lc.episodes // cfg.ladder_points
+    rows, meta = [], []
+    for i, (s, r) in enumerate(zip(seeds, regimes, strict=True)):
+        points = range(cfg.ladder_points) if r.name in cfg.ladder_regimes else [-1]
+        for k in points:
+            rows.append(snaps[i, k])
+            meta.append((r.name, s, every * (k + 1) if k >= 0 else lc.episodes))
+    params = np.stack(rows)
+    q = q_table(params, cell_features())
+    star, allq = mse_star(q, true_q(world)), mse_q(q, true_q(world))
+    bases = [
+        Base(j, kind, seed, episodes, float(star[j]), float(allq[j]))
+        for j, (kind, seed, episodes) in enumerate(meta)
+    ]
+    return bases, params
+
+
+def retrain(cfg: DoseConfig, bases: list[Base], params: np.ndarray) -> list[dict[str, object]]:
+    """Every base under every retraining regime and seed, on the swapped task: one row each."""
+    lc, world = cfg.learner, SWAPPED
+    jobs = [
+        (b, BY_NAME[name], t)
+        for b in bases
+        for name in cfg.retrain_regimes
+        for t in range(cfg.retrain_seeds)
+    ]
+    net_seeds = [network_seed(b.seed, PHASE_RETRAIN, b.index, r.number, t) for b, r, t in jobs]
+    streams = [draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds]
+    rows = np.stack([params[b.index] for b, _, _ in jobs])
+    _, success = train_batch(rows, [r for _, r, _ in jobs], world, lc, streams)
+    acc = exact_accuracy(success)
+    window = max(1, round(0.1 * lc.n_evals))
+    out = []
+    for (b, r, t), curve in zip(jobs, acc, strict=True):
+        settled = settling(curve, lc.eval_every, window)
+        out.append(
+            {
+                "base": b.index,
+                "regime": r.name,
+                "retrain_seed": t,
+                "epi": settled.episodes,
+                "epi_censored": lc.episodes if settled.episodes is None else settled.episodes,
+                "final_accuracy": float(curve[-1]),
+                "auc": float(curve.mean()),
+            }
+        )
+    return out
+
+
+def run_dose(cfg: DoseConfig) -> dict[str, object]:
+    """The whole study: bases, retraining, wall times."""
+    t0 = time.perf_counter()
+    bases, params = train_bases(cfg)
+    t1 = time.perf_counter()
+    runs = retrain(cfg, bases, params)
+    t2 = time.perf_counter()
+    return {
+        "bases": bases,
+        "runs": runs,
+        "wall_seconds": {"bases": t1 - t0, "retrain": t2 - t1, "total": t2 - t0},
+    }

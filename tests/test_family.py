@@ -48,7 +48,9 @@ def test_claims_follow_the_auc_per_mode_and_target(study) -> None:
     assert rows[(family.CLAIMS[2][0], "none, 80 -> 120 px")] == HOLDS  # dqn > bc always
     bc = rows[(family.CLAIMS[1][0], "paper, 80 -> 120 px")]  # bc around scratch's 0.3
     assert bc in (INCONCLUSIVE, FAILS)
-    assert len(rows) == 3 * 2
+    assert len(rows) == len(family.CLAIMS) * 2
+    # dqn reached 90% (0.9+) at 500 steps in every seed, bc never: dqn first, bc does not hold
+    assert rows[(family.CLAIMS[3][0], "paper, 80 -> 120 px")] == FAILS
 
 
 def test_a_base_that_is_worse_everywhere_does_not_hold(tmp_path) -> None:

@@ -5,9 +5,13 @@ Reads ``results/family/FLAGS/gapG/REGIME/seedS/BASE/summary.json`` (``analysis/s
 report states, with a bootstrap CI over seeds, whether starting from a base adapts faster than
 a fresh network and whether the DQN base adapts faster than the BC one; "faster" is a larger
 ``transfer.auc`` (the normalised area under the target-rule accuracy curve, the one metric
-defined for every run, settled or not). Verdict rule (stated before any number, as for every
-claim): the probability of improvement P(X > Y) over seeds, with its 95% percentile-bootstrap
-CI; above 0.5 *holds*, below 0.5 *does not hold*, across 0.5 *inconclusive at these seeds*.
+defined for every run, settled or not). The paper's own crossing claims are read per mode
+and target too: the BC base first reaches 90% sooner, the DQN base settles at 90% sooner
+(``steps_to_reach`` and ``steps_to_settle``, robust to binomial noise; a run that never got
+there ranks behind every run that did). Verdict rule (stated before any number, as for every
+claim): the probability of improvement P(X better than Y) over seeds, with its 95%
+percentile-bootstrap CI; above 0.5 *holds*, below 0.5 *does not hold*, across 0.5
+*inconclusive at these seeds*.
 """
 
 from __future__ import annotations
@@ -96,34 +100,76 @@ def load_family(root: Path) -> FamilyResults:
     return FamilyResults(tuple(runs), tuple(unique.values()))
 
 
+def censored_steps(f: FamilyResults, flags, gap, regime, base, key: str) -> np.ndarray:
+    """``transfer[key]`` (steps to reach or to settle) per seed, a run that never got there
+    counted as one evaluation past its budget (so it ranks behind every run that did)."""
+    cell = f.cell(flags, gap, regime, base)
+    out = []
+    for r in cell:
+        value = r.transfer[key]
+        budget = r.points[-1].steps
+        out.append(budget + (budget - r.points[-2].steps) if value is None else value)
+    return np.array(out, dtype=float)
+
+
 def compare(
-    f: FamilyResults, flags: str, gap: float, x: str, y: str, cfg: ReportConfig, regime: str
+    f: FamilyResults,
+    flags: str,
+    gap: float,
+    x: str,
+    y: str,
+    cfg: ReportConfig,
+    regime: str,
+    key: str = "auc",
 ) -> tuple[str, str]:
-    """(text, verdict) of "base ``x`` adapts faster than base ``y``" by AUC."""
-    a, b = f.values(flags, gap, regime, x, "auc"), f.values(flags, gap, regime, y, "auc")
-    if len(a) == 0 or len(b) == 0:
+    """(text, verdict) of "base ``x`` beats base ``y``" on ``key``: a larger ``auc``, or fewer
+    ``steps_to_reach`` / ``steps_to_settle`` (never reached: past the budget)."""
+    if not f.cell(flags, gap, regime, x) or not f.cell(flags, gap, regime, y):
         return "not run", "not run"
-    p = prob_improvement_ci(a, b, np.random.default_rng(cfg.rng_seed), cfg.resamples)
-    text = (
-        f"AUC {x} {np.mean(a):.2f} vs {y} {np.mean(b):.2f} (mean over {len(a)} / {len(b)} seeds); "
-        f"P({x} > {y}) = {ci_text(p)}"
-    )
+    rng = np.random.default_rng(cfg.rng_seed)
+    if key == "auc":
+        a, b = f.values(flags, gap, regime, x, key), f.values(flags, gap, regime, y, key)
+        p = prob_improvement_ci(a, b, rng, cfg.resamples)
+        text = f"AUC {x} {np.mean(a):.2f} vs {y} {np.mean(b):.2f}"
+    else:
+        a = censored_steps(f, flags, gap, regime, x, key)
+        b = censored_steps(f, flags, gap, regime, y, key)
+        p = prob_improvement_ci(-a, -b, rng, cfg.resamples)
+        got = [
+            f"{name} {int(np.sum(f.values(flags, gap, regime, name, key) >= 0))}/{len(v)}"
+            f" (median {np.median(v) / 1000:.0f}k)"
+            for name, v in ((x, a), (y, b))
+        ]
+        text = f"{key.replace('_', ' ')}: {', '.join(got)}"
+    text += f" over {len(a)} / {len(b)} seeds; P({x} better) = {ci_text(p)}"
     return text, verdict_from_p(p, cfg.p_threshold)
 
 
 CLAIMS = (
-    ("Starting from the DQN base adapts faster than from scratch", "dqn", "scratch"),
-    ("Starting from the BC base adapts faster than from scratch", "bc", "scratch"),
-    ("The DQN base adapts faster than the BC base", "dqn", "bc"),
+    ("Starting from the DQN base adapts faster than from scratch (AUC)", "dqn", "scratch", "auc"),
+    ("Starting from the BC base adapts faster than from scratch (AUC)", "bc", "scratch", "auc"),
+    ("The DQN base adapts faster than the BC base (AUC)", "dqn", "bc", "auc"),
+    (
+        "The BC base first reaches 90% sooner than the DQN base (the paper: BC learns faster)",
+        "bc",
+        "dqn",
+        "steps_to_reach",
+    ),
+    (
+        "The DQN base settles at 90% sooner than the BC base (the paper: DQN settles sooner)",
+        "dqn",
+        "bc",
+        "steps_to_settle",
+    ),
 )
 
 
 def claims_rows(f: FamilyResults, cfg: ReportConfig) -> list[tuple[str, str, str, str]]:
     """(claim, where, measured, verdict) per claim, mode and target."""
     rows = []
-    for title, x, y in CLAIMS:
+    for title, x, y, key in CLAIMS:
         for flags, gap in f.cells():
-            text, verdict = compare(f, flags, gap, x, y, cfg, HEADLINE_REGIME)
+            text, verdict = compare(f, flags, gap, x, y, cfg, HEADLINE_REGIME, key)
             rows.append((title, f"{flags}, 80 -> {gap:g} px", text, verdict))
     return rows
 

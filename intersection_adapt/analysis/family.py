@@ -135,11 +135,13 @@ def compare(
         a = censored_steps(f, flags, gap, regime, x, key)
         b = censored_steps(f, flags, gap, regime, y, key)
         p = prob_improvement_ci(-a, -b, rng, cfg.resamples)
-        got = [
-            f"{name} {int(np.sum(f.values(flags, gap, regime, name, key) >= 0))}/{len(v)}"
-            f" (median {np.median(v) / 1000:.0f}k)"
-            for name, v in ((x, a), (y, b))
-        ]
+        got = []
+        for name in (x, y):
+            done = f.values(flags, gap, regime, name, key)
+            done = done[~np.isnan(done)]
+            n = len(f.cell(flags, gap, regime, name))
+            median = f" (median {np.median(done) / 1000:.0f}k)" if len(done) else ""
+            got.append(f"{name} {len(done)}/{n}{median}")
         text = f"{key.replace('_', ' ')}: {', '.join(got)}"
     text += f" over {len(a)} / {len(b)} seeds; P({x} better) = {ci_text(p)}"
     return text, verdict_from_p(p, cfg.p_threshold)

@@ -20,7 +20,6 @@ it crossed through.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -51,12 +50,6 @@ class Bounds:
     random_max: float = 0.20  # a uniformly random policy under every rule
     rewired_max: float = 0.60  # "go iff the 120-px paper input" under the widest rule
     single_input_max: float = 0.60  # the best single-input paper policy under the widest rule
-
-
-def with_mode(scenario: Scenario, mode: str) -> Scenario:
-    return dataclasses.replace(
-        scenario, observation=dataclasses.replace(scenario.observation, flags=mode)
-    )
 
 
 def play(
@@ -150,7 +143,7 @@ def _play_candidates(scenario: Scenario, mode: str, cands, seeds):
     inputs = np.repeat([i for i, _ in cands], e)
     thresholds = np.repeat([t for _, t in cands], e)
     crossed, gap = play(
-        with_mode(scenario, mode), threshold_policy(inputs, thresholds), list(seeds) * len(cands)
+        scenario.with_flags(mode), threshold_policy(inputs, thresholds), list(seeds) * len(cands)
     )
     return crossed.reshape(len(cands), e), gap.reshape(len(cands), e)
 
@@ -165,6 +158,17 @@ def best_single_input(
     played = {"positions": _play_candidates(scenario, "none", cands["none"], search)}
     for mode in ("paper", "oracle"):
         played[mode] = _play_candidates(scenario, mode, flag_cands, search)
+    held: dict[tuple[str, int, float], tuple[np.ndarray, np.ndarray]] = {}
+
+    def held_out_play(mode: str, i: int, t: float):
+        """The held-out episodes of "go iff input i > t", played once: a position input's
+        episodes are the same in every mode (only the flag inputs differ)."""
+        key = ("positions" if i < k else mode, i, t)
+        if key not in held:
+            policy = threshold_policy(np.full(len(held_out), i), np.full(len(held_out), t))
+            held[key] = play(scenario.with_flags(mode), policy, held_out)
+        return held[key]
+
     out: dict[str, dict[str, dict[str, float]]] = {}
     for mode in ("oracle", "paper", "none"):
         crossed, gap = played["positions"]
@@ -176,11 +180,7 @@ def best_single_input(
             scores = np.mean(crossed & (np.nan_to_num(gap, nan=-1.0) >= rule), axis=1)
             best = int(np.argmax(scores))
             i, t = cands[mode][best]
-            c, g = play(
-                with_mode(scenario, mode),
-                threshold_policy(np.full(len(held_out), i), np.full(len(held_out), t)),
-                held_out,
-            )
+            c, g = held_out_play(mode, i, t)
             out[mode][f"{rule:g}"] = {
                 "input": int(i),
                 "input_name": input_name(i, k, scenario.flag_gaps_px),
@@ -234,7 +234,7 @@ def calibrate(
     if flag is not None:
         k = scenario.scene.observed_ado + FIRST_FLAG + flag
         policies[f"paper{rewired_input_px:g}"] = (
-            with_mode(scenario, "paper"),
+            scenario.with_flags("paper"),
             threshold_policy(np.full(episodes, k), np.full(episodes, 0.5)),
         )
     for name, (sc, policy) in policies.items():

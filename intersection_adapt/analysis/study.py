@@ -189,12 +189,12 @@ def _check_transfer_bases(study: StudyRun) -> None:
     from intersection_adapt.harness.vecenv import BatchedVecEnv
 
     base = load_scenario(study.scenario)
-    for phase in transfer_plan(study):
-        for t in phase:
-            scenario = base.with_flags(t.flags).with_gap(t.gap)
-            if t.base != "scratch":
-                path = shipped_checkpoint(t.base, BASE_GAP_PX, scenario)
-                check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
+    needed = {(t.flags, t.gap, t.base) for phase in transfer_plan(study) for t in phase}
+    for flags, gap, kind in sorted(needed):
+        scenario = base.with_flags(flags).with_gap(gap)
+        if kind != "scratch":
+            path = shipped_checkpoint(kind, BASE_GAP_PX, scenario)
+            check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
 
 
 def check_provenance(study: StudyRun, allow_mixed: bool) -> dict[str, object]:
@@ -238,7 +238,7 @@ def run_task(task: Task) -> dict[str, object]:
         "adapt": _run_adapt,
         "mcq": _run_mcq,
         "qerror": _run_qerror,
-        "transfer": _run_transfer,
+        "transfer": _run_adapt,
     }
     try:
         runners[task.kind](task)
@@ -290,33 +290,20 @@ def _run_train(task: Task) -> None:
 
 
 def _run_adapt(task: Task) -> None:
+    """An adaptation: a reproduction task (``adapt``: the base this seed trained, to the target
+    scenario's rule) or a transfer task (its own gap and regime, the shipped base of its mode,
+    paired with its scratch run)."""
     from intersection_adapt.harness.adapt import AdaptRequest, prepare, run_adaptation
 
-    target = load_scenario(task.target_scenario)
+    gap = task.gap or load_scenario(task.target_scenario).rule.gap_px
+    own_base = task.kind == "adapt" and task.base != "scratch"
     request = AdaptRequest(
         base=task.base,
-        gap=target.rule.gap_px,
-        seed=task.seed,
-        base_checkpoint=None if task.base == "scratch" else _base_checkpoint(task),
-        scenario=task.target_scenario,
-        out=Path(task.out),
-        force=True,
-        no_progress=True,
-        sim=task.sim,
-        flags=task.flags,
-    )
-    run_adaptation(prepare(request, _task_command(task)))
-
-
-def _run_transfer(task: Task) -> None:
-    from intersection_adapt.harness.adapt import AdaptRequest, prepare, run_adaptation
-
-    request = AdaptRequest(
-        base=task.base,
-        gap=task.gap,
+        gap=gap,
         regime=task.regime,
         seed=task.seed,
-        scenario=task.scenario,
+        base_checkpoint=_base_checkpoint(task) if own_base else None,
+        scenario=task.target_scenario,
         out=Path(task.out),
         force=True,
         no_progress=True,

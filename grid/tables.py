@@ -28,6 +28,11 @@ def _cell(m: tuple[float, float, float], integer: bool = False) -> str:
     return f"{_fmt(mean, integer)} [{_fmt(lo, integer)}, {_fmt(hi, integer)}]"
 
 
+def _ci_columns(name: str, t: tuple[float, float, float]) -> dict[str, float]:
+    """A (mean, low, high) triple as the CSV columns ``NAME_mean``, ``NAME_lo``, ``NAME_hi``."""
+    return dict(zip((f"{name}_mean", f"{name}_lo", f"{name}_hi"), t, strict=True))
+
+
 def table1_rows(result: StudyResult) -> list[dict[str, object]]:
     """One row per regime: ACC, MSE*, MSEq as mean and 95% CI over seeds, and the paper's."""
     rows = []
@@ -43,15 +48,9 @@ def table1_rows(result: StudyResult) -> list[dict[str, object]]:
                 "regime": g.regime.name,
                 "label": g.regime.label,
                 "seeds": len(g.mse_q),
-                "acc_mean": acc[0],
-                "acc_lo": acc[1],
-                "acc_hi": acc[2],
-                "mse_star_mean": ms[0],
-                "mse_star_lo": ms[1],
-                "mse_star_hi": ms[2],
-                "mse_q_mean": mq[0],
-                "mse_q_lo": mq[1],
-                "mse_q_hi": mq[2],
+                **_ci_columns("acc", acc),
+                **_ci_columns("mse_star", ms),
+                **_ci_columns("mse_q", mq),
                 "paper_acc": p_acc,
                 "paper_mse_star": p_ms,
                 "paper_mse_q": p_mq,
@@ -84,19 +83,11 @@ def table2_rows(result: StudyResult) -> list[dict[str, object]]:
                 "regime": g.regime.name,
                 "label": g.regime.label,
                 "seeds": len(g.mse_q),
-                "epi_mean": epi[0],
-                "epi_lo": epi[1],
-                "epi_hi": epi[2],
+                **_ci_columns("epi", epi),
                 "outcomes": epi_summary(g.settling),
-                "final_acc_mean": acc[0],
-                "final_acc_lo": acc[1],
-                "final_acc_hi": acc[2],
-                "mse_star_mean": ms[0],
-                "mse_star_lo": ms[1],
-                "mse_star_hi": ms[2],
-                "mse_q_mean": mq[0],
-                "mse_q_lo": mq[1],
-                "mse_q_hi": mq[2],
+                **_ci_columns("final_acc", acc),
+                **_ci_columns("mse_star", ms),
+                **_ci_columns("mse_q", mq),
                 "paper_epi": p_epi,
                 "paper_mse_star": p_ms,
                 "paper_mse_q": p_mq,

@@ -202,6 +202,11 @@ def _steps(x: np.ndarray) -> str:
     return f"{len(done)}/{len(x)}, median {np.median(done) / 1000:.0f}k"
 
 
+def _outcomes(cell: list[FamilyRun], kind: str) -> np.ndarray:
+    """Per run of ``cell``: its training episodes that ended in ``kind`` (e.g. collision)."""
+    return np.array([r.transfer["training_outcomes"][kind] for r in cell])
+
+
 def metrics_table(f: FamilyResults, cfg: ReportConfig, regime: str = HEADLINE_REGIME) -> str:
     """One row per (mode, target, base): the transfer metrics, mean [95% CI] over seeds."""
     head = (
@@ -218,8 +223,7 @@ def metrics_table(f: FamilyResults, cfg: ReportConfig, regime: str = HEADLINE_RE
             v = {k: f.values(flags, gap, regime, base, k) for k, _, _ in METRICS}
             reach = f.values(flags, gap, regime, base, "steps_to_reach")
             settle = f.values(flags, gap, regime, base, "steps_to_settle")
-            hits = np.array([r.transfer["training_outcomes"]["collision"] for r in cell])
-            unsafe = np.array([r.transfer["training_outcomes"]["unsafe"] for r in cell])
+            hits, unsafe = _outcomes(cell, "collision"), _outcomes(cell, "unsafe")
             cells = [_mean_ci(v[k], cfg, d) for k, _, d in METRICS]
             lines.append(
                 f"| {flags}, {gap:g} px | {base} | {len(cell)} | {cells[0]} | {cells[1]} | "
@@ -249,7 +253,7 @@ def ablation_table(f: FamilyResults, cfg: ReportConfig) -> str:
                 auc = f.values(flags, gap, regime, base, "auc")
                 final = f.values(flags, gap, regime, base, "final_accuracy")
                 settle = f.values(flags, gap, regime, base, "steps_to_settle")
-                hits = np.mean([r.transfer["training_outcomes"]["collision"] for r in cell])
+                hits = _outcomes(cell, "collision").mean()
                 lines.append(
                     f"| {flags}, {gap:g} px | {base} | {regime} | {len(cell)} | "
                     f"{_mean_ci(auc, cfg, 2)} | {_steps(settle)} | {_mean_ci(final, cfg, 3)} | "

@@ -8,6 +8,7 @@ interval, so that one lucky or unlucky evaluation cannot decide "reached" or "se
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -65,8 +66,6 @@ def base_env_steps(base_path: Path | None) -> int | None:
     states a BC base's roll-outs visited (its demonstrations). None if there is no record."""
     if base_path is None:
         return 0
-    import json
-
     for record in (base_path.with_suffix(".json"), base_path.parent / "summary.json"):
         try:
             data = json.loads(record.read_text())

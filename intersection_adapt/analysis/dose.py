@@ -229,13 +229,14 @@ def load_grid_dose(folder) -> dict[str, dict[str, np.ndarray]]:
         bases = list(csv.DictReader(f))
     with open(folder / "runs.csv") as f:
         runs = list(csv.DictReader(f))
+    by_cell: dict[tuple[str, str], list[dict[str, str]]] = {}
+    for r in runs:
+        by_cell.setdefault((r["regime"], r["base"]), []).append(r)
     out: dict[str, dict[str, np.ndarray]] = {}
     for regime in dict.fromkeys(r["regime"] for r in runs):
-        cost, auc = [], []
-        for b in bases:
-            mine = [r for r in runs if r["regime"] == regime and r["base"] == b["base"]]
-            cost.append(np.mean([float(r["epi_censored"]) for r in mine]))
-            auc.append(np.mean([float(r["auc"]) for r in mine]))
+        mine = [by_cell[(regime, b["base"])] for b in bases]
+        cost = [np.mean([float(r["epi_censored"]) for r in rs]) for rs in mine]
+        auc = [np.mean([float(r["auc"]) for r in rs]) for rs in mine]
         out[regime] = {
             "kind": np.array([b["kind"] for b in bases]),
             "mse_q": np.array([float(b["mse_q"]) for b in bases]),

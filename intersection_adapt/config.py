@@ -445,6 +445,75 @@ class TransferStudyConfig:
 
 
 @dataclass(frozen=True)
+class DoseStudyConfig:
+    """The crossing's dose-response study (``analysis/study.py``, ``--design dose``;
+    docs/dose.md): bases of three kinds, their Q error against a Monte-Carlo ground truth, and
+    their adaptation to ``target_px`` with ``[adapt]``, once per study seed.
+
+    Kinds: ``dqn-budget`` (snapshots at ``ladder_steps`` of one DQN run per ``ladder_seeds``),
+    ``dqn-regime`` (a ``regime_steps`` run per regime and seed) and ``bc-q`` (a fresh network
+    regressed onto Monte-Carlo Q-values of the expert at ``bcq_states`` states, per seed).
+    Ground truth: ``gt_states_per_source`` states from each of ``gt_sources`` (``expert``,
+    ``target-expert``, ``random`` or a base's label), every (state, action) under the source
+    and the target rule, with roll-outs doubled from ``gt_rollouts`` until its standard error is
+    below ``gt_se_share`` of the rule's spread of values (at most ``gt_max_rollouts``).
+    """
+
+    target_px: float = 120.0
+    ladder_seeds: tuple[int, ...] = (0, 1)
+    ladder_steps: tuple[int, ...] = (25_000, 50_000, 100_000, 200_000, 300_000, 400_000)
+    regimes: tuple[str, ...] = ("policy", "random+expert", "policy+expert", "random+policy")
+    regime_seeds: tuple[int, ...] = (0, 1)
+    regime_steps: int = 150_000
+    bcq_seeds: tuple[int, ...] = (0, 1)
+    bcq_states: tuple[int, ...] = (250, 500, 1000, 2000, 4000, 8000)
+    bcq_epochs: int = 40  # passes over each dataset
+    bcq_rollouts: int = 4  # Monte-Carlo futures per (state, action) of a label
+    gt_block: int = 6  # evaluation block whose episodes provide the ground truth's states
+    gt_states_per_source: int = 100
+    gt_sources: tuple[str, ...] = (
+        "expert",
+        "target-expert",
+        "random",
+        "dqn-budget/seed0/steps25000",
+        "dqn-budget/seed0/steps400000",
+        "dqn-regime/policy/seed0",
+    )
+    gt_keep_prob: float = 0.2  # each live state of a source's episodes is kept with this chance
+    gt_rollouts: int = 32
+    gt_max_rollouts: int = 1024
+    gt_se_share: float = 0.05
+
+    def __post_init__(self) -> None:
+        from intersection_adapt.agents.regimes import parse_regime
+
+        _positive(
+            self,
+            "target_px",
+            "regime_steps",
+            "bcq_epochs",
+            "bcq_rollouts",
+            "gt_states_per_source",
+            "gt_rollouts",
+            "gt_max_rollouts",
+            "gt_se_share",
+            "gt_keep_prob",
+        )
+        _fraction(self, "gt_keep_prob")
+        for name in ("ladder_seeds", "ladder_steps", "regimes", "regime_seeds", "bcq_seeds"):
+            if not getattr(self, name):
+                raise ValueError(f"dose_study.{name} must not be empty")
+        for name in ("ladder_steps", "bcq_states"):
+            values = getattr(self, name)
+            if any(v <= 0 for v in values) or list(values) != sorted(set(values)):
+                raise ValueError(f"dose_study.{name} must be increasing positive numbers")
+        if self.gt_max_rollouts < self.gt_rollouts or self.gt_rollouts < 2:
+            raise ValueError("dose_study needs 2 <= gt_rollouts <= gt_max_rollouts")
+        for regime in self.regimes:
+            parse_regime(regime)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """Everything one run needs to know about its world and rule."""
 
@@ -462,6 +531,7 @@ class Scenario:
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
     study: StudyConfig = field(default_factory=StudyConfig)
     transfer_study: TransferStudyConfig = field(default_factory=TransferStudyConfig)
+    dose_study: DoseStudyConfig = field(default_factory=DoseStudyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     flag_gaps_px: tuple[float, ...] = (80.0, 120.0)  # the observation's "gap of at least" flags

@@ -4,13 +4,15 @@
         [--executor local|ray] [--address HOST:PORT] [--workers N] [--scenario gap80]
         [--target-scenario gap120] [--allow-mixed]
     python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
+    python -m intersection_adapt.study --design dose --seeds 3 --out results/crossing-dose
 
 Runs every base training, adaptation and Q-error task (``analysis/study.py``) on a local process
 pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra);
 ``--design transfer`` runs the task family's transfer study instead (``[transfer_study]`` of
-``--scenario``, default ``family``). It refuses to start from a dirty tree, or to add to results
-made at another commit, unless ``--allow-mixed``. ``python -m intersection_adapt.report`` turns
-the results into the report.
+``--scenario``, default ``family``), and ``--design dose`` the crossing's dose-response study
+(``[dose_study]``, default ``family-dose``; ``--seeds`` adaptations per base). It refuses to
+start from a dirty tree, or to add to results made at another commit, unless
+``--allow-mixed``. ``python -m intersection_adapt.report`` turns the results into the report.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from intersection_adapt import cli
 from intersection_adapt.analysis.study import StudyRun, check_provenance, plan, run_study, validate
 from intersection_adapt.config import FLAG_MODES
 
+DEFAULT_SCENARIOS = {"reproduction": "gap80", "transfer": "family", "dose": "family-dose"}
 FLAGS = {
     "--seeds": {"type": cli.positive_int, "default": 5},
     "--first-seed": {"type": cli.seed_int, "default": 0},
@@ -34,8 +37,8 @@ FLAGS = {
         "default": os.cpu_count() or 1,
         "help": "tasks at once",
     },
-    "--design": {"choices": ("reproduction", "transfer"), "default": "reproduction"},
-    "--scenario": {"help": "the original task (default gap80; transfer: family)"},
+    "--design": {"choices": ("reproduction", "transfer", "dose"), "default": "reproduction"},
+    "--scenario": {"help": "the original task (gap80; transfer: family; dose: family-dose)"},
     "--target-scenario": {"default": "gap120", "help": "the adapted task (default gap120)"},
     "--allow-mixed": {"action": "store_true", "help": "mix commits or run from a dirty tree"},
     "--sim": {"choices": ("batched", "highway"), "help": "simulator (default: the scenario's)"},
@@ -53,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     study = StudyRun(
         seeds,
         args.out,
-        args.scenario or ("family" if args.design == "transfer" else "gap80"),
+        args.scenario or DEFAULT_SCENARIOS[args.design],
         args.target_scenario,
         args.executor,
         args.workers,

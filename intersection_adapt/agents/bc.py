@@ -44,9 +44,12 @@ def collect(
 
 
 def bc_loss(q: th.Tensor, labels: th.Tensor, target: str) -> th.Tensor:
-    """One-hot MSE (Q-values regress onto the one-hot expert action) or cross-entropy."""
+    """One-hot MSE (Q-values regress onto the one-hot expert action), cross-entropy, or
+    ``q``: MSE onto value targets ``(n, 2)`` (the dose study's Monte-Carlo Q-values)."""
     if target == "onehot":
         return F.mse_loss(q, F.one_hot(labels, q.shape[1]).to(q.dtype))
+    if target == "q":
+        return F.mse_loss(q, labels)
     return F.cross_entropy(q, labels)
 
 
@@ -55,20 +58,27 @@ def fit(
     optimizer: th.optim.Optimizer,
     states: np.ndarray,
     labels: np.ndarray,
-    cfg: BCConfig,
+    target: str,
+    batch_size: int,
     rng: np.random.Generator,
     epochs: int,
 ) -> float:
-    """``epochs`` shuffled passes over the data; returns the last epoch's mean loss."""
+    """``epochs`` shuffled passes over the data with ``bc_loss(target)``; returns the last
+    epoch's mean loss.
+
+    Args:
+        states: ``(n, obs_dim)`` float32.
+        labels: expert actions ``(n,)`` int64, or value targets ``(n, 2)`` float32 for ``q``.
+    """
     x, y = th.from_numpy(states), th.from_numpy(labels)
     q_net.train()
     mean = float("nan")
     for _ in range(epochs):
         order = th.from_numpy(rng.permutation(len(x)))
         losses = []
-        for start in range(0, len(x), cfg.batch_size):
-            idx = order[start : start + cfg.batch_size]
-            loss = bc_loss(q_net(x[idx]), y[idx], cfg.target)
+        for start in range(0, len(x), batch_size):
+            idx = order[start : start + batch_size]
+            loss = bc_loss(q_net(x[idx]), y[idx], target)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -113,7 +123,16 @@ def train_bc(
         s, y = collect(env, expert, [int(v) for v in part], cfg, rng)
         states, labels = np.concatenate([states, s]), np.concatenate([labels, y])
         episodes += len(part)
-        loss = fit(model.q_net, optimizer, states, labels, cfg, rng, cfg.epochs_per_round)
+        loss = fit(
+            model.q_net,
+            optimizer,
+            states,
+            labels,
+            cfg.target,
+            cfg.batch_size,
+            rng,
+            cfg.epochs_per_round,
+        )
         model.q_net_target.load_state_dict(model.q_net.state_dict())
         if after_round is not None:
             after_round(len(states), episodes, loss)

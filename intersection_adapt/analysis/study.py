@@ -16,7 +16,7 @@ import signal
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from intersection_adapt import provenance
@@ -55,7 +55,9 @@ class Task:
     gap: float | None = None  # transfer tasks: the target rule [px]
     regime: str | None = None  # transfer tasks: the retraining regime
     scratch: str | None = None  # transfer tasks: the scratch run of the same seed (its folder)
-    label: str = ""  # transfer tasks: the name (its folder under the study's)
+    label: str = ""  # transfer and dose tasks: the name (its folder under the study's)
+    checkpoint: str | None = None  # dose adaptations: the base checkpoint retrained
+    root: str | None = None  # dose tasks: the study's bases folder
 
     @property
     def name(self) -> str:
@@ -78,7 +80,7 @@ class StudyRun:
     command: str = ""
     sim: str | None = None
     flags: str | None = None
-    design: str = "reproduction"  # or "transfer": the family's study (``transfer_plan``)
+    design: str = "reproduction"  # "transfer" (``transfer_plan``) or "dose" (``dose_plan``)
 
 
 def transfer_label(flags: str, gap: float, regime: str, seed: int, base: str) -> str:
@@ -127,11 +129,48 @@ def transfer_plan(study: StudyRun) -> list[list[Task]]:
     return [first, [t for t in headline if t.base != "scratch"] + ablation]
 
 
+def dose_plan(study: StudyRun) -> list[list[Task]]:
+    """The crossing's dose-response study (``[dose_study]``, ``harness/dose.py``): the bases
+    (longest runs first), then the ground truth and every base's adaptation to the target
+    (one per study seed), then every base's Q error."""
+    from intersection_adapt.harness import dose
+
+    cfg = load_scenario(study.scenario).dose_study
+    root = study.out / "bases"
+
+    def task(kind: str, label: str, seed: int = 0, **extra) -> Task:
+        fields = (study.scenario, study.scenario, study.command, study.sim, study.flags)
+        out = str(study.out / label)
+        return Task(kind, seed, "dqn", out, *fields, label=label, root=str(root), **extra)
+
+    first = [task("dose-ladder", f"bases/dqn-budget/seed{s}", s) for s in cfg.ladder_seeds]
+    first += [
+        task("dose-regime", f"bases/{dose.regime_label(r, s)}", s, regime=r)
+        for r in cfg.regimes
+        for s in cfg.regime_seeds
+    ]
+    first += [task("dose-bcq", f"bases/bc-q/seed{s}", s) for s in cfg.bcq_seeds]
+    second = [task("dose-gt", "ground-truth")]
+    for label in dose.base_labels(load_scenario(study.scenario)):
+        base = "bc" if dose.kind_of(label) == "bc-q" else "dqn"
+        for s in study.seeds:
+            second.append(
+                replace(
+                    task("transfer", f"adapt/{label}/seed{s}", s, gap=cfg.target_px),
+                    base=base,
+                    checkpoint=str(root / label / "model.zip"),
+                )
+            )
+    return [first, second, [task("dose-qerror", "q-errors")]]
+
+
 def plan(study: StudyRun) -> list[list[Task]]:
     """Two phases: bases and the Q estimate, then adaptations and base Q errors (or, for the
     ``transfer`` design, ``transfer_plan``)."""
     if study.design == "transfer":
         return transfer_plan(study)
+    if study.design == "dose":
+        return dose_plan(study)
 
     def task(kind: str, seed: int, base: str) -> Task:
         name = f"seed{seed}/{kind}-{base}" if kind != "mcq" else "mc-q"
@@ -170,6 +209,8 @@ def validate(study: StudyRun) -> None:
         load_scenario(name)
     if study.design == "transfer":
         _check_transfer_bases(study)
+    if study.design == "dose":
+        _check_dose(study)
     if study.executor == "ray":
         require_module("ray", "--executor ray needs the [ray] extra (pip install ray)")
     elif study.address:
@@ -195,6 +236,27 @@ def _check_transfer_bases(study: StudyRun) -> None:
         if kind != "scratch":
             path = shipped_checkpoint(kind, BASE_GAP_PX, scenario)
             check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
+
+
+def _check_dose(study: StudyRun) -> None:
+    """The dose design's target can be met and its ground-truth sources exist.
+
+    Raises:
+        UsageError, ScenarioError: a target no gap reaches, or an unknown source.
+    """
+    from intersection_adapt.config import check_gap
+    from intersection_adapt.harness import dose
+
+    scenario = load_scenario(study.scenario)
+    cfg = scenario.dose_study
+    check_gap(scenario, cfg.target_px, "dose_study target")
+    labels = set(dose.base_labels(scenario))
+    for source in cfg.gt_sources:
+        if source not in (*dose.POLICY_SOURCES, *labels):
+            raise UsageError(
+                f"dose_study.gt_sources: {source!r} is neither one of "
+                f"{', '.join(dose.POLICY_SOURCES)} nor a base of the study"
+            )
 
 
 def check_provenance(study: StudyRun, allow_mixed: bool) -> dict[str, object]:
@@ -239,6 +301,11 @@ def run_task(task: Task) -> dict[str, object]:
         "mcq": _run_mcq,
         "qerror": _run_qerror,
         "transfer": _run_adapt,
+        "dose-ladder": _run_dose,
+        "dose-regime": _run_dose,
+        "dose-bcq": _run_dose,
+        "dose-gt": _run_dose,
+        "dose-qerror": _run_dose,
     }
     try:
         runners[task.kind](task)
@@ -297,12 +364,13 @@ def _run_adapt(task: Task) -> None:
 
     gap = task.gap or load_scenario(task.target_scenario).rule.gap_px
     own_base = task.kind == "adapt" and task.base != "scratch"
+    checkpoint = _base_checkpoint(task) if own_base else None
     request = AdaptRequest(
         base=task.base,
         gap=gap,
         regime=task.regime,
         seed=task.seed,
-        base_checkpoint=_base_checkpoint(task) if own_base else None,
+        base_checkpoint=Path(task.checkpoint) if task.checkpoint else checkpoint,
         scenario=task.target_scenario,
         out=Path(task.out),
         force=True,
@@ -312,6 +380,41 @@ def _run_adapt(task: Task) -> None:
         scratch_reference=None if task.scratch is None else Path(task.scratch),
     )
     run_adaptation(prepare(request, _task_command(task)))
+
+
+def _run_dose(task: Task) -> None:
+    """A dose-study task (``harness/dose.py``): a base kind's training, the ground truth, or
+    every base's Q error."""
+    import csv
+    import io
+
+    from intersection_adapt.harness import dose
+    from intersection_adapt.harness.runs import RunDir
+
+    scenario = load_scenario(task.scenario).with_sim(task.sim).with_flags(task.flags)
+    root, command = Path(task.root or ""), _task_command(task)
+    if task.kind == "dose-ladder":
+        dose.train_ladder(scenario, task.seed, root, command)
+    elif task.kind == "dose-regime":
+        dose.train_regime(scenario, task.regime or "", task.seed, root, command)
+    elif task.kind == "dose-bcq":
+        dose.train_bcq(scenario, task.seed, root, command)
+    elif task.kind == "dose-gt":
+        run = RunDir(Path(task.out))
+        run.prepare(force=True)
+        dose.build_ground_truth(scenario, root, run, command)
+    else:
+        run = RunDir(Path(task.out))
+        run.prepare(force=True)
+        table = root.parent / "ground-truth" / "ground_truth.npz"
+        rows = dose.measure_q_errors(scenario, root, table)
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+        run.write("q_errors.csv", text.getvalue())
+        settings = {"ground_truth": str(table)}
+        run.write("summary.json", run_record(command, settings, bases=len(rows)))
 
 
 def _run_mcq(task: Task) -> None:

@@ -141,6 +141,20 @@ class BatchedCrossing:
         new.n, new._prediction = len(rows), None
         return new
 
+    @classmethod
+    def concat(cls, parts: list[BatchedCrossing]) -> BatchedCrossing:
+        """One simulator holding the scenes of ``parts`` (of one scenario), in order, each in
+        its current state and with its own generator."""
+        if not parts:
+            raise ValueError("concat needs at least one simulator")
+        new = object.__new__(cls)
+        new.__dict__.update(parts[0].__dict__)
+        for name in cls.PER_SCENE:
+            setattr(new, name, np.concatenate([getattr(p, name) for p in parts]))
+        new.rngs = [rng for p in parts for rng in p.rngs]
+        new.n, new._prediction = sum(p.n for p in parts), None
+        return new
+
     # --- scene set-up -------------------------------------------------------------------------
     def _place(self, i: int, ys: list[float]) -> None:
         """New ado cars at ``ys`` (downstream first) in free slots of scene ``i``, each

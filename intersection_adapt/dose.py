@@ -1,10 +1,12 @@
-"""Dose or kind, for a dose-response study: ``python -m intersection_adapt.dose --grid DIR``.
+"""Dose or kind, for the dose-response studies: ``python -m intersection_adapt.dose``.
 
-    python -m intersection_adapt.dose --grid results/grid-dose [--resamples 2000]
+    python -m intersection_adapt.dose [--grid results/grid-dose] [--crossing results/crossing-dose]
+        [--resamples 2000]
 
-Reads ``python -m grid --dose``'s folder, applies the within-kind statistics and the verdict
-rule of ``analysis/dose.py`` (docs/dose.md) per retraining regime and Q-error measure, and
-writes ``dose.json``, ``dose.md`` and one figure per regime into the same folder.
+Reads ``python -m grid --dose``'s folder and ``study --design dose``'s folder (either or both),
+applies the within-kind statistics and the verdict rule of ``analysis/dose.py`` (docs/dose.md)
+per cell (retraining regime x Q-error measure), and writes ``dose.json``, ``dose.md`` and the
+figures into each folder.
 """
 
 from __future__ import annotations
@@ -18,35 +20,40 @@ from intersection_adapt import cli
 from intersection_adapt.analysis import dose
 from intersection_adapt.atomic import write_atomic
 
+NEEDS = {
+    "grid": ("bases.csv", "runs.csv"),
+    "crossing": ("ground-truth/summary.json", "q-errors/q_errors.csv"),
+}
+RUN_WITH = {"grid": "python -m grid --dose", "crossing": "study --design dose"}
+
 
 def main(argv: list[str] | None = None) -> int:
     p = cli.Parser(prog="python -m intersection_adapt.dose", description=__doc__.split("\n")[0])
-    p.add_argument("--grid", type=Path, required=True, help="a `python -m grid --dose` folder")
+    p.add_argument("--grid", type=Path, help="a `python -m grid --dose` folder")
+    p.add_argument("--crossing", type=Path, help="a `study --design dose` folder")
     p.add_argument("--resamples", type=cli.positive_int, default=2000)
     args = p.parse_args(argv)
-    if not (args.grid / "bases.csv").is_file() or not (args.grid / "runs.csv").is_file():
-        raise cli.UsageError(f"--grid {args.grid}: no bases.csv and runs.csv (run grid --dose)")
-    results = {}
-    for regime, d in dose.load_grid_dose(args.grid).items():
-        results[regime] = {
-            m: dose.analyse(d[m], d["cost"], d["kind"], resamples=args.resamples)
-            for m in ("mse_q", "mse_star")
-        }
-        dose.figure(
-            d["mse_q"],
-            d["cost"],
-            d["kind"],
-            args.grid / f"dose_{regime}.png",
-            f"grid: retrained with {regime} on the swapped task",
-            "log10 base MSEq (all Q-states, original task)",
-            "episodes to settle at 100% (never: 20,000)",
-        )
-    data = {r: {m: dataclasses.asdict(x) for m, x in by.items()} for r, by in results.items()}
-    record = json.loads(cli.run_record(cli.command_line("intersection_adapt.dose", argv), {}))
-    write_atomic(args.grid / "dose.json", json.dumps({**record, "results": data}, indent=2))
-    markdown = dose.to_markdown(results, str(args.grid))
-    write_atomic(args.grid / "dose.md", markdown)
-    print(markdown, end="")
+    folders = {k: getattr(args, k) for k in NEEDS if getattr(args, k) is not None}
+    if not folders:
+        raise cli.UsageError("give --grid, --crossing or both")
+    for kind, folder in folders.items():
+        missing = [n for n in NEEDS[kind] if not (folder / n).is_file()]
+        if missing:
+            raise cli.UsageError(f"--{kind} {folder}: no {missing[0]} (run {RUN_WITH[kind]})")
+    command = cli.command_line("intersection_adapt.dose", argv)
+    for kind, folder in folders.items():
+        study = dose.grid_study if kind == "grid" else dose.crossing_study
+        try:
+            results = study(folder, args.resamples)
+        except (ValueError, KeyError, OSError) as err:
+            raise cli.UsageError(f"--{kind} {folder}: {err}") from None
+        data = {r: {m: dataclasses.asdict(x) for m, x in by.items()} for r, by in results.items()}
+        record = json.loads(cli.run_record(command, {"resamples": args.resamples}))
+        record |= {"results": data, "verdict": dose.experiment_verdict(results)}
+        write_atomic(folder / "dose.json", json.dumps(record, indent=2) + "\n")
+        markdown = dose.to_markdown(results, str(folder))
+        write_atomic(folder / "dose.md", markdown)
+        print(markdown, end="")
     return 0
 
 

@@ -1,7 +1,9 @@
 """The claim-by-claim report: ``python -m intersection_adapt.report``.
 
     python -m intersection_adapt.report [--grid results/grid] [--intersection results/intersection]
-        [--family results/family] [--calibration results/calibration] [--out results/REPORT.md]
+        [--family results/family] [--calibration results/calibration]
+        [--grid-dose results/grid-dose] [--crossing-dose results/crossing-dose]
+        [--out results/REPORT.md]
         [--readme README.md | --no-readme] [--allow-mixed]
 
 Measures each claim of the paper from saved results only (``analysis/claims.py``), writes
@@ -22,6 +24,8 @@ FLAGS = {
     "--intersection": {"type": Path, "default": Path("results/intersection")},
     "--family": {"type": Path, "default": Path("results/family")},
     "--calibration": {"type": Path, "default": Path("results/calibration")},
+    "--grid-dose": {"type": Path, "default": Path("results/grid-dose")},
+    "--crossing-dose": {"type": Path, "default": Path("results/crossing-dose")},
     "--out": {"type": Path, "default": Path("results/REPORT.md")},
     "--readme": {"type": Path, "default": Path("README.md"), "help": "README to update"},
     "--no-readme": {"action": "store_true", "help": "leave the README alone"},
@@ -43,6 +47,8 @@ def main(argv: list[str] | None = None) -> int:
         args.allow_mixed,
         family=args.family,
         calibration=args.calibration,
+        grid_dose=args.grid_dose,
+        crossing_dose=args.crossing_dose,
     )
     measured = build_report(request)
     print(f"report written to {args.out} ({len(measured)} claims)")

@@ -130,3 +130,22 @@ def test_batched_evaluation_is_the_highway_evaluation() -> None:
     fast = evaluate_batched(expert_batch(80.0), scenario, seeds)
     assert fast == slow
     assert 0 < slow.accuracy < 1 and slow.unsafe > 0
+
+
+def test_concat_of_taken_scenes_plays_on_exactly_as_the_scenes_would_have() -> None:
+    """``take`` and ``concat`` keep every scene's state and generator: scenes split in two and
+    joined in another order step on exactly like the same scenes in one simulator."""
+    scenario = load_scenario("family")
+    one, two = BatchedCrossing(scenario, 6), BatchedCrossing(scenario, 6)
+    for sim in (one, two):
+        for i in range(6):
+            sim.reset_scene(i, seed=40 + i)
+    order = np.array([4, 1, 5, 0, 2, 3])
+    joined = BatchedCrossing.concat([two.take(order[:2]), two.take(order[2:])])
+    assert joined.n == 6
+    rng = np.random.default_rng(0)
+    for _ in range(120):
+        actions = rng.integers(2, size=6)
+        a, b = one.step(actions), joined.step(actions[order])
+        np.testing.assert_array_equal(a["obs"][order], b["obs"])
+        np.testing.assert_array_equal(a["reward"][order], b["reward"])

@@ -1,6 +1,7 @@
 """Behaviour cloning: the short CI regression, the dataset, and the saved checkpoint."""
 
 import numpy as np
+import pytest
 import torch as th
 
 from intersection_adapt.agents.bc import bc_loss, collect, train_bc
@@ -48,3 +49,6 @@ def test_bc_losses() -> None:
     assert bc_loss(q, labels, "onehot").item() == 0.0
     assert bc_loss(q, th.tensor([0, 1]), "onehot").item() == 1.0
     assert bc_loss(q, labels, "ce").item() < bc_loss(q, th.tensor([0, 1]), "ce").item()
+    # value targets (the dose study's bc-q bases): plain MSE on both actions
+    values = th.tensor([[2.0, -1.0], [0.0, 3.0]])
+    assert bc_loss(q, values, "q").item() == pytest.approx(((q - values) ** 2).mean().item())

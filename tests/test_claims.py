@@ -221,21 +221,51 @@ def test_relapses_count_dips_after_first_reaching() -> None:
 
 
 @pytest.mark.parametrize(("sign", "verdict"), [(1, C.HOLDS), (-1, C.FAILS)])
-def test_closer_q_adapts_faster_follows_the_rank_correlation(sign, verdict) -> None:
+def test_the_pooled_q_error_claim_follows_the_rank_correlation(sign, verdict) -> None:
     settle = np.arange(1, 11) * 900
     q = np.arange(1, 11) * 2.0 if sign > 0 else np.arange(10, 0, -1) * 2.0
     c = crossing(
         {"dqn": list(settle[:5]), "bc": list(settle[5:]), "scratch": [None] * 5},
         q={"dqn": list(q[:5]), "bc": list(q[5:])},
     )
-    assert C.crossing_closer_q_adapts_faster(c, CFG).verdict == verdict
+    assert C.crossing_pooled_q_error(c, CFG).verdict == verdict
+
+
+def _dose_study(verdicts: list[str]) -> dict:
+    """A dose.json with one cell per verdict."""
+    cells = {
+        f"m{i}": {"spearman": [0.5, 0.1, 0.8], "n_per_kind": {"a": 3, "b": 3}, "verdict": v}
+        for i, v in enumerate(verdicts)
+    }
+    cells = {"mse_q": cells.pop("m0"), **cells}
+    from intersection_adapt.analysis.dose import combined_verdict
+
+    return {"results": {"policy+expert": cells}, "verdict": combined_verdict(verdicts)}
+
+
+@pytest.mark.parametrize(
+    ("grid", "crossing", "verdict"),
+    [
+        (["holds", "holds"], ["holds"], C.HOLDS),
+        (["holds", "holds"], ["inconclusive"], C.INCONCLUSIVE),
+        (["holds", "inconclusive"], ["holds"], C.INCONCLUSIVE),  # every cell must hold
+        (["holds"], ["does not hold"], C.FAILS),
+        (["holds"], None, C.INCONCLUSIVE),  # a study not run decides nothing
+    ],
+)
+def test_the_central_claim_needs_every_cell_of_both_dose_studies(grid, crossing, verdict) -> None:
+    d = C.DoseResults(_dose_study(grid), None if crossing is None else _dose_study(crossing))
+    m = C.closer_q_adapts_faster(d, CFG)
+    assert m.verdict == verdict
+    assert "grid (6 bases)" in m.text and ("crossing: not run" in m.text) == (crossing is None)
 
 
 def test_every_claim_has_an_id_words_evidence_and_a_stated_rule() -> None:
     ids = [c.id for c in C.CLAIMS]
-    assert len(ids) == len(set(ids)) == 15
+    assert len(ids) == len(set(ids)) == 16
     for claim in C.CLAIMS:
-        assert claim.words and claim.evidence and claim.experiment in ("grid", "crossing")
+        assert claim.words and claim.evidence
+        assert claim.experiment in ("grid", "crossing", "dose")
         assert "Rule" in (claim.measure.__doc__ or ""), claim.id
 
 

@@ -58,6 +58,10 @@ def test_extends_merges_deeply(tmp_path: Path, gap80) -> None:
         ("scene = 3\n", "'scene' must be a table"),
         ("[scene\n", "not valid TOML"),
         ("extends = 'nowhere'\n", "no such scenario file"),
+        ("[dose_study]\nladder_steps = [200, 100]\n", "ladder_steps must be increasing"),
+        ("[dose_study]\nregimes = ['oracle']\n", "unknown regime 'oracle'"),
+        ("[dose_study]\ngt_rollouts = 1\n", "2 <= gt_rollouts <= gt_max_rollouts"),
+        ("[dose_study]\nregime_seeds = []\n", "regime_seeds must not be empty"),
     ],
 )
 def test_bad_files_name_the_problem_and_the_file(tmp_path: Path, text: str, message: str) -> None:

@@ -89,7 +89,8 @@ def test_the_grid_dose_study_end_to_end(tmp_path, capsys) -> None:
     assert len(runs) - 1 == (len(bases) - 1) * 2 * 2  # 2 regimes x 2 retraining seeds
     assert run_cli(dose_cli.main, ["--grid", str(out), "--resamples", "100"]) == 0
     table = (out / "dose.md").read_text()
-    assert "policy+expert 20" in table and table.count("**") == 2 * 4
+    assert "policy+expert 20" in table
+    assert table.count("**") == 2 * (4 + 1)  # 4 cells and the experiment's verdict
     assert (out / "dose_policy+expert.png").is_file()
     capsys.readouterr()
     assert run_cli(dose_cli.main, ["--grid", str(tmp_path)]) == 2

@@ -72,3 +72,36 @@ def test_the_family_study_and_calibration_count_towards_provenance(tmp_path) -> 
         provenance_line(grid, crossing, False, family, calibration)
     (calibration / "calibration.json").write_text(json.dumps(CLEAN))
     assert "5 run records" in provenance_line(grid, crossing, False, family, calibration)
+
+
+def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(tmp_path) -> None:
+    """Both dose folders' records count; the section shows each study's table, figure and
+    ground truth, and the central claim needs both studies."""
+    from intersection_adapt.analysis.claims import DoseResults
+    from intersection_adapt.analysis.report import ReportRequest, dose_section
+
+    (tmp_path / "grid").mkdir()
+    (tmp_path / "grid" / "run.json").write_text(json.dumps(CLEAN))
+    _records(tmp_path, CLEAN)
+    grid_dose, crossing_dose = tmp_path / "grid-dose", tmp_path / "crossing-dose"
+    grid_dose.mkdir()
+    (grid_dose / "run.json").write_text(json.dumps({"commit": "b" * 40, "dirty": False}))
+    args = (tmp_path / "grid", tmp_path / "intersection", False, grid_dose, crossing_dose)
+    with pytest.raises(UsageError, match="refusing to combine"):
+        provenance_line(*args)
+    (grid_dose / "run.json").write_text(json.dumps(CLEAN))
+    assert "3 run records" in provenance_line(*args)
+    cell = {"spearman": [0.6, 0.2, 0.8], "n_per_kind": {"a": 3}, "verdict": "holds"}
+    study = {"results": {"policy+expert": {"mse_q": cell}}, "verdict": "holds"}
+    (grid_dose / "dose.json").write_text(json.dumps(study))
+    (grid_dose / "dose.md").write_text("| the grid's table |\n")
+    (grid_dose / "dose_policy+expert.png").write_bytes(b"png")
+    doses = DoseResults.load(grid_dose, crossing_dose)
+    assert doses.crossing is None
+    figdir = tmp_path / "figs"
+    figdir.mkdir()
+    request = ReportRequest(grid_dose=grid_dose, crossing_dose=crossing_dose)
+    text = "\n".join(dose_section(request, doses, figdir, figdir))
+    assert "| the grid's table |" in text and "Crossing: not analysed" in text
+    assert "Central claim, both experiments: inconclusive" in text
+    assert (figdir / "grid-dose_dose_policy+expert.png").read_bytes() == b"png"

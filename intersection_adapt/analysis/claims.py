@@ -195,7 +195,7 @@ class Claim:
         id: a short stable name.
         words: the paper's claim, in our words.
         evidence: what the paper shows for it.
-        experiment: ``grid`` or ``crossing`` (which results ``measure`` takes).
+        experiment: ``grid``, ``crossing`` or ``dose`` (which results ``measure`` takes).
         measure: results and the config -> the measurement and its verdict.
     """
 
@@ -413,10 +413,11 @@ def q_error_pairs(c: CrossingResults) -> tuple[np.ndarray, np.ndarray, list[str]
     return np.array(xs, dtype=float), np.array(ys, dtype=float), kinds
 
 
-def crossing_closer_q_adapts_faster(c: CrossingResults, cfg: ReportConfig) -> Measurement:
-    """Rule: Spearman rho(Q error, steps to settle) over all bases with its CI above 0 -> holds,
-    below 0 -> does not hold, else partly. (Pooled over the kinds of base: a later issue tests
-    the association within each kind.)"""
+def crossing_pooled_q_error(c: CrossingResults, cfg: ReportConfig) -> Measurement:
+    """Rule (the shipped test, kept for comparison): Spearman rho(Q error, steps to settle)
+    over the reproduction's DQN and BC bases pooled, CI above 0 -> holds, below 0 -> does not
+    hold, else partly. Pooled over two kinds of base it measures their difference, whatever it
+    is; the central claim is decided by ``closer_q_adapts_faster`` instead."""
     rng = np.random.default_rng(cfg.rng_seed)
     xs, ys, kinds = q_error_pairs(c)
     q = {k: xs[np.array(kinds) == k] for k in ("dqn", "bc")}
@@ -428,6 +429,54 @@ def crossing_closer_q_adapts_faster(c: CrossingResults, cfg: ReportConfig) -> Me
     )
     verdict = HOLDS if rho[1] > 0 else FAILS if rho[2] < 0 else INCONCLUSIVE
     return Measurement(text, verdict)
+
+
+@dataclass(frozen=True)
+class DoseResults:
+    """The dose-response studies' ``dose.json`` (``python -m intersection_adapt.dose``) of
+    the grid and of the crossing; None where a study has not been analysed."""
+
+    grid: dict | None = None
+    crossing: dict | None = None
+
+    @classmethod
+    def load(cls, grid: Path, crossing: Path) -> DoseResults:
+        def read(folder: Path) -> dict | None:
+            path = folder / "dose.json"
+            return json.loads(path.read_text()) if path.is_file() else None
+
+        return cls(read(grid), read(crossing))
+
+
+def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
+    """Rule (docs/dose.md, fixed before the crossing's numbers): in each experiment every cell
+    (retraining regime x Q-error measure) must have its within-kind Spearman's 95% BCa CI above
+    0; the claim holds only if it holds in both experiments, does not hold if any cell's CI
+    lies below 0, and is inconclusive otherwise (or if a study is missing)."""
+    from intersection_adapt.analysis.dose import FAILS as DOSE_FAILS
+    from intersection_adapt.analysis.dose import HOLDS as DOSE_HOLDS
+    from intersection_adapt.analysis.dose import combined_verdict
+
+    parts, verdicts = [], []
+    for name, study in (("grid", d.grid), ("crossing", d.crossing)):
+        if study is None:
+            parts.append(f"{name}: not run")
+            verdicts.append("inconclusive")
+            continue
+        cells = [
+            f"{regime} {measure} {r['spearman'][0]:.2f} "
+            f"[{r['spearman'][1]:.2f}, {r['spearman'][2]:.2f}]"
+            for regime, by in study["results"].items()
+            for measure, r in by.items()
+        ]
+        n = sum(next(iter(study["results"].values()))["mse_q"]["n_per_kind"].values())
+        parts.append(
+            f"{name} ({n} bases): within-kind rho {'; '.join(cells)} -> {study['verdict']}"
+        )
+        verdicts.append(study["verdict"])
+    combined = combined_verdict(verdicts)
+    verdict = {DOSE_HOLDS: HOLDS, DOSE_FAILS: FAILS}.get(combined, INCONCLUSIVE)
+    return Measurement("; ".join(parts) + " (both must hold)", verdict)
 
 
 def _per_base(base: str, title: str) -> list[Claim]:
@@ -518,18 +567,30 @@ CLAIMS: tuple[Claim, ...] = (
         crossing_dqn_beats_scratch,
     ),
     Claim(
-        "crossing-closer-q-adapts-faster",
-        "Closer to the true Q-values adapts faster",
+        "crossing-pooled-q-error",
+        "Crossing: the DQN bases, with lower Q errors than the BC bases, settle sooner (pooled "
+        "over the two kinds; does not decide the central claim)",
         "Conclusions; the grid caveat says the intersection's Q error could not be measured",
         "crossing",
-        crossing_closer_q_adapts_faster,
+        crossing_pooled_q_error,
+    ),
+    Claim(
+        "closer-q-adapts-faster",
+        "Closer to the true Q-values adapts faster, within a kind of base, in both experiments",
+        "Conclusions: the model adapts quicker when the base's Q-values are closer to the true "
+        "Q-values",
+        "dose",
+        closer_q_adapts_faster,
     ),
 )
 
 
 def evaluate_claims(
-    grid: GridResults, crossing: CrossingResults, cfg: ReportConfig
+    grid: GridResults,
+    crossing: CrossingResults,
+    cfg: ReportConfig,
+    dose: DoseResults | None = None,
 ) -> list[tuple[Claim, Measurement]]:
     """Every claim with its measurement."""
-    data = {"grid": grid, "crossing": crossing}
+    data = {"grid": grid, "crossing": crossing, "dose": dose or DoseResults()}
     return [(c, c.measure(data[c.experiment], cfg)) for c in CLAIMS]

@@ -247,6 +247,55 @@ def load_grid_dose(folder) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
+#: The crossing's Q-error measures (``harness/ground_truth.q_errors`` under the source rule):
+#: over both actions (like the grid's MSEq) and on the source expert's action (like MSE*).
+CROSSING_MEASURES = {"mse_q": "mse_r{src}", "mse_expert": "mse_expert_r{src}"}
+
+
+def _or(value, default):
+    return default if value is None else value
+
+
+def load_crossing_dose(folder) -> dict[str, np.ndarray]:
+    """``study --design dose``'s folder as arrays per base: ``base``, ``kind``, the Q-error
+    measures of ``CROSSING_MEASURES`` (and ``mse_target``, the same over both actions under
+    the target rule), ``cost`` (1 - the mean normalised AUC of the base's adaptations),
+    ``reach`` (mean env steps to reach the target accuracy, a run that never does counted as
+    its budget) and ``seeds`` (adaptations per base).
+
+    Raises:
+        ValueError: a base without adaptations, or with a missing summary.
+    """
+    import csv
+    import json
+    from pathlib import Path
+
+    folder = Path(folder)
+    gt = json.loads((folder / "ground-truth" / "summary.json").read_text())
+    src, target = (f"{g:g}" for g in gt["rules_px"])
+    with open(folder / "q-errors" / "q_errors.csv") as f:
+        rows = list(csv.DictReader(f))
+    out: dict[str, list] = {k: [] for k in ("base", "kind", *CROSSING_MEASURES, "mse_target")}
+    out |= {"cost": [], "auc_sd": [], "reach": [], "seeds": []}
+    for r in rows:
+        runs = sorted((folder / "adapt" / r["base"]).glob("seed*/summary.json"))
+        if not runs:
+            raise ValueError(f"{folder}: base {r['base']} has no adaptation runs")
+        transfer = [json.loads(p.read_text())["transfer"] for p in runs]
+        auc = np.array([t["auc"] for t in transfer])
+        reach = [_or(t["steps_to_reach"], t["adapt_env_steps"]) for t in transfer]
+        out["base"].append(r["base"])
+        out["kind"].append(r["kind"])
+        for name, column in CROSSING_MEASURES.items():
+            out[name].append(float(r[column.format(src=src)]))
+        out["mse_target"].append(float(r[f"mse_r{target}"]))
+        out["cost"].append(1.0 - float(auc.mean()))
+        out["auc_sd"].append(float(auc.std(ddof=1)) if len(auc) > 1 else float("nan"))
+        out["reach"].append(float(np.mean(reach)))
+        out["seeds"].append(len(runs))
+    return {k: np.array(v) for k, v in out.items()}
+
+
 def figure(q, cost, kinds, path, title: str, xlabel: str, ylabel: str) -> None:
     """Adaptation cost against Q error, one colour per kind, each kind's least-squares line."""
     import matplotlib
@@ -272,6 +321,52 @@ def figure(q, cost, kinds, path, title: str, xlabel: str, ylabel: str) -> None:
     save_figure(fig, path)
 
 
+def experiment_verdict(results: dict[str, dict[str, DoseResult]]) -> str:
+    """One experiment's verdict over its cells (retraining regime x Q-error measure): holds
+    only if every cell holds, does not hold if any cell does not (``combined_verdict``)."""
+    return combined_verdict([r.verdict for by in results.values() for r in by.values()])
+
+
+def grid_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
+    """The grid's cells (per retraining regime: MSEq and MSE*), with one figure per regime."""
+    from pathlib import Path
+
+    results = {}
+    for regime, d in load_grid_dose(folder).items():
+        results[regime] = {
+            m: analyse(d[m], d["cost"], d["kind"], resamples=resamples)
+            for m in ("mse_q", "mse_star")
+        }
+        figure(
+            d["mse_q"],
+            d["cost"],
+            d["kind"],
+            Path(folder) / f"dose_{regime}.png",
+            f"grid: retrained with {regime} on the swapped task",
+            "log10 base MSEq (all Q-states, original task)",
+            "episodes to settle at 100% (never: 20,000)",
+        )
+    return results
+
+
+def crossing_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
+    """The crossing's cells (``CROSSING_MEASURES`` against 1 - AUC), with its figure."""
+    from pathlib import Path
+
+    d = load_crossing_dose(folder)
+    cells = {m: analyse(d[m], d["cost"], d["kind"], resamples=resamples) for m in CROSSING_MEASURES}
+    figure(
+        d["mse_q"],
+        d["cost"],
+        d["kind"],
+        Path(folder) / "dose_crossing.png",
+        "crossing: adapted from 80 to 120 px (policy+expert)",
+        "log10 base Q MSE (both actions, source rule, Monte-Carlo truth)",
+        "adaptation cost: 1 - normalised AUC",
+    )
+    return {"policy+expert": cells}
+
+
 def to_markdown(results: dict[str, dict[str, DoseResult]], source: str) -> str:
     """One row per (retraining regime, Q-error measure)."""
     lines = [
@@ -294,4 +389,5 @@ def to_markdown(results: dict[str, dict[str, DoseResult]], source: str) -> str:
                 f"| {regime} | {measure} | {kinds} | {r.pooled_spearman:.2f} | "
                 f"{' | '.join(cells)} | {r.permutation_p:.4f} | **{r.verdict}** |"
             )
+    lines += ["", f"Experiment verdict (every cell must hold): **{experiment_verdict(results)}**"]
     return "\n".join(lines) + "\n"

@@ -1,0 +1,137 @@
+"""The Monte-Carlo ground truth: exact returns, re-seeded futures, adaptive roll-outs, errors."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch as th
+
+from intersection_adapt.config import load_scenario
+from intersection_adapt.harness import ground_truth as gt
+from intersection_adapt.world.batched import BatchedCrossing
+
+GAMMA = 0.99
+
+
+@pytest.fixture(scope="module")
+def family():
+    return load_scenario("family")
+
+
+@pytest.fixture(scope="module")
+def states(family) -> BatchedCrossing:
+    rng = np.random.default_rng(0)
+    seeds = list(range(500, 700))
+    expert = gt.sample_states(family, gt.expert_policy(80.0), seeds[:100], 20, 0.2, rng)
+    random = gt.sample_states(family, gt.random_policy(rng), seeds[100:], 20, 0.2, rng)
+    return BatchedCrossing.concat([expert, random])
+
+
+def _reference_return(states, row, action, seed, gap_px) -> float:
+    """One scene alone, stepped to its end without any batching or compaction."""
+    sim = states.take(np.array([row]))
+    sim.scenario = states.scenario.with_gap(gap_px)
+    sim.rngs = [np.random.default_rng(seed)]
+    total, discount, a = 0.0, 1.0, np.array([action])
+    while True:
+        out = sim.step(a)
+        total += discount * out["reward"][0] * sim.scenario.rewards.scale
+        discount *= GAMMA
+        if out["terminated"][0]:
+            return total
+        a = sim.expert_actions(gap_px)
+
+
+def test_sampled_states_are_live_and_as_many_as_asked(family, states) -> None:
+    assert states.n == 40
+    out = states.take(np.arange(states.n))._outcome(states.ego_x.copy())
+    assert not out["terminated"].any()  # a terminal state has no Q to estimate
+    with pytest.raises(ValueError, match="2 episodes gave"):
+        gt.sample_states(family, gt.expert_policy(80.0), [1, 2], 1000, 0.2, np.random.default_rng())
+
+
+def test_batched_returns_equal_one_scene_at_a_time(states) -> None:
+    """Compaction and batching change no return: every (scene, action) of a mixed batch, whose
+    futures end at very different times, equals the same future stepped alone."""
+    rows = np.repeat(np.arange(states.n), 2)
+    actions = np.tile([0, 1], states.n)
+    seeds = 1000 + np.arange(rows.size)
+    for gap in (80.0, 120.0):
+        got = gt.returns(states, rows, actions, seeds, gap, GAMMA)
+        cases = zip(rows, actions, seeds, strict=True)
+        want = [_reference_return(states, r, a, s, gap) for r, a, s in cases]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        assert got.min() >= -20.0 - 1e-9 and got.max() <= 3.0 + 1e-9
+
+
+def test_futures_are_deterministic_given_the_generator_and_differ_when_reseeded(states) -> None:
+    check = gt.determinism_check(states, 80.0, GAMMA, states.n)
+    assert check["max_abs_replay_difference"] == 0.0
+    assert check["max_abs_reseeded_difference"] > 0.1
+
+
+def test_rollouts_double_until_the_standard_error_is_small(states) -> None:
+    def seed_of(idx):
+        return 7_000 + np.asarray(idx)
+
+    loose = gt.estimate(states, 120.0, GAMMA, seed_of, 4, 4, 1.0)
+    assert (loose.rollouts == 4).all()
+    tight = gt.estimate(states, 120.0, GAMMA, seed_of, 4, 64, 0.01)
+    # every pair is either below the bar or at the cap; pairs with noisy futures got more
+    assert (tight.converged | (tight.rollouts == 64)).all()
+    assert tight.rollouts.max() > 4 and set(np.unique(tight.rollouts)) <= {4, 8, 16, 32, 64}
+    assert (tight.se[tight.converged] < 0.01 * tight.spread).all()
+    # a pair's first roll-outs are the same futures in both estimates (indexed per pair)
+    same = tight.rollouts == 4
+    np.testing.assert_allclose(tight.q[same], loose.q[same])
+    # its value is the mean of its futures
+    row, action = 3, 0
+    futures = [
+        _reference_return(states, row, action, int(seed_of((2 * row + action) * 4 + j)), 120.0)
+        for j in range(4)
+    ]
+    assert loose.q[row, action] == pytest.approx(np.mean(futures), abs=1e-12)
+    assert loose.se[row, action] == pytest.approx(np.std(futures, ddof=1) / 2, abs=1e-12)
+
+
+def _table(states, q: np.ndarray) -> gt.GroundTruth:
+    n = states.n
+    return gt.GroundTruth(
+        obs=states.observe(),
+        source=np.array(["a"] * (n // 2) + ["b"] * (n - n // 2)),
+        rules_px=np.array([80.0, 120.0]),
+        q=q,
+        se=np.zeros_like(q),
+        rollouts=np.full(q.shape, 8),
+        expert_action=np.stack([states.expert_actions(80.0), states.expert_actions(120.0)]),
+        spread=q.reshape(2, -1).std(axis=1),
+    )
+
+
+def test_q_errors_per_rule_action_and_source(states, tmp_path) -> None:
+    rng = np.random.default_rng(1)
+    q = rng.normal(size=(2, states.n, 2))
+    table = _table(states, q)
+    table.save(tmp_path / "gt.npz")
+    loaded = gt.GroundTruth.load(tmp_path / "gt.npz")
+    np.testing.assert_array_equal(loaded.q, q)
+    lookup = {tuple(o): i for i, o in enumerate(table.obs.tolist())}
+    if len(lookup) < states.n:
+        pytest.skip("two sampled states share an observation")
+    # a model that returns the source rule's values exactly
+    exact = th.tensor(q[0], dtype=th.float32)
+
+    def q_net(obs):
+        return exact[[lookup[tuple(o)] for o in obs.tolist()]]
+
+    errors = gt.q_errors(SimpleNamespace(q_net=q_net), loaded)
+    assert errors["mse_r80"] == pytest.approx(0.0, abs=1e-12)
+    assert errors["mse_r120"] == pytest.approx(float(((q[0] - q[1]) ** 2).mean()), rel=1e-6)
+    on_expert = (q[0] - q[1])[np.arange(states.n), table.expert_action[1]] ** 2
+    assert errors["mse_expert_r120"] == pytest.approx(float(on_expert.mean()), rel=1e-6)
+    b = table.source == "b"
+    assert errors["mse_r120_from_b"] == pytest.approx(float(((q[0] - q[1])[b] ** 2).mean()), 1e-6)
+    described = loaded.describe(0.05)
+    assert described["states"] == states.n
+    assert described["states_per_source"] == {"a": states.n // 2, "b": states.n - states.n // 2}
+    assert described["per_rule"]["120"]["rollouts_total"] == 8 * 2 * states.n

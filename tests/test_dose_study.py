@@ -163,3 +163,21 @@ def test_an_unknown_ground_truth_source_is_refused_before_any_work(tmp_path, cap
     assert run_cli(study_main, argv) == 2
     assert "'oracle' is neither one of expert, target-expert, random" in capsys.readouterr().err
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_the_shipped_ground_truth_has_the_states_the_docs_say() -> None:
+    """results/crossing-dose's table: as many states as its scenario asks and docs/dose.md
+    says, every pair's standard error below the bar, sources and roll-outs recorded."""
+    root = Path(__file__).resolve().parent.parent
+    folder = root / "results" / "crossing-dose" / "ground-truth"
+    table = gt.GroundTruth.load(folder / "ground_truth.npz")
+    record = json.loads((folder / "summary.json").read_text())
+    cfg = load_scenario_named("family-dose").dose_study
+    n = cfg.gt_states_per_source * len(cfg.gt_sources)
+    assert len(table.obs) == record["states"] == n >= 500
+    assert f"The table has {n} states" in (root / "docs" / "dose.md").read_text()
+    assert sorted(record["states_per_source"]) == sorted(cfg.gt_sources)
+    assert record["rules_px"] == [80.0, cfg.target_px]
+    for j in range(2):
+        assert (table.se[j] < cfg.gt_se_share * table.spread[j]).all()
+        assert (table.rollouts[j] >= cfg.gt_rollouts).all()

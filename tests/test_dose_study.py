@@ -18,6 +18,8 @@ from intersection_adapt.study import main as study_main
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 TINY = """extends = "{base}"
+[scene]
+max_duration_s = 20.0
 [train]
 eval_every_steps = 1000
 [adapt]

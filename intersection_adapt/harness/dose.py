@@ -37,7 +37,6 @@ from intersection_adapt.world.batched import BatchedCrossing
 #: Monte-Carlo run seeds (stream ``monte_carlo``): the ground truth's rule j uses GT_SEED + j;
 #: a bc-q seed s labels its states with BCQ_SEED + s.
 GT_SEED, BCQ_SEED = 100, 200
-KINDS = ("dqn-budget", "dqn-regime", "bc-q")
 POLICY_SOURCES = ("expert", "target-expert", "random")  # ground-truth sources besides bases
 
 

@@ -507,6 +507,12 @@ class DoseStudyConfig:
             values = getattr(self, name)
             if any(v <= 0 for v in values) or list(values) != sorted(set(values)):
                 raise ValueError(f"dose_study.{name} must be increasing positive numbers")
+        from intersection_adapt.seeds import check_seed
+
+        check_seed(self.gt_block, "'dose_study.gt_block'")
+        for name in ("ladder_seeds", "regime_seeds", "bcq_seeds"):
+            for seed in getattr(self, name):
+                check_seed(seed, f"'dose_study.{name}'")
         if self.gt_max_rollouts < self.gt_rollouts or self.gt_rollouts < 2:
             raise ValueError("dose_study needs 2 <= gt_rollouts <= gt_max_rollouts")
         for regime in self.regimes:

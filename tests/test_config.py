@@ -62,6 +62,7 @@ def test_extends_merges_deeply(tmp_path: Path, gap80) -> None:
         ("[dose_study]\nregimes = ['oracle']\n", "unknown regime 'oracle'"),
         ("[dose_study]\ngt_rollouts = 1\n", "2 <= gt_rollouts <= gt_max_rollouts"),
         ("[dose_study]\nregime_seeds = []\n", "regime_seeds must not be empty"),
+        ("[dose_study]\nbcq_seeds = [-1]\n", "'dose_study.bcq_seeds'"),
     ],
 )
 def test_bad_files_name_the_problem_and_the_file(tmp_path: Path, text: str, message: str) -> None:

@@ -464,19 +464,17 @@ def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
             verdicts.append("inconclusive")
             continue
         cells = [
-            f"{regime} {measure} {r['spearman'][0]:.2f} "
-            f"[{r['spearman'][1]:.2f}, {r['spearman'][2]:.2f}]"
-            for regime, by in study["results"].items()
-            for measure, r in by.items()
+            f"{r['spearman'][0]:.2f} [{r['spearman'][1]:.2f}, {r['spearman'][2]:.2f}]"
+            for by in study["results"].values()
+            for r in by.values()
         ]
         n = sum(next(iter(study["results"].values()))["mse_q"]["n_per_kind"].values())
-        parts.append(
-            f"{name} ({n} bases): within-kind rho {'; '.join(cells)} -> {study['verdict']}"
-        )
+        parts.append(f"{name} ({n} bases): {', '.join(cells)} -> {study['verdict']}")
         verdicts.append(study["verdict"])
     combined = combined_verdict(verdicts)
     verdict = {DOSE_HOLDS: HOLDS, DOSE_FAILS: FAILS}.get(combined, INCONCLUSIVE)
-    return Measurement("; ".join(parts) + " (both must hold)", verdict)
+    text = "within-kind rho per cell, " + "; ".join(parts) + " (every cell must hold)"
+    return Measurement(text, verdict)
 
 
 def _per_base(base: str, title: str) -> list[Claim]:
@@ -568,17 +566,16 @@ CLAIMS: tuple[Claim, ...] = (
     ),
     Claim(
         "crossing-pooled-q-error",
-        "Crossing: the DQN bases, with lower Q errors than the BC bases, settle sooner (pooled "
-        "over the two kinds; does not decide the central claim)",
+        "Crossing: the DQN bases have lower Q errors than the BC bases and settle sooner (two "
+        "kinds pooled; not the central test)",
         "Conclusions; the grid caveat says the intersection's Q error could not be measured",
         "crossing",
         crossing_pooled_q_error,
     ),
     Claim(
         "closer-q-adapts-faster",
-        "Closer to the true Q-values adapts faster, within a kind of base, in both experiments",
-        "Conclusions: the model adapts quicker when the base's Q-values are closer to the true "
-        "Q-values",
+        "Closer to the true Q-values adapts faster (within a kind of base, both experiments)",
+        "Conclusions",
         "dose",
         closer_q_adapts_faster,
     ),

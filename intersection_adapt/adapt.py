@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None, callbacks: list | None = None) -> int:
     run = adapt.prepare(request, cli.command_line("intersection_adapt.adapt", argv))
     torch.set_num_threads(args.threads)
     summary = adapt.run_adaptation(run, callbacks)
-    c, final = summary["curve"], summary["final_evaluation"]
+    c, final = summary.curve, summary.final_evaluation
     print(
         f"adapted {run.base} -> gap {args.gap:g}: final accuracy {final['accuracy']:.3f} "
         f"({final['episodes']} episodes); first >= {c['threshold']:.0%} at "

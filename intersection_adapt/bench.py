@@ -20,8 +20,9 @@ import sys
 import torch
 
 from intersection_adapt import cli
-from intersection_adapt.config import FLAG_MODES, load_scenario
+from intersection_adapt.config import load_scenario
 from intersection_adapt.harness import bench
+from intersection_adapt.vocab import FlagMode, choices
 
 FLAGS = {
     "--steps": {"type": cli.positive_int, "default": 2000, "help": "steps per run"},
@@ -30,7 +31,7 @@ FLAGS = {
     "--plain": {"action": "store_true", "help": "also the crossing without overrides"},
     "--seed": {"type": cli.seed_int, "default": 0},
     "--json": {"action": "store_true", "help": "print one JSON object"},
-    "--flags": {"choices": FLAG_MODES, "help": "observation mode (default: the scenario's)"},
+    "--flags": {"choices": choices(FlagMode), "help": "observation mode (default: the scenario's)"},
     "--training": {"action": "store_true", "help": "time DQN learning instead"},
     "--memory": {"action": "store_true", "help": "sample RSS through a long adaptation"},
     "--memory-steps": {"type": cli.positive_int, "default": 200_000, "help": "--memory steps"},

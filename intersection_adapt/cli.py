@@ -1,4 +1,8 @@
-"""Shared command-line plumbing: argument types, one-line errors, atomic writes, run records.
+"""Command-line plumbing only: argument types, shared flags, one-line errors, a progress bar.
+
+The error types live in ``intersection_adapt.errors`` and run records in
+``intersection_adapt.provenance``; they are re-exported here for the commands. No module below
+the commands imports this one (``tests/test_layout.py``).
 
 Exit statuses: 0 done; 2 bad input (a flag, a scenario value, a checkpoint, an output path),
 found before any work starts; 1 an OS error while working (disk full, a folder removed under
@@ -10,23 +14,34 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import platform
-import shlex
 import sys
-import tempfile
 from collections.abc import Callable
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from intersection_adapt.config import ScenarioError
-from intersection_adapt.provenance import provenance
+from intersection_adapt.errors import (
+    ScenarioError,
+    UsageError,
+    replaced,
+    require_module,
+    tensorboard_dir,
+    writable_dir,
+)
+from intersection_adapt.provenance import command_line, run_record, versions
 from intersection_adapt.seeds import MAX_SEED, SEEDS_PER_BLOCK
+from intersection_adapt.vocab import Backend, FlagMode, choices, parse_regime
 
-
-class UsageError(Exception):
-    """Bad input: printed as one line, exit status 2."""
+__all__ = [
+    "ScenarioError",
+    "UsageError",
+    "command_line",
+    "replaced",
+    "require_module",
+    "run_record",
+    "tensorboard_dir",
+    "versions",
+    "writable_dir",
+]
 
 
 class Parser(argparse.ArgumentParser):
@@ -94,32 +109,6 @@ def run_cli(main: Callable[[list[str] | None], int], argv: list[str] | None = No
         return 1
 
 
-def writable_dir(path: Path, what: str = "output folder") -> Path:
-    """Create ``path`` (and its parents) if needed and check a file can be written in it.
-
-    Raises:
-        UsageError: it cannot be created, is not a folder, or is not writable.
-    """
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise UsageError(f"{what} {path} exists and is not a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
-            pass
-    except OSError as err:
-        raise UsageError(f"{what} {path} cannot be used ({err.strerror or err})") from None
-    return path
-
-
-def replaced(obj: Any, **changes: Any) -> Any:
-    """``dataclasses.replace`` of a config, its checks failing as bad input (``UsageError``)."""
-    try:
-        return dataclasses.replace(obj, **changes)
-    except ValueError as err:
-        raise UsageError(str(err)) from None
-
-
 def request(cls: type, args: argparse.Namespace) -> Any:
     """A request dataclass from parsed flags (the fields it has; the rest stay in ``args``)."""
     names = {f.name for f in dataclasses.fields(cls)}
@@ -128,8 +117,6 @@ def request(cls: type, args: argparse.Namespace) -> Any:
 
 def regime(text: str) -> str:
     """A behaviour regime name (``policy+expert``), checked."""
-    from intersection_adapt.agents.regimes import parse_regime
-
     try:
         parse_regime(text)
     except ValueError as err:
@@ -148,7 +135,7 @@ def add_run_arguments(p: argparse.ArgumentParser, resumable: bool = False) -> No
     add_flags_argument(p)
     p.add_argument(
         "--sim",
-        choices=("batched", "highway"),
+        choices=choices(Backend),
         default=None,
         help="simulator: batched numpy scenes or the highway-env env (default: the scenario's)",
     )
@@ -169,11 +156,9 @@ def add_run_arguments(p: argparse.ArgumentParser, resumable: bool = False) -> No
 
 def add_flags_argument(p: argparse.ArgumentParser) -> None:
     """``--flags oracle|paper|none``: the observation mode (default: the scenario's)."""
-    from intersection_adapt.config import FLAG_MODES
-
     p.add_argument(
         "--flags",
-        choices=FLAG_MODES,
+        choices=choices(FlagMode),
         default=None,
         help="observation threshold inputs: oracle, paper or none (default: the scenario's)",
     )
@@ -190,53 +175,6 @@ def add_video_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--video-dir", type=Path, default=Path("videos"))
     p.add_argument("--no-hud", action="store_true", help="videos without the overlay")
-
-
-def require_module(name: str, message: str) -> None:
-    """Raise ``UsageError(message)`` unless ``name`` can be imported."""
-    import importlib.util
-
-    if importlib.util.find_spec(name) is None:
-        raise UsageError(message)
-
-
-def tensorboard_dir(path: Path | None) -> Path | None:
-    """Check a ``--tensorboard`` folder: the package is installed and the folder writable."""
-    if path is None:
-        return None
-    require_module(
-        "tensorboard", "--tensorboard needs the [tensorboard] extra (pip install tensorboard)"
-    )
-    return writable_dir(path, "--tensorboard folder")
-
-
-def command_line(module: str, argv: list[str] | None) -> str:
-    """The command as a user types it: ``python -m MODULE ARGS`` (no interpreter path)."""
-    args = sys.argv[1:] if argv is None else argv
-    return shlex.join(["python", "-m", module, *args])
-
-
-def versions() -> dict[str, str]:
-    """Versions of Python and the packages that shape results."""
-    out = {"python": platform.python_version()}
-    for pkg in ("highway-env", "gymnasium", "stable-baselines3", "torch", "numpy"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
-
-
-def run_record(command: str, settings: dict[str, Any], **extra: Any) -> str:
-    """JSON text of a run's command (as typed), resolved settings, versions and provenance."""
-    record = {
-        "command": command,
-        "settings": settings,
-        "versions": versions(),
-        **provenance(),
-        **extra,
-    }
-    return json.dumps(record, indent=2, default=str) + "\n"
 
 
 def add_policy_arguments(p: argparse.ArgumentParser, episodes: int) -> None:

@@ -1,4 +1,8 @@
-"""Which commit a result came from, and refusing to combine results from different ones.
+"""Which commit a result came from, what made it, and refusing to combine results from
+different commits.
+
+``run_record`` is the header of every run record: the command as typed (``command_line``), the
+resolved settings, the package versions (``versions``) and the commit.
 
 Every run record (``summary.json``, ``run.json``) carries ``commit`` (a SHA) and ``dirty``
 (tracked files differed from it). Records written before this layout carried ``commit`` as
@@ -8,8 +12,12 @@ Every run record (``summary.json``, ``run.json``) carries ``commit`` (a SHA) and
 from __future__ import annotations
 
 import json
+import platform
+import shlex
 import subprocess
+import sys
 from collections import Counter
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -81,3 +89,32 @@ def mixture(labels: list[str]) -> str | None:
         return None
     parts = ", ".join(f"{_short(label)} x{n}" for label, n in counts.most_common())
     return f"results from {len(counts)} provenance(s): {parts}"
+
+
+def command_line(module: str, argv: list[str] | None) -> str:
+    """The command as a user types it: ``python -m MODULE ARGS`` (no interpreter path)."""
+    args = sys.argv[1:] if argv is None else argv
+    return shlex.join(["python", "-m", module, *args])
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and the packages that shape results."""
+    out = {"python": platform.python_version()}
+    for pkg in ("highway-env", "gymnasium", "stable-baselines3", "torch", "numpy"):
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = "not installed"
+    return out
+
+
+def run_record(command: str, settings: dict[str, Any], **extra: Any) -> str:
+    """JSON text of a run's command (as typed), resolved settings, versions and provenance."""
+    record = {
+        "command": command,
+        "settings": settings,
+        "versions": versions(),
+        **provenance(),
+        **extra,
+    }
+    return json.dumps(record, indent=2, default=str) + "\n"

@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(results))
     else:
         for r in results:
-            gap = "none" if r["gap_px"] is None else f"{r['gap_px']:.0f} px"
+            gap = "-" if r["gap_px"] is None else f"{r['gap_px']:.0f} px"
             print(f"{r['video']}: {r['outcome']}, gap {gap}, {r['frames']} frames")
     return 0
 

@@ -6,7 +6,7 @@
     python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
     python -m intersection_adapt.study --design dose --seeds 3 --out results/crossing-dose
 
-Runs every base training, adaptation and Q-error task (``analysis/study.py``) on a local process
+Runs every base training, adaptation and Q-error task (``harness/study/``) on a local process
 pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra);
 ``--design transfer`` runs the task family's transfer study instead (``[transfer_study]`` of
 ``--scenario``, default ``family``), and ``--design dose`` the crossing's dose-response study
@@ -22,27 +22,27 @@ import sys
 from pathlib import Path
 
 from intersection_adapt import cli
-from intersection_adapt.analysis.study import StudyRun, check_provenance, plan, run_study, validate
-from intersection_adapt.config import FLAG_MODES
+from intersection_adapt.harness import study as runner
+from intersection_adapt.harness.study import DEFAULT_SCENARIOS, Design, Executor
+from intersection_adapt.vocab import Backend, FlagMode, choices
 
-DEFAULT_SCENARIOS = {"reproduction": "gap80", "transfer": "family", "dose": "family-dose"}
 FLAGS = {
     "--seeds": {"type": cli.positive_int, "default": 5},
     "--first-seed": {"type": cli.seed_int, "default": 0},
     "--out": {"type": Path, "default": Path("results/intersection")},
-    "--executor": {"choices": ("local", "ray"), "default": "local"},
+    "--executor": {"choices": choices(Executor), "default": Executor.LOCAL},
     "--address": {"help": "Ray: join this running cluster (HOST:6379 or ray://HOST:10001)"},
     "--workers": {
         "type": cli.positive_int,
         "default": os.cpu_count() or 1,
         "help": "tasks at once",
     },
-    "--design": {"choices": ("reproduction", "transfer", "dose"), "default": "reproduction"},
+    "--design": {"choices": choices(Design), "default": Design.REPRODUCTION},
     "--scenario": {"help": "the original task (gap80; transfer: family; dose: family-dose)"},
     "--target-scenario": {"default": "gap120", "help": "the adapted task (default gap120)"},
     "--allow-mixed": {"action": "store_true", "help": "mix commits or run from a dirty tree"},
-    "--sim": {"choices": ("batched", "highway"), "help": "simulator (default: the scenario's)"},
-    "--flags": {"choices": FLAG_MODES, "help": "observation mode (default: the scenario's)"},
+    "--sim": {"choices": choices(Backend), "help": "simulator (default: the scenario's)"},
+    "--flags": {"choices": choices(FlagMode), "help": "observation mode (default: the scenario's)"},
 }
 
 
@@ -51,25 +51,20 @@ def main(argv: list[str] | None = None) -> int:
     for flag, options in FLAGS.items():
         p.add_argument(flag, **options)
     args = p.parse_args(argv)
-    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    command = cli.command_line("intersection_adapt.study", argv)
-    study = StudyRun(
-        seeds,
-        args.out,
-        args.scenario or DEFAULT_SCENARIOS[args.design],
-        args.target_scenario,
-        args.executor,
-        args.workers,
-        args.address,
-        command,
-        args.sim,
-        args.flags,
-        args.design,
+    design = Design(args.design)
+    study = runner.StudyRun(
+        seeds=list(range(args.first_seed, args.first_seed + args.seeds)),
+        scenario=args.scenario or DEFAULT_SCENARIOS[design],
+        executor=Executor(args.executor),
+        command=cli.command_line("intersection_adapt.study", argv),
+        **{k: getattr(args, k) for k in ("out", "target_scenario", "workers", "address", "sim")},
+        flags=args.flags,
+        design=design,
     )
-    validate(study)
-    here = check_provenance(study, args.allow_mixed)
-    progress = cli.TaskProgress(sum(len(phase) for phase in plan(study)))
-    record = run_study(study, here, progress)
+    runner.validate(study)
+    here = runner.check_provenance(study, args.allow_mixed)
+    progress = cli.TaskProgress(sum(len(phase) for phase in runner.plan(study)))
+    record = runner.run_study(study, here, progress)
     counts = progress.close()
     print(f"study: {counts} in {record['wall_s']:.0f} s; results in {args.out}/")
     return 1 if progress.counts["failed"] else 0

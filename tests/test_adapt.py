@@ -1,5 +1,6 @@
 """The adaptation harness end to end, through the real command line."""
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -283,6 +284,9 @@ def test_adapt_picks_the_family_base_of_its_mode(mode, gap, tmp_path, capsys) ->
     argv = ["--base", "dqn", "--gap", gap, "--flags", mode, "--scenario", str(small)]
     assert _in_process([*argv, "--out", str(out), "--no-progress"], capsys) == (0, "")
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["base_checkpoint"] == str(FAMILY_BASES / f"dqn-gap80-{mode}.zip")
+    zip_ = FAMILY_BASES / f"dqn-gap80-{mode}.zip"
+    assert summary["base_checkpoint"] == f"checkpoints/family/dqn-gap80-{mode}.zip"
+    assert summary["base_sha256"] == hashlib.sha256(zip_.read_bytes()).hexdigest()
+    assert summary["schema"] == 2
     assert set(summary["transfer"]) >= TRANSFER_KEYS
     assert summary["transfer"]["total_env_steps"] == 600000 + 400

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from intersection_adapt.config import FLAG_MODES, load_scenario
+from intersection_adapt.config import load_scenario
 from intersection_adapt.harness.evaluate import evaluate, evaluate_batched, expert_batch
 from intersection_adapt.harness.vecenv import BatchedVecEnv
 from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.vocab import FlagMode
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 from intersection_adapt.world.env import make_env
 from intersection_adapt.world.expert import GapExpert
@@ -29,7 +30,7 @@ def _actions(policy: str, sim: BatchedCrossing, gap: float, rng) -> np.ndarray:
     return np.full(sim.n, 1 if policy == "go" else 0)
 
 
-@pytest.mark.parametrize("flags", FLAG_MODES)
+@pytest.mark.parametrize("flags", list(FlagMode))
 @pytest.mark.parametrize("gap", [80.0, 100.0, 120.0])
 @pytest.mark.parametrize("policy", POLICIES)
 def test_whole_episodes_agree_with_the_highway_env_scene(gap, policy, flags) -> None:
@@ -70,7 +71,7 @@ def test_whole_episodes_agree_with_the_highway_env_scene(gap, policy, flags) -> 
         assert "collision" in outcomes.values()  # crashes and their impacts are covered
 
 
-@pytest.mark.parametrize("flags", FLAG_MODES)
+@pytest.mark.parametrize("flags", list(FlagMode))
 @pytest.mark.parametrize("gap", [100.0, 160.0])
 def test_the_family_scene_agrees_with_the_highway_env_scene(gap, flags) -> None:
     """The family's mixed headways (bunched and free cars) are drawn alike in both simulators,

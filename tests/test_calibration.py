@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from intersection_adapt.analysis.calibration import (
+from intersection_adapt.config import ScenarioError, load_scenario
+from intersection_adapt.harness.calibration import (
     accuracy,
     calibrate,
     expert_policy,
@@ -13,7 +14,6 @@ from intersection_adapt.analysis.calibration import (
     threshold_policy,
     to_markdown,
 )
-from intersection_adapt.config import ScenarioError, load_scenario
 from intersection_adapt.seeds import eval_seeds
 
 FAMILY = load_scenario("family")

@@ -103,7 +103,7 @@ def test_supervised_fastest_and_among_highest_errors() -> None:
 
 def test_supervised_fastest_when_nothing_settles() -> None:
     m = C.grid_supervised_fastest("supervised")(grid(), CFG)
-    assert "fastest to settle: none" in m.text and m.verdict == C.PARTLY  # rank 1 of 8 (ties)
+    assert "fastest to settle: no regime" in m.text and m.verdict == C.PARTLY  # rank 1 of 8 (ties)
 
 
 @pytest.mark.parametrize(

@@ -58,11 +58,16 @@ def test_extends_merges_deeply(tmp_path: Path, gap80) -> None:
         ("scene = 3\n", "'scene' must be a table"),
         ("[scene\n", "not valid TOML"),
         ("extends = 'nowhere'\n", "no such scenario file"),
-        ("[dose_study]\nladder_steps = [200, 100]\n", "ladder_steps must be increasing"),
+        ("[dose_study]\nladder_steps = [200, 1]\n", "'dose_study.ladder_steps' must be increasing"),
         ("[dose_study]\nregimes = ['oracle']\n", "unknown regime 'oracle'"),
         ("[dose_study]\ngt_rollouts = 1\n", "2 <= gt_rollouts <= gt_max_rollouts"),
-        ("[dose_study]\nregime_seeds = []\n", "regime_seeds must not be empty"),
+        ("[dose_study]\nregime_seeds = []\n", "'dose_study.regime_seeds' must not be empty"),
         ("[dose_study]\nbcq_seeds = [-1]\n", "'dose_study.bcq_seeds'"),
+        ("[observation]\nflags = 'leaky'\n", "'observation.flags' must be one of"),
+        ("[sim]\nbackend = 'gpu'\n", "'sim.backend' must be one of"),
+        ("[transfer_study]\nbases = ['dqn', 'ppo']\n", "'transfer_study.bases' must be one of"),
+        ("[observation]\nflags = 3\n", "'observation.flags' must be a string"),
+        ("[rule]\ngap_px = -1\n", "'rule.gap_px' must be positive"),
     ],
 )
 def test_bad_files_name_the_problem_and_the_file(tmp_path: Path, text: str, message: str) -> None:
@@ -72,6 +77,29 @@ def test_bad_files_name_the_problem_and_the_file(tmp_path: Path, text: str, mess
         load_scenario(path)
     assert message in str(err.value)
     assert "bad.toml" in str(err.value) or "nowhere" in str(err.value)
+
+
+def test_a_file_outside_scenarios_can_extend_a_shipped_scenario(tmp_path: Path) -> None:
+    mine = tmp_path / "elsewhere" / "mine.toml"
+    mine.parent.mkdir()
+    mine.write_text('extends = "family"\n[rule]\ngap_px = 100.0\n')
+    s, family = load_scenario(mine), load_scenario("family")
+    assert s.rule.gap_px == 100.0 and s.scene == family.scene and s.name == "mine"
+
+
+def test_a_parent_beside_the_file_wins_over_a_shipped_one(tmp_path: Path) -> None:
+    (tmp_path / "family.toml").write_text("[scene]\nmax_duration_s = 7.0\n")
+    (tmp_path / "child.toml").write_text('extends = "family"\n')
+    assert load_scenario(tmp_path / "child.toml").scene.max_duration_s == 7.0
+
+
+def test_spellings_become_enum_members() -> None:
+    from intersection_adapt.vocab import Backend, BaseKind, FlagMode
+
+    s = load_scenario("family")
+    assert s.observation.flags is FlagMode.PAPER and s.sim.backend is Backend.BATCHED
+    assert all(isinstance(b, BaseKind) for b in s.transfer_study.bases)
+    assert s.with_flags("none").observation.flags is FlagMode.NONE
 
 
 def test_missing_scenario() -> None:

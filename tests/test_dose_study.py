@@ -10,10 +10,10 @@ import pytest
 
 from intersection_adapt.agents.checkpoints import load_dqn
 from intersection_adapt.analysis import dose as dose_stats
-from intersection_adapt.analysis.study import StudyRun, plan, run_task
 from intersection_adapt.cli import run_cli
 from intersection_adapt.harness import dose
 from intersection_adapt.harness import ground_truth as gt
+from intersection_adapt.harness.study import StudyRun, plan, run_task
 from intersection_adapt.study import main as study_main
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"

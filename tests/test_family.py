@@ -26,7 +26,16 @@ def _run(root: Path, flags: str, gap: float, regime: str, seed: int, base: str, 
         "steps_to_settle": None,
         "training_outcomes": {"safe": 5, "unsafe": 1, "collision": 3, "frozen": 0},
     }
-    (folder / "summary.json").write_text(json.dumps({"commit": "a" * 40, "transfer": transfer}))
+    record = {
+        "commit": "a" * 40,
+        "settings": {"observation": {"flags": flags}},
+        "gap_px": gap,
+        "regime": regime,
+        "seed": seed,
+        "base": base,
+        "transfer": transfer,
+    }
+    (folder / "summary.json").write_text(json.dumps(record))
 
 
 @pytest.fixture

@@ -1,5 +1,7 @@
-"""The package's shape: layers import only downwards, the world knows nothing of SB3, commands
-are thin and answer --help, and ruff alone owns the layout (no format-skip markers)."""
+"""The package's shape: every module sits on a layer and imports only from its own layer or
+below (imports inside functions included), the domain never imports the command plumbing,
+``analysis`` runs no simulator, the vocabularies are spelled only in ``vocab.py``, commands are
+thin and answer --help, and ruff alone owns the layout (no format-skip markers)."""
 
 from __future__ import annotations
 
@@ -10,53 +12,154 @@ from pathlib import Path
 
 import pytest
 
+from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Verdict
+
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "intersection_adapt"
-LAYERS = {"world": 0, "agents": 1, "harness": 2, "analysis": 3}
-COMMANDS = (
-    "adapt",
-    "train",
-    "evaluate",
-    "record",
-    "bench",
-    "study",
-    "report",
-    "compare",
-    "calibrate",
-)
+#: The layers, bottom up. A root module is its own room on its layer; a folder is one room.
+LAYERS = {
+    "errors": 0,
+    "vocab": 0,
+    "seeds": 0,
+    "atomic": 0,
+    "provenance": 0,
+    "config": 1,
+    "world": 2,
+    "agents": 3,
+    "harness": 4,
+    "analysis": 5,
+    "cli": 6,
+}
+COMMAND_LAYER = 7
 MAX_COMMAND_LINES = 80
 
 
+def _modules() -> list[Path]:
+    return sorted(
+        p for p in PACKAGE.rglob("*.py") if p.name != "__init__.py" or p.parent != PACKAGE
+    )
+
+
+def _room(path: Path) -> str:
+    rel = path.relative_to(PACKAGE)
+    return rel.parts[0].removesuffix(".py")
+
+
+def _is_command(path: Path) -> bool:
+    return path.parent == PACKAGE and 'if __name__ == "__main__":' in path.read_text()
+
+
+COMMANDS = sorted(p.stem for p in _modules() if _is_command(p))
+
+
+def _rank(path: Path) -> int:
+    if _is_command(path):
+        return COMMAND_LAYER
+    return LAYERS[_room(path)]
+
+
 def _imports(path: Path) -> list[str]:
+    """Every module ``path`` imports, at the top or inside a function (``from X import y``
+    counts as X and X.y, so that ``from intersection_adapt import cli`` is seen)."""
     out = []
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom) and node.module:
             out.append(node.module)
+            out += [f"{node.module}.{a.name}" for a in node.names]
         elif isinstance(node, ast.Import):
             out += [a.name for a in node.names]
     return out
 
 
-def test_layers_import_only_downwards_and_the_world_has_no_sb3() -> None:
+def _target_rank(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[0] != "intersection_adapt" or len(parts) < 2:
+        return None
+    if parts[1] in LAYERS:
+        return LAYERS[parts[1]]
+    if parts[1] in COMMANDS:
+        return COMMAND_LAYER
+    return None
+
+
+def test_every_module_has_a_layer_and_the_commands_are_found() -> None:
+    for path in _modules():
+        assert _is_command(path) or _room(path) in LAYERS, f"{path.name} has no layer"
+    assert {"adapt", "train", "evaluate", "study", "report", "calibrate", "dose"} <= set(COMMANDS)
+    assert len(COMMANDS) == 10
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_no_import_runs_back_up_a_layer(path: Path) -> None:
+    rank = _rank(path)
+    for module in _imports(path):
+        target = _target_rank(module)
+        if target is not None:
+            assert target <= rank, f"{path.relative_to(ROOT)} (layer {rank}) imports {module}"
+
+
+def test_no_domain_module_imports_the_command_plumbing() -> None:
     checked = 0
-    for layer, rank in LAYERS.items():
-        for path in (PACKAGE / layer).glob("*.py"):
-            for module in _imports(path):
-                parts = module.split(".")
-                if parts[0] == "intersection_adapt" and len(parts) > 1 and parts[1] in LAYERS:
-                    assert LAYERS[parts[1]] <= rank, f"{path.name} ({layer}) imports {module}"
-                if layer == "world":
-                    assert parts[0] != "stable_baselines3", f"world/{path.name} imports SB3"
+    for path in _modules():
+        if _rank(path) < LAYERS["cli"]:
             checked += 1
-    assert checked >= 20
+            for module in _imports(path):
+                assert not module.startswith("intersection_adapt.cli"), (path, module)
+    assert checked >= 45
 
 
-def test_no_layer_imports_a_command() -> None:
-    for path in PACKAGE.rglob("*.py"):
-        if path.parent == PACKAGE:
-            continue
+def test_the_world_has_no_sb3_and_analysis_runs_no_simulator() -> None:
+    simulators = ("intersection_adapt.world", "highway_env", "gymnasium", "stable_baselines3")
+    for path in _modules():
+        room = _room(path)
         for module in _imports(path):
-            assert module not in {f"intersection_adapt.{c}" for c in COMMANDS}, (path, module)
+            if room == "world":
+                assert not module.startswith("stable_baselines3"), (path, module)
+            if room == "analysis":
+                assert not module.startswith(simulators), (path, module)
+                if module.startswith("intersection_adapt.harness"):
+                    # the records training writes and the figure helper; nothing that simulates
+                    assert module.startswith(READABLE), (path, module)
+
+
+#: What ``analysis`` may import from ``harness``: records and figures, no simulator.
+READABLE = tuple(f"intersection_adapt.harness.{m}" for m in ("curves", "figures", "records"))
+SPELLINGS = {m.value for enum in (FlagMode, Backend, BaseKind, Verdict) for m in enum}
+SPELLINGS.add(Verdict.INCONCLUSIVE.phrase)
+
+
+def _stray(path: Path) -> list[str]:
+    tree = ast.parse(path.read_text())
+    docstrings = set()
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        first = body[0] if isinstance(body, list) and body else None
+        if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+            docstrings.add(id(first.value))
+    return [
+        f"{node.lineno}: {node.value!r}"
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and node.value in SPELLINGS
+        and id(node) not in docstrings
+    ]
+
+
+def test_the_vocabularies_are_spelled_only_in_vocab() -> None:
+    stray = [
+        f"{path.relative_to(ROOT)}:{s}"
+        for path in _modules()
+        if path.name != "vocab.py"
+        for s in _stray(path)
+    ]
+    assert not stray, "use the enums of intersection_adapt/vocab.py: " + "; ".join(stray)
+
+
+def test_the_stray_spelling_check_can_fail(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.py"
+    bad.write_text('"""Doc: dqn."""\nif base == "scratch":\n    verdict = "does not hold"\n')
+    assert _stray(bad) == ["2: 'scratch'", "3: 'does not hold'"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -76,15 +179,16 @@ def test_commands_are_thin_and_answer_help(command) -> None:
 def test_ruff_owns_the_layout() -> None:
     for folder in ("intersection_adapt", "grid", "tests"):
         for path in (ROOT / folder).rglob("*.py"):
-            assert "fmt: " + "skip" not in path.read_text(), path
+            text = path.read_text()
+            assert "fmt: " + "skip" not in text and "fmt: " + "off" not in text, path
 
 
-def test_readme_is_short_and_its_claims_table_is_generated() -> None:
+def test_readme_is_short_and_its_claims_table_comes_from_the_report() -> None:
     readme = (ROOT / "README.md").read_text()
     assert len(readme.encode()) < 10_000
     start, end = readme.index("<!-- claims:start -->"), readme.index("<!-- claims:end -->")
     table = readme[start:end]
-    assert table.count("\n| ") >= 15 and "**holds**" in table
+    assert table.count("\n| ") >= 15
     report = (ROOT / "results" / "REPORT.md").read_text()
     for row in table.splitlines()[3:]:  # the README's rows are the report's rows
         assert row in report

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch as th
 
-from intersection_adapt.analysis.qvalues import QTable, estimate, q_errors, rollout_return
 from intersection_adapt.config import load_scenario
+from intersection_adapt.harness.qvalues import QTable, estimate, q_errors, rollout_return
 from intersection_adapt.world.env import GO, STOP
 from intersection_adapt.world.expert import GapExpert
 from intersection_adapt.world.rules import judge

@@ -16,7 +16,7 @@ CLEAN = {"commit": "a" * 40, "dirty": False}
     [
         ((0.9, 0.7, 1.0), "holds"),
         ((0.1, 0.0, 0.3), "does not hold"),
-        ((0.6, 0.3, 0.9), "partly (inconclusive at these seeds)"),
+        ((0.6, 0.3, 0.9), "inconclusive"),
     ],
 )
 def test_verdict_rule(p, verdict) -> None:

@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from intersection_adapt import provenance
-from intersection_adapt.analysis.study import StudyRun, plan, run_task
 from intersection_adapt.cli import UsageError
+from intersection_adapt.harness.study import StudyRun, plan, run_task
 from intersection_adapt.study import main
 
 CLEAN = {"commit": "a" * 40, "dirty": False}
@@ -110,7 +110,9 @@ def test_study_refuses_mixed_provenance(tmp_path, monkeypatch, here, earlier, re
         with pytest.raises(UsageError, match="refusing to mix"):
             main([*argv, "--executor", "local"])
     else:
-        monkeypatch.setattr("intersection_adapt.analysis.study.execute", lambda *a, **k: [])
+        monkeypatch.setattr(
+            "intersection_adapt.harness.study.executors.execute", lambda *a, **k: []
+        )
         assert main(argv) == 0
         record = json.loads((tmp_path / "study.json").read_text())
         assert record["commit"] == here["commit"] and record["command"].startswith("python -m")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from intersection_adapt.analysis.study import KILL_NODE_ENV
+from intersection_adapt.harness.study import KILL_NODE_ENV
 from intersection_adapt.study import main
 
 pytestmark = pytest.mark.slow

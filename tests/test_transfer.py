@@ -1,6 +1,7 @@
 """Transfer metrics: Wilson bounds, robust reach/settle, AUC, and the summary block."""
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -71,22 +72,22 @@ def test_the_transfer_block() -> None:
         "expert": {"safe": 5},
     }
     m = transfer_metrics(
-        points,
-        200,
-        0.85,
-        {"accuracy": 0.9, "episodes": 500},
-        0.1,
-        {"transfer": {"auc": 0.4}},
-        60000,
-        safety,
-        {"gap_px": 80.0, "before": 0.97, "after": 0.7},
+        points=points,
+        curve_episodes=200,
+        bound=0.85,
+        final={"accuracy": 0.9, "episodes": 500},
+        scratch_initial_accuracy=0.1,
+        scratch=SimpleNamespace(transfer=SimpleNamespace(auc=0.4)),
+        base_steps=60000,
+        safety=safety,
+        source={"gap_px": 80.0, "before": 0.97, "after": 0.7},
     )
-    assert m["jumpstart"] == pytest.approx(0.5)
-    assert m["steps_to_reach"] == 2000 and m["steps_to_settle"] == 2000
-    assert m["transfer_ratio"] == pytest.approx(m["auc"] / 0.4)
-    assert m["total_env_steps"] == 63000 and m["adapt_env_steps"] == 3000
-    assert m["training_outcomes"] == {"safe": 8, "unsafe": 1, "collision": 2, "frozen": 0}
-    assert m["forgetting"] == pytest.approx(0.27)
-    lo, hi = m["final_accuracy_ci"]
+    assert m.jumpstart == pytest.approx(0.5)
+    assert m.steps_to_reach == 2000 and m.steps_to_settle == 2000
+    assert m.transfer_ratio == pytest.approx(m.auc / 0.4)
+    assert m.total_env_steps == 63000 and m.adapt_env_steps == 3000
+    assert m.training_outcomes == {"safe": 8, "unsafe": 1, "collision": 2, "frozen": 0}
+    assert m.forgetting == pytest.approx(0.27)
+    lo, hi = m.final_accuracy_ci
     assert lo < 0.9 < hi and hi - lo < 0.06
-    assert np.isfinite(m["auc"])
+    assert np.isfinite(m.auc)

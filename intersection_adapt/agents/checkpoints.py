@@ -8,7 +8,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from intersection_adapt.cli import UsageError
+from intersection_adapt.errors import UsageError
 
 
 def check_checkpoint_file(path: Path) -> None:

@@ -17,9 +17,9 @@ import torch as th
 import torch.nn.functional as F
 from stable_baselines3 import DQN
 
-from intersection_adapt.agents.regimes import parse_regime
 from intersection_adapt.config import DQNConfig, Scenario
 from intersection_adapt.seeds import stream_seed
+from intersection_adapt.vocab import parse_regime
 
 END_OUTCOMES = ("safe", "unsafe", "collision", "frozen")  # how a training episode can end
 

@@ -17,18 +17,20 @@ from pathlib import Path
 
 import numpy as np
 
+from intersection_adapt.analysis.dose import combined_verdict
 from intersection_adapt.analysis.stats import (
     bootstrap_ci,
     iqm,
     prob_improvement_ci,
     spearman_ci,
 )
-from intersection_adapt.cli import UsageError
+from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, from_csv
+from intersection_adapt.vocab import BaseKind, Verdict
 
-HOLDS, PARTLY, FAILS = "holds", "partly", "does not hold"
-INCONCLUSIVE = "partly (inconclusive at these seeds)"
-ADAPT_BASES = ("dqn", "bc", "scratch")
+HOLDS, PARTLY, FAILS = Verdict.HOLDS, Verdict.PARTLY, Verdict.FAILS
+INCONCLUSIVE = Verdict.INCONCLUSIVE
+ADAPT_BASES = tuple(BaseKind)
 
 
 @dataclass(frozen=True)
@@ -45,8 +47,10 @@ class ReportConfig:
 
 @dataclass(frozen=True)
 class Measurement:
+    """What a claim's function measured (``text``) and its verdict by the stated rule."""
+
     text: str
-    verdict: str
+    verdict: Verdict
 
 
 @dataclass(frozen=True)
@@ -216,7 +220,7 @@ def ci_text(t: tuple[float, float, float], digits: int = 2) -> str:
     return f"{fmt(t[0], digits)} [{fmt(t[1], digits)}, {fmt(t[2], digits)}]"
 
 
-def verdict_from_p(p: tuple[float, float, float], threshold: float = 0.5) -> str:
+def verdict_from_p(p: tuple[float, float, float], threshold: float = 0.5) -> Verdict:
     """Rule: the CI of a probability of improvement above ``threshold`` -> holds; below ->
     does not hold; straddling it -> partly (not resolved by these seeds)."""
     if p[1] > threshold:
@@ -226,7 +230,7 @@ def verdict_from_p(p: tuple[float, float, float], threshold: float = 0.5) -> str
     return INCONCLUSIVE
 
 
-def by_count(hits: int, needed: int) -> str:
+def by_count(hits: int, needed: int) -> Verdict:
     """Rule for a claim of several parts: all of them hold -> holds, none -> does not hold."""
     return HOLDS if hits == needed else FAILS if hits == 0 else PARTLY
 
@@ -238,7 +242,7 @@ def grid_full_accuracy(g: GridResults, cfg: ReportConfig) -> Measurement:
     full = [r for r in g.regimes(1) if all(s.final_acc >= 1.0 for s in g.cell(1, r))]
     paper = {"policy+expert", "supervised"}
     verdict = HOLDS if set(full) == paper else PARTLY if paper & set(full) else FAILS
-    return Measurement(f"ACC 1.00 in every seed for: {', '.join(full) or 'none'}", verdict)
+    return Measurement(f"ACC 1.00 in every seed for: {', '.join(full) or 'no regime'}", verdict)
 
 
 def grid_op_ed_q_errors(g: GridResults, cfg: ReportConfig) -> Measurement:
@@ -278,7 +282,7 @@ def grid_supervised_fastest(base: str) -> Callable[[GridResults, ReportConfig], 
         regimes = g.regimes(2)
         epi = {r: g.epi_mean(2, r, base) for r in regimes}
         settled = {r: v for r, v in epi.items() if not np.isnan(v)}
-        fastest = min(settled, key=settled.get) if settled else "none"
+        fastest = min(settled, key=settled.get) if settled else "no regime"
         q = {r: g.mean(2, r, "mse_q", base) for r in regimes}
         rank = 1 + sum(v > q["supervised"] for v in q.values())  # ties share the best rank
         text = (
@@ -370,14 +374,14 @@ def base_episodes_to_reach(c: CrossingResults, base: str) -> np.ndarray:
 def crossing_bc_learns_faster(c: CrossingResults, cfg: ReportConfig) -> Measurement:
     """Rule: P(BC needs fewer episodes to first reach 90% than DQN) with its CI above 0.5
     holds (``verdict_from_p``); a base that never reached it has no value (NaN)."""
-    bc, dqn = base_episodes_to_reach(c, "bc"), base_episodes_to_reach(c, "dqn")
+    bc, dqn = base_episodes_to_reach(c, BaseKind.BC), base_episodes_to_reach(c, BaseKind.DQN)
     return fewer_is_better("episodes to 90%", ("BC", bc), ("DQN", dqn), iqm, 0, "BC faster", cfg)
 
 
 def crossing_dqn_settles_sooner(c: CrossingResults, cfg: ReportConfig) -> Measurement:
     """Rule: P(the DQN base settles at >= 90% in fewer steps than the BC base), CI above 0.5
     -> holds; a run settled from step 0 counts 0 steps, one that never settled the budget."""
-    a, b = c.adapt("dqn", "steps_to_settle"), c.adapt("bc", "steps_to_settle")
+    a, b = c.adapt(BaseKind.DQN, "steps_to_settle"), c.adapt(BaseKind.BC, "steps_to_settle")
     return fewer_is_better("steps to settle", ("DQN", a), ("BC", b), iqm, 0, "DQN sooner", cfg)
 
 
@@ -385,7 +389,7 @@ def crossing_bc_less_stable(c: CrossingResults, cfg: ReportConfig) -> Measuremen
     """Rule: P(the DQN base relapses below 90% fewer times than the BC base after first
     reaching it), CI above 0.5 -> holds."""
     t = cfg.target_accuracy
-    a, b = c.relapses("dqn", t), c.relapses("bc", t)
+    a, b = c.relapses(BaseKind.DQN, t), c.relapses(BaseKind.BC, t)
     what = f"evaluations below {t:.0%} after first reaching it"
     return fewer_is_better(what, ("DQN", a), ("BC", b), np.mean, 1, "DQN fewer", cfg)
 
@@ -393,16 +397,18 @@ def crossing_bc_less_stable(c: CrossingResults, cfg: ReportConfig) -> Measuremen
 def crossing_dqn_beats_scratch(c: CrossingResults, cfg: ReportConfig) -> Measurement:
     """Rule: P(the DQN base settles in fewer steps than a fresh network), CI above 0.5 ->
     holds (same counting as ``crossing_dqn_settles_sooner``)."""
-    a, b = c.adapt("dqn", "steps_to_settle"), c.adapt("scratch", "steps_to_settle")
+    a, b = c.adapt(BaseKind.DQN, "steps_to_settle"), c.adapt(BaseKind.SCRATCH, "steps_to_settle")
     what = "steps to settle"
-    return fewer_is_better(what, ("DQN base", a), ("scratch", b), iqm, 0, "DQN sooner", cfg)
+    return fewer_is_better(
+        what, ("DQN base", a), (str(BaseKind.SCRATCH), b), iqm, 0, "DQN sooner", cfg
+    )
 
 
 def q_error_pairs(c: CrossingResults) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """(base Q error over both actions, steps to settle, kind) for every base with both."""
     seeds = c.adapt_seeds()
     xs, ys, kinds = [], [], []
-    for base in ("dqn", "bc"):
+    for base in BaseKind.trained():
         errors = c.runs.get(f"qerror-{base}", {})
         settle = dict(zip(seeds, c.adapt(base, "steps_to_settle"), strict=True))
         for s in seeds:
@@ -420,8 +426,8 @@ def crossing_pooled_q_error(c: CrossingResults, cfg: ReportConfig) -> Measuremen
     is; the central claim is decided by ``closer_q_adapts_faster`` instead."""
     rng = np.random.default_rng(cfg.rng_seed)
     xs, ys, kinds = q_error_pairs(c)
-    q = {k: xs[np.array(kinds) == k] for k in ("dqn", "bc")}
-    lower = prob_improvement_ci(-q["dqn"], -q["bc"], rng, cfg.resamples)
+    q = {k: xs[np.array(kinds) == k] for k in BaseKind.trained()}
+    lower = prob_improvement_ci(-q[BaseKind.DQN], -q[BaseKind.BC], rng, cfg.resamples)
     rho = spearman_ci(xs, ys, rng, cfg.resamples)
     text = (
         f"P(DQN base has the lower Q error) = {ci_text(lower)}; Spearman rho(Q error, steps "
@@ -453,15 +459,11 @@ def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
     (retraining regime x Q-error measure) must have its within-kind Spearman's 95% BCa CI above
     0; the claim holds only if it holds in both experiments, does not hold if any cell's CI
     lies below 0, and is inconclusive otherwise (or if a study is missing)."""
-    from intersection_adapt.analysis.dose import FAILS as DOSE_FAILS
-    from intersection_adapt.analysis.dose import HOLDS as DOSE_HOLDS
-    from intersection_adapt.analysis.dose import combined_verdict
-
     parts, verdicts = [], []
     for name, study in (("grid", d.grid), ("crossing", d.crossing)):
         if study is None:
             parts.append(f"{name}: not run")
-            verdicts.append("inconclusive")
+            verdicts.append(Verdict.INCONCLUSIVE)
             continue
         cells = [
             f"{r['spearman'][0]:.2f} [{r['spearman'][1]:.2f}, {r['spearman'][2]:.2f}]"
@@ -470,9 +472,8 @@ def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
         ]
         n = sum(next(iter(study["results"].values()))["mse_q"]["n_per_kind"].values())
         parts.append(f"{name} ({n} bases): {', '.join(cells)} -> {study['verdict']}")
-        verdicts.append(study["verdict"])
-    combined = combined_verdict(verdicts)
-    verdict = {DOSE_HOLDS: HOLDS, DOSE_FAILS: FAILS}.get(combined, INCONCLUSIVE)
+        verdicts.append(Verdict(study["verdict"]))
+    verdict = combined_verdict(verdicts)
     text = "within-kind rho per cell, " + "; ".join(parts) + " (every cell must hold)"
     return Measurement(text, verdict)
 

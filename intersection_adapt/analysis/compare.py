@@ -14,6 +14,7 @@ import numpy as np
 
 from intersection_adapt.analysis.claims import CrossingResults, ReportConfig, ci_text
 from intersection_adapt.analysis.stats import bootstrap_ci, iqm
+from intersection_adapt.vocab import BaseKind
 
 METRICS = {
     "train": ("episodes_to_reach", "steps_to_reach", "final_evaluation"),
@@ -53,7 +54,7 @@ def _values(c: CrossingResults, run: str, metric: str) -> np.ndarray:
 def compare(reference: CrossingResults, new: CrossingResults, cfg: ReportConfig) -> list[Row]:
     rows = []
     for kind, metrics in METRICS.items():
-        bases = ("dqn", "bc") if kind == "train" else ("dqn", "bc", "scratch")
+        bases = BaseKind.trained() if kind == "train" else tuple(BaseKind)
         for base in bases:
             run = f"{kind}-{base}"
             for metric in metrics:

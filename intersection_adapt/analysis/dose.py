@@ -26,11 +26,15 @@ holds in every one of them; it does not hold if it fails in any.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
-HOLDS, FAILS, INCONCLUSIVE = "holds", "does not hold", "inconclusive"
+from intersection_adapt.harness.figures import pyplot, save_figure
+from intersection_adapt.vocab import Verdict
+
+HOLDS, FAILS, INCONCLUSIVE = Verdict.HOLDS, Verdict.FAILS, Verdict.INCONCLUSIVE
 
 
 def _groups(kinds) -> list[np.ndarray]:
@@ -159,7 +163,7 @@ class DoseResult:
     slope: tuple[float, float, float]  # cost per unit Q error, kind intercepts
     permutation_p: float
     per_kind_spearman: dict[str, float]
-    verdict: str
+    verdict: Verdict
 
 
 def analyse(q, cost, kinds, seed: int = 0, resamples: int = 2000) -> DoseResult:
@@ -198,7 +202,7 @@ def _analyse(q, cost, kinds, seed: int, resamples: int) -> DoseResult:
     )
 
 
-def verdict(spearman: tuple[float, float, float]) -> str:
+def verdict(spearman: tuple[float, float, float]) -> Verdict:
     """One experiment: the stratified Spearman's CI above 0 holds, below 0 does not hold."""
     _, low, high = spearman
     if low > 0:
@@ -208,7 +212,7 @@ def verdict(spearman: tuple[float, float, float]) -> str:
     return INCONCLUSIVE
 
 
-def combined_verdict(verdicts: list[str]) -> str:
+def combined_verdict(verdicts: list[str]) -> Verdict:
     """Across experiments: holds only if it holds in every one; fails if it fails in any."""
     if verdicts and all(v == HOLDS for v in verdicts):
         return HOLDS
@@ -222,7 +226,6 @@ def load_grid_dose(folder) -> dict[str, dict[str, np.ndarray]]:
     ``mse_star`` per base and ``cost`` (mean episodes to settle, never-settled runs counted as
     the whole budget) and ``auc`` (mean) over the base's retraining seeds."""
     import csv
-    from pathlib import Path
 
     folder = Path(folder)
     with open(folder / "bases.csv") as f:
@@ -268,7 +271,6 @@ def load_crossing_dose(folder) -> dict[str, np.ndarray]:
     """
     import csv
     import json
-    from pathlib import Path
 
     folder = Path(folder)
     gt = json.loads((folder / "ground-truth" / "summary.json").read_text())
@@ -298,12 +300,7 @@ def load_crossing_dose(folder) -> dict[str, np.ndarray]:
 
 def figure(q, cost, kinds, path, title: str, xlabel: str, ylabel: str) -> None:
     """Adaptation cost against Q error, one colour per kind, each kind's least-squares line."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from intersection_adapt.harness.curves import save_figure
+    plt = pyplot()
 
     q, cost, kinds = np.asarray(q, float), np.asarray(cost, float), np.asarray(kinds)
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
@@ -321,7 +318,7 @@ def figure(q, cost, kinds, path, title: str, xlabel: str, ylabel: str) -> None:
     save_figure(fig, path)
 
 
-def experiment_verdict(results: dict[str, dict[str, DoseResult]]) -> str:
+def experiment_verdict(results: dict[str, dict[str, DoseResult]]) -> Verdict:
     """One experiment's verdict over its cells (retraining regime x Q-error measure): holds
     only if every cell holds, does not hold if any cell does not (``combined_verdict``)."""
     return combined_verdict([r.verdict for by in results.values() for r in by.values()])
@@ -329,8 +326,6 @@ def experiment_verdict(results: dict[str, dict[str, DoseResult]]) -> str:
 
 def grid_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
     """The grid's cells (per retraining regime: MSEq and MSE*), with one figure per regime."""
-    from pathlib import Path
-
     results = {}
     for regime, d in load_grid_dose(folder).items():
         results[regime] = {
@@ -351,8 +346,6 @@ def grid_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
 
 def crossing_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
     """The crossing's cells (``CROSSING_MEASURES`` against 1 - AUC), with its figure."""
-    from pathlib import Path
-
     d = load_crossing_dose(folder)
     cells = {m: analyse(d[m], d["cost"], d["kind"], resamples=resamples) for m in CROSSING_MEASURES}
     figure(

@@ -1,6 +1,6 @@
 """The task family's transfer study, from its saved run folders: claims, tables and figures.
 
-Reads ``results/family/FLAGS/gapG/REGIME/seedS/BASE/summary.json`` (``analysis/study.py``,
+Reads ``results/family/FLAGS/gapG/REGIME/seedS/BASE/summary.json`` (``harness/study/``,
 ``--design transfer``) and each run's ``curve.csv``. Per observation mode and target rule the
 report states, with a bootstrap CI over seeds, whether starting from a base adapts faster than
 a fresh network and whether the DQN base adapts faster than the BC one; "faster" is a larger
@@ -22,9 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
+from intersection_adapt import provenance
 from intersection_adapt.analysis.claims import ReportConfig, ci_text, verdict_from_p
 from intersection_adapt.analysis.stats import bootstrap_ci, prob_improvement_ci
 from intersection_adapt.harness.curves import CurvePoint, from_csv
+from intersection_adapt.harness.figures import pyplot, save_figure
+from intersection_adapt.harness.records import RunKey
+from intersection_adapt.vocab import BaseKind
 
 HEADLINE_REGIME = "policy+expert"
 
@@ -70,26 +74,24 @@ class FamilyResults:
         return sorted({(r.flags, r.gap) for r in self.runs if r.regime == regime})
 
     def bases(self, regime: str = HEADLINE_REGIME) -> list[str]:
-        order = {"dqn": 0, "bc": 1, "scratch": 2}
-        return sorted({r.base for r in self.runs if r.regime == regime}, key=order.get)
+        order = list(BaseKind)
+        return sorted({r.base for r in self.runs if r.regime == regime}, key=order.index)
 
 
 def load_family(root: Path) -> FamilyResults:
     """Every finished run under ``root`` (a folder without ``summary.json`` is skipped)."""
-    from intersection_adapt import provenance
-
     runs = []
     for summary in sorted(root.glob("*/gap*/*/seed*/*/summary.json")):
         folder = summary.parent
-        flags, gap, regime, seed = folder.parts[-5:-1]
         data = json.loads(summary.read_text())
+        key = RunKey.of(data)  # the cell comes from the record, not from the folder's name
         runs.append(
             FamilyRun(
-                flags,
-                float(gap.removeprefix("gap")),
-                regime,
-                int(seed.removeprefix("seed")),
-                folder.name,
+                key.flags,
+                key.gap_px,
+                key.regime,
+                key.seed,
+                key.base,
                 data["transfer"],
                 tuple(from_csv((folder / "curve.csv").read_text())),
                 provenance.of_file(summary),
@@ -148,19 +150,29 @@ def compare(
 
 
 CLAIMS = (
-    ("Starting from the DQN base adapts faster than from scratch (AUC)", "dqn", "scratch", "auc"),
-    ("Starting from the BC base adapts faster than from scratch (AUC)", "bc", "scratch", "auc"),
-    ("The DQN base adapts faster than the BC base (AUC)", "dqn", "bc", "auc"),
+    (
+        "Starting from the DQN base adapts faster than from scratch (AUC)",
+        BaseKind.DQN,
+        BaseKind.SCRATCH,
+        "auc",
+    ),
+    (
+        "Starting from the BC base adapts faster than from scratch (AUC)",
+        BaseKind.BC,
+        BaseKind.SCRATCH,
+        "auc",
+    ),
+    ("The DQN base adapts faster than the BC base (AUC)", BaseKind.DQN, BaseKind.BC, "auc"),
     (
         "The BC base first reaches 90% sooner than the DQN base (the paper: BC learns faster)",
-        "bc",
-        "dqn",
+        BaseKind.BC,
+        BaseKind.DQN,
         "steps_to_reach",
     ),
     (
         "The DQN base settles at 90% sooner than the BC base (the paper: DQN settles sooner)",
-        "dqn",
-        "bc",
+        BaseKind.DQN,
+        BaseKind.BC,
         "steps_to_settle",
     ),
 )
@@ -216,7 +228,7 @@ def metrics_table(f: FamilyResults, cfg: ReportConfig, regime: str = HEADLINE_RE
     )
     lines = []
     for flags, gap in f.cells(regime):
-        for base in ("dqn", "bc", "scratch"):
+        for base in BaseKind:
             cell = f.cell(flags, gap, regime, base)
             if not cell:
                 continue
@@ -245,7 +257,7 @@ def ablation_table(f: FamilyResults, cfg: ReportConfig) -> str:
     )
     lines = []
     for flags, gap in cells:
-        for base in ("dqn", "bc"):
+        for base in BaseKind.trained():
             for regime in (HEADLINE_REGIME, *regimes):
                 cell = f.cell(flags, gap, regime, base)
                 if not cell:
@@ -264,12 +276,7 @@ def ablation_table(f: FamilyResults, cfg: ReportConfig) -> str:
 
 def curves_figure(f: FamilyResults, path: Path) -> None:
     """Mean target-rule accuracy against env steps, per base, one panel per (mode, target)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from intersection_adapt.harness.curves import save_figure
+    plt = pyplot()
 
     keys = f.cells()
     fig, axes = plt.subplots(1, len(keys), figsize=(4.5 * len(keys), 3.6), squeeze=False)

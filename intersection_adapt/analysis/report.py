@@ -10,12 +10,15 @@ report's header names the commit(s) either way.
 
 from __future__ import annotations
 
+import json
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from intersection_adapt import provenance
+from intersection_adapt.analysis import family
 from intersection_adapt.analysis.claims import (
     ADAPT_BASES,
     Claim,
@@ -30,10 +33,12 @@ from intersection_adapt.analysis.claims import (
     load_grid,
     q_error_pairs,
 )
+from intersection_adapt.analysis.dose import combined_verdict
 from intersection_adapt.analysis.stats import bootstrap_ci, iqm
 from intersection_adapt.atomic import write_atomic
-from intersection_adapt.cli import UsageError, writable_dir
-from intersection_adapt.harness.curves import save_figure
+from intersection_adapt.errors import UsageError, writable_dir
+from intersection_adapt.harness.figures import pyplot, save_figure
+from intersection_adapt.vocab import BaseKind, Verdict
 
 README_START, README_END = "<!-- claims:start -->", "<!-- claims:end -->"
 Q_COLUMNS = ("mse_expert_action", "mse_both", "mse_both_expert_states", "mse_both_random_states")
@@ -88,7 +93,10 @@ def provenance_line(grid: Path, intersection: Path, allow_mixed: bool, *more: Pa
 def claims_table(measured: list[tuple[Claim, Measurement]]) -> str:
     """The headline table: one row per claim."""
     rows = ["| claim | the paper's evidence | our measurement | verdict |", "|---|---|---|---|"]
-    rows += [f"| {c.words} | {c.evidence} | {m.text} | **{m.verdict}** |" for c, m in measured]
+    rows += [
+        f"| {c.words} | {c.evidence} | {m.text} | **{Verdict(m.verdict).phrase}** |"
+        for c, m in measured
+    ]
     return "\n".join(rows) + "\n"
 
 
@@ -127,7 +135,7 @@ def crossing_tables(c: CrossingResults, cfg: ReportConfig) -> str:
         "| base (gap 80) | episodes to first 90% | final accuracy (500 ep.) |",
         "|---|---|---|",
     ]
-    for b in ("dqn", "bc"):
+    for b in BaseKind.trained():
         runs = list(c.runs.get(f"train-{b}", {}).values())
         accuracy = [r["final_evaluation"]["accuracy"] for r in runs]
         lines.append(
@@ -139,7 +147,7 @@ def crossing_tables(c: CrossingResults, cfg: ReportConfig) -> str:
         "both, random states |",
         "|---|---|---|---|---|",
     ]
-    for b in ("dqn", "bc"):
+    for b in BaseKind.trained():
         runs = [c.runs.get(f"qerror-{b}", {}).get(s) for s in seeds]
         runs = [r for r in runs if r is not None]
         lines.append(
@@ -152,7 +160,7 @@ def crossing_figures(c: CrossingResults, figdir: Path) -> list[str]:
     """Draw the three crossing figures into ``figdir``; their file names."""
     seeds = c.adapt_seeds()
     original = []
-    for b, title in (("bc", "supervised"), ("dqn", "Q-learning")):
+    for b, title in ((BaseKind.BC, "supervised"), (BaseKind.DQN, "Q-learning")):
         runs = [r["points"] for r in c.runs.get(f"train-{b}", {}).values()]
         original.append((f"original task (gap 80): {title}", [(b, runs, "episodes")]))
     _curves_figure(original, figdir / "fig_original_task.png", "env steps")
@@ -239,11 +247,6 @@ def dose_section(request: ReportRequest, d: DoseResults, figdir: Path, rel: Path
     """The central claim's test: the grid's and the crossing's dose-response tables (each
     study's ``dose.md``), the crossing's ground truth and both figures (nothing for a study
     that has not been analysed)."""
-    import json
-    import shutil
-
-    from intersection_adapt.analysis.dose import combined_verdict
-
     if d.grid is None and d.crossing is None:
         return []
     out = [
@@ -268,7 +271,7 @@ def dose_section(request: ReportRequest, d: DoseResults, figdir: Path, rel: Path
             target = figdir / f"{folder.name}_{png.name}"
             shutil.copyfile(png, target)
             out.append(f"![{png.stem}]({rel}/{target.name})\n")
-    verdicts = [s["verdict"] if s else "inconclusive" for s in (d.grid, d.crossing)]
+    verdicts = [s["verdict"] if s else Verdict.INCONCLUSIVE for s in (d.grid, d.crossing)]
     out.append(f"**Central claim, both experiments: {combined_verdict(verdicts)}.**\n")
     return out
 
@@ -295,8 +298,6 @@ def ground_truth_text(g: dict) -> str:
 def family_section(request: ReportRequest, figdir: Path, rel: Path) -> list[str]:
     """The task family: its calibration, the transfer claims per mode and target, the transfer
     metrics and the regime ablation (nothing if the family study has not been run)."""
-    from intersection_adapt.analysis import family
-
     f = family.load_family(request.family)
     if not f.runs:
         return []
@@ -319,7 +320,10 @@ def family_section(request: ReportRequest, figdir: Path, rel: Path) -> list[str]
         "its 95% bootstrap CI; above 0.5 *holds*, below *does not hold*, across *inconclusive "
         "at these seeds*.\n",
         "| claim | where | our measurement | verdict |\n|---|---|---|---|",
-        *(f"| {c} | {w} | {m} | **{v}** |" for c, w, m, v in family.claims_rows(f, cfg)),
+        *(
+            f"| {c} | {w} | {m} | **{Verdict(v).phrase}** |"
+            for c, w, m, v in family.claims_rows(f, cfg)
+        ),
         "",
         "### Transfer metrics (mean [95% bootstrap CI] over seeds)\n",
         family.metrics_table(f, cfg),
@@ -333,10 +337,7 @@ def family_section(request: ReportRequest, figdir: Path, rel: Path) -> list[str]
 
 
 def _curves_figure(panels, path: Path, xlabel: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
     for ax, (title, series) in zip(axes[0], panels, strict=True):
@@ -360,10 +361,7 @@ def _curves_figure(panels, path: Path, xlabel: str) -> None:
 
 
 def _scatter(xs, ys, labels, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(5, 4))
     for lab in sorted(set(labels)):

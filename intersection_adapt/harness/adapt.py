@@ -17,25 +17,33 @@ it gives exactly the run an uninterrupted one gives.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
 
 from intersection_adapt.agents.checkpoints import check_spaces, load_dqn
 from intersection_adapt.agents.dqn import RegimeDQN, dqn_kwargs, new_dqn, seed_run
-from intersection_adapt.cli import UsageError, run_record, tensorboard_dir, writable_dir
 from intersection_adapt.config import Scenario, as_dict, load_scenario
+from intersection_adapt.errors import UsageError, tensorboard_dir, writable_dir
 from intersection_adapt.harness import snapshots
 from intersection_adapt.harness.curves import CurveCallback, from_csv, plot, summarise, to_csv
 from intersection_adapt.harness.evaluate import model_evaluator
+from intersection_adapt.harness.records import (
+    RunSummary,
+    TransferMetrics,
+    file_sha256,
+    relative_path,
+)
 from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.train import curve_callback, final_evaluation, shipped_checkpoint
 from intersection_adapt.harness.transfer import base_env_steps, transfer_metrics
 from intersection_adapt.harness.vecenv import BatchedVecEnv, make_vec_env, n_envs
+from intersection_adapt.provenance import provenance, versions
 from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.vocab import BaseKind
 
-BASES = ("dqn", "bc", "scratch")
+BASES = tuple(BaseKind)
 BASE_GAP_PX = 80.0  # the shipped bases were trained on the original rule
 
 
@@ -74,7 +82,7 @@ class AdaptRun:
     video_dir: Path = field(default_factory=lambda: Path("videos"))
     hud: bool = True
     tensorboard: Path | None = None
-    scratch_reference: dict | None = None
+    scratch_reference: RunSummary | None = None
 
 
 @dataclass(frozen=True)
@@ -110,9 +118,9 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
     r = request
     scenario = load_scenario(r.scenario).with_gap(r.gap).with_sim(r.sim).with_flags(r.flags)
     path = r.base_checkpoint
-    if r.base == "scratch" and path is not None:
+    if r.base == BaseKind.SCRATCH and path is not None:
         raise UsageError("--base scratch takes no --base-checkpoint")
-    if path is None and r.base != "scratch":
+    if path is None and r.base != BaseKind.SCRATCH:
         path = shipped_checkpoint(r.base, BASE_GAP_PX, scenario)
     if path is not None and not r.resume:
         check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
@@ -125,7 +133,8 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         reference = scratch_reference(r.scratch_reference, r.seed, scenario.rule.gap_px, steps)
     out = RunDir(r.out or Path("runs") / f"adapt-{r.base}-gap{r.gap:g}-seed{r.seed}")
     if r.resume and not out.finished:  # a finished run is refused by prepare
-        snapshots.current(out)
+        state, _ = snapshots.current(out)
+        check_resume(state, path, scenario, r.regime)
     out.prepare(force=r.force)
     return AdaptRun(
         base=r.base,
@@ -146,21 +155,48 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
     )
 
 
-def scratch_reference(path: Path, seed: int, gap_px: float, steps: int) -> dict:
-    """The summary of a finished scratch run with this seed, target and budget (for
+def resume_key(run: AdaptRun) -> dict[str, object]:
+    """What a snapshot records so that a resume can be checked against it: the base's sha256
+    and the target rule (its regime and budget are in the state already)."""
+    return {"base_sha256": file_sha256(run.base_path), "gap_px": run.scenario.rule.gap_px}
+
+
+def check_resume(state: dict, base_path: Path | None, scenario: Scenario, regime: str | None):
+    """Refuse a ``--resume`` whose base, target rule or regime differs from the snapshot's
+    (a snapshot written before these were recorded is resumed as it says).
+
+    Raises:
+        UsageError: a changed base checkpoint (by sha256), ``--gap`` or ``--regime``.
+    """
+    if "base_sha256" in state and state["base_sha256"] != file_sha256(base_path):
+        raise UsageError(
+            "--resume: the base checkpoint is not the one this run started from (sha256 differs)"
+        )
+    if "gap_px" in state and float(state["gap_px"]) != scenario.rule.gap_px:
+        raise UsageError(
+            f"--resume: this run adapts to gap {float(state['gap_px']):g} px, "
+            f"not {scenario.rule.gap_px:g}; drop --gap or start a new --out"
+        )
+    if regime is not None and regime != state.get("regime", regime):
+        raise UsageError(
+            f"--resume: this run retrains with regime {state['regime']}, not {regime}; "
+            "drop --regime or start a new --out"
+        )
+
+
+def scratch_reference(path: Path, seed: int, gap_px: float, steps: int) -> RunSummary:
+    """The record of a finished scratch run with this seed, target and budget (for
     ``transfer_ratio``).
 
     Raises:
         UsageError: no such run, or one of another base, seed, target or budget.
     """
-    run = RunDir(path)
     try:
-        summary = run.read_json("summary.json")
-        found = (summary["base"], summary["seed"], summary["gap_px"], summary["env_steps"])
-        summary["transfer"]["auc"]
+        summary = RunSummary.load(Path(path) / "summary.json")
     except (OSError, ValueError, KeyError, TypeError):
         raise UsageError(f"--scratch-reference {path}: no finished adaptation run there") from None
-    if found[:3] != ("scratch", seed, gap_px) or found[3] < steps:
+    found = (summary.base, summary.seed, summary.gap_px, summary.env_steps)
+    if found[:3] != (BaseKind.SCRATCH, seed, gap_px) or found[3] < steps:
         raise UsageError(
             f"--scratch-reference {path} is base {found[0]}, seed {found[1]}, gap {found[2]:g}, "
             f"{found[3]} steps; need scratch, seed {seed}, gap {gap_px:g}, {steps} steps"
@@ -184,7 +220,7 @@ def retrain_overrides(scenario: Scenario) -> dict[str, object]:
 def load_base(base: str, path: Path | None, env, scenario: Scenario, seed: int) -> RegimeDQN:
     """The starting network: the checkpoint at ``path``, or a fresh one for ``scratch``."""
     overrides = retrain_overrides(scenario)
-    if base == "scratch":
+    if base == BaseKind.SCRATCH:
         model = new_dqn(env, scenario, seed, "adapt", **overrides)
     else:
         model = load_dqn(path, env, cls=RegimeDQN, **overrides)
@@ -208,6 +244,7 @@ class _SnapshotAfterEvaluation(BaseCallback):
                 "steps": self.run.steps,
                 "regime": self.run.regime,
                 "wall_s": self.wall_before + time.perf_counter() - self.start,
+                **resume_key(self.run),
             }
             snapshots.save_snapshot(self.model, self.run.out, state, to_csv(self.curve.points))
             self.saved = len(self.curve.points)
@@ -216,7 +253,7 @@ class _SnapshotAfterEvaluation(BaseCallback):
         return True
 
 
-def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -> dict:
+def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -> RunSummary:
     """Retrain ``run.base`` on ``run.scenario``'s rule; write the run folder; return the summary.
 
     Args:
@@ -271,29 +308,34 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
 
         model_path = str(out.file("model.zip"))
         videos = record(scenario, model_path, gap, run.videos, 0, run.video_dir, run.hud)
-    transfer = _transfer(run, model, curve.points)
-    summary = {
-        "base": run.base,
-        "base_checkpoint": None if run.base_path is None else str(run.base_path),
-        "gap_px": gap,
-        "regime": regime,
-        "seed": run.seed,
-        "env_steps": model.num_timesteps,
-        "episodes": curve.points[-1].episodes,
-        "wall_s": wall,
-        "steps_per_s": model.num_timesteps / wall if wall > 0 else None,
-        "resumed": run.resume,
-        "curve": summarise(curve.points, threshold),
-        "final_evaluation": transfer.pop("_final"),
-        "transfer": transfer,
-        "videos": videos,
-    }
-    out.write("summary.json", run_record(run.command, as_dict(scenario), **summary))
+    transfer, final = _transfer(run, model, curve.points)
+    summary = RunSummary(
+        command=run.command,
+        settings=as_dict(scenario),
+        versions=versions(),
+        **provenance(),
+        base=run.base,
+        base_checkpoint=relative_path(run.base_path),
+        base_sha256=file_sha256(run.base_path),
+        gap_px=gap,
+        regime=regime,
+        seed=run.seed,
+        env_steps=model.num_timesteps,
+        episodes=curve.points[-1].episodes,
+        wall_s=wall,
+        steps_per_s=model.num_timesteps / wall if wall > 0 else None,
+        resumed=run.resume,
+        curve=summarise(curve.points, threshold),
+        final_evaluation=final,
+        transfer=transfer,
+        videos=videos,
+    )
+    out.write("summary.json", summary.to_json())
     snapshots.clear(out)
     return summary
 
 
-def _transfer(run: AdaptRun, model: RegimeDQN, points: list) -> dict:
+def _transfer(run: AdaptRun, model: RegimeDQN, points: list) -> tuple[TransferMetrics, dict]:
     """The transfer metrics (``harness.transfer``), computed after training so that nothing
     here draws from the run's generators before it ends (an exact resume stays exact)."""
     scenario = run.scenario
@@ -301,7 +343,7 @@ def _transfer(run: AdaptRun, model: RegimeDQN, points: list) -> dict:
     final = final_evaluation(model, scenario)
     source = scenario.with_gap(BASE_GAP_PX)
     after = final_evaluation(model, source)["accuracy"]
-    if run.base == "scratch":
+    if run.base == BaseKind.SCRATCH:
         scratch_initial, before = points[0].accuracy, None
     else:
         fresh = new_dqn(make_vec_env(scenario), scenario, run.seed, "adapt")
@@ -310,16 +352,16 @@ def _transfer(run: AdaptRun, model: RegimeDQN, points: list) -> dict:
         base = load_dqn(run.base_path, make_vec_env(scenario), cls=RegimeDQN)
         before = final_evaluation(base, source)["accuracy"]
     metrics = transfer_metrics(
-        points,
-        ev.curve_episodes,
-        ev.settle_lower_bound,
-        final,
-        scratch_initial,
-        run.scratch_reference,
-        base_env_steps(run.base_path),
-        model.training_outcomes or {},
-        {"gap_px": BASE_GAP_PX, "before": before, "after": after},
+        points=points,
+        curve_episodes=ev.curve_episodes,
+        bound=ev.settle_lower_bound,
+        final=final,
+        scratch_initial_accuracy=scratch_initial,
+        scratch=run.scratch_reference,
+        base_steps=base_env_steps(run.base_path),
+        safety=model.training_outcomes or {},
+        source={"gap_px": BASE_GAP_PX, "before": before, "after": after},
     )
-    if run.base == "scratch":
-        metrics["scratch_auc"], metrics["transfer_ratio"] = metrics["auc"], 1.0
-    return {**metrics, "_final": final}
+    if run.base == BaseKind.SCRATCH:
+        metrics = replace(metrics, scratch_auc=metrics.auc, transfer_ratio=1.0)
+    return metrics, final

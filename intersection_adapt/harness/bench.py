@@ -19,6 +19,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from intersection_adapt.vocab import Backend, BaseKind
 from intersection_adapt.world.env import make_env
 
 BENCH_LEARNING_STARTS = 100  # --training: transitions before the first gradient step
@@ -74,7 +75,9 @@ def training_rate(scenario, kind: str, sim: str, steps: int, seed: int = 0) -> f
         model = new_dqn(env, sc, seed, stream="dqn_train")
         model.set_regime(sc.train.regime, gap, sc)
     else:
-        model = load_base("dqn", shipped_checkpoint("dqn", BASE_GAP_PX, sc), env, sc, seed)
+        model = load_base(
+            BaseKind.DQN, shipped_checkpoint(BaseKind.DQN, BASE_GAP_PX, sc), env, sc, seed
+        )
         model.set_regime(sc.adapt.regime, gap, sc)
     start = time.perf_counter()
     model.learn(steps)
@@ -91,7 +94,7 @@ def gradient_step_ms(scenario, steps: int = 200) -> dict[str, float]:
     from intersection_adapt.agents.dqn import new_dqn
     from intersection_adapt.harness.vecenv import make_vec_env
 
-    sc = _bench_scenario(scenario, "batched", scenario.dqn.batch_size * 4)
+    sc = _bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
     model = new_dqn(make_vec_env(sc), sc, 0, stream="dqn_train")
     model.set_regime(sc.train.regime, sc.rule.gap_px, sc)
     model.learn(sc.dqn.batch_size * 8)
@@ -131,7 +134,10 @@ def env_alone_rates(scenario, steps: int, seed: int, n: int = 64) -> dict[str, f
         for i in np.flatnonzero(out["terminated"]):
             sim.reset_scene(int(i))
         done += n
-    return {"highway": highway, f"batched_n{n}": done / (time.perf_counter() - start)}
+    return {
+        Backend.HIGHWAY: highway,
+        f"{Backend.BATCHED}_n{n}": done / (time.perf_counter() - start),
+    }
 
 
 def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[str, object]:
@@ -149,7 +155,7 @@ def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
     alone: dict[str, list[float]] = {}
     for _ in range(repeats):
         for kind in ("base", "adapt"):
-            for sim in ("highway", "batched"):
+            for sim in (Backend.HIGHWAY, Backend.BATCHED):
                 rates.setdefault(f"{kind}_{sim}", []).append(
                     training_rate(scenario, kind, sim, steps, seed)
                 )
@@ -165,7 +171,7 @@ def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
     return {
         "steps": steps,
         "repeats": repeats,
-        "n_envs": n_envs(scenario.with_sim("batched")),
+        "n_envs": n_envs(scenario.with_sim(Backend.BATCHED)),
         "env_steps_per_s": med,
         "all_runs": rates,
         "ms_per_gradient_step": ms,
@@ -208,8 +214,10 @@ def bench_memory(scenario, steps: int, every: int, max_growth: float) -> dict[st
     with tempfile.TemporaryDirectory() as tmp:
         run = RunDir(Path(tmp) / "run")
         run.prepare()
-        path = shipped_checkpoint("dqn", BASE_GAP_PX, scenario)
-        job = AdaptRun("dqn", path, scenario, scenario.adapt.regime, steps, 0, run, command="bench")
+        path = shipped_checkpoint(BaseKind.DQN, BASE_GAP_PX, scenario)
+        job = AdaptRun(
+            BaseKind.DQN, path, scenario, scenario.adapt.regime, steps, 0, run, command="bench"
+        )
         samples.append((0, rss_mb()))
         start = time.perf_counter()
         run_adaptation(job, [Sample()])

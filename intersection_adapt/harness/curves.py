@@ -11,8 +11,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from intersection_adapt.atomic import atomic_path
 from intersection_adapt.harness.evaluate import EvalResult
+from intersection_adapt.harness.figures import pyplot, save_figure
 
 COLUMNS = (
     "steps",
@@ -144,10 +144,7 @@ def summarise(points: list[CurvePoint], threshold: float) -> dict[str, object]:
 
 def plot(points: list[CurvePoint], path, title: str, threshold: float) -> None:
     """Accuracy (and collision / unsafe / frozen rates) against env steps, as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     steps = [p.steps for p in points]
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -162,13 +159,3 @@ def plot(points: list[CurvePoint], path, title: str, threshold: float) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     save_figure(fig, path)
-
-
-def save_figure(fig, path, dpi: int = 120) -> None:
-    """Lay out, save atomically as PNG and close a matplotlib figure."""
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)

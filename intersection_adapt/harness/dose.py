@@ -25,12 +25,12 @@ import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from intersection_adapt.atomic import atomic_path
-from intersection_adapt.cli import run_record
 from intersection_adapt.config import Scenario, as_dict
 from intersection_adapt.harness import ground_truth as gt
 from intersection_adapt.harness.curves import to_csv
 from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.train import final_evaluation, run_dqn
+from intersection_adapt.provenance import run_record
 from intersection_adapt.seeds import eval_seeds, stream_seed, stream_seeds
 from intersection_adapt.world.batched import BatchedCrossing
 

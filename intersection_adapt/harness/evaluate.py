@@ -16,6 +16,7 @@ import numpy as np
 from intersection_adapt.agents.policies import Policy, make_policy
 from intersection_adapt.config import Scenario
 from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.vocab import Backend
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 from intersection_adapt.world.env import make_env
 
@@ -127,7 +128,7 @@ def evaluate_batched(policy: BatchPolicy, scenario: Scenario, seeds: list[int]) 
 def model_evaluator(scenario: Scenario, seeds: list[int], sim: str | None = None):
     """``model -> EvalResult`` of the greedy policy on ``seeds``, on the scenario's simulator
     (``sim.backend``, or ``sim``): batched, or the highway-env env."""
-    if (sim or scenario.sim.backend) == "highway":
+    if (sim or scenario.sim.backend) == Backend.HIGHWAY:
         env = make_env(scenario)
         return lambda model: evaluate(greedy(model), env, seeds)
     return lambda model: evaluate_batched(greedy_batch(model), scenario, seeds)

@@ -21,6 +21,7 @@ from intersection_adapt.agents.policies import Policy, make_policy
 from intersection_adapt.atomic import atomic_path
 from intersection_adapt.config import Scenario
 from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.vocab import FlagMode
 from intersection_adapt.world.env import GO, make_env
 
 HUD_BACKGROUND = (20, 20, 20)  # a dark panel in the top-left corner
@@ -140,7 +141,7 @@ def record(
     policy = make_policy(policy_spec, env, expert_gap_px, seed=seed)
     label = "expert" if policy_spec == "expert" else Path(policy_spec).stem
     mode, gaps = scenario.observation.flags, "/".join(f"{g:g}" for g in scenario.flag_gaps_px)
-    flags = "no flags" if mode == "none" else f"{mode} flags {gaps} px"
+    flags = "no flags" if mode == FlagMode.NONE else f"{mode} flags {gaps} px"
     fps = scenario.scene.simulation_hz
     out.mkdir(parents=True, exist_ok=True)
     results = []

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from intersection_adapt.atomic import atomic_path, write_atomic
-from intersection_adapt.cli import UsageError, writable_dir
+from intersection_adapt.errors import UsageError, writable_dir
 
 FINISHED = "summary.json"
 

@@ -29,7 +29,7 @@ import cloudpickle
 import numpy as np
 import torch as th
 
-from intersection_adapt.cli import UsageError
+from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.runs import RunDir, save_model
 
 FOLDER = "checkpoint"

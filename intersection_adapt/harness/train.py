@@ -18,7 +18,6 @@ from stable_baselines3.common.callbacks import BaseCallback
 from intersection_adapt.agents.bc import train_bc
 from intersection_adapt.agents.dqn import new_dqn
 from intersection_adapt.atomic import copy_atomic
-from intersection_adapt.cli import run_record
 from intersection_adapt.config import Scenario, as_dict
 from intersection_adapt.harness.curves import (
     CurveCallback,
@@ -30,12 +29,14 @@ from intersection_adapt.harness.curves import (
 from intersection_adapt.harness.evaluate import model_evaluator
 from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.vecenv import make_vec_env
+from intersection_adapt.provenance import run_record
 from intersection_adapt.seeds import eval_seeds, stream_seeds
+from intersection_adapt.vocab import BaseKind, FlagMode
 from intersection_adapt.world.env import make_env
 from intersection_adapt.world.expert import GapExpert
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent.parent.parent / "checkpoints"
-BASES = ("dqn", "bc")
+BASES = BaseKind.trained()
 
 
 @dataclass(frozen=True)
@@ -74,7 +75,7 @@ def shipped_checkpoint(base: str, gap_px: float, scenario: Scenario | None = Non
     if scenario is not None:
         folder = folder / scenario.bases_folder if scenario.bases_folder else folder
         flags = scenario.observation.flags
-        suffix = "" if flags == "oracle" else f"-{flags}"
+        suffix = "" if flags == FlagMode.ORACLE else f"-{flags}"
     return folder / f"{base}-gap{gap_px:g}{suffix}.zip"
 
 
@@ -116,7 +117,7 @@ def run_bc(scenario: Scenario, seed: int):
     """Behaviour cloning (``[bc]``) into a fresh DQN network; returns (model, curve points)."""
     env = make_env(scenario)
     model = new_dqn(env, scenario, seed, stream="bc_rollout")
-    model.regime = "bc"
+    model.regime = BaseKind.BC
     model.expert_gap_px = scenario.rule.gap_px
     ev = scenario.evaluation
     evaluator = model_evaluator(
@@ -142,7 +143,7 @@ def train_base(run: TrainRun) -> dict[str, object]:
     gap = scenario.rule.gap_px
     out.write_json("scenario.json", as_dict(scenario))
     start = time.perf_counter()
-    if run.base == "dqn":
+    if run.base == BaseKind.DQN:
         model, points = run_dqn(scenario, run.seed, run.steps, run.progress, None, run.tensorboard)
     else:
         model, points = run_bc(scenario, run.seed)
@@ -152,7 +153,7 @@ def train_base(run: TrainRun) -> dict[str, object]:
     threshold = scenario.evaluation.target_accuracy
     title = f"{run.base} base, gap {gap:g} px, seed {run.seed}"
     plot(points, out.file("curve.png"), title, threshold)
-    dqn = run.base == "dqn"
+    dqn = run.base == BaseKind.DQN
     summary = {
         "base": run.base,
         "gap_px": gap,

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from intersection_adapt.harness.curves import CurvePoint
+from intersection_adapt.harness.records import RunSummary, TransferMetrics
 
 Z_95 = 1.959963984540054  # the standard normal's 97.5% quantile
 
@@ -77,17 +78,18 @@ def base_env_steps(base_path: Path | None) -> int | None:
 
 
 def transfer_metrics(
+    *,
     points: list[CurvePoint],
     curve_episodes: int,
     bound: float,
     final: dict[str, Any],
     scratch_initial_accuracy: float,
-    scratch: dict[str, Any] | None,
+    scratch: RunSummary | None,
     base_steps: int | None,
     safety: dict[str, dict[str, int]],
     source: dict[str, Any],
-) -> dict[str, Any]:
-    """The ``summary.json["transfer"]`` block.
+) -> TransferMetrics:
+    """The ``summary.json["transfer"]`` block (keyword arguments only).
 
     Args:
         points: the run's curve (target rule), from step 0.
@@ -95,40 +97,40 @@ def transfer_metrics(
         bound: the Wilson lower bound that counts as "at the target accuracy".
         final: the final evaluation (``episodes``, ``accuracy``).
         scratch_initial_accuracy: a fresh network's step-0 accuracy (same seed, same episodes).
-        scratch: the scratch run of the same seed and budget (its ``summary.json``), or None.
+        scratch: the scratch run of the same seed and budget (its record), or None.
         base_steps: env steps behind the base (``base_env_steps``).
         safety: outcome counts of the training episodes, per behaviour.
         source: ``before`` and ``after``: accuracies back on the source rule, and its gap.
     """
     k = round(final["accuracy"] * final["episodes"])
     area = auc(points)
-    scratch_auc = None if scratch is None else scratch["transfer"]["auc"]
+    scratch_auc = None if scratch is None else scratch.transfer.auc
     totals = {
         kind: int(sum(counts.get(kind, 0) for counts in safety.values()))
         for kind in ("safe", "unsafe", "collision", "frozen")
     }
     before, after = source.get("before"), source["after"]
     adapt_steps = int(points[-1].steps)
-    return {
-        "criterion": f"Wilson 95% lower bound >= {bound:g} over {curve_episodes} episodes",
-        "initial_accuracy": points[0].accuracy,
-        "scratch_initial_accuracy": scratch_initial_accuracy,
-        "jumpstart": points[0].accuracy - scratch_initial_accuracy,
-        "steps_to_reach": robust_reach(points, curve_episodes, bound),
-        "steps_to_settle": robust_settle(points, curve_episodes, bound),
-        "auc": area,
-        "final_accuracy": final["accuracy"],
-        "final_accuracy_ci": list(wilson(k, final["episodes"])),
-        "final_episodes": final["episodes"],
-        "scratch_auc": scratch_auc,
-        "transfer_ratio": None if not scratch_auc else area / scratch_auc,
-        "base_env_steps": base_steps,
-        "adapt_env_steps": adapt_steps,
-        "total_env_steps": None if base_steps is None else base_steps + adapt_steps,
-        "training_outcomes": totals,
-        "training_outcomes_by_behaviour": safety,
-        "source_gap_px": source["gap_px"],
-        "source_accuracy_before": before,
-        "source_accuracy_after": after,
-        "forgetting": None if before is None else before - after,
-    }
+    return TransferMetrics(
+        criterion=f"Wilson 95% lower bound >= {bound:g} over {curve_episodes} episodes",
+        initial_accuracy=points[0].accuracy,
+        scratch_initial_accuracy=scratch_initial_accuracy,
+        jumpstart=points[0].accuracy - scratch_initial_accuracy,
+        steps_to_reach=robust_reach(points, curve_episodes, bound),
+        steps_to_settle=robust_settle(points, curve_episodes, bound),
+        auc=area,
+        final_accuracy=final["accuracy"],
+        final_accuracy_ci=list(wilson(k, final["episodes"])),
+        final_episodes=final["episodes"],
+        scratch_auc=scratch_auc,
+        transfer_ratio=None if not scratch_auc else area / scratch_auc,
+        base_env_steps=base_steps,
+        adapt_env_steps=adapt_steps,
+        total_env_steps=None if base_steps is None else base_steps + adapt_steps,
+        training_outcomes=totals,
+        training_outcomes_by_behaviour=safety,
+        source_gap_px=source["gap_px"],
+        source_accuracy_before=before,
+        source_accuracy_after=after,
+        forgetting=None if before is None else before - after,
+    )

@@ -19,6 +19,8 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 from intersection_adapt.config import Scenario
+from intersection_adapt.vocab import Backend
+from intersection_adapt.world import observation
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 from intersection_adapt.world.env import make_env
 
@@ -39,7 +41,7 @@ class BatchedVecEnv(VecEnv):
     @staticmethod
     def spaces_of(scenario: Scenario) -> tuple[spaces.Box, spaces.Discrete]:
         """The crossing's observation and action spaces (as ``CrossingEnv`` defines them)."""
-        box = spaces.Box(low=-1.0, high=1.0, shape=(scenario.obs_size,), dtype=np.float32)
+        box = spaces.Box(low=-1.0, high=1.0, shape=(observation.size(scenario),), dtype=np.float32)
         return box, spaces.Discrete(2)
 
     def reset(self) -> np.ndarray:
@@ -114,13 +116,13 @@ class BatchedVecEnv(VecEnv):
 
 def n_envs(scenario: Scenario) -> int:
     """Transitions per VecEnv step on the scenario's simulator: ``sim.n_envs`` batched, else 1."""
-    return scenario.sim.n_envs if scenario.sim.backend == "batched" else 1
+    return scenario.sim.n_envs if scenario.sim.backend == Backend.BATCHED else 1
 
 
 def make_vec_env(scenario: Scenario):
     """The training env: a ``BatchedVecEnv`` of ``sim.n_envs`` scenes, or (``sim.backend =
     "highway"``) one highway-env crossing, which SB3 wraps in ``Monitor`` and ``DummyVecEnv``
     exactly as before the batched simulator existed (the reference path)."""
-    if scenario.sim.backend == "highway":
+    if scenario.sim.backend == Backend.HIGHWAY:
         return make_env(scenario)
     return BatchedVecEnv(scenario, scenario.sim.n_envs)

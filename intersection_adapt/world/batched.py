@@ -29,8 +29,10 @@ import math
 import numpy as np
 
 from intersection_adapt.config import Scenario
-from intersection_adapt.world.env import EGO_X, FIRST_FLAG, GO, IN_CROSSING, TO_FAR_SIDE
+from intersection_adapt.world import observation
+from intersection_adapt.world.env import GO
 from intersection_adapt.world.gaps import Geometry
+from intersection_adapt.world.observation import EGO_X, EGO_Y, IN_CROSSING, TO_FAR_SIDE
 
 # highway-env's constants (vehicle/kinematics.py, vehicle/behavior.py, road/lane.py)
 COMFORT_ACC_MAX = 3.0  # [m/s^2]
@@ -83,7 +85,7 @@ class BatchedCrossing:
         self.lane_start_y = -scene.ado_lane_length_m / 2
         jam = min(scene.idm_distance_wanted_m, scene.headway_min_m)
         self.capacity = math.ceil(scene.ado_lane_length_m / max(jam, 1.0)) + 4
-        self.obs_size = scenario.obs_size
+        self.obs_size = observation.size(scenario)
         self.crossing_length = g.crossed_x_m - g.ego_start_x_m
         self.diagonal = math.sqrt(g.car_length_m**2 + g.car_width_m**2)
         self.cos_ado, self.sin_ado = np.cos(ADO_HEADING), np.sin(ADO_HEADING)
@@ -411,20 +413,21 @@ class BatchedCrossing:
         near = np.sort(near, axis=1)
         out[:, :k] = np.where(np.isfinite(near), np.clip(near / r, -1.0, 1.0), 1.0)
         out[:, k + EGO_X] = np.clip(self.ego_x / r, -1.0, 1.0)
-        out[:, k + EGO_X + 1] = np.clip(self.ego_y / r, -1.0, 1.0)
+        out[:, k + EGO_Y] = np.clip(self.ego_y / r, -1.0, 1.0)
         left = np.maximum(0.0, self.g.crossed_x_m - self.ego_x) / self.crossing_length
         out[:, k + TO_FAR_SIDE] = np.minimum(1.0, left)
         out[:, k + IN_CROSSING] = self.in_crossing()
-        mode = self.scenario.observation.flags
-        if mode == "oracle":
-            prediction = self.predict_go()
-            for i, flag_gap in enumerate(self.scenario.flag_gaps_px):
-                out[:, k + FIRST_FLAG + i] = self.gap_open(flag_gap, prediction)
-        elif mode == "paper":
-            gap = _gap_at_crossing(self.y, self.alive) * scene.px_per_m
-            for i, flag_gap in enumerate(self.scenario.flag_gaps_px):
-                out[:, k + FIRST_FLAG + i] = gap >= flag_gap
+        observation.write_flags(out, self.scenario, self._oracle_flag, self.gap_now_px)
         return out.astype(np.float32)
+
+    def _oracle_flag(self):
+        """``gap -> (n,)`` going now enters a gap of at least gap and fits (one prediction)."""
+        prediction = self.predict_go()
+        return lambda g: self.gap_open(g, prediction)
+
+    def gap_now_px(self) -> np.ndarray:
+        """``CrossingEnv.gap_now_px`` for every scene, ``(n,)`` [px]."""
+        return _gap_at_crossing(self.y, self.alive) * self.scenario.scene.px_per_m
 
 
 def _interval_distance(min_a, max_a, min_b, max_b) -> np.ndarray:

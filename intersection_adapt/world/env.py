@@ -17,13 +17,20 @@ from highway_env.envs.common.action import ActionType
 from highway_env.envs.common.observation import ObservationType
 
 from intersection_adapt.config import Scenario, load_scenario
+from intersection_adapt.world import observation
 from intersection_adapt.world.gaps import Geometry, GoPrediction, gap_at_crossing, predict_go
+from intersection_adapt.world.observation import (
+    EGO_X,
+    EGO_Y,
+    FIRST_FLAG,
+    IN_CROSSING,
+    TO_FAR_SIDE,
+)
 from intersection_adapt.world.scene import CrossingRoad
 
 ENV_ID = "intersection_adapt/Crossing-v0"
 STOP, GO = 0, 1
-#: Index of each named feature after the ado positions (see ``CrossingEnv``).
-EGO_X, EGO_Y, TO_FAR_SIDE, IN_CROSSING, FIRST_FLAG = range(5)
+__all__ = ["EGO_X", "EGO_Y", "FIRST_FLAG", "GO", "IN_CROSSING", "STOP", "TO_FAR_SIDE"]
 
 
 class StopGoAction(ActionType):
@@ -103,7 +110,7 @@ class CrossingEnv(AbstractEnv):
         self.scenario = scenario or load_scenario("gap80")
         scene = self.scenario.scene
         self.geometry = Geometry.from_scene(scene)
-        self.obs_size = self.scenario.obs_size
+        self.obs_size = observation.size(self.scenario)
         self._crossing_length_m = self.geometry.crossed_x_m - self.geometry.ego_start_x_m
         self._last_x = self.geometry.ego_start_x_m
         super().__init__(config=self._highway_config(), render_mode=render_mode)
@@ -209,16 +216,13 @@ class CrossingEnv(AbstractEnv):
         left = max(0.0, self.geometry.crossed_x_m - x) / self._crossing_length_m
         out[k + TO_FAR_SIDE] = min(1.0, left)
         out[k + IN_CROSSING] = float(self.in_crossing)
-        mode = self.scenario.observation.flags
-        if mode == "oracle":
-            prediction = self.predict_go()
-            for i, g in enumerate(self.scenario.flag_gaps_px):
-                out[k + FIRST_FLAG + i] = float(self.gap_open(g, prediction))
-        elif mode == "paper":
-            gap = self.gap_now_px()
-            for i, g in enumerate(self.scenario.flag_gaps_px):
-                out[k + FIRST_FLAG + i] = float(gap >= g)
+        observation.write_flags(out, self.scenario, self._oracle_flag, self.gap_now_px)
         return out
+
+    def _oracle_flag(self):
+        """``gap -> 1.0 if going now enters a gap of at least gap and fits`` (one prediction)."""
+        prediction = self.predict_go()
+        return lambda g: float(self.gap_open(g, prediction))
 
     def gap_now_px(self) -> float:
         """The gap at the ego's path now [px]: centre to centre between the last ado car past

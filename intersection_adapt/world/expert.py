@@ -11,7 +11,9 @@ import gymnasium as gym
 import numpy as np
 
 from intersection_adapt.config import Scenario
-from intersection_adapt.world.env import FIRST_FLAG, GO, IN_CROSSING, CrossingEnv
+from intersection_adapt.world import observation
+from intersection_adapt.world.env import GO, CrossingEnv
+from intersection_adapt.world.observation import IN_CROSSING
 
 
 class GapExpert:
@@ -46,7 +48,7 @@ def expert_from_obs(obs: np.ndarray, scenario: Scenario, gap_px: float) -> np.nd
     """
     if float(gap_px) not in scenario.flag_gaps_px:
         raise ValueError(f"the observation has no flag for {gap_px} px: {scenario.flag_gaps_px}")
-    k = scenario.scene.observed_ado
-    flag = k + FIRST_FLAG + scenario.flag_gaps_px.index(float(gap_px))
+    flag = observation.flag_column(scenario, scenario.flag_gaps_px.index(float(gap_px)))
+    inside = observation.ego_column(scenario, IN_CROSSING)
     obs = np.atleast_2d(obs)
-    return ((obs[:, k + IN_CROSSING] > 0.5) | (obs[:, flag] > 0.5)).astype(np.int64) * GO
+    return ((obs[:, inside] > 0.5) | (obs[:, flag] > 0.5)).astype(np.int64) * GO

@@ -27,6 +27,7 @@ import numpy as np
 
 from intersection_adapt.config import Scenario, check_gap
 from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.vocab import FlagMode
 from intersection_adapt.world.batched import BatchedCrossing
 from intersection_adapt.world.env import FIRST_FLAG, GO
 
@@ -134,7 +135,11 @@ def _candidates(scenario: Scenario) -> dict[str, list[tuple[int, float]]]:
     k = scenario.scene.observed_ado
     positions = [(i, t) for i in range(k) for t in THRESHOLDS]
     flags = [(k + FIRST_FLAG + j, 0.5) for j in range(len(scenario.flag_gaps_px))]
-    return {"none": positions, "paper": positions + flags, "oracle": positions + flags}
+    return {
+        FlagMode.NONE: positions,
+        FlagMode.PAPER: positions + flags,
+        FlagMode.ORACLE: positions + flags,
+    }
 
 
 def _play_candidates(scenario: Scenario, mode: str, cands, seeds):
@@ -154,9 +159,9 @@ def best_single_input(
     """Per mode and rule: the best (input, threshold) on ``search``, scored on ``held_out``."""
     cands = _candidates(scenario)
     k = scenario.scene.observed_ado
-    flag_cands = cands["paper"][len(cands["none"]) :]
-    played = {"positions": _play_candidates(scenario, "none", cands["none"], search)}
-    for mode in ("paper", "oracle"):
+    flag_cands = cands[FlagMode.PAPER][len(cands[FlagMode.NONE]) :]
+    played = {"positions": _play_candidates(scenario, FlagMode.NONE, cands[FlagMode.NONE], search)}
+    for mode in (FlagMode.PAPER, FlagMode.ORACLE):
         played[mode] = _play_candidates(scenario, mode, flag_cands, search)
     held: dict[tuple[str, int, float], tuple[np.ndarray, np.ndarray]] = {}
 
@@ -170,9 +175,9 @@ def best_single_input(
         return held[key]
 
     out: dict[str, dict[str, dict[str, float]]] = {}
-    for mode in ("oracle", "paper", "none"):
+    for mode in FlagMode:
         crossed, gap = played["positions"]
-        if mode != "none":
+        if mode != FlagMode.NONE:
             crossed = np.concatenate([crossed, played[mode][0]])
             gap = np.concatenate([gap, played[mode][1]])
         out[mode] = {}
@@ -233,8 +238,8 @@ def calibrate(
     }
     if flag is not None:
         k = scenario.scene.observed_ado + FIRST_FLAG + flag
-        policies[f"paper{rewired_input_px:g}"] = (
-            scenario.with_flags("paper"),
+        policies[f"{FlagMode.PAPER}{rewired_input_px:g}"] = (
+            scenario.with_flags(FlagMode.PAPER),
             threshold_policy(np.full(episodes, k), np.full(episodes, 0.5)),
         )
     for name, (sc, policy) in policies.items():
@@ -272,15 +277,15 @@ def checks(rows, single, rules, source_px, rewired_px, bounds: Bounds) -> list[d
         check(f"expert {source_px:g} under rule {rule}", acc, bounds.source_expert_max, False)
     for rule, acc in rows["random"].items():
         check(f"random under rule {rule}", acc, bounds.random_max, False)
-    if f"paper{rewired_px:g}" in rows:
-        acc = rows[f"paper{rewired_px:g}"][widest]
+    if f"{FlagMode.PAPER}{rewired_px:g}" in rows:
+        acc = rows[f"{FlagMode.PAPER}{rewired_px:g}"][widest]
         check(
             f"paper: go iff the {rewired_px:g}-px input, rule {widest}",
             acc,
             bounds.rewired_max,
             False,
         )
-    acc = single["paper"][widest]["accuracy"]
+    acc = single[FlagMode.PAPER][widest]["accuracy"]
     check(f"paper: best single-input policy, rule {widest}", acc, bounds.single_input_max, False)
     return out
 

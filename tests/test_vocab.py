@@ -2,7 +2,7 @@
 
 import pytest
 
-from intersection_adapt.agents.regimes import parse_regime
+from intersection_adapt.vocab import parse_regime
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,211 @@
+"""Typed run records: what an adaptation's ``summary.json`` holds, with its schema version.
+
+``RunSummary`` and ``TransferMetrics`` are written with ``to_json`` and read with
+``from_json``; the file carries ``schema`` (``SCHEMA``). A record written before the schema
+(no ``schema`` key: version 1) is migrated on read: its base checkpoint, which the study's
+temporary clones named by an absolute path, is named relative to the repository root. Records
+name files relative to the repository root (``relative_path``), never by a machine's path; a
+base checkpoint is also identified by the sha256 of its zip (``file_sha256``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from intersection_adapt.provenance import ROOT
+from intersection_adapt.vocab import BaseKind
+
+SCHEMA = 2
+#: The folders of the repository that records point into (a path is cut back to the first).
+ANCHORS = ("checkpoints", "results", "runs")
+
+
+def relative_path(path: str | Path | None) -> str | None:
+    """``path`` relative to the repository root when it lies inside it; a path recorded in
+    another checkout (a study's temporary clone) is cut back to its first ``ANCHORS`` folder;
+    anything else is kept as given. None stays None."""
+    if path is None:
+        return None
+    p = Path(path)
+    if not p.is_absolute():
+        return p.as_posix()
+    try:
+        return p.resolve().relative_to(ROOT).as_posix()
+    except ValueError:
+        parts = p.parts
+        for i, part in enumerate(parts):
+            if part in ANCHORS:
+                return Path(*parts[i:]).as_posix()
+        return p.as_posix()
+
+
+def file_sha256(path: str | Path | None) -> str | None:
+    """The sha256 of a file's bytes (hex), or None for no file."""
+    if path is None:
+        return None
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class RunKey:
+    """Which cell of a study an adaptation record belongs to, read from the record itself."""
+
+    flags: str
+    gap_px: float
+    regime: str
+    seed: int
+    base: BaseKind
+
+    @classmethod
+    def of(cls, data: dict[str, Any]) -> RunKey:
+        """The key of an adaptation record (its JSON, any schema).
+
+        Raises:
+            KeyError: not an adaptation record.
+        """
+        data = migrate(data)
+        flags = data["settings"]["observation"]["flags"]
+        return cls(
+            flags, float(data["gap_px"]), data["regime"], int(data["seed"]), BaseKind(data["base"])
+        )
+
+
+@dataclass(frozen=True)
+class TransferMetrics:
+    """``summary.json["transfer"]`` of an adaptation (formulas: ``harness/transfer.py``).
+
+    Accuracies are fractions of evaluation episodes; steps are env steps (None: never).
+    """
+
+    criterion: str
+    initial_accuracy: float
+    scratch_initial_accuracy: float
+    jumpstart: float
+    steps_to_reach: int | None
+    steps_to_settle: int | None
+    auc: float
+    final_accuracy: float
+    final_accuracy_ci: list[float]
+    final_episodes: int
+    scratch_auc: float | None
+    transfer_ratio: float | None
+    base_env_steps: int | None
+    adapt_env_steps: int
+    total_env_steps: int | None
+    training_outcomes: dict[str, int]
+    training_outcomes_by_behaviour: dict[str, dict[str, int]]
+    source_gap_px: float
+    source_accuracy_before: float | None
+    source_accuracy_after: float
+    forgetting: float | None
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> TransferMetrics:
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """An adaptation run's ``summary.json``: its header (command, settings, versions,
+    provenance) and what it measured.
+
+    Attributes:
+        base: the kind of base retrained.
+        base_checkpoint: its zip, relative to the repository root (None: scratch).
+        base_sha256: the sha256 of that zip (None: scratch, or a record older than schema 2).
+        gap_px: the target rule [px].
+        regime, seed: the retraining regime and the run seed.
+        env_steps, episodes: env steps and episodes of retraining.
+        curve: what the accuracy curve says (``harness/curves.summarise``).
+        final_evaluation: the final evaluation of the adapted model.
+        transfer: the transfer metrics.
+    """
+
+    command: str
+    settings: dict[str, Any]
+    versions: dict[str, str]
+    commit: str
+    dirty: bool
+    base: BaseKind
+    base_checkpoint: str | None
+    gap_px: float
+    regime: str
+    seed: int
+    env_steps: int
+    episodes: int
+    wall_s: float
+    steps_per_s: float | None
+    resumed: bool
+    curve: dict[str, Any]
+    final_evaluation: dict[str, Any]
+    transfer: TransferMetrics
+    videos: list[Any] = field(default_factory=list)
+    base_sha256: str | None = None
+    schema: int = SCHEMA
+
+    @property
+    def flags(self) -> str:
+        """The observation mode the run saw (from its resolved settings)."""
+        return self.settings["observation"]["flags"]
+
+    def to_json(self) -> str:
+        data = dataclasses.asdict(self)
+        data["transfer"] = self.transfer.to_json()
+        return json.dumps(data, indent=2, default=str) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str) -> RunSummary:
+        """A record from its JSON text, migrated from an older schema.
+
+        Raises:
+            ValueError: not JSON, a newer schema than this code knows, or a missing field.
+        """
+        data = migrate(json.loads(text))
+        names = {f.name for f in dataclasses.fields(cls)}
+        missing = names - set(data) - {"videos", "base_sha256", "schema"}
+        if missing:
+            raise ValueError(f"not an adaptation record: no {', '.join(sorted(missing))}")
+        kwargs = {k: v for k, v in data.items() if k in names}
+        kwargs["base"] = BaseKind(kwargs["base"])
+        kwargs["transfer"] = TransferMetrics.from_json(kwargs["transfer"])
+        return cls(**kwargs)
+
+    @classmethod
+    def load(cls, path: Path) -> RunSummary:
+        return cls.from_json(Path(path).read_text())
+
+
+def migrate(data: dict[str, Any]) -> dict[str, Any]:
+    """A record of any schema as the current one (a new dict).
+
+    Schema 1 (no ``schema`` key): ``base_checkpoint`` named by an absolute path, no
+    ``base_sha256``; an old ``commit`` of ``SHA-dirty`` keeps its meaning in ``dirty``.
+
+    Raises:
+        ValueError: a schema newer than ``SCHEMA``.
+    """
+    out = dict(data)
+    version = int(out.get("schema", 1))
+    if version > SCHEMA:
+        raise ValueError(f"record schema {version} is newer than this code's ({SCHEMA})")
+    if version < 2:
+        out["base_checkpoint"] = relative_path(out.get("base_checkpoint"))
+        out.setdefault("base_sha256", None)
+        commit = str(out.get("commit") or "unknown")
+        out["commit"] = commit.removesuffix("-dirty")
+        out["dirty"] = bool(out.get("dirty")) or commit.endswith("-dirty")
+        out["schema"] = SCHEMA
+    return out

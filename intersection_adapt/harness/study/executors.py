@@ -1,0 +1,171 @@
+"""Running a study's tasks: one at a time in a process (``run_task``), on a local process
+pool or on Ray (``execute``), phase after phase (``run_study``).
+
+A finished task (its ``summary.json`` exists) is skipped on restart; a failed one is reported
+and does not stop the others. On Ray a task lost with its node is retried elsewhere
+(``RAY_TASK_RETRIES``). Every task's record carries its commit; ``check_provenance`` refuses to
+mix commits.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+import traceback
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+from intersection_adapt import provenance
+from intersection_adapt.atomic import write_atomic
+from intersection_adapt.errors import UsageError
+from intersection_adapt.harness.study.plan import Executor, StudyRun, plan
+from intersection_adapt.harness.study.tasks import Task
+
+RAY_TASK_RETRIES = 3  # a task whose worker or node dies is run again, up to this many times
+#: Test hook (``tests/harness/test_study_ray.py``): a worker that sees this variable kills its
+#: own Ray node (its raylet) the first time a task starts there; the value is a marker file.
+KILL_NODE_ENV = "INTERSECTION_ADAPT_TEST_KILL_NODE"
+
+
+def check_provenance(study: StudyRun, allow_mixed: bool) -> dict[str, object]:
+    """This checkout's provenance; refuses a dirty tree or earlier results from another commit.
+
+    Raises:
+        UsageError: a mixture, without ``allow_mixed``.
+    """
+    here = provenance.provenance()
+    earlier = [
+        provenance.of_file(Path(t.out) / "summary.json")
+        for phase in plan(study)
+        for t in phase
+        if (Path(t.out) / "summary.json").is_file()
+    ]
+    problem = provenance.mixture([provenance.of_record(here), *earlier])
+    if problem and not allow_mixed:
+        raise UsageError(
+            f"refusing to mix {problem}; commit your changes, use a fresh --out, "
+            "or pass --allow-mixed"
+        )
+    return here
+
+
+def run_task(task: Task) -> dict[str, object]:
+    """Run one task in this process; returns its status (never raises)."""
+    import torch
+
+    torch.set_num_threads(1)
+    out = Path(task.out)
+    if (out / "summary.json").is_file():
+        return {"task": task.name, "status": "skipped", "provenance": _task_provenance(task)}
+    _maybe_kill_own_node()
+    start = time.perf_counter()
+    try:
+        task.run()
+        status = "done"
+    except BaseException as err:  # a failed task is reported, the others go on
+        status = f"failed ({type(err).__name__}: {err})"
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "error.txt").write_text(traceback.format_exc())
+    return {
+        "task": task.name,
+        "status": status,
+        "seconds": time.perf_counter() - start,
+        "provenance": _task_provenance(task),
+    }
+
+
+def _task_provenance(task: Task) -> str:
+    return provenance.of_file(Path(task.out) / "summary.json")
+
+
+def _maybe_kill_own_node() -> None:
+    """The fault-injection hook (``KILL_NODE_ENV``): SIGKILL this worker's raylet, once."""
+    marker = os.environ.get(KILL_NODE_ENV)
+    if not marker:
+        return
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return
+    os.write(fd, f"{os.getpid()} {os.getppid()}\n".encode())
+    os.close(fd)
+    os.kill(os.getppid(), signal.SIGKILL)  # the raylet that started this worker
+    os._exit(1)
+
+
+def run_local(tasks: list[Task], workers: int, on_result: Callable[[dict], None]) -> list[dict]:
+    """Run tasks on a local process pool; results in completion order."""
+    results: list[dict] = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for future in as_completed([pool.submit(run_task, t) for t in tasks]):
+            results.append(future.result())
+            on_result(results[-1])
+    return results
+
+
+def run_ray(
+    tasks: list[Task], workers: int, on_result: Callable[[dict], None], address: str | None
+) -> list[dict]:
+    """Run tasks on Ray; a task whose worker or node dies is retried (``RAY_TASK_RETRIES``),
+    and one lost for good is reported as failed, like a task that raised."""
+    import ray
+
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(run_task)
+    pending = {remote.remote(t): t for t in tasks}
+    results: list[dict] = []
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        for ref in done:
+            task = pending.pop(ref)
+            try:
+                results.append(ray.get(ref))
+            except Exception as err:  # lost with its node after every retry
+                message = str(err).splitlines()[0] if str(err) else type(err).__name__
+                results.append({"task": task.name, "status": f"failed (ray: {message})"})
+            on_result(results[-1])
+    return results
+
+
+def execute(
+    tasks: list[Task],
+    executor: Executor,
+    workers: int,
+    on_result: Callable[[dict], None],
+    address: str | None = None,
+) -> list[dict]:
+    """Run tasks locally (a process pool) or on Ray; results in completion order."""
+    if executor == Executor.RAY:
+        return run_ray(tasks, workers, on_result, address)
+    return run_local(tasks, workers, on_result)
+
+
+def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) -> dict:
+    """Run every phase; write and return ``study.json`` (provenance, tasks, wall time)."""
+    start = time.perf_counter()
+    results: list[dict] = []
+    for phase in plan(study):
+        results += execute(phase, study.executor, study.workers, on_result, study.address)
+    labels = [r.get("provenance", "unknown") for r in results]
+    record = {
+        "command": study.command,
+        **here,
+        "mixed": provenance.mixture(labels),
+        "seeds": study.seeds,
+        "executor": study.executor,
+        "sim": study.sim,
+        "flags": study.flags,
+        "design": study.design,
+        "workers": study.workers,
+        "wall_s": time.perf_counter() - start,
+        "tasks": sorted(results, key=lambda r: r["task"]),
+    }
+    write_atomic(study.out / "study.json", json.dumps(record, indent=2) + "\n")
+    return record

@@ -1,0 +1,304 @@
+"""The study's tasks: one small frozen dataclass per kind, registered by ``TaskKind``.
+
+A task is everything one run needs, as plain data (it travels to a worker process or a Ray
+node by pickling). ``run`` calls the harness in the task's own folder ``out``; ``name`` is its
+folder relative to the study's (the task's label in ``study.json``). ``TASKS`` maps each kind
+to its class; adding a kind means one class here and its place in a plan (``plan.py``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from dataclasses import asdict, dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import ClassVar
+
+from intersection_adapt.agents.checkpoints import load_dqn
+from intersection_adapt.atomic import atomic_path
+from intersection_adapt.config import Scenario, load_scenario
+from intersection_adapt.harness import dose
+from intersection_adapt.harness.adapt import AdaptRequest, prepare, run_adaptation
+from intersection_adapt.harness.qvalues import QTable, estimate, q_errors
+from intersection_adapt.harness.runs import RunDir
+from intersection_adapt.harness.train import TrainRun, train_base
+from intersection_adapt.provenance import run_record
+from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.vocab import Backend, BaseKind, FlagMode
+from intersection_adapt.world.env import make_env
+
+
+class TaskKind(StrEnum):
+    TRAIN = "train"  # a base of the reproduction, trained on the original rule
+    ADAPT = "adapt"  # a reproduction adaptation, from the base its seed trained
+    MCQ = "mcq"  # the reproduction's Monte-Carlo Q table of the expert
+    QERROR = "qerror"  # a reproduction base's Q error against that table
+    TRANSFER = "transfer"  # an adaptation with its own gap, regime and base checkpoint
+    DOSE_LADDER = "dose-ladder"  # the dose study's DQN budget ladder of one seed
+    DOSE_REGIME = "dose-regime"  # a dose-study DQN base of one regime and seed
+    DOSE_BCQ = "dose-bcq"  # the dose study's Q-regressed bases of one seed
+    DOSE_GT = "dose-gt"  # the dose study's Monte-Carlo ground truth
+    DOSE_QERROR = "dose-qerror"  # every dose base's Q error against the ground truth
+
+
+TASKS: dict[TaskKind, type[Task]] = {}
+
+
+def registered(cls: type[Task]) -> type[Task]:
+    """Class decorator: register a task class under its ``kind``."""
+    TASKS[cls.kind] = cls
+    return cls
+
+
+@dataclass(frozen=True)
+class Task:
+    """What every task has.
+
+    Attributes:
+        out: its folder.
+        scenario: the scenario it runs in (a name or path).
+        command: the study's command as typed (every task's record names it).
+        sim, flags: the study's simulator and observation mode (None: the scenario's).
+    """
+
+    kind: ClassVar[TaskKind]
+    out: str
+    scenario: str
+    command: str = ""
+    sim: Backend | None = None
+    flags: FlagMode | None = None
+
+    @property
+    def name(self) -> str:
+        raise NotImplementedError
+
+    def run(self) -> None:
+        raise NotImplementedError
+
+    def resolved(self) -> Scenario:
+        """The task's scenario on the study's simulator and observation mode."""
+        return load_scenario(self.scenario).with_sim(self.sim).with_flags(self.flags)
+
+    def record_command(self) -> str:
+        """The command its record names: the study's, with the task."""
+        return f"{self.command} (task {self.name})" if self.command else f"study task {self.name}"
+
+    def run_dir(self) -> RunDir:
+        """Its run folder, emptied of any unfinished attempt."""
+        run = RunDir(Path(self.out))
+        run.prepare(force=True)
+        return run
+
+
+@dataclass(frozen=True)
+class LabelledTask(Task):
+    """A task whose folder name is given by its plan (``label``)."""
+
+    label: str = ""
+
+    @property
+    def name(self) -> str:
+        return self.label
+
+
+@registered
+@dataclass(frozen=True)
+class TrainTask(Task):
+    """A reproduction base: ``base`` trained on the scenario's rule with seed ``seed``."""
+
+    kind: ClassVar[TaskKind] = TaskKind.TRAIN
+    seed: int = 0
+    base: BaseKind = BaseKind.DQN
+
+    @property
+    def name(self) -> str:
+        return f"seed{self.seed}/train-{self.base}"
+
+    def run(self) -> None:
+        scenario = self.resolved()
+        run = self.run_dir()
+        steps = scenario.train.steps
+        train_base(TrainRun(self.base, scenario, self.seed, steps, run, self.record_command()))
+
+
+@registered
+@dataclass(frozen=True)
+class AdaptTask(Task):
+    """A reproduction adaptation: the base its seed trained (its sibling ``train-BASE``
+    folder), or a fresh network, to ``target_scenario``'s rule."""
+
+    kind: ClassVar[TaskKind] = TaskKind.ADAPT
+    seed: int = 0
+    base: BaseKind = BaseKind.DQN
+    target_scenario: str = "gap120"
+
+    @property
+    def name(self) -> str:
+        return f"seed{self.seed}/adapt-{self.base}"
+
+    def run(self) -> None:
+        checkpoint = None if self.base == BaseKind.SCRATCH else base_checkpoint(self)
+        gap = load_scenario(self.target_scenario).rule.gap_px
+        _adapt(self, self.target_scenario, gap, None, checkpoint, None)
+
+
+@registered
+@dataclass(frozen=True)
+class TransferTask(LabelledTask):
+    """An adaptation with its own target ``gap``, ``regime`` and base ``checkpoint`` (None:
+    the shipped base of its mode), paired with the ``scratch`` run of its seed (its folder)."""
+
+    kind: ClassVar[TaskKind] = TaskKind.TRANSFER
+    seed: int = 0
+    base: BaseKind = BaseKind.DQN
+    gap: float = 0.0
+    regime: str | None = None
+    scratch: str | None = None
+    checkpoint: str | None = None
+
+    def run(self) -> None:
+        checkpoint = Path(self.checkpoint) if self.checkpoint else None
+        reference = None if self.scratch is None else Path(self.scratch)
+        _adapt(self, self.scenario, self.gap, self.regime, checkpoint, reference)
+
+
+@registered
+@dataclass(frozen=True)
+class McqTask(Task):
+    """The reproduction's Monte-Carlo Q table of the expert (``harness/qvalues.py``)."""
+
+    kind: ClassVar[TaskKind] = TaskKind.MCQ
+
+    @property
+    def name(self) -> str:
+        return "mc-q"
+
+    def run(self) -> None:
+        scenario = load_scenario(self.scenario).with_flags(self.flags)
+        cfg = scenario.study
+        run = self.run_dir()
+        seeds = eval_seeds(scenario.evaluation.seed_offset, cfg.q_block, cfg.q_episodes)
+        env = make_env(scenario)
+        table = estimate(env, seeds, cfg.q_rollouts, scenario.dqn.gamma, cfg.q_every, seed=0)
+        with atomic_path(run.file("qtable.npz")) as tmp:
+            table.save(tmp)
+        extra = {"states": len(table.q), "mean_se": float(table.se.mean())}
+        run.write("summary.json", run_record(self.record_command(), asdict(cfg), **extra))
+
+
+@registered
+@dataclass(frozen=True)
+class QErrorTask(Task):
+    """A reproduction base's Q error against the ``mc-q`` table."""
+
+    kind: ClassVar[TaskKind] = TaskKind.QERROR
+    seed: int = 0
+    base: BaseKind = BaseKind.DQN
+
+    @property
+    def name(self) -> str:
+        return f"seed{self.seed}/qerror-{self.base}"
+
+    def run(self) -> None:
+        table = QTable.load(Path(self.out).parent.parent / "mc-q" / "qtable.npz")
+        model = load_dqn(base_checkpoint(self))
+        run = self.run_dir()
+        settings = {"base_checkpoint": str(base_checkpoint(self))}
+        extra = {"base": self.base, "seed": self.seed, **q_errors(model, table)}
+        run.write("summary.json", run_record(self.record_command(), settings, **extra))
+
+
+@dataclass(frozen=True)
+class DoseTask(LabelledTask):
+    """A task of the dose study (``harness/dose.py``); ``root`` is the study's bases folder."""
+
+    seed: int = 0
+    root: str = ""
+
+
+@registered
+@dataclass(frozen=True)
+class DoseLadderTask(DoseTask):
+    kind: ClassVar[TaskKind] = TaskKind.DOSE_LADDER
+
+    def run(self) -> None:
+        dose.train_ladder(self.resolved(), self.seed, Path(self.root), self.record_command())
+
+
+@registered
+@dataclass(frozen=True)
+class DoseRegimeTask(DoseTask):
+    kind: ClassVar[TaskKind] = TaskKind.DOSE_REGIME
+    regime: str = ""
+
+    def run(self) -> None:
+        command = self.record_command()
+        dose.train_regime(self.resolved(), self.regime, self.seed, Path(self.root), command)
+
+
+@registered
+@dataclass(frozen=True)
+class DoseBcqTask(DoseTask):
+    kind: ClassVar[TaskKind] = TaskKind.DOSE_BCQ
+
+    def run(self) -> None:
+        dose.train_bcq(self.resolved(), self.seed, Path(self.root), self.record_command())
+
+
+@registered
+@dataclass(frozen=True)
+class GroundTruthTask(DoseTask):
+    kind: ClassVar[TaskKind] = TaskKind.DOSE_GT
+
+    def run(self) -> None:
+        scenario, run = self.resolved(), self.run_dir()
+        dose.build_ground_truth(scenario, Path(self.root), run, self.record_command())
+
+
+@registered
+@dataclass(frozen=True)
+class DoseQErrorTask(DoseTask):
+    kind: ClassVar[TaskKind] = TaskKind.DOSE_QERROR
+
+    def run(self) -> None:
+        scenario, run, root = self.resolved(), self.run_dir(), Path(self.root)
+        table = root.parent / "ground-truth" / "ground_truth.npz"
+        rows = dose.measure_q_errors(scenario, root, table)
+        text = io.StringIO()
+        writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+        run.write("q_errors.csv", text.getvalue())
+        settings = {"ground_truth": str(table)}
+        run.write("summary.json", run_record(self.record_command(), settings, bases=len(rows)))
+
+
+def base_checkpoint(task: Task) -> Path:
+    """The checkpoint a reproduction task's seed trained for its base (``seedS/train-BASE``)."""
+    return Path(task.out).parent / f"train-{task.base}" / "model.zip"
+
+
+def _adapt(
+    task: Task,
+    scenario: str,
+    gap: float,
+    regime: str | None,
+    checkpoint: Path | None,
+    reference: Path | None,
+) -> None:
+    request = AdaptRequest(
+        base=task.base,
+        gap=gap,
+        regime=regime,
+        seed=task.seed,
+        base_checkpoint=checkpoint,
+        scenario=scenario,
+        out=Path(task.out),
+        force=True,
+        no_progress=True,
+        sim=task.sim,
+        flags=task.flags,
+        scratch_reference=reference,
+    )
+    run_adaptation(prepare(request, task.record_command()))

@@ -1,0 +1,99 @@
+"""Typed run records: every shipped adaptation record loads (migrated from schema 1), names its
+base relative to the repository root, and a new record round-trips."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from intersection_adapt.harness.records import (
+    SCHEMA,
+    RunKey,
+    RunSummary,
+    file_sha256,
+    migrate,
+    relative_path,
+)
+from intersection_adapt.vocab import BaseKind
+
+ROOT = Path(__file__).resolve().parent.parent
+SHIPPED = {
+    "reproduction": ROOT / "results/intersection/seed0/adapt-dqn/summary.json",
+    "transfer": ROOT / "results/family/paper/gap120/policy+expert/seed0/dqn/summary.json",
+    "dose": ROOT / "results/crossing-dose/adapt/bc-q/seed0/n1000/seed0/summary.json",
+}
+
+
+@pytest.mark.parametrize("design", sorted(SHIPPED))
+def test_a_shipped_record_of_each_design_loads(design: str) -> None:
+    raw = json.loads(SHIPPED[design].read_text())
+    assert "schema" not in raw  # written before the schema: version 1
+    s = RunSummary.load(SHIPPED[design])
+    assert s.schema == SCHEMA and s.base in set(BaseKind)
+    assert s.base_checkpoint is not None and not Path(s.base_checkpoint).is_absolute()
+    assert s.base_checkpoint.startswith(("checkpoints/", "results/"))
+    if design == "transfer":  # study bases are not shipped (only their records)
+        assert (ROOT / s.base_checkpoint).is_file(), s.base_checkpoint
+    assert s.transfer.auc == raw["transfer"]["auc"]
+    assert s.flags == raw["settings"]["observation"]["flags"]
+
+
+def test_every_shipped_adaptation_record_loads() -> None:
+    paths = [
+        p
+        for p in sorted((ROOT / "results").rglob("summary.json"))
+        if "transfer" in (text := p.read_text()) and '"base_checkpoint"' in text
+    ]
+    assert len(paths) >= 200
+    absolute = 0
+    for path in paths:
+        absolute += Path(json.loads(path.read_text())["base_checkpoint"] or ".").is_absolute()
+        s = RunSummary.load(path)
+        assert s.base_checkpoint is None or not Path(s.base_checkpoint).is_absolute(), path
+    assert absolute >= 100  # the study's temporary clones named them by a machine's path
+
+
+def test_the_family_key_comes_from_the_record_not_the_folder(tmp_path: Path) -> None:
+    raw = json.loads(SHIPPED["transfer"].read_text())
+    key = RunKey.of(raw)
+    assert key == RunKey("paper", 120.0, "policy+expert", 0, BaseKind.DQN)
+
+
+@pytest.mark.parametrize(
+    ("given", "expected"),
+    [
+        (
+            "/tmp/clone/checkpoints/family/dqn-gap80-paper.zip",
+            "checkpoints/family/dqn-gap80-paper.zip",
+        ),
+        (str(ROOT / "checkpoints/dqn-gap80.zip"), "checkpoints/dqn-gap80.zip"),
+        ("results/x/model.zip", "results/x/model.zip"),
+        ("/elsewhere/model.zip", "/elsewhere/model.zip"),
+        (None, None),
+    ],
+)
+def test_relative_path(given, expected) -> None:
+    assert relative_path(given) == expected
+
+
+def test_migration_keeps_an_old_dirty_label_and_refuses_a_newer_schema() -> None:
+    out = migrate({"commit": "a" * 40 + "-dirty", "base_checkpoint": None})
+    assert (out["commit"], out["dirty"], out["schema"]) == ("a" * 40, True, SCHEMA)
+    with pytest.raises(ValueError, match="newer"):
+        migrate({"schema": SCHEMA + 1})
+
+
+def test_a_record_round_trips(tmp_path: Path) -> None:
+    s = RunSummary.load(SHIPPED["transfer"])
+    again = RunSummary.from_json(s.to_json())
+    assert again == s
+    assert json.loads(s.to_json())["schema"] == SCHEMA
+
+
+def test_file_sha256(tmp_path: Path) -> None:
+    f = tmp_path / "x.bin"
+    f.write_bytes(b"abc")
+    assert file_sha256(f) == "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+    assert file_sha256(None) is None

@@ -2,6 +2,7 @@
 
     python -m intersection_adapt.record --policy expert|random|CHECKPOINT.zip --gap G \
         --episodes N --out videos/ [--expert-gap G] [--seed S] [--scenario gap80] [--no-hud]
+        [--still FRAME.png]
 
 Each video carries a small overlay (rule, observation flags, step, action, gap at entry,
 outcome) unless ``--no-hud``; how frames are made: ``harness/record.py``.
@@ -30,14 +31,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=Path("videos"), help="folder (default videos/)")
     p.add_argument("--no-hud", action="store_true", help="videos without the overlay")
     p.add_argument("--json", action="store_true", help="print the outcomes as JSON")
+    p.add_argument("--still", type=Path, help="also write the first episode's entry frame, PNG")
     args = p.parse_args(argv)
     scenario = load_scenario(args.scenario).with_gap(args.gap).with_flags(args.flags)
     expert_gap = check_gap(scenario, args.expert_gap or args.gap, "expert's gap")
     if args.policy not in ("expert", "random"):
         check_checkpoint_file(Path(args.policy))
     cli.writable_dir(args.out, "--out")
+    if args.still is not None:
+        cli.writable_dir(args.still.parent, "--still folder")
     results = record(
-        scenario, args.policy, expert_gap, args.episodes, args.seed, args.out, not args.no_hud
+        scenario,
+        args.policy,
+        expert_gap,
+        args.episodes,
+        args.seed,
+        args.out,
+        not args.no_hud,
+        args.still,
     )
     if args.json:
         print(json.dumps(results))

@@ -123,6 +123,16 @@ CASES = {
         ["--policy", "expert", "--gap", "80", "--seed", "-1"],
         ["--policy", "{missing_zip}", "--gap", "80", "--out", "{under_file}"],
         ["--policy", "expert", "--gap", "200"],
+        [
+            "--policy",
+            "expert",
+            "--gap",
+            "80",
+            "--out",
+            "{root}/vid",
+            "--still",
+            "{under_file}/x.png",
+        ],
     ],
     "bench": [
         ["--steps", "0"],

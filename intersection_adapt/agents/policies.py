@@ -8,6 +8,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from intersection_adapt.agents.checkpoints import load_dqn
 from intersection_adapt.world.expert import GapExpert
 
 #: A policy maps (observation, env) to an action.
@@ -23,7 +24,6 @@ def make_policy(spec: str, env: gym.Env, expert_gap_px: float, seed: int = 0) ->
     if spec == "random":
         rng = np.random.default_rng(seed)
         return lambda obs, e: int(rng.integers(e.action_space.n))
-    from intersection_adapt.agents.checkpoints import load_dqn
 
     model = load_dqn(Path(spec), env)
     return lambda obs, e: int(model.predict(obs, deterministic=True)[0])

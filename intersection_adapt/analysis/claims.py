@@ -2,9 +2,10 @@
 
 Each ``Claim`` maps loaded results (``GridResults``, ``CrossingResults``) to a ``Measurement``:
 the text of what we measured and a verdict by a rule stated in the function's docstring. The
-verdicts are ``holds``, ``partly`` (or ``partly (inconclusive at these seeds)`` for a
-probability whose CI straddles one half) and ``does not hold``. ``analysis/report.py`` loads the
-results and renders the records; ``tests/test_claims.py`` feeds each claim synthetic results.
+verdicts are ``vocab.Verdict``: holds, partly, inconclusive (for a probability whose CI
+straddles one half; the claims table writes it "partly (inconclusive at these seeds)") and does
+not hold. ``analysis/report/`` loads the results and renders the records;
+``tests/analysis/test_claims.py`` feeds each claim synthetic results.
 """
 
 from __future__ import annotations

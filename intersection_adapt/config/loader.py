@@ -10,6 +10,7 @@ the chain of files it ``extends``. Nothing here knows the crossing.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 import types
@@ -38,12 +39,28 @@ def run_checks(obj: Any) -> None:
     Raises:
         ValueError: a value that fails a check; the message names the field.
     """
-    hints = typing.get_type_hints(type(obj))
-    for f in dataclasses.fields(obj):
-        value = _as_enum(f.name, getattr(obj, f.name), hints[f.name])
-        object.__setattr__(obj, f.name, value)
-        for check in f.metadata.get("checks", ()):
-            check(f.name, value)
+    for name, enum, checks in _plan(type(obj)):
+        value = getattr(obj, name)
+        if enum is not None:
+            value = _as_enum(name, value, enum)
+            object.__setattr__(obj, name, value)
+        for check in checks:
+            check(name, value)
+
+
+@functools.cache
+def _plan(cls: type) -> tuple[tuple[str, Any, tuple[Check, ...]], ...]:
+    """Per field of ``cls``: its name, its type if it holds enum members (else None), and its
+    checks; worked out once per class."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        item = hint
+        if typing.get_origin(hint) is tuple:
+            (item,) = {a for a in typing.get_args(hint) if a is not Ellipsis}
+        out.append((f.name, hint if _enum_of(item) else None, f.metadata.get("checks", ())))
+    return tuple(out)
 
 
 def _enum_of(hint: Any) -> type[StrEnum] | None:

@@ -29,6 +29,7 @@ from intersection_adapt.errors import UsageError, tensorboard_dir, writable_dir
 from intersection_adapt.harness import snapshots
 from intersection_adapt.harness.curves import CurveCallback, from_csv, plot, summarise, to_csv
 from intersection_adapt.harness.evaluate import model_evaluator
+from intersection_adapt.harness.record import record
 from intersection_adapt.harness.records import (
     RunSummary,
     TransferMetrics,
@@ -304,8 +305,6 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     plot(curve.points, out.file("curve.png"), title, threshold)
     videos = []
     if run.videos:
-        from intersection_adapt.harness.record import record
-
         model_path = str(out.file("model.zip"))
         videos = record(scenario, model_path, gap, run.videos, 0, run.video_dir, run.hud)
     transfer, final = _transfer(run, model, curve.points)

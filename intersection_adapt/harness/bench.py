@@ -19,7 +19,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from intersection_adapt.agents.dqn import new_dqn
+from intersection_adapt.harness.adapt import BASE_GAP_PX, AdaptRun, load_base, run_adaptation
+from intersection_adapt.harness.runs import RunDir
+from intersection_adapt.harness.train import shipped_checkpoint
+from intersection_adapt.harness.vecenv import make_vec_env, n_envs
 from intersection_adapt.vocab import Backend, BaseKind
+from intersection_adapt.world.batched import BatchedCrossing
 from intersection_adapt.world.env import make_env
 
 BENCH_LEARNING_STARTS = 100  # --training: transitions before the first gradient step
@@ -63,10 +69,6 @@ def training_rate(scenario, kind: str, sim: str, steps: int, seed: int = 0) -> f
     """Env steps/s of SB3 learning, without evaluations: ``base`` training (a fresh network,
     the ``[train]`` regime) or ``adapt`` (the shipped gap-80 DQN base, the ``[adapt]`` regime
     and exploration), on ``sim``, past the first gradient step (``BENCH_LEARNING_STARTS``)."""
-    from intersection_adapt.agents.dqn import new_dqn
-    from intersection_adapt.harness.adapt import BASE_GAP_PX, load_base
-    from intersection_adapt.harness.train import shipped_checkpoint
-    from intersection_adapt.harness.vecenv import make_vec_env, n_envs
 
     n = n_envs(scenario.with_sim(sim))
     sc = _bench_scenario(scenario, sim, -(-BENCH_LEARNING_STARTS // n) * n)
@@ -90,9 +92,6 @@ def gradient_step_ms(scenario, steps: int = 200) -> dict[str, float]:
     (forward, target pass, Huber loss, backward, clip, Adam) on the same network."""
     import torch as th
     import torch.nn.functional as F
-
-    from intersection_adapt.agents.dqn import new_dqn
-    from intersection_adapt.harness.vecenv import make_vec_env
 
     sc = _bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
     model = new_dqn(make_vec_env(sc), sc, 0, stream="dqn_train")
@@ -121,7 +120,6 @@ def gradient_step_ms(scenario, steps: int = 200) -> dict[str, float]:
 def env_alone_rates(scenario, steps: int, seed: int, n: int = 64) -> dict[str, float]:
     """Env steps/s without learning: the highway-env env, and ``n`` batched scenes (uniformly
     random actions, auto-resetting)."""
-    from intersection_adapt.world.batched import BatchedCrossing
 
     highway = steps_per_second(make_env(scenario), steps, seed)
     sim = BatchedCrossing(scenario, n)
@@ -146,8 +144,6 @@ def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
     limit it sets (``train_freq / gradient_steps`` env steps per gradient step), the speedup
     and the share of the limit reached, and the env alone."""
     import torch
-
-    from intersection_adapt.harness.vecenv import n_envs
 
     torch.set_num_threads(1)
     rates: dict[str, list[float]] = {}
@@ -198,10 +194,6 @@ def bench_memory(scenario, steps: int, every: int, max_growth: float) -> dict[st
         the first sample at or after that step to the last one.
     """
     from stable_baselines3.common.callbacks import BaseCallback
-
-    from intersection_adapt.harness.adapt import BASE_GAP_PX, AdaptRun, run_adaptation
-    from intersection_adapt.harness.runs import RunDir
-    from intersection_adapt.harness.train import shipped_checkpoint
 
     samples: list[tuple[int, float]] = []
 

@@ -24,12 +24,16 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from intersection_adapt.agents.bc import fit
+from intersection_adapt.agents.checkpoints import load_dqn
+from intersection_adapt.agents.dqn import new_dqn
 from intersection_adapt.atomic import atomic_path
 from intersection_adapt.config import Scenario, as_dict
 from intersection_adapt.harness import ground_truth as gt
 from intersection_adapt.harness.curves import to_csv
 from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.train import final_evaluation, run_dqn
+from intersection_adapt.harness.vecenv import make_vec_env
 from intersection_adapt.provenance import run_record
 from intersection_adapt.seeds import eval_seeds, stream_seed, stream_seeds
 from intersection_adapt.world.batched import BatchedCrossing
@@ -87,7 +91,6 @@ def _write_base(
     """A base's ``summary.json`` beside its ``model.zip``: its kind, seed, env steps (a DQN's)
     or labelled states (a bc-q's, as ``labelled_states``), its greedy accuracy on the source
     rule and ``extra``."""
-    from intersection_adapt.agents.checkpoints import load_dqn
 
     model = load_dqn(folder / "model.zip")
     key = "labelled_states" if kind == "bc-q" else "env_steps"
@@ -166,10 +169,6 @@ def train_bcq(scenario: Scenario, seed: int, root: Path, command: str) -> dict:
     fresh network onto the first ``N`` labels for every ``N`` of ``bcq_states``."""
     import torch as th
 
-    from intersection_adapt.agents.bc import fit
-    from intersection_adapt.agents.dqn import new_dqn
-    from intersection_adapt.harness.vecenv import make_vec_env
-
     cfg, gap = scenario.dose_study, scenario.rule.gap_px
     run = RunDir(root / f"bc-q/seed{seed}")
     run.prepare(force=True)
@@ -223,7 +222,6 @@ def _seed_fn(mc_seed: int):
 def source_policy(name: str, scenario: Scenario, root: Path, rng: np.random.Generator):
     """The policy of a ground-truth source: ``expert``, ``target-expert``, ``random`` or a
     base's label (its greedy policy)."""
-    from intersection_adapt.agents.checkpoints import load_dqn
 
     if name == "expert":
         return gt.expert_policy(scenario.rule.gap_px)
@@ -286,7 +284,6 @@ def build_ground_truth(scenario: Scenario, root: Path, out: RunDir, command: str
 
 def measure_q_errors(scenario: Scenario, root: Path, table_path: Path) -> list[dict]:
     """Every base's ``ground_truth.q_errors``, with its kind and label."""
-    from intersection_adapt.agents.checkpoints import load_dqn
 
     table = gt.GroundTruth.load(table_path)
     rows = []

@@ -76,6 +76,7 @@ class FrameRecorder:
         self.hud = hud
         self.frames: list[np.ndarray] = []
         self.frames_per_sec = 0
+        self.entry: int | None = None  # the first frame with the ego in the ado lane
 
     def _capture_frame(self) -> None:
         frame = self.env.render()
@@ -85,13 +86,23 @@ class FrameRecorder:
             gap = self.env.unwrapped.gap_px
             self.hud.gap = "-" if gap is None else f"{gap:.0f} px"
             frame = draw_hud(frame, self.hud.lines())
+        if self.entry is None and self.env.unwrapped.in_crossing:
+            self.entry = len(self.frames)
         self.frames.append(frame)
 
 
 def record_episode(
-    env: gym.Env, policy: Policy, seed: int, path: Path, fps: int, hud: HudState | None = None
+    env: gym.Env,
+    policy: Policy,
+    seed: int,
+    path: Path,
+    fps: int,
+    hud: HudState | None = None,
+    still: Path | None = None,
 ) -> dict[str, object]:
-    """Run one episode, write it to ``path`` (mp4), and return its outcome."""
+    """Run one episode, write it to ``path`` (mp4), and return its outcome; with ``still``,
+    also write the frame at which the ego enters the ado lane (the last frame if it never does)
+    to that PNG."""
     recorder = FrameRecorder(env, hud)
     env.unwrapped.set_record_video_wrapper(recorder)
     obs, info = env.reset(seed=seed)
@@ -116,6 +127,10 @@ def record_episode(
     ):
         for frame in recorder.frames:
             writer.append_data(frame)
+    if still is not None:
+        frame = recorder.frames[-1 if recorder.entry is None else recorder.entry]
+        with atomic_path(still) as tmp:
+            imageio.imwrite(tmp, frame, format="png")
     return {
         "video": str(path),
         "seed": seed,
@@ -135,8 +150,10 @@ def record(
     seed: int,
     out: Path,
     hud: bool = True,
+    still: Path | None = None,
 ) -> list[dict[str, object]]:
-    """Record ``episodes`` evaluation episodes (block ``seed``) of a policy into ``out``."""
+    """Record ``episodes`` evaluation episodes (block ``seed``) of a policy into ``out``; with
+    ``still``, the first episode's frame at the ego's entry also goes to that PNG."""
     env = make_env(scenario, render_mode="rgb_array")
     policy = make_policy(policy_spec, env, expert_gap_px, seed=seed)
     label = "expert" if policy_spec == "expert" else Path(policy_spec).stem
@@ -148,6 +165,7 @@ def record(
     for i, s in enumerate(eval_seeds(scenario.evaluation.seed_offset, seed, episodes)):
         path = out / f"{label}-gap{scenario.rule.gap_px:g}-seed{seed}-ep{i}.mp4"
         state = HudState(f"gap >= {scenario.rule.gap_px:g} px", flags) if hud else None
-        results.append(record_episode(env, policy, s, path, fps, state))
+        picture = still if i == 0 else None
+        results.append(record_episode(env, policy, s, path, fps, state, picture))
     env.close()
     return results

@@ -18,8 +18,8 @@ highway-env's order of operations:
   the scene's own generator (``np.random.default_rng(seed)``, as gymnasium seeds an env).
 
 The observation, the rule's rewards, the termination flags and ``gap_px`` are computed as
-``CrossingEnv`` and ``GapRule`` compute them. ``tests/test_batched.py`` plays the same seeds and
-actions in both and requires agreement within 1e-9.
+``CrossingEnv`` and ``GapRule`` compute them. ``tests/world/test_batched.py`` plays the same
+seeds and actions in both and requires agreement within 1e-9.
 """
 
 from __future__ import annotations

@@ -26,7 +26,8 @@ from intersection_adapt.world.observation import (
     IN_CROSSING,
     TO_FAR_SIDE,
 )
-from intersection_adapt.world.scene import CrossingRoad
+from intersection_adapt.world.rules import GapRule
+from intersection_adapt.world.scene import CrossingRoad, EgoVehicle
 
 ENV_ID = "intersection_adapt/Crossing-v0"
 STOP, GO = 0, 1
@@ -41,8 +42,6 @@ class StopGoAction(ActionType):
 
     @property
     def vehicle_class(self):
-        from intersection_adapt.world.scene import EgoVehicle
-
         return EgoVehicle
 
     def act(self, action: int) -> None:
@@ -277,8 +276,6 @@ def make_env(
         render_mode: ``None`` or ``"rgb_array"`` (headless frames).
         gap_px: override the scenario's rule threshold [px].
     """
-    from intersection_adapt.world.rules import GapRule
-
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     if gap_px is not None:

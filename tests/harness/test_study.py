@@ -140,7 +140,7 @@ def test_the_transfer_plan_runs_scratch_first_and_pairs_every_base_with_it(tmp_p
 
 def test_the_transfer_study_refuses_missing_bases_before_any_work(tmp_path) -> None:
     scenario = tmp_path / "fam.toml"
-    family = Path(__file__).resolve().parent.parent / "scenarios" / "family.toml"
+    family = Path(__file__).resolve().parents[2] / "scenarios" / "family.toml"
     scenario.write_text(f'extends = "{family}"\nbases_folder = "nowhere"\n')
     out = tmp_path / "out"
     argv = ["--design", "transfer", "--scenario", str(scenario), "--out", str(out)]

@@ -1,6 +1,8 @@
 """The report's verdict rule and its generation from saved results."""
 
 import json
+from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -78,7 +80,8 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
     """Both dose folders' records count; the section shows each study's table, figure and
     ground truth, and the central claim needs both studies."""
     from intersection_adapt.analysis.claims import DoseResults
-    from intersection_adapt.analysis.report import ReportRequest, dose_section
+    from intersection_adapt.analysis.report import figures, markdown
+    from intersection_adapt.analysis.report.inputs import ReportRequest
 
     (tmp_path / "grid").mkdir()
     (tmp_path / "grid" / "run.json").write_text(json.dumps(CLEAN))
@@ -101,7 +104,43 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
     figdir = tmp_path / "figs"
     figdir.mkdir()
     request = ReportRequest(grid_dose=grid_dose, crossing_dose=crossing_dose)
-    text = "\n".join(dose_section(request, doses, figdir, figdir))
+    inputs = SimpleNamespace(
+        doses=doses,
+        dose_md={"grid-dose": (grid_dose / "dose.md").read_text()},
+        ground_truths={"grid-dose": None, "crossing-dose": None},
+    )
+    names = figures.dose_figures(request, figdir)
+    text = "\n".join(markdown.dose_section(request, inputs, names, figdir))
     assert "| the grid's table |" in text and "Crossing: not analysed" in text
     assert "Central claim, both experiments: inconclusive" in text
     assert (figdir / "grid-dose_dose_policy+expert.png").read_bytes() == b"png"
+
+
+def test_the_report_builds_from_the_shipped_results_and_equals_the_shipped_files(tmp_path) -> None:
+    """The whole report, from ``results/`` into a temporary folder: REPORT.md and the README's
+    claims table come out byte for byte as shipped (a change that flips a verdict fails here)."""
+    from intersection_adapt.analysis.report import build_report
+    from intersection_adapt.analysis.report.inputs import ReportRequest
+
+    root = Path(__file__).resolve().parents[2]
+    results = root / "results"
+    readme = tmp_path / "README.md"
+    readme.write_text((root / "README.md").read_text())
+    request = ReportRequest(
+        grid=results / "grid",
+        intersection=results / "intersection",
+        out=tmp_path / "REPORT.md",
+        readme=readme,
+        family=results / "family",
+        calibration=results / "calibration",
+        grid_dose=results / "grid-dose",
+        crossing_dose=results / "crossing-dose",
+    )
+    measured = build_report(request)
+    assert len(measured) == 16
+    shipped = (results / "REPORT.md").read_text()
+    made = (tmp_path / "REPORT.md").read_text()
+    # the report names the folders it read; the shipped one was made with relative paths
+    assert made.replace(str(root) + "/", "") == shipped
+    assert readme.read_text() == (root / "README.md").read_text()
+    assert (tmp_path / "report_figures" / "fig_adaptation.png").is_file()

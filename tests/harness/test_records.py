@@ -18,7 +18,7 @@ from intersection_adapt.harness.records import (
 )
 from intersection_adapt.vocab import BaseKind
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = {
     "reproduction": ROOT / "results/intersection/seed0/adapt-dqn/summary.json",
     "transfer": ROOT / "results/family/paper/gap120/policy+expert/seed0/dqn/summary.json",

@@ -16,7 +16,7 @@ from intersection_adapt.harness import ground_truth as gt
 from intersection_adapt.harness.study import StudyRun, plan, run_task
 from intersection_adapt.study import main as study_main
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 TINY = """extends = "{base}"
 [scene]
 max_duration_s = 20.0
@@ -170,7 +170,7 @@ def test_an_unknown_ground_truth_source_is_refused_before_any_work(tmp_path, cap
 def test_the_shipped_ground_truth_has_the_states_the_docs_say() -> None:
     """results/crossing-dose's table: as many states as its scenario asks and docs/dose.md
     says, every pair's standard error below the bar, sources and roll-outs recorded."""
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     folder = root / "results" / "crossing-dose" / "ground-truth"
     table = gt.GroundTruth.load(folder / "ground_truth.npz")
     record = json.loads((folder / "summary.json").read_text())

@@ -2,6 +2,7 @@
 
 import hashlib
 import json
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -14,6 +15,7 @@ from intersection_adapt import adapt
 from intersection_adapt.cli import run_cli
 from intersection_adapt.harness.train import CHECKPOINT_DIR
 
+ROOT = Path(__file__).resolve().parents[2]
 DQN_BASE = CHECKPOINT_DIR / "dqn-gap80.zip"
 ARTIFACTS = ("curve.csv", "curve.png", "summary.json", "model.zip", "scenario.json", "command.txt")
 
@@ -94,6 +96,64 @@ def test_interrupt_then_resume_gives_the_uninterrupted_run_exactly(tmp_path, cap
         assert za.read("policy.pth") == zb.read("policy.pth")  # the same weights, bit for bit
     assert not (cut / "state.json").exists() and not (cut / "checkpoint").exists()
     assert not list(cut.rglob(".*.tmp*"))
+
+
+def test_a_resume_must_match_its_snapshot_or_is_refused(tmp_path, capsys) -> None:
+    """A changed base (by sha256), ``--gap`` or ``--regime`` is refused with one line before any
+    work; the snapshot stays and the unchanged resume then finishes."""
+    base = tmp_path / "base.zip"
+    base.write_bytes(DQN_BASE.read_bytes())
+    out = tmp_path / "run"
+    common = ["--base", "dqn", "--base-checkpoint", str(base), "--scenario", "smoke"]
+    common += ["--steps", "1500", "--no-progress", "--out", str(out)]
+    code, _ = _in_process([*common, "--gap", "120"], capsys, [InterruptAt(1000)])
+    assert code == 130
+    state = (out / "state.json").read_text()
+    cases = [
+        (["--gap", "100"], "adapts to gap 120 px, not 100"),
+        (["--gap", "120", "--regime", "policy"], "regime policy+expert, not policy"),
+    ]
+    for extra, message in cases:
+        code, err = _in_process([*common, *extra, "--resume"], capsys)
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    base.write_bytes(DQN_BASE.read_bytes() + b"\0")  # the same network, another file
+    code, err = _in_process([*common, "--gap", "120", "--resume"], capsys)
+    assert code == 2 and "sha256 differs" in err, err
+    assert (out / "state.json").read_text() == state and not (out / "summary.json").exists()
+    base.write_bytes(DQN_BASE.read_bytes())
+    assert _in_process([*common, "--gap", "120", "--resume"], capsys) == (0, "")
+    summary = json.loads((out / "summary.json").read_text())
+    assert (
+        summary["resumed"]
+        and summary["base_sha256"] == hashlib.sha256(DQN_BASE.read_bytes()).hexdigest()
+    )
+
+
+def test_a_finished_run_is_refused_unless_forced_and_cannot_be_resumed(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    common = ["--base", "scratch", "--gap", "100", "--scenario", "smoke", "--steps", "300"]
+    common += ["--no-progress", "--out", str(out)]
+    assert _in_process(common, capsys) == (0, "")
+    first = (out / "summary.json").read_text()
+    code, err = _in_process(common, capsys)
+    assert code == 2 and "--force" in err and (out / "summary.json").read_text() == first
+    code, err = _in_process([*common, "--resume"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert (out / "summary.json").read_text() == first
+    assert _in_process([*common, "--force"], capsys) == (0, "")
+    again = json.loads((out / "summary.json").read_text())
+    assert again["final_evaluation"] == json.loads(first)["final_evaluation"]  # same seed
+
+
+def test_a_resume_whose_snapshot_is_gone_is_refused(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    common = ["--base", "scratch", "--gap", "100", "--scenario", "smoke", "--steps", "1500"]
+    common += ["--no-progress", "--out", str(out)]
+    assert _in_process(common, capsys, [InterruptAt(1000)])[0] == 130
+    state = json.loads((out / "state.json").read_text())
+    shutil.rmtree(out / state["snapshot"])
+    code, err = _in_process([*common, "--resume"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
 def _spaces_mismatch_checkpoint(path: Path) -> None:
@@ -237,13 +297,15 @@ def test_every_run_writes_its_transfer_metrics_and_pairs_with_scratch(tmp_path) 
 def test_a_scratch_reference_of_another_run_is_refused(tmp_path, capsys) -> None:
     other = tmp_path / "other"
     other.mkdir()
-    record = {"base": "scratch", "seed": 1, "gap_px": 120.0, "env_steps": 600}
-    (other / "summary.json").write_text(json.dumps({**record, "transfer": {"auc": 0.5}}))
+    shipped = ROOT / "results/family/paper/gap120/policy+expert/seed1/scratch/summary.json"
+    record = json.loads(shipped.read_text())
+    assert (record["base"], record["seed"]) == ("scratch", 1)
+    (other / "summary.json").write_text(json.dumps({**record, "gap_px": 120.0}))
     out = tmp_path / "dqn"
     argv = ["--base", "dqn", "--gap", "120", "--scenario", "smoke", "--out", str(out)]
     code, err = _in_process([*argv, "--scratch-reference", str(other)], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1
-    assert "is base scratch, seed 1" in err and "need scratch, seed 0" in err
+    assert "is base scratch, seed 1, gap 120" in err and "need scratch, seed 0" in err
     code, err = _in_process([*argv, "--scratch-reference", str(tmp_path)], capsys)
     assert code == 2 and "no finished adaptation run" in err
     assert not out.exists() or not any(out.iterdir())
@@ -274,7 +336,7 @@ def test_the_family_paper_dqn_base_still_meets_its_recorded_accuracy() -> None:
 
 @pytest.mark.parametrize(("mode", "gap"), [("paper", "160"), ("none", "140"), ("paper", "100")])
 def test_adapt_picks_the_family_base_of_its_mode(mode, gap, tmp_path, capsys) -> None:
-    family = Path(__file__).resolve().parent.parent / "scenarios" / "family.toml"
+    family = Path(__file__).resolve().parents[2] / "scenarios" / "family.toml"
     small = tmp_path / "family_small.toml"
     small.write_text(
         f'extends = "{family}"\n[evaluation]\ncurve_episodes = 10\nfinal_episodes = 20\n'

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from intersection_adapt.analysis.claims import ReportConfig
 from intersection_adapt.analysis.compare import compare, markdown
-from tests.test_claims import crossing
+from tests.analysis.test_claims import crossing
 
 CFG = ReportConfig(resamples=300)
 

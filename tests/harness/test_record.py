@@ -59,3 +59,15 @@ def test_videos_carry_the_hud_unless_turned_off(tmp_path) -> None:
     corner_on, corner_off = first_on[2:20, 2:120].astype(int), first_off[2:20, 2:120].astype(int)
     assert corner_on.mean() < 60 < corner_off.mean()  # a dark panel over the grey road
     assert np.abs(first_on[200:, :].astype(int) - first_off[200:, :]).mean() < 3  # same scene
+
+
+def test_the_still_is_the_frame_where_the_ego_enters_the_lane(tmp_path) -> None:
+    scenario = load_scenario("gap80")
+    still = tmp_path / "frame.png"
+    (result,) = record(scenario, "expert", 80.0, episodes=1, seed=0, out=tmp_path, still=still)
+    picture = imageio.imread(still)
+    frames = [f for f in imageio.get_reader(result["video"])]
+    assert picture.shape == frames[0].shape and _has_colour(picture, EGO_COLOUR)
+    # not the first frame (the ego waits at the line) and not the last (it has crossed)
+    assert np.abs(picture.astype(int) - frames[0].astype(int)).max() > 0
+    assert np.abs(picture.astype(int) - frames[-1].astype(int)).max() > 0

@@ -1,0 +1,161 @@
+"""What the report reads: the request, the saved results, their provenance, and the labels
+its headers are written with (from the studies' own records and ``ReportConfig``)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from intersection_adapt import provenance
+from intersection_adapt.analysis import family
+from intersection_adapt.analysis.claims import (
+    CrossingResults,
+    DoseResults,
+    GridResults,
+    ReportConfig,
+    load_crossing,
+    load_grid,
+)
+from intersection_adapt.errors import UsageError
+
+
+@dataclass(frozen=True)
+class ReportRequest:
+    """Where the results are and where the report goes."""
+
+    grid: Path = field(default_factory=lambda: Path("results/grid"))
+    intersection: Path = field(default_factory=lambda: Path("results/intersection"))
+    out: Path = field(default_factory=lambda: Path("results/REPORT.md"))
+    readme: Path | None = None
+    allow_mixed: bool = False
+    config: ReportConfig = field(default_factory=ReportConfig)
+    family: Path = field(default_factory=lambda: Path("results/family"))
+    calibration: Path = field(default_factory=lambda: Path("results/calibration"))
+    grid_dose: Path = field(default_factory=lambda: Path("results/grid-dose"))
+    crossing_dose: Path = field(default_factory=lambda: Path("results/crossing-dose"))
+
+
+@dataclass(frozen=True)
+class Labels:
+    """The words of the crossing's headers, read from its run records (the reproduction's
+    scenario) and the report's configuration.
+
+    Attributes:
+        source_gap_px: the rule the bases were trained on [px].
+        target_gap_px: the rule they were adapted to [px].
+        final_episodes: episodes of each final evaluation.
+        target: the accuracy a run must reach and settle at (a fraction).
+    """
+
+    source_gap_px: float
+    target_gap_px: float
+    final_episodes: int
+    target: float
+
+    @property
+    def target_text(self) -> str:
+        return f"{self.target:.0%}"
+
+    @classmethod
+    def of(cls, crossing: CrossingResults, cfg: ReportConfig) -> Labels:
+        adapt = next(iter(crossing.runs["adapt-dqn"].values()))["settings"]
+        train = next(iter(crossing.runs["train-dqn"].values()))["settings"]
+        return cls(
+            source_gap_px=float(train["rule"]["gap_px"]),
+            target_gap_px=float(adapt["rule"]["gap_px"]),
+            final_episodes=int(adapt["evaluation"]["final_episodes"]),
+            target=cfg.target_accuracy,
+        )
+
+
+@dataclass(frozen=True)
+class ReportInputs:
+    """Everything the report renders from, loaded once."""
+
+    origin: str
+    grid: GridResults
+    crossing: CrossingResults
+    doses: DoseResults
+    family: family.FamilyResults
+    calibration_md: str | None
+    ground_truths: dict[str, dict | None]
+    dose_md: dict[str, str]
+    labels: Labels
+    readme: str | None
+
+
+def provenance_line(grid: Path, intersection: Path, allow_mixed: bool, *more: Path) -> str:
+    """The report's provenance sentence; refuses mixed results unless ``allow_mixed``.
+
+    Reads the commit of every run record: the grid's ``run.json``, each ``summary.json`` under
+    the crossing study and under the folders ``more`` (the family's study), and their
+    ``calibration.json``.
+
+    Raises:
+        UsageError: several commits, a dirty tree or an unknown commit, without ``allow_mixed``.
+    """
+    records = [grid / "run.json", *sorted(intersection.rglob("summary.json"))]
+    for folder in more:
+        records += [*sorted(folder.rglob("summary.json")), folder / "calibration.json"]
+        records.append(folder / "run.json")  # the grid's dose-response study
+    labels = [provenance.of_file(r) for r in records if r.is_file()]
+    if not labels:
+        raise UsageError(f"no run records under {grid} or {intersection}: run the studies first")
+    problem = provenance.mixture(labels)
+    if problem is None:
+        return f"Every result comes from commit `{labels[0]}` ({len(labels)} run records).\n"
+    if not allow_mixed:
+        raise UsageError(
+            f"refusing to combine {problem} (rerun from one clean commit, or pass --allow-mixed)"
+        )
+    return (
+        f"**Mixed provenance** (generated with `--allow-mixed`): {problem}. The numbers "
+        "below were not all produced by one clean commit.\n"
+    )
+
+
+def load_inputs(request: ReportRequest) -> ReportInputs:
+    """Check the request and load every result the report reads, before anything is written.
+
+    Raises:
+        UsageError: mixed provenance, no results, an ``--out`` that is a folder, or a missing
+            ``--readme``.
+    """
+    origin = provenance_line(
+        request.grid,
+        request.intersection,
+        request.allow_mixed,
+        request.family,
+        request.calibration,
+        request.grid_dose,
+        request.crossing_dose,
+    )
+    if request.out.is_dir():
+        raise UsageError(f"--out {request.out} is a folder; name the report file")
+    readme = None
+    if request.readme is not None:
+        if not request.readme.is_file():
+            raise UsageError(f"--readme {request.readme} does not exist")
+        readme = request.readme.read_text()
+    crossing = load_crossing(request.intersection)
+    doses = DoseResults.load(request.grid_dose, request.crossing_dose)
+    dose_md, truths = {}, {}
+    for folder in (request.grid_dose, request.crossing_dose):
+        if (folder / "dose.md").is_file():
+            dose_md[folder.name] = (folder / "dose.md").read_text()
+        truth = folder / "ground-truth" / "summary.json"
+        truths[folder.name] = json.loads(truth.read_text()) if truth.is_file() else None
+    calibration = request.calibration / "calibration.md"
+    return ReportInputs(
+        origin=origin,
+        grid=load_grid(request.grid),
+        crossing=crossing,
+        doses=doses,
+        family=family.load_family(request.family),
+        calibration_md=calibration.read_text() if calibration.is_file() else None,
+        ground_truths=truths,
+        dose_md=dose_md,
+        labels=Labels.of(crossing, request.config),
+        readme=readme,
+    )

@@ -1,0 +1,207 @@
+"""The report as Markdown: it renders the loaded inputs, the measured records and the figure
+names; it computes nothing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from intersection_adapt.analysis import family
+from intersection_adapt.analysis.claims import ADAPT_BASES, Claim, Measurement, ci_text
+from intersection_adapt.analysis.dose import combined_verdict
+from intersection_adapt.analysis.report.inputs import ReportInputs, ReportRequest
+from intersection_adapt.analysis.report.measure import (
+    ADAPT_COLUMNS,
+    Q_COLUMNS,
+    CrossingNumbers,
+    Measured,
+)
+from intersection_adapt.errors import UsageError
+from intersection_adapt.vocab import BaseKind, Verdict
+
+README_START, README_END = "<!-- claims:start -->", "<!-- claims:end -->"
+#: Digits of each adaptation column (steps and episodes as whole numbers).
+ADAPT_DIGITS = dict(zip(ADAPT_COLUMNS, (0, 0, 0, 3, 3, 1), strict=True))
+
+
+def claims_table(measured: list[tuple[Claim, Measurement]]) -> str:
+    """The headline table: one row per claim."""
+    rows = ["| claim | the paper's evidence | our measurement | verdict |", "|---|---|---|---|"]
+    rows += [
+        f"| {c.words} | {c.evidence} | {m.text} | **{Verdict(m.verdict).phrase}** |"
+        for c, m in measured
+    ]
+    return "\n".join(rows) + "\n"
+
+
+def crossing_tables(n: CrossingNumbers, inputs: ReportInputs) -> str:
+    """The crossing's adaptation, base and Q-error tables."""
+    lab = inputs.labels
+    t, ep = lab.target_text, lab.final_episodes
+    lines = [
+        f"Seeds: {', '.join(map(str, n.seeds))}. Budget {n.budget:,} env steps; a run that never "
+        "settles counts as the whole budget. IQM and 95% stratified-bootstrap CIs.\n",
+        f"| base | steps to first {t} | steps to settle >= {t} | episodes to settle | "
+        f"final accuracy ({ep} ep.) | normalised AUC | relapses below {t} |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for b in ADAPT_BASES:
+        cells = [ci_text(n.adapt[b][col], ADAPT_DIGITS[col]) for col in ADAPT_COLUMNS]
+        lines.append(f"| {b} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        f"| base (gap {lab.source_gap_px:g}) | episodes to first {t} | final accuracy ({ep} ep.) |",
+        "|---|---|---|",
+    ]
+    for b in BaseKind.trained():
+        cells = [ci_text(n.bases[b]["episodes_to_reach"], 0)]
+        cells.append(ci_text(n.bases[b]["final_accuracy"], 3))
+        lines.append(f"| {b} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "| base | Q MSE, expert's action | Q MSE, both actions | both, expert states | "
+        "both, random states |",
+        "|---|---|---|---|---|",
+    ]
+    for b in BaseKind.trained():
+        lines.append(
+            f"| {b} | " + " | ".join(ci_text(n.q_errors[b][k], 3) for k in Q_COLUMNS) + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def dose_section(request: ReportRequest, inputs: ReportInputs, figures: dict, rel: Path):
+    """The central claim's test: the grid's and the crossing's dose-response tables (each
+    study's ``dose.md``), the crossing's ground truth and both figures (nothing for a study
+    that has not been analysed)."""
+    d = inputs.doses
+    if d.grid is None and d.crossing is None:
+        return []
+    out = [
+        "## Dose or kind: does a base with more accurate Q-values adapt faster?\n",
+        "Verdict rule (docs/dose.md, fixed in advance): within each experiment every cell must "
+        "have its within-kind Spearman's 95% BCa CI above 0 (Q errors and costs ranked within "
+        "each kind of base); the claim holds only if it holds in both experiments. The pooled "
+        "rho is shown and never decides.\n",
+    ]
+    for name, folder, study in (
+        ("Grid", request.grid_dose, d.grid),
+        ("Crossing", request.crossing_dose, d.crossing),
+    ):
+        if study is None:
+            out.append(f"### {name}: not analysed\n")
+            continue
+        out += [f"### {name} (`{folder}`)\n", inputs.dose_md[folder.name]]
+        truth = inputs.ground_truths.get(folder.name)
+        if truth is not None:
+            out.append(ground_truth_text(truth))
+        for png in figures[folder.name]:  # named after the study's own file
+            alt = Path(png).stem.removeprefix(f"{folder.name}_")
+            out.append(f"![{alt}]({rel}/{png})\n")
+    verdicts = [s["verdict"] if s else Verdict.INCONCLUSIVE for s in (d.grid, d.crossing)]
+    out.append(f"**Central claim, both experiments: {combined_verdict(verdicts)}.**\n")
+    return out
+
+
+def ground_truth_text(g: dict) -> str:
+    """One paragraph on the crossing's Monte-Carlo ground truth, from its record."""
+    sources = ", ".join(f"{k} {v}" for k, v in g["states_per_source"].items())
+    rules = "; ".join(
+        f"{gap} px: spread {r['spread']:.2f}, max SE {r['max_se']:.3f} "
+        f"({100 * r['max_se_share_of_spread']:.1f}% of the spread), "
+        f"{r['pairs_below_share']}/{r['pairs']} pairs below {100 * g['se_share_bar']:g}%, "
+        f"roll-outs per pair {r['rollouts_min']}-{r['rollouts_max']}"
+        for gap, r in g["per_rule"].items()
+    )
+    replay = max(v["max_abs_replay_difference"] for v in g["determinism_given_generator"].values())
+    return (
+        f"Ground truth: Monte-Carlo Q of the expert on {g['states']} states ({sources}), under "
+        f"rules {', '.join(f'{x:g}' for x in g['rules_px'])} px; {rules}. Replaying a state "
+        f"with its own generator differs by at most {replay:g} (deterministic); the roll-outs "
+        "re-seed the traffic.\n"
+    )
+
+
+def family_section(inputs: ReportInputs, measured: Measured, cfg, figures: dict, rel: Path):
+    """The task family: its calibration, the transfer claims per mode and target, the transfer
+    metrics and the regime ablation (nothing if the family study has not been run)."""
+    f = inputs.family
+    if not f.runs:
+        return []
+    out = ["## The task family: transfer where the task needs learning\n"]
+    if inputs.calibration_md is not None:
+        out += [
+            "### Calibration (`python -m intersection_adapt.calibrate`)\n",
+            inputs.calibration_md,
+        ]
+    commands = "; ".join(
+        f"`{st.get('command', '?')}` ({st.get('wall_s', float('nan')) / 60:.0f} min)"
+        for st in f.studies
+    )
+    out += [
+        "### Does starting from a base help? (docs/family.md)\n",
+        f"{len(f.runs)} runs, made by {commands or 'an unrecorded study'}. Verdict rule, fixed "
+        "before the runs: the probability that one base's AUC beats the other's over seeds, with "
+        "its 95% bootstrap CI; above 0.5 *holds*, below *does not hold*, across *inconclusive "
+        "at these seeds*.\n",
+        "| claim | where | our measurement | verdict |\n|---|---|---|---|",
+        *(
+            f"| {c} | {w} | {m} | **{Verdict(v).phrase}** |"
+            for c, w, m, v in measured.family_claims
+        ),
+        "",
+        "### Transfer metrics (mean [95% bootstrap CI] over seeds)\n",
+        family.metrics_table(f, cfg),
+    ]
+    ablation = family.ablation_table(f, cfg)
+    if ablation:
+        out += ["### Regime ablation\n", ablation]
+    out.append(f"![family curves]({rel}/{figures['family']})\n")
+    return out
+
+
+def render(
+    request: ReportRequest, inputs: ReportInputs, measured: Measured, figures: dict, rel: Path
+) -> str:
+    """The whole of REPORT.md."""
+    command = inputs.crossing.study.get("command", "?")
+    if isinstance(command, list):  # records written before commands were kept as typed
+        command = " ".join(["python", *command[1:]])
+    wall = inputs.crossing.study.get("wall_s", float("nan")) / 60
+    text = [
+        "# Report: does the paper's every claim hold?\n",
+        "Generated by `python -m intersection_adapt.report` from saved results only "
+        f"(`{request.grid}`, `{request.intersection}`, `{request.family}`, "
+        f"`{request.calibration}`, `{request.grid_dose}`, `{request.crossing_dose}`); no number "
+        "here is typed by hand. Verdict "
+        "rules: a probability of improvement whose 95% CI lies above 0.5 *holds*, below 0.5 "
+        "*does not hold*, and across 0.5 is *partly* (these seeds do not resolve it); each "
+        "claim's rule is the docstring of its function in `intersection_adapt/analysis/claims.py`"
+        "; grid claims read the grid's per-seed results.\n",
+        f"Crossing study: `{command}`, wall {wall:.0f} min.\n",
+        inputs.origin,
+        claims_table(measured.claims),
+        "## The crossing, in numbers\n",
+        crossing_tables(measured.crossing, inputs),
+        *(f"![{name}]({rel}/{name})\n" for name in figures["crossing"]),
+        "The grid's tables and figures are in `results/grid/` (see docs/grid.md).\n",
+        *dose_section(request, inputs, figures["dose"], rel),
+        *family_section(inputs, measured, request.config, figures, rel),
+    ]
+    return "\n".join(text)
+
+
+def replace_between(text: str, start: str, end: str, body: str) -> str:
+    """``text`` with the part between the markers ``start`` and ``end`` replaced by ``body``.
+
+    Raises:
+        UsageError: a marker is missing or out of order.
+    """
+    i, j = text.find(start), text.find(end)
+    if i < 0 or j < i:
+        raise UsageError(f"the README has no '{start}' ... '{end}' block for the claims table")
+    return text[: i + len(start)] + "\n" + body + text[j:]
+
+
+def readme_with_claims(readme: str, measured: Measured) -> str:
+    """The README with its claims table replaced."""
+    return replace_between(readme, README_START, README_END, claims_table(measured.claims))

@@ -65,13 +65,13 @@ def main(argv: list[str] | None = None) -> int:
         args.tensorboard,
     )
     summary = train_base(run)
-    final = summary["final_evaluation"]
+    final = summary.final_evaluation
     print(
         f"{args.base} base: accuracy {final['accuracy']:.3f} on {final['episodes']} "
         f"evaluation episodes; outputs in {out.path}/"
     )
     if args.ship:
-        print(f"shipped to {summary['shipped_to']}")
+        print(f"shipped to {summary.shipped_to}")
     return 0
 
 

@@ -1,11 +1,11 @@
-"""Typed run records: what an adaptation's ``summary.json`` holds, with its schema version.
+"""Typed run records: what an adaptation's or a base's ``summary.json`` holds, with its schema.
 
-``RunSummary`` and ``TransferMetrics`` are written with ``to_json`` and read with
-``from_json``; the file carries ``schema`` (``SCHEMA``). A record written before the schema
-(no ``schema`` key: version 1) is migrated on read: its base checkpoint, which the study's
-temporary clones named by an absolute path, is named relative to the repository root. Records
-name files relative to the repository root (``relative_path``), never by a machine's path; a
-base checkpoint is also identified by the sha256 of its zip (``file_sha256``).
+``RunSummary`` (with its ``TransferMetrics``) and ``BaseRecord`` are written with ``to_json``
+and read with ``from_json``; the file carries ``schema`` (``SCHEMA``). A record written before
+the schema (no ``schema`` key: version 1) is migrated on read: its base checkpoint, which the
+study's temporary clones named by an absolute path, is named relative to the repository root.
+Records name files relative to the repository root (``relative_path``), never by a machine's
+path; a base checkpoint is also identified by the sha256 of its zip (``file_sha256``).
 """
 
 from __future__ import annotations
@@ -188,6 +188,59 @@ class RunSummary:
         return cls.from_json(Path(path).read_text())
 
 
+@dataclass(frozen=True)
+class BaseRecord:
+    """A trained base's ``summary.json`` (and the ``.json`` shipped beside its zip).
+
+    Attributes:
+        base: ``dqn`` or ``bc``.
+        gap_px: the rule it was trained on [px].
+        env_steps: a DQN's training env steps (None for BC).
+        episodes: training episodes (BC: its roll-outs).
+        labelled_states: a BC base's labelled states (None for a DQN).
+        final_evaluation, curve: as for an adaptation.
+        shipped_to: the checkpoint it was copied to, relative to the repository root.
+    """
+
+    command: str
+    settings: dict[str, Any]
+    versions: dict[str, str]
+    commit: str
+    dirty: bool
+    base: BaseKind
+    gap_px: float
+    seed: int
+    env_steps: int | None
+    episodes: int
+    labelled_states: int | None
+    wall_s: float
+    steps_per_s: float | None
+    final_evaluation: dict[str, Any]
+    curve: dict[str, Any]
+    shipped_to: str | None = None
+    schema: int = SCHEMA
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), indent=2, default=str) + "\n"
+
+    @classmethod
+    def from_json(cls, text: str) -> BaseRecord:
+        """A base record from its JSON text (schema 1 migrated: ``shipped_to`` made relative).
+
+        Raises:
+            ValueError: not JSON, a newer schema, or not a base record.
+        """
+        data = migrate(json.loads(text))
+        data["shipped_to"] = relative_path(data.get("shipped_to"))
+        names = {f.name for f in dataclasses.fields(cls)}
+        missing = names - set(data) - {"shipped_to", "schema"}
+        if missing:
+            raise ValueError(f"not a base record: no {', '.join(sorted(missing))}")
+        kwargs = {k: v for k, v in data.items() if k in names}
+        kwargs["base"] = BaseKind(kwargs["base"])
+        return cls(**kwargs)
+
+
 def migrate(data: dict[str, Any]) -> dict[str, Any]:
     """A record of any schema as the current one (a new dict).
 
@@ -202,8 +255,9 @@ def migrate(data: dict[str, Any]) -> dict[str, Any]:
     if version > SCHEMA:
         raise ValueError(f"record schema {version} is newer than this code's ({SCHEMA})")
     if version < 2:
-        out["base_checkpoint"] = relative_path(out.get("base_checkpoint"))
-        out.setdefault("base_sha256", None)
+        if "base_checkpoint" in out:
+            out["base_checkpoint"] = relative_path(out["base_checkpoint"])
+            out.setdefault("base_sha256", None)
         commit = str(out.get("commit") or "unknown")
         out["commit"] = commit.removesuffix("-dirty")
         out["dirty"] = bool(out.get("dirty")) or commit.endswith("-dirty")

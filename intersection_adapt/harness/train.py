@@ -27,9 +27,10 @@ from intersection_adapt.harness.curves import (
     to_csv,
 )
 from intersection_adapt.harness.evaluate import model_evaluator
+from intersection_adapt.harness.records import BaseRecord, relative_path
 from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.vecenv import make_vec_env
-from intersection_adapt.provenance import run_record
+from intersection_adapt.provenance import provenance, versions
 from intersection_adapt.seeds import eval_seeds, stream_seeds
 from intersection_adapt.vocab import BaseKind, FlagMode
 from intersection_adapt.world.env import make_env
@@ -137,7 +138,7 @@ def run_bc(scenario: Scenario, seed: int):
     return model, points
 
 
-def train_base(run: TrainRun) -> dict[str, object]:
+def train_base(run: TrainRun) -> BaseRecord:
     """Train ``run.base``, write its run folder (and ship it); return the summary."""
     scenario, out = run.scenario, run.out
     gap = scenario.rule.gap_px
@@ -154,20 +155,24 @@ def train_base(run: TrainRun) -> dict[str, object]:
     title = f"{run.base} base, gap {gap:g} px, seed {run.seed}"
     plot(points, out.file("curve.png"), title, threshold)
     dqn = run.base == BaseKind.DQN
-    summary = {
-        "base": run.base,
-        "gap_px": gap,
-        "seed": run.seed,
-        "env_steps": points[-1].steps if dqn else None,
-        "episodes": points[-1].episodes,
-        "labelled_states": None if dqn else points[-1].steps,
-        "wall_s": wall,
-        "steps_per_s": points[-1].steps / wall if dqn else None,
-        "final_evaluation": final_evaluation(model, scenario),
-        "curve": summarise(points, threshold),
-        "shipped_to": str(shipped_checkpoint(run.base, gap, scenario)) if run.ship else None,
-    }
-    out.write("summary.json", run_record(run.command, as_dict(scenario), **summary))
+    summary = BaseRecord(
+        command=run.command,
+        settings=as_dict(scenario),
+        versions=versions(),
+        **provenance(),
+        base=run.base,
+        gap_px=gap,
+        seed=run.seed,
+        env_steps=points[-1].steps if dqn else None,
+        episodes=points[-1].episodes,
+        labelled_states=None if dqn else points[-1].steps,
+        wall_s=wall,
+        steps_per_s=points[-1].steps / wall if dqn else None,
+        final_evaluation=final_evaluation(model, scenario),
+        curve=summarise(points, threshold),
+        shipped_to=relative_path(shipped_checkpoint(run.base, gap, scenario)) if run.ship else None,
+    )
+    out.write("summary.json", summary.to_json())
     if run.ship:
         target = shipped_checkpoint(run.base, gap, scenario)
         target.parent.mkdir(parents=True, exist_ok=True)

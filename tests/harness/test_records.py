@@ -97,3 +97,15 @@ def test_file_sha256(tmp_path: Path) -> None:
     f.write_bytes(b"abc")
     assert file_sha256(f) == "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
     assert file_sha256(None) is None
+
+
+def test_every_shipped_base_record_loads_and_round_trips() -> None:
+    from intersection_adapt.harness.records import BaseRecord
+
+    paths = sorted((ROOT / "checkpoints").rglob("*.json"))
+    assert len(paths) >= 6
+    for path in paths:
+        record = BaseRecord.from_json(path.read_text())
+        assert record.base in BaseKind.trained() and record.final_evaluation["episodes"] > 0
+        assert record.shipped_to is None or not Path(record.shipped_to).is_absolute()
+        assert BaseRecord.from_json(record.to_json()) == record

@@ -20,9 +20,10 @@ import torch
 
 from intersection_adapt import cli
 from intersection_adapt.harness import adapt
+from intersection_adapt.vocab import BaseKind, choices
 
 FLAGS = {
-    "--base": {"choices": adapt.BASES, "required": True},
+    "--base": {"choices": choices(BaseKind), "required": True},
     "--gap": {"type": cli.positive_float, "required": True, "help": "the target rule [px]"},
     "--regime": {"type": cli.regime, "help": "retraining regime (default adapt.regime)"},
     "--steps": {"type": cli.positive_int, "help": "env steps (default adapt.steps)"},

@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--base", choices=BASES, required=True)
+    p.add_argument("--base", choices=[str(b) for b in BASES], required=True)
     p.add_argument("--gap", type=cli.positive_float, default=80.0, help="the rule [px]")
     p.add_argument("--seed", type=cli.seed_int, default=0)
     p.add_argument("--steps", type=cli.positive_int, default=None, help="DQN env steps")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import pathlib
+import re
 
 import pytest
 
@@ -46,6 +47,7 @@ def paths(tmp_path_factory) -> dict[str, str]:
     out["file"] = str(afile)
     out["under_file"] = str(afile / "run")  # a folder under a file: NotADirectoryError
     out["missing_zip"] = str(root / "missing.zip")
+    out["oracle_zip"] = str(REPO / "checkpoints" / "dqn-gap80.zip")
     out["root"] = str(root)
     # results of two commits: the report must refuse to combine them
     mixed = root / "mixed"
@@ -88,7 +90,9 @@ CASES = {
         ["--base", "scratch", "--gap", "120", "--base-checkpoint", "{missing_zip}"],
         ["--base", "dqn", "--gap", "120", "--resume", "--force"],
         ["--base", "dqn", "--gap", "120", "--flags", "psychic"],
-        ["--base", "dqn", "--gap", "120", "--flags", "none"],  # the oracle base: other spaces
+        # the oracle base seen through `none` flags: other spaces
+        ["--base", "dqn", "--gap", "120", "--flags", "none", "--base-checkpoint", "{oracle_zip}"],
+        ["--base", "dqn", "--gap", "120", "--flags", "none"],  # no shipped oracle base for none
         *(["--base", "dqn", "--gap", "120", "--scenario", f"{{{n}}}"] for n in BAD_TOML),
     ],
     "train": [
@@ -152,7 +156,7 @@ CASES = {
         ["--target-scenario", "{regime}"],
     ],
     "report": [
-        ["--out", "{under_file}/REPORT.md", "--allow-mixed", *RESULTS],
+        ["--out", "{under_file}/REPORT.md", "--no-readme", "--allow-mixed", *RESULTS],
         ["--out", "{root}", "--allow-mixed", *RESULTS],
         ["--out", "{root}/REPORT.md", "--grid", "{root}", "--intersection", "{mixed}"],
         ["--grid", "{under_file}", "--intersection", "{under_file}"],
@@ -177,6 +181,209 @@ CASES = {
         ["--out", "{under_file}"],
     ],
 }
+#: The message each bad input must give (``{path}``: any one path), so that no case passes
+#: for another reason than its own.
+MESSAGES = {
+    "adapt --base dqn --gap 120 --seed -1": (
+        "argument --seed: expected a seed in [0, 1048575], got -1"
+    ),
+    "adapt --base dqn --gap 120 --seed 1048576": (
+        "argument --seed: expected a seed in [0, 1048575], got 1048576"
+    ),
+    "adapt --base dqn --gap 120 --seed 99999999999999999999": (
+        "argument --seed: expected a seed in [0, 1048575], got 99999999999999999999"
+    ),
+    "adapt --base dqn --gap 120 --seed one": "argument --seed: expected a whole number, got 'one'",
+    "adapt --base dqn --gap 120 --steps 0": (
+        "argument --steps: expected a positive whole number, got 0"
+    ),
+    "adapt --base dqn --gap 120 --steps -5": (
+        "argument --steps: expected a positive whole number, got -5"
+    ),
+    "adapt --base dqn --gap 0": "argument --gap: expected a positive number, got 0",
+    "adapt --base dqn --gap nan": "argument --gap: expected a positive number, got nan",
+    "adapt --base dqn --gap 1e400": "argument --gap: expected a positive number, got 1e400",
+    "adapt --base dqn --gap 151": (
+        "the gap of 151 px is wider than any gap scenario 'smoke' spawns: the largest reachable gap"
+    ),
+    "adapt --base ppo --gap 120": (
+        "argument --base: invalid choice: 'ppo' (choose from 'dqn', 'bc', 'scratch')"
+    ),
+    "adapt --base dqn --gap 120 --regime greedy": (
+        "argument --regime: unknown regime 'greedy': use behaviours policy, random, expert joined"
+    ),
+    "adapt --base dqn --gap 120 --scratch-reference {root}": (
+        "--scratch-reference {path} no finished adaptation run there"
+    ),
+    "adapt --base dqn --gap 120 --threads 0": (
+        "argument --threads: expected a positive whole number, got 0"
+    ),
+    "adapt --base dqn --gap 120 --video -1": (
+        "argument --video: expected a positive whole number, got -1"
+    ),
+    "adapt --base dqn --gap 120 --video 1 --video-dir {under_file}": (
+        "--video-dir {path} cannot be used (Not a directory)"
+    ),
+    "adapt --base dqn --gap 120 --out {under_file}": (
+        "output folder {path} cannot be used (Not a directory)"
+    ),
+    "adapt --base dqn --gap 120 --out {file}": "output {path} exists and is not a folder",
+    "adapt --base dqn --gap 120 --base-checkpoint {missing_zip}": (
+        "checkpoint {path} does not exist"
+    ),
+    "adapt --base scratch --gap 120 --base-checkpoint {missing_zip}": (
+        "--base scratch takes no --base-checkpoint"
+    ),
+    "adapt --base dqn --gap 120 --resume --force": (
+        "argument --force: not allowed with argument --resume"
+    ),
+    "adapt --base dqn --gap 120 --flags psychic": (
+        "argument --flags: invalid choice: 'psychic' (choose from 'oracle', 'paper', 'none')"
+    ),
+    "adapt --base dqn --gap 120 --flags none --base-checkpoint {oracle_zip}": (
+        "checkpoint {path} observes Box(-1.0, 1.0, (16,), float32), the scenario Box(-1.0, 1.0,"
+    ),
+    "adapt --base dqn --gap 120 --flags none": "checkpoint {path} does not exist",
+    "adapt --base dqn --gap 120 --scenario {headways}": (
+        "{path} 'scene.headway_min_m' (40) must not exceed 'headway_max_m' (30)"
+    ),
+    "adapt --base dqn --gap 120 --scenario {nan_reward}": (
+        "{path} 'rewards.safe_crossing' must be a finite number, not nan"
+    ),
+    "adapt --base dqn --gap 120 --scenario {inf_reward}": (
+        "{path} 'rewards.collision' must be a finite number, not -inf"
+    ),
+    "adapt --base dqn --gap 120 --scenario {zero_rate}": (
+        "{path} 'scene.simulation_hz' must be positive, not 0"
+    ),
+    "adapt --base dqn --gap 120 --scenario {negative_speed}": (
+        "{path} 'scene.ado_speed_mps' must be positive, not -9.0"
+    ),
+    "adapt --base dqn --gap 120 --scenario {zero_episodes}": (
+        "{path} 'evaluation.curve_episodes' must be in [1, 10000], not 0"
+    ),
+    "adapt --base dqn --gap 120 --scenario {gamma}": (
+        "{path} 'dqn.gamma' must be in [0, 1], not 1.5"
+    ),
+    "adapt --base dqn --gap 120 --scenario {regime}": (
+        "{path} unknown regime 'greedy': use behaviours policy, random, expert joined by '+'"
+    ),
+    "adapt --base dqn --gap 120 --scenario {bc_rounds}": (
+        "{path} 'bc.rounds' (8) must not exceed 'episodes' (2)"
+    ),
+    "train --base dqn --seed -1": "argument --seed: expected a seed in [0, 1048575], got -1",
+    "train --base dqn --seed 1048576": (
+        "argument --seed: expected a seed in [0, 1048575], got 1048576"
+    ),
+    "train --base dqn --steps 0": "argument --steps: expected a positive whole number, got 0",
+    "train --base bc --episodes 0": "argument --episodes: expected a positive whole number, got 0",
+    "train --base dqn --gap -80": "argument --gap: expected a positive number, got -80",
+    "train --base dqn --gap 1000": (
+        "the gap of 1000 px is wider than any gap scenario 'smoke' spawns: the largest reachable"
+    ),
+    "train --base ppo": "argument --base: invalid choice: 'ppo' (choose from 'dqn', 'bc')",
+    "train --base dqn --threads -2": "argument --threads: expected a positive whole number, got -2",
+    "train --base dqn --out {under_file}": "output folder {path} cannot be used (Not a directory)",
+    "train --base dqn --scenario {nan_reward}": (
+        "{path} 'rewards.safe_crossing' must be a finite number, not nan"
+    ),
+    "train --base dqn --scenario {headways}": (
+        "{path} 'scene.headway_min_m' (40) must not exceed 'headway_max_m' (30)"
+    ),
+    "evaluate --policy expert --gap 80 --episodes 0": (
+        "argument --episodes: expected a positive whole number, got 0"
+    ),
+    "evaluate --policy expert --gap 80 --episodes 10001": (
+        "argument --episodes: expected at most 10000 episodes (one evaluation block), got 10001"
+    ),
+    "evaluate --policy expert --gap 80 --seed -1": (
+        "argument --seed: expected a seed in [0, 1048575], got -1"
+    ),
+    "evaluate --policy expert --gap 80 --seed 1048576": (
+        "argument --seed: expected a seed in [0, 1048575], got 1048576"
+    ),
+    "evaluate --policy expert --gap -3": "argument --gap: expected a positive number, got -3",
+    "evaluate --policy expert --gap 80 --expert-gap 1000": (
+        "the expert's gap of 1000 px is wider than any gap scenario 'smoke' spawns: the largest"
+    ),
+    "evaluate --policy {missing_zip} --gap 80": "checkpoint {path} does not exist",
+    "evaluate --policy {file} --gap 80": (
+        "checkpoint {path} is not a readable zip (File is not a zip file)"
+    ),
+    "evaluate --policy expert --gap 80 --scenario {zero_rate}": (
+        "{path} 'scene.simulation_hz' must be positive, not 0"
+    ),
+    "evaluate --policy expert --gap 80 --flags some": (
+        "argument --flags: invalid choice: 'some' (choose from 'oracle', 'paper', 'none')"
+    ),
+    "record --policy expert --gap 80 --out {under_file}": (
+        "--out {path} cannot be used (Not a directory)"
+    ),
+    "record --policy expert --gap 80 --out {file}": "--out {path} exists and is not a folder",
+    "record --policy expert --gap 80 --episodes 0": (
+        "argument --episodes: expected a positive whole number, got 0"
+    ),
+    "record --policy expert --gap 80 --seed -1": (
+        "argument --seed: expected a seed in [0, 1048575], got -1"
+    ),
+    "record --policy {missing_zip} --gap 80 --out {under_file}": "checkpoint {path} does not exist",
+    "record --policy expert --gap 200": (
+        "the gap of 200 px is wider than any gap scenario 'smoke' spawns: the largest reachable gap"
+    ),
+    "record --policy expert --gap 80 --out {root}/vid --still {under_file}/x.png": (
+        "--still folder {path} cannot be used (Not a directory)"
+    ),
+    "bench --steps 0": "argument --steps: expected a positive whole number, got 0",
+    "bench --repeats 0": "argument --repeats: expected a positive whole number, got 0",
+    "bench --seed -1": "argument --seed: expected a seed in [0, 1048575], got -1",
+    "bench --scenario {negative_speed}": "{path} 'scene.ado_speed_mps' must be positive, not -9.0",
+    "study --seeds 0": "argument --seeds: expected a positive whole number, got 0",
+    "study --first-seed -1": "argument --first-seed: expected a seed in [0, 1048575], got -1",
+    "study --first-seed 1048574 --seeds 5": "--first-seed + --seeds must not exceed 1048576",
+    "study --workers 0": "argument --workers: expected a positive whole number, got 0",
+    "study --executor dask": (
+        "argument --executor: invalid choice: 'dask' (choose from 'local', 'ray')"
+    ),
+    "study --address localhost:6379": "--address is for --executor ray",
+    "study --out {under_file}": "--out {path} cannot be used (Not a directory)",
+    "study --scenario {gamma}": "{path} 'dqn.gamma' must be in [0, 1], not 1.5",
+    "study --target-scenario {regime}": (
+        "{path} unknown regime 'greedy': use behaviours policy, random, expert joined by '+'"
+    ),
+    "report --out {under_file}/REPORT.md --no-readme --allow-mixed {results}": (
+        "report folder {path} cannot be used (Not a directory)"
+    ),
+    "report --out {root} --allow-mixed {results}": "--out {path} is a folder; name the report file",
+    "report --out {root}/REPORT.md --grid {root} --intersection {mixed}": (
+        "refusing to combine results from 2 provenance(s): aaaaaaaaaaaa x1, bbbbbbbbbbbb x1 (rerun"
+    ),
+    "report --grid {under_file} --intersection {under_file}": (
+        "no run records under {path} or {path} run the studies first"
+    ),
+    "grid --seeds 0": "argument --seeds: expected a positive number, got 0",
+    "grid --first-seed -1": "argument --first-seed: expected a seed in [0, 2**31), got -1",
+    "grid --episodes 0": "argument --episodes: expected a positive number, got 0",
+    "grid --rollouts 0": "argument --rollouts: expected a positive number, got 0",
+    "grid --target-entry biggest": (
+        "argument --target-entry: invalid choice: 'biggest' (choose from 'taken', 'max')"
+    ),
+    "grid --out {under_file}": "--out {path} cannot be used (Not a directory)",
+    "grid --out {file}": "--out {path} exists and is not a folder",
+    "calibrate --rules 300": (
+        "the rule of 300 px is wider than any gap scenario 'family' spawns: the largest reachable"
+    ),
+    "calibrate --rules 0": "argument --rules: expected a positive number, got 0",
+    "calibrate --rules 80 nan": "argument --rules: expected a positive number, got nan",
+    "calibrate --episodes 0": "argument --episodes: expected a positive whole number, got 0",
+    "calibrate --search-episodes 20000": (
+        "argument --search-episodes: expected at most 10000 episodes (one evaluation block), got"
+    ),
+    "calibrate --scenario nope": "{path} no such scenario file",
+    "calibrate --out {file}": "--out {path} exists and is not a folder",
+    "calibrate --out {under_file}": "--out {path} cannot be used (Not a directory)",
+}
+
+
 MAINS = {
     "calibrate": calibrate.main,
     "adapt": adapt.main,
@@ -204,14 +411,17 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(
     command, argv, paths, capsys, tmp_path, monkeypatch
 ) -> None:
     monkeypatch.chdir(tmp_path)  # default output folders land here, and must not appear
-    argv = [a.format(**paths) for a in argv]
+    template, argv = argv, [a.format(**paths) for a in argv]
     if command in DEFAULT_SCENARIO and "--scenario" not in argv:
         argv += ["--scenario", "smoke"]
     if command == "adapt" and "--out" not in argv:
         argv += ["--out", str(tmp_path / "unused")]
+    key = f"{command} {' '.join(template)}".replace(" ".join(RESULTS), "{results}")
     code = _call(command, argv)
     err = capsys.readouterr().err
     assert code == 2, (argv, err)
+    pattern = r"\S+".join(re.escape(part) for part in MESSAGES[key].split("{path}"))
+    assert re.search(pattern, err), (key, err)
     assert "Traceback" not in err, argv
     assert len([line for line in err.splitlines() if line.strip()]) == 1, (argv, err)
     assert pathlib.Path(paths["file"]).read_text() == "keep me\n"

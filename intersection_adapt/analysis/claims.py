@@ -359,11 +359,23 @@ def fewer_is_better(
     ``verdict_from_p``."""
     rng = np.random.default_rng(cfg.rng_seed)
     (a_name, a_vals), (b_name, b_vals) = a, b
-    p = prob_improvement_ci(-a_vals, -b_vals, rng, cfg.resamples)
-    a_ci = ci_text(bootstrap_ci(a_vals, stat, rng, cfg.resamples), digits)
-    b_ci = ci_text(bootstrap_ci(b_vals, stat, rng, cfg.resamples), digits)
+    a_vals, b_vals = np.asarray(a_vals, float), np.asarray(b_vals, float)
+    # a run that never got there (NaN) is later than every run that did, and ties with the
+    # others that never did: +inf, for the comparison only
+    a_cmp, b_cmp = (np.where(np.isnan(x), np.inf, x) for x in (a_vals, b_vals))
+    p = prob_improvement_ci(-a_cmp, -b_cmp, rng, cfg.resamples)
+    a_ci, b_ci = (_reached_text(x, stat, digits, rng, cfg) for x in (a_vals, b_vals))
     text = f"{what}: {a_name} {a_ci}, {b_name} {b_ci}; P({better}) = {ci_text(p)}"
     return Measurement(text, verdict_from_p(p, cfg.p_threshold))
+
+
+def _reached_text(x: np.ndarray, stat, digits: int, rng, cfg: ReportConfig) -> str:
+    """The statistic of the runs that got there, with its CI, and how many never did."""
+    reached = x[~np.isnan(x)]
+    if reached.size == 0:
+        return f"never ({x.size}/{x.size})"
+    text = ci_text(bootstrap_ci(reached, stat, rng, cfg.resamples), digits)
+    return text if reached.size == x.size else f"{text}, never {x.size - reached.size}/{x.size}"
 
 
 def base_episodes_to_reach(c: CrossingResults, base: str) -> np.ndarray:
@@ -374,7 +386,8 @@ def base_episodes_to_reach(c: CrossingResults, base: str) -> np.ndarray:
 
 def crossing_bc_learns_faster(c: CrossingResults, cfg: ReportConfig) -> Measurement:
     """Rule: P(BC needs fewer episodes to first reach 90% than DQN) with its CI above 0.5
-    holds (``verdict_from_p``); a base that never reached it has no value (NaN)."""
+    holds (``verdict_from_p``); a base that never reached it is later than every base that did,
+    and ties with every other that never did."""
     bc, dqn = base_episodes_to_reach(c, BaseKind.BC), base_episodes_to_reach(c, BaseKind.DQN)
     return fewer_is_better("episodes to 90%", ("BC", bc), ("DQN", dqn), iqm, 0, "BC faster", cfg)
 

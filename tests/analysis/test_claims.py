@@ -209,6 +209,40 @@ def test_bc_learns_faster_treats_zero_episodes_as_a_value() -> None:
     assert C.crossing_bc_learns_faster(c, CFG).verdict == C.HOLDS
 
 
+@pytest.mark.parametrize(
+    ("bc", "dqn", "verdict", "text"),
+    [
+        # BC reached at 100 episodes in every seed, DQN never: BC is faster
+        ([100] * 4, [None] * 4, "holds", "DQN never (4/4)"),
+        # neither ever reached it: a tie, not a loss
+        ([None] * 4, [None] * 4, "inconclusive", "BC never (4/4)"),
+        # the mirror: DQN reached, BC never
+        ([None] * 4, [100] * 4, "does not hold", "BC never (4/4)"),
+        # some seeds censored on one side: those count as later than any that reached
+        ([100, 120, 90, None], [None, None, 200, None], "holds", "DQN 200 [200, 200], never 3/4"),
+    ],
+)
+def test_bc_learns_faster_treats_never_reaching_as_censored(bc, dqn, verdict, text) -> None:
+    c = crossing({b: [1] * 4 for b in C.ADAPT_BASES}, {"bc": bc, "dqn": dqn})
+    m = C.crossing_bc_learns_faster(c, CFG)
+    assert m.verdict == verdict, m.text
+    assert text in m.text
+
+
+@pytest.mark.parametrize(
+    ("p", "verdict"),
+    [
+        ((0.9, 0.7, 1.0), "holds"),
+        ((0.6, 0.5, 0.8), "inconclusive"),  # a CI touching 0.5 does not resolve it
+        ((0.4, 0.2, 0.5), "inconclusive"),
+        ((0.1, 0.0, 0.3), "does not hold"),
+        ((float("nan"), float("nan"), float("nan")), "inconclusive"),
+    ],
+)
+def test_the_probability_verdict_is_written_out(p, verdict) -> None:
+    assert C.verdict_from_p(p) == verdict
+
+
 def test_relapses_count_dips_after_first_reaching() -> None:
     assert C.relapses(_points([0.5, 0.95, 0.8, 0.95, 0.85]), 0.9) == 2
     assert C.relapses(_points([0.5, 0.6]), 0.9) == 0  # never reached: nothing to relapse from
@@ -231,30 +265,29 @@ def test_the_pooled_q_error_claim_follows_the_rank_correlation(sign, verdict) ->
     assert C.crossing_pooled_q_error(c, CFG).verdict == verdict
 
 
-def _dose_study(verdicts: list[str]) -> dict:
-    """A dose.json with one cell per verdict."""
+def _dose_study(verdicts: list[str], verdict: str) -> dict:
+    """A dose.json with one cell per verdict, and the study's verdict written out."""
     cells = {
         f"m{i}": {"spearman": [0.5, 0.1, 0.8], "n_per_kind": {"a": 3, "b": 3}, "verdict": v}
         for i, v in enumerate(verdicts)
     }
     cells = {"mse_q": cells.pop("m0"), **cells}
-    from intersection_adapt.analysis.dose import combined_verdict
-
-    return {"results": {"policy+expert": cells}, "verdict": combined_verdict(verdicts)}
+    return {"results": {"policy+expert": cells}, "verdict": verdict}
 
 
 @pytest.mark.parametrize(
     ("grid", "crossing", "verdict"),
     [
-        (["holds", "holds"], ["holds"], C.HOLDS),
-        (["holds", "holds"], ["inconclusive"], C.INCONCLUSIVE),
-        (["holds", "inconclusive"], ["holds"], C.INCONCLUSIVE),  # every cell must hold
-        (["holds"], ["does not hold"], C.FAILS),
-        (["holds"], None, C.INCONCLUSIVE),  # a study not run decides nothing
+        ((["holds", "holds"], "holds"), (["holds"], "holds"), "holds"),
+        ((["holds", "holds"], "holds"), (["inconclusive"], "inconclusive"), "inconclusive"),
+        # every cell must hold: a study of a holding and an inconclusive cell is inconclusive
+        ((["holds", "inconclusive"], "inconclusive"), (["holds"], "holds"), "inconclusive"),
+        ((["holds"], "holds"), (["does not hold"], "does not hold"), "does not hold"),
+        ((["holds"], "holds"), None, "inconclusive"),  # a study not run decides nothing
     ],
 )
 def test_the_central_claim_needs_every_cell_of_both_dose_studies(grid, crossing, verdict) -> None:
-    d = C.DoseResults(_dose_study(grid), None if crossing is None else _dose_study(crossing))
+    d = C.DoseResults(_dose_study(*grid), None if crossing is None else _dose_study(*crossing))
     m = C.closer_q_adapts_faster(d, CFG)
     assert m.verdict == verdict
     assert "grid (6 bases)" in m.text and ("crossing: not run" in m.text) == (crossing is None)

@@ -18,10 +18,10 @@ def test_two_clusters_with_no_within_kind_effect_do_not_hold() -> None:
     cost = np.where(kinds == "kind0", 5000.0, 20000.0) + 1000 * rng.random(20)
     r = dose.analyse(q, cost, kinds, resamples=300)
     assert r.pooled_spearman > 0.7  # what the shipped report read as "holds"
-    assert r.verdict != dose.HOLDS
+    assert r.verdict == "inconclusive"
     assert abs(r.spearman[0]) < 0.4 and r.spearman[1] < 0 < r.spearman[2]
     assert r.permutation_p > 0.05
-    assert dose.combined_verdict([dose.HOLDS, r.verdict]) != dose.HOLDS
+    assert dose.combined_verdict([dose.HOLDS, r.verdict]) == "inconclusive"
 
 
 def test_a_real_within_kind_effect_holds() -> None:
@@ -95,3 +95,123 @@ def test_the_grid_dose_study_end_to_end(tmp_path, capsys) -> None:
     capsys.readouterr()
     assert run_cli(dose_cli.main, ["--grid", str(tmp_path)]) == 2
     assert "no bases.csv" in capsys.readouterr().err
+
+
+def _by_hand_spearman(q, cost, kinds) -> float:
+    """The stratified Spearman written out: ranks (ties averaged) within each kind, centred on
+    that kind's mean rank, then one Pearson correlation through the origin over all bases."""
+    from scipy.stats import rankdata
+
+    q, cost, kinds = np.asarray(q, float), np.asarray(cost, float), np.asarray(kinds)
+    rq, rc = np.zeros(len(q)), np.zeros(len(q))
+    for k in set(kinds.tolist()):
+        m = kinds == k
+        a, b = rankdata(q[m]), rankdata(cost[m])
+        rq[m], rc[m] = a - a.mean(), b - b.mean()
+    return float((rq * rc).sum() / np.sqrt((rq**2).sum() * (rc**2).sum()))
+
+
+UNEQUAL = np.array(["a"] * 2 + ["b"] * 20)
+
+
+def _unequal_kinds(seed: int = 3):
+    """Kinds of 2 and 20 bases whose within-kind ranks disagree with the pooled ranks."""
+    rng = np.random.default_rng(seed)
+    q = np.concatenate([[5.0, 1.0], rng.normal(size=20)])
+    cost = np.concatenate([[0.0, 9.0], q[2:] * 0.5 + rng.normal(size=20)])
+    return q, cost
+
+
+def test_the_stratified_spearman_with_kinds_of_2_and_20_is_the_formula() -> None:
+    q, cost = _unequal_kinds()
+    value = dose.stratified_spearman(q, cost, UNEQUAL)
+    assert value == pytest.approx(_by_hand_spearman(q, cost, UNEQUAL), abs=1e-12)
+    # centring on the overall mean rank instead of each kind's gives another number
+    from scipy.stats import rankdata
+
+    rq, rc = np.zeros(22), np.zeros(22)
+    for k in ("a", "b"):
+        m = k == UNEQUAL
+        rq[m], rc[m] = rankdata(q[m]), rankdata(cost[m])
+    rq, rc = rq - rq.mean(), rc - rc.mean()
+    wrong = (rq * rc).sum() / np.sqrt((rq**2).sum() * (rc**2).sum())
+    assert abs(wrong - value) > 0.05
+
+
+def test_a_constant_per_kind_leaves_the_stratified_statistics_unchanged() -> None:
+    q, cost = _unequal_kinds()
+    shift_q = np.where(UNEQUAL == "a", 100.0, -7.0)
+    shift_c = np.where(UNEQUAL == "a", -50.0, 3.0)
+    for statistic in (dose.stratified_spearman, dose.stratified_kendall, dose.kind_slope):
+        before = statistic(q, cost, UNEQUAL)
+        after = statistic(q + shift_q, cost + shift_c, UNEQUAL)
+        assert after == pytest.approx(before, abs=1e-9), statistic.__name__
+    assert dose.stratified_spearman(q, cost, UNEQUAL) != pytest.approx(
+        dose.stratified_spearman(q + shift_q, cost + shift_c, np.array(["a"] * 22))
+    )  # pooled as one kind, the shift matters
+
+
+def test_the_within_kind_shuffle_keeps_each_kinds_values(monkeypatch) -> None:
+    q, cost = _unequal_kinds()
+    seen = []
+    real = dose.stratified_spearman
+
+    def spy(q_, cost_, kinds_):
+        seen.append(np.array(q_))
+        return real(q_, cost_, kinds_)
+
+    monkeypatch.setattr(dose, "stratified_spearman", spy)
+    dose.stratified_permutation(q, cost, UNEQUAL, seed=0, resamples=30)
+    assert len(seen) == 31
+    for shuffled in seen:
+        for k in ("a", "b"):
+            m = k == UNEQUAL
+            assert sorted(shuffled[m]) == sorted(q[m])
+    assert any(not np.array_equal(s, q) for s in seen[1:])
+
+
+def test_the_permutation_p_counts_ties_with_the_observed_value() -> None:
+    # every shuffle of a kind of 2 with tied costs gives the observed statistic: p = 1
+    q = np.array([1.0, 2.0, 3.0, 4.0])
+    cost = np.array([1.0, 2.0, 5.0, 5.0])
+    kinds = np.array(["a", "a", "b", "b"])
+    # kind b's costs tie, so only kind a's order matters; observed rho is reached by half the
+    # shuffles (a kept in order) and exceeded by none: p = (1 + hits) / (1 + n)
+    p = dose.stratified_permutation(q, cost, kinds, seed=0, resamples=400)
+    rng = np.random.default_rng(0)
+    hits = 0
+    for _ in range(400):
+        order = rng.permutation(np.array([0, 1]))
+        rng.permutation(np.array([2, 3]))
+        hits += bool(order[0] == 0)
+    assert p == (1 + hits) / 401
+    assert 0.4 < p < 0.6
+
+
+@pytest.mark.parametrize(
+    ("ci", "expected"),
+    [
+        ((0.5, 0.1, 0.9), "holds"),
+        ((0.5, 0.0, 0.9), "inconclusive"),  # a CI touching 0 does not hold
+        ((-0.5, -0.9, 0.0), "inconclusive"),
+        ((-0.5, -0.9, -0.1), "does not hold"),
+        ((float("nan"), float("nan"), float("nan")), "inconclusive"),
+    ],
+)
+def test_the_verdict_of_a_cell(ci, expected) -> None:
+    assert dose.verdict(ci) == expected
+
+
+@pytest.mark.parametrize(
+    ("verdicts", "expected"),
+    [
+        ([], "inconclusive"),
+        (["holds"], "holds"),
+        (["holds", "holds"], "holds"),
+        (["holds", "inconclusive"], "inconclusive"),
+        (["holds", "does not hold"], "does not hold"),
+        (["inconclusive", "does not hold", "holds"], "does not hold"),
+    ],
+)
+def test_the_combined_verdict(verdicts, expected) -> None:
+    assert dose.combined_verdict(verdicts) == expected

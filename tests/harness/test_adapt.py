@@ -284,7 +284,9 @@ def test_every_run_writes_its_transfer_metrics_and_pairs_with_scratch(tmp_path) 
     )
     # jumpstart is against the same seed's fresh network on the same episodes
     assert d["scratch_initial_accuracy"] == s["initial_accuracy"]
-    assert d["total_env_steps"] == 60000 + 600  # the shipped base's record + this budget
+    base_steps = json.loads(DQN_BASE.with_suffix(".json").read_text())["env_steps"]
+    assert d["base_env_steps"] == base_steps and d["adapt_env_steps"] == 600
+    assert d["total_env_steps"] == base_steps + 600  # the shipped base's record + this budget
     episodes = json.loads((dqn / "summary.json").read_text())["episodes"]
     assert sum(d["training_outcomes"].values()) <= episodes
     assert set(d["training_outcomes_by_behaviour"]) == {"policy", "expert"}
@@ -351,4 +353,5 @@ def test_adapt_picks_the_family_base_of_its_mode(mode, gap, tmp_path, capsys) ->
     assert summary["base_sha256"] == hashlib.sha256(zip_.read_bytes()).hexdigest()
     assert summary["schema"] == 2
     assert set(summary["transfer"]) >= TRANSFER_KEYS
-    assert summary["transfer"]["total_env_steps"] == 600000 + 400
+    base_steps = json.loads(zip_.with_suffix(".json").read_text())["env_steps"]
+    assert summary["transfer"]["total_env_steps"] == base_steps + 400

@@ -145,11 +145,21 @@ def test_q_errors_and_costs_are_read_back_per_base(tiny, capsys) -> None:
     text = (out / "dose.md").read_text()
     assert "dqn-budget 2, dqn-regime 2, bc-q 2" in text and "Experiment verdict" in text
     assert (out / "dose_crossing.png").is_file()
-    assert json.loads((out / "dose.json").read_text())["verdict"] in (
-        "holds",
-        "does not hold",
-        "inconclusive",
+    study = json.loads((out / "dose.json").read_text())
+    cells = [c for by in study["results"].values() for c in by.values()]
+    for c in cells:  # each cell's verdict follows from its CI by the rule of docs/dose.md
+        _, low, high = c["spearman"]
+        rule = "holds" if low > 0 else "does not hold" if high < 0 else "inconclusive"
+        assert c["verdict"] == rule, c
+    every = [c["verdict"] for c in cells]
+    expected = (
+        "holds"
+        if all(v == "holds" for v in every)
+        else "does not hold"
+        if "does not hold" in every
+        else "inconclusive"
     )
+    assert study["verdict"] == expected
     capsys.readouterr()
     assert run_cli(dose_cli.main, ["--crossing", str(out / "bases")]) == 2
     assert "no ground-truth/summary.json" in capsys.readouterr().err

@@ -135,3 +135,25 @@ def test_q_errors_per_rule_action_and_source(states, tmp_path) -> None:
     assert described["states"] == states.n
     assert described["states_per_source"] == {"a": states.n // 2, "b": states.n - states.n // 2}
     assert described["per_rule"]["120"]["rollouts_total"] == 8 * 2 * states.n
+
+
+@pytest.mark.parametrize("steps_left", [1, 3])
+def test_the_q_of_an_ego_already_crossing_an_empty_lane_by_hand(family, steps_left) -> None:
+    """An ego inside the crossing with the lane empty, ``steps_left`` policy steps from the far
+    side: going earns ``steps_left - 1`` progress steps then the safe crossing, discounted;
+    stopping first costs one no-progress step and then the same, one step later."""
+    sim = BatchedCrossing(family, 1)
+    sim.reset_scene(0, seed=0)
+    sim.alive[:] = False  # an empty lane (cars spawned later are far upstream)
+    per_step = family.scene.ego_go_speed_mps / family.scene.policy_hz  # 2.2 m
+    sim.ego_x[:] = sim.g.crossed_x_m - per_step * steps_left + 0.1
+    sim.entry_gap[:] = np.inf  # it entered an unbounded gap
+    sim._prediction = None
+    r, s, g = family.rewards, family.rewards.scale, GAMMA
+    go = sum(g**t * r.progress_step for t in range(steps_left - 1))
+    go = s * (go + g ** (steps_left - 1) * r.safe_crossing)
+    stop = s * r.no_progress_step + g * go
+    est = gt.estimate(sim, 80.0, GAMMA, lambda i: 1000 + i, initial=4, maximum=8, se_share=0.05)
+    assert est.q[0, 1] == pytest.approx(go, rel=1e-12)
+    assert est.q[0, 0] == pytest.approx(stop, rel=1e-12)
+    assert est.se[0].max() == 0.0  # nothing random happens before it has crossed

@@ -11,6 +11,7 @@ from intersection_adapt.harness.curves import CurvePoint
 from intersection_adapt.harness.transfer import (
     auc,
     base_env_steps,
+    lower_bounds,
     robust_reach,
     robust_settle,
     transfer_metrics,
@@ -91,3 +92,28 @@ def test_the_transfer_block() -> None:
     lo, hi = m.final_accuracy_ci
     assert lo < 0.9 < hi and hi - lo < 0.06
     assert np.isfinite(m.auc)
+
+
+@pytest.mark.parametrize(
+    ("k", "n", "low"),
+    # k / n * n falls just below k for these: int() would count one safe episode fewer
+    [(57, 100, 0.4722), (58, 100, 0.4821), (29, 50, 0.4423), (113, 200, 0.4958)],
+)
+def test_lower_bounds_count_the_episodes_the_accuracy_came_from(k, n, low) -> None:
+    (point,) = _curve([k / n])
+    assert k / n * n < k  # the floating-point trap
+    (bound,) = lower_bounds([point], n)
+    scipy_low = binomtest(k, n).proportion_ci(method="wilson").low  # an independent Wilson
+    assert bound == pytest.approx(scipy_low, abs=1e-12)
+    assert bound == pytest.approx(low, abs=1e-4)
+    assert bound > binomtest(k - 1, n).proportion_ci(method="wilson").low + 1e-3
+
+
+def test_auc_by_hand() -> None:
+    # accuracies 0.2, 0.6, 1.0 at 0, 1000, 3000 steps: trapezoids 400 + 1600 = 2000 over 3000
+    points = [
+        CurvePoint(s, 0, 0.0, a, 0.0, 0.0, 0.0, 0.0)
+        for s, a in ((0, 0.2), (1000, 0.6), (3000, 1.0))
+    ]
+    assert auc(points) == pytest.approx(2000 / 3000)
+    assert auc(points[:1]) == 0.2  # one evaluation: its accuracy

@@ -150,3 +150,47 @@ def test_concat_of_taken_scenes_plays_on_exactly_as_the_scenes_would_have() -> N
         a, b = one.step(actions), joined.step(actions[order])
         np.testing.assert_array_equal(a["obs"][order], b["obs"])
         np.testing.assert_array_equal(a["reward"][order], b["reward"])
+
+
+@pytest.mark.parametrize(
+    ("entry_px", "safe"),
+    [(120.0, True), (120.0 + 1e-9, True), (120.0 - 1e-6, False), (119.0, False)],
+)
+def test_the_batched_outcome_at_the_rule_threshold(entry_px: float, safe: bool) -> None:
+    """A crossing through a gap of exactly the rule's width is safe (``>=``), a hair less is
+    unsafe: the rule table's at-threshold row, on the batched simulator."""
+    scenario = load_scenario("gap120")
+    sim = BatchedCrossing(scenario, 1)
+    sim.reset_scene(0, seed=0)
+    sim.ego_x[:] = sim.g.crossed_x_m + 0.1  # across
+    sim.entry_gap[:] = entry_px / scenario.scene.px_per_m
+    out = sim._outcome(sim.ego_x - 1.0)
+    r = scenario.rewards
+    assert bool(out["success"][0]) is safe and bool(out["crossed"][0])
+    assert OUTCOMES[int(out["outcome"][0])] == ("safe" if safe else "unsafe")
+    assert out["reward"][0] == (r.safe_crossing if safe else r.unsafe_crossing)
+
+
+def test_the_batched_prediction_rounds_the_entry_time_up_to_a_frame() -> None:
+    """``BatchedCrossing.predict_go`` enters the gap at the first frame after the exact entry
+    time, as ``world.gaps.predict_go`` does (a car passes the path between the two)."""
+    from intersection_adapt.world.gaps import predict_go
+
+    scenario = load_scenario("gap80")
+    sim = BatchedCrossing(scenario, 1)
+    sim.reset_scene(0, seed=0)
+    frame, go, v = sim.dt, scenario.scene.ego_go_speed_mps, 9.0
+    a_y = -v * 3.75 * frame
+    sim.alive[:] = False
+    sim.alive[0, :3] = True
+    sim.y[0, :3], sim.v[0, :3], sim.acc[0, :3] = [20.0, a_y, -30.0], v, 0.0
+    sim.ego_x[:] = sim.g.entry_x_m - go * 3.5 * frame
+    sim._prediction = None
+    gap, _ = sim.predict_go()
+    t = 4 * frame
+    assert gap[0] == pytest.approx((a_y + v * t) - (-30.0 + v * t))
+    margin = scenario.expert.safety_margin_m
+    ref = predict_go(
+        sim.ego_x[0], sim.y[0, :3], sim.v[0, :3], np.zeros(3), go, sim.g, margin, frame
+    )
+    assert gap[0] == pytest.approx(ref.gap_m)

@@ -51,3 +51,41 @@ def test_predict_go_open_and_blocked() -> None:
     tight = predict_go(x0, np.array([3.6, -13.0]), np.full(2, 5.0), zero, v, GEO, margin_m=0.0)
     assert tight.fits
     assert not predict_go(x0, np.array([3.6, -13.0]), np.full(2, 5.0), zero, v, GEO, 1.0).fits
+
+
+def _between_frames_scene(frame_s: float):
+    """An ego whose entry time falls half a frame before a frame, and a car that crosses the
+    ego's path between the exact entry time and the next frame."""
+    go = 11.0
+    t_exact = 3.5 * frame_s  # between frames 3 and 4
+    ego_x = GEO.entry_x_m - go * t_exact
+    v = 9.0
+    # car A reaches y = 0 at 3.75 frames: not past at t_exact, past at the 4th frame
+    a_y = -v * 3.75 * frame_s
+    ys, vs = np.array([20.0, a_y, -30.0]), np.full(3, v)
+    return ego_x, ys, vs, go, t_exact, a_y
+
+
+def test_predict_go_rounds_the_entry_time_up_to_the_next_frame() -> None:
+    frame = 1 / 15
+    ego_x, ys, vs, go, t_exact, a_y = _between_frames_scene(frame)
+    rounded = predict_go(ego_x, ys, vs, np.zeros(3), go, GEO, 1.0, frame_s=frame)
+    exact = predict_go(ego_x, ys, vs, np.zeros(3), go, GEO, 1.0)
+    t_frame = 4 * frame
+    # at the 4th frame car A is past the path: the gap is A to the car behind it
+    assert rounded.gap_m == pytest.approx((a_y + 9.0 * t_frame) - (-30.0 + 9.0 * t_frame))
+    # without rounding the ego would be predicted into the gap ahead of car A
+    assert exact.gap_m == pytest.approx((20.0 + 9.0 * t_exact) - (a_y + 9.0 * t_exact))
+    assert rounded.gap_m != pytest.approx(exact.gap_m)
+
+
+def test_an_entry_time_on_a_frame_is_not_pushed_to_the_next() -> None:
+    frame = 1 / 15
+    go = 11.0
+    ego_x = GEO.entry_x_m - go * 3 * frame  # exactly 3 frames (to rounding error)
+    # car A reaches y = 0 at 3.5 frames: before it at the 3rd frame
+    a_y = -9.0 * 3.5 * frame
+    ys, vs = np.array([20.0, a_y, -30.0]), np.full(3, 9.0)
+    p = predict_go(ego_x, ys, vs, np.zeros(3), go, GEO, 1.0, frame_s=frame)
+    t = 3 * frame
+    assert p.gap_m == pytest.approx((20.0 + 9.0 * t) - (a_y + 9.0 * t))

@@ -4,13 +4,13 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-slow lint format grid bench clean
+.PHONY: run test test-slow lint format grid bench clean mutation
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	# torch first, pinned: this is the CPU wheel the machine's pip resolves (an unpinned torch pulls CUDA).
 	$(PY) -m pip install --quiet --disable-pip-version-check torch==2.13.0
-	$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[test,ray,tensorboard]'
+	$(PY) -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[test,ray,tensorboard,mutation]'
 	touch $(STAMP)
 
 ## run: the project's main job (adapt the shipped DQN base to the 120 px rule)
@@ -44,5 +44,10 @@ format: $(STAMP)
 grid: $(STAMP)
 	$(PY) -m grid --out results/grid
 
+## mutation: mutation testing of the core modules (mutmut; outside CI; docs/testing.md)
+mutation: $(STAMP)
+	$(PY) -m mutmut run --max-children 2
+	$(PY) -m mutmut results > mutation-results.txt; true
+
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info
+	rm -rf $(VENV) .pytest_cache .ruff_cache *.egg-info mutants

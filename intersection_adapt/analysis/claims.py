@@ -278,11 +278,14 @@ def grid_random_lowers_mseq(g: GridResults, cfg: ReportConfig) -> Measurement:
 
 def grid_supervised_fastest(base: str) -> Callable[[GridResults, ReportConfig], Measurement]:
     def measure(g: GridResults, cfg: ReportConfig) -> Measurement:
-        """Rule: supervised retraining has the lowest mean EPI of the regimes that settle, and
-        its mean MSEq ranks among the ``among_highest`` highest: both -> holds, one -> partly."""
+        """Rule: supervised retraining has the lowest mean EPI of the regimes that settle in every
+        seed (a regime with unsettled seeds would otherwise be judged by its lucky seeds alone),
+        and its mean MSEq ranks among the ``among_highest`` highest: both -> holds, one ->
+        partly."""
         regimes = g.regimes(2)
         epi = {r: g.epi_mean(2, r, base) for r in regimes}
-        settled = {r: v for r, v in epi.items() if not np.isnan(v)}
+        every = {r for r in regimes if g.settled(2, r, base)[0] == g.settled(2, r, base)[1]}
+        settled = {r: v for r, v in epi.items() if r in every and not np.isnan(v)}
         fastest = min(settled, key=settled.get) if settled else "no regime"
         q = {r: g.mean(2, r, "mse_q", base) for r in regimes}
         rank = 1 + sum(v > q["supervised"] for v in q.values())  # ties share the best rank

@@ -29,7 +29,10 @@ def wilson(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
     denom = 1 + z**2 / n
     centre = (p + z**2 / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # exactly 0 at k = 0 and 1 at k = n (the formula leaves a rounding error of ~1e-18 there)
+    low = 0.0 if k == 0 else max(0.0, centre - half)
+    high = 1.0 if k == n else min(1.0, centre + half)
+    return low, high
 
 
 def lower_bounds(points: list[CurvePoint], episodes: int) -> np.ndarray:

@@ -101,6 +101,17 @@ def test_supervised_fastest_and_among_highest_errors() -> None:
     assert measure(grid(table2=cells), CFG).verdict == C.PARTLY
 
 
+def test_a_regime_fast_in_its_lucky_seeds_alone_is_not_the_fastest() -> None:
+    """Censoring in the grid: a regime that settled at 10 episodes in one seed of four and
+    never in the others does not beat supervised's 60 in every seed."""
+    base = "supervised"
+    cells = {(base, r): {"epi": 5000} for r in REGIMES}
+    cells[(base, "supervised")] = {"epi": 60, "mse_q": 9000.0}
+    cells[(base, "policy")] = {"epi": [10, None, None, None]}
+    m = C.grid_supervised_fastest(base)(grid(table2=cells), CFG)
+    assert "fastest to settle: supervised" in m.text and m.verdict == C.HOLDS
+
+
 def test_supervised_fastest_when_nothing_settles() -> None:
     m = C.grid_supervised_fastest("supervised")(grid(), CFG)
     assert "fastest to settle: no regime" in m.text and m.verdict == C.PARTLY  # rank 1 of 8 (ties)

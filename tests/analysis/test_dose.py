@@ -2,6 +2,9 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from intersection_adapt.analysis import dose
 
@@ -215,3 +218,26 @@ def test_the_verdict_of_a_cell(ci, expected) -> None:
 )
 def test_the_combined_verdict(verdicts, expected) -> None:
     assert dose.combined_verdict(verdicts) == expected
+
+
+# --- properties ------------------------------------------------------------------------------
+
+VALUES = arrays(np.float64, 22, elements=st.floats(-1e3, 1e3, allow_nan=False))
+SHIFTS = st.tuples(*(st.floats(-1e3, 1e3, allow_nan=False) for _ in range(4)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(q=VALUES, cost=VALUES, shifts=SHIFTS)
+def test_the_stratified_statistics_ignore_per_kind_shifts(q, cost, shifts) -> None:
+    a = UNEQUAL == "a"
+    q2 = q + np.where(a, shifts[0], shifts[1])
+    c2 = cost + np.where(a, shifts[2], shifts[3])
+    # a shift can merge or split ties only through rounding; skip those draws
+    for x, y in ((q, q2), (cost, c2)):
+        for m in (a, ~a):
+            if len(np.unique(x[m])) != len(np.unique(y[m])):
+                return
+    s1, s2 = dose.stratified_spearman(q, cost, UNEQUAL), dose.stratified_spearman(q2, c2, UNEQUAL)
+    assert (np.isnan(s1) and np.isnan(s2)) or s1 == pytest.approx(s2, abs=1e-9)
+    k1, k2 = dose.stratified_kendall(q, cost, UNEQUAL), dose.stratified_kendall(q2, c2, UNEQUAL)
+    assert (np.isnan(k1) and np.isnan(k2)) or k1 == pytest.approx(k2, abs=1e-9)

@@ -5,6 +5,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from scipy.stats import binomtest
 
 from intersection_adapt.harness.curves import CurvePoint
@@ -117,3 +119,15 @@ def test_auc_by_hand() -> None:
     ]
     assert auc(points) == pytest.approx(2000 / 3000)
     assert auc(points[:1]) == 0.2  # one evaluation: its accuracy
+
+
+# --- properties ------------------------------------------------------------------------------
+
+
+@given(n=st.integers(1, 2000), data=st.data())
+def test_wilson_bounds_are_monotone_in_k_and_contain_the_proportion(n, data) -> None:
+    k = data.draw(st.integers(0, n - 1))
+    lo, hi = wilson(k, n)
+    lo2, hi2 = wilson(k + 1, n)
+    assert (lo < lo2 and hi < hi2) or (hi == hi2 == 1.0)
+    assert 0.0 <= lo <= k / n <= hi <= 1.0

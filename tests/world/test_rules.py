@@ -1,6 +1,8 @@
 """The reward table of the gap rules, and the wrapper around the env."""
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from intersection_adapt.config import RewardConfig
 from intersection_adapt.world.env import CrossingEnv, make_env
@@ -54,3 +56,29 @@ def test_make_env_applies_the_rule() -> None:
     assert make_env("gap80").gap_px == 80.0
     assert make_env("gap120").gap_px == 120.0
     assert make_env("gap80", gap_px=120).gap_px == 120.0
+
+
+# --- properties ------------------------------------------------------------------------------
+
+GAPS = st.floats(min_value=0.0, max_value=500.0, allow_nan=False)
+
+
+@given(entered=GAPS, low=GAPS, high=GAPS)
+def test_the_judge_is_monotone_in_the_rule(entered, low, high) -> None:
+    """A crossing safe under a stricter rule is safe under every laxer one; and one unsafe under
+    a laxer rule is unsafe under every stricter one."""
+    low, high = sorted((low, high))
+    info = {"crashed": False, "crossed": True, "gap_px": entered, "frozen": False}
+    lax, strict = judge(info, low, RewardConfig()), judge(info, high, RewardConfig())
+    assert strict.success <= lax.success
+    assert lax.success == (entered >= low) and strict.success == (entered >= high)
+
+
+@given(rule=GAPS, entered=GAPS, wider=GAPS)
+def test_the_judge_is_monotone_in_the_gap_entered(rule, entered, wider) -> None:
+    entered, wider = sorted((entered, wider))
+    info = {"crashed": False, "crossed": True, "frozen": False}
+    narrow = judge({**info, "gap_px": entered}, rule, RewardConfig())
+    wide = judge({**info, "gap_px": wider}, rule, RewardConfig())
+    assert narrow.success <= wide.success
+    assert narrow.reward <= wide.reward

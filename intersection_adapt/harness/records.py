@@ -118,7 +118,19 @@ class TransferMetrics:
 
 
 @dataclass(frozen=True)
-class RunSummary:
+class Header:
+    """What every run record starts with (``provenance.run_record``): the command as typed,
+    the resolved settings, the package versions and the commit."""
+
+    command: str
+    settings: dict[str, Any]
+    versions: dict[str, str]
+    commit: str
+    dirty: bool
+
+
+@dataclass(frozen=True)
+class RunSummary(Header):
     """An adaptation run's ``summary.json``: its header (command, settings, versions,
     provenance) and what it measured.
 
@@ -134,11 +146,6 @@ class RunSummary:
         transfer: the transfer metrics.
     """
 
-    command: str
-    settings: dict[str, Any]
-    versions: dict[str, str]
-    commit: str
-    dirty: bool
     base: BaseKind
     base_checkpoint: str | None
     gap_px: float
@@ -189,7 +196,7 @@ class RunSummary:
 
 
 @dataclass(frozen=True)
-class BaseRecord:
+class BaseRecord(Header):
     """A trained base's ``summary.json`` (and the ``.json`` shipped beside its zip).
 
     Attributes:
@@ -202,11 +209,6 @@ class BaseRecord:
         shipped_to: the checkpoint it was copied to, relative to the repository root.
     """
 
-    command: str
-    settings: dict[str, Any]
-    versions: dict[str, str]
-    commit: str
-    dirty: bool
     base: BaseKind
     gap_px: float
     seed: int

@@ -131,3 +131,13 @@ def test_wilson_bounds_are_monotone_in_k_and_contain_the_proportion(n, data) -> 
     lo2, hi2 = wilson(k + 1, n)
     assert (lo < lo2 and hi < hi2) or (hi == hi2 == 1.0)
     assert 0.0 <= lo <= k / n <= hi <= 1.0
+
+
+def test_wilson_of_no_episodes_is_undefined_and_of_one_is_an_interval() -> None:
+    assert all(np.isnan(wilson(0, 0)))
+    lo, hi = wilson(1, 1)
+    assert hi == 1.0 and 0.0 < lo < 0.5
+    lo, hi = wilson(0, 1)
+    assert lo == 0.0 and 0.5 < hi < 1.0
+    ref = binomtest(1, 1).proportion_ci(method="wilson")
+    assert (lo, hi) == pytest.approx((1 - ref.high, 1 - ref.low))

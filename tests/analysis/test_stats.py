@@ -51,3 +51,70 @@ def test_ranks_and_spearman() -> None:
     assert np.isnan(spearman(np.array([1, 1, 1]), np.array([1, 2, 3])))
     rho, lo, _ = spearman_ci(np.arange(20.0), np.arange(20.0) ** 2, np.random.default_rng(0))
     assert rho == pytest.approx(1.0) and lo == pytest.approx(1.0)
+
+
+# --- against independent implementations and by hand ------------------------------------------
+def test_iqm_matches_scipy_trim_mean_and_a_hand_case() -> None:
+    from scipy.stats import trim_mean
+
+    rng = np.random.default_rng(0)
+    for n in (4, 8, 20, 100):
+        x = rng.normal(size=n)
+        assert iqm(x) == pytest.approx(trim_mean(x, 0.25), abs=1e-12)
+    assert iqm(np.array([5, 1, 100, 2, 3])) == pytest.approx((2 + 3 + 5) / 3)  # 1 trimmed each
+    assert iqm([1, 2, 3]) == 2.0  # a list of ints
+
+
+def test_ranks_and_spearman_match_scipy_with_ties() -> None:
+    from scipy.stats import rankdata, spearmanr
+
+    rng = np.random.default_rng(1)
+    x = rng.integers(0, 5, 30).astype(float)
+    y = x + rng.integers(0, 3, 30)
+    np.testing.assert_allclose(ranks(x), rankdata(x))
+    assert spearman(x, y) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+    assert np.isnan(spearman(np.ones(5), np.arange(5.0)))
+    assert np.isnan(spearman(np.arange(5.0), np.ones(5)))
+
+
+def test_the_bootstrap_draws_are_percentiles_of_resampled_runs() -> None:
+    x = np.random.default_rng(2).normal(size=12)
+    stat, low, high = bootstrap_ci(x, np.mean, np.random.default_rng(7), resamples=500)
+    idx = np.random.default_rng(7).integers(0, 12, size=(500, 12))  # the same draws, by hand
+    boots = x[idx].mean(axis=1)
+    assert stat == pytest.approx(x.mean())
+    assert (low, high) == pytest.approx((np.quantile(boots, 0.025), np.quantile(boots, 0.975)))
+    _, lo90, hi90 = bootstrap_ci(x, np.mean, np.random.default_rng(7), 500, level=0.9)
+    assert low < lo90 < stat < hi90 < high
+
+
+def test_the_probability_ci_resamples_each_condition_on_its_own() -> None:
+    x, y = np.array([3.0, 1.0, 4.0, 1.0, 5.0]), np.array([2.0, 7.0, 1.0])
+    p, low, high = prob_improvement_ci(x, y, np.random.default_rng(3), resamples=400)
+    rng, boots = np.random.default_rng(3), []
+    for _ in range(400):
+        xs = x[rng.integers(0, 5, 5)]
+        ys = y[rng.integers(0, 3, 3)]
+        boots.append(prob_improvement(xs, ys))
+    assert p == pytest.approx(prob_improvement(x, y))
+    assert (low, high) == pytest.approx((np.quantile(boots, 0.025), np.quantile(boots, 0.975)))
+    assert prob_improvement([1.0], [1.0]) == 0.5 and prob_improvement([2.0], [1.0]) == 1.0
+
+
+def test_the_spearman_ci_resamples_pairs() -> None:
+    x = np.arange(10.0)
+    rho, low, high = spearman_ci(x, 2 * x + 1, np.random.default_rng(4), resamples=300)
+    assert (rho, low, high) == pytest.approx((1.0, 1.0, 1.0))  # resampled pairs stay monotone
+    rng = np.random.default_rng(5)
+    y = x + rng.normal(size=10) * 3
+    rho, low, high = spearman_ci(x, y, np.random.default_rng(6), resamples=300)
+    rng, boots = np.random.default_rng(6), []
+    for _ in range(300):
+        i = rng.integers(0, 10, 10)
+        boots.append(spearman(x[i], y[i]))
+    boots = np.array(boots)
+    boots = boots[~np.isnan(boots)]
+    assert (low, high) == pytest.approx((np.quantile(boots, 0.025), np.quantile(boots, 0.975)))
+    assert rho == pytest.approx(spearman(x, y))
+    rho, low, high = spearman_ci(np.ones(6), x[:6], np.random.default_rng(0), resamples=50)
+    assert np.isnan(rho) and np.isnan(low) and np.isnan(high)

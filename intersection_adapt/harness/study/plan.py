@@ -29,6 +29,7 @@ from intersection_adapt.harness.study.tasks import (
     GroundTruthTask,
     McqTask,
     QErrorTask,
+    SeededTask,
     Task,
     TrainTask,
     TransferTask,
@@ -90,27 +91,16 @@ def reproduction_plan(study: StudyRun) -> Phases:
     """Bases and the Q estimate, then adaptations and base Q errors."""
     c = study.common()
 
-    def at(name: str) -> str:
-        return str(study.out / name)
+    def seeded(cls: type[SeededTask], bases, **extra) -> list[Task]:
+        return [
+            cls(str(study.out / cls.label_of(s, b)), **c, seed=s, base=b, **extra)
+            for s in study.seeds
+            for b in bases
+        ]
 
-    first: list[Task] = [
-        TrainTask(at(f"seed{s}/train-{b}"), **c, seed=s, base=b)
-        for s in study.seeds
-        for b in BaseKind.trained()
-    ]
-    first.append(McqTask(at("mc-q"), **c))
-    second: list[Task] = [
-        AdaptTask(
-            at(f"seed{s}/adapt-{b}"), **c, seed=s, base=b, target_scenario=study.target_scenario
-        )
-        for s in study.seeds
-        for b in BaseKind
-    ]
-    second += [
-        QErrorTask(at(f"seed{s}/qerror-{b}"), **c, seed=s, base=b)
-        for s in study.seeds
-        for b in BaseKind.trained()
-    ]
+    first = [*seeded(TrainTask, BaseKind.trained()), McqTask(str(study.out / "mc-q"), **c)]
+    second = seeded(AdaptTask, BaseKind, target_scenario=study.target_scenario)
+    second += seeded(QErrorTask, BaseKind.trained())
     return [first, second]
 
 

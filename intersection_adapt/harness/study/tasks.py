@@ -21,6 +21,7 @@ from intersection_adapt.config import Scenario, load_scenario
 from intersection_adapt.harness import dose
 from intersection_adapt.harness.adapt import AdaptRequest, prepare, run_adaptation
 from intersection_adapt.harness.qvalues import QTable, estimate, q_errors
+from intersection_adapt.harness.records import relative_path
 from intersection_adapt.harness.runs import RunDir
 from intersection_adapt.harness.train import TrainRun, train_base
 from intersection_adapt.provenance import run_record
@@ -102,18 +103,29 @@ class LabelledTask(Task):
         return self.label
 
 
-@registered
 @dataclass(frozen=True)
-class TrainTask(Task):
-    """A reproduction base: ``base`` trained on the scenario's rule with seed ``seed``."""
+class SeededTask(Task):
+    """A reproduction task of one seed and base, in the folder ``seedS/KIND-BASE``."""
 
-    kind: ClassVar[TaskKind] = TaskKind.TRAIN
     seed: int = 0
     base: BaseKind = BaseKind.DQN
 
+    @classmethod
+    def label_of(cls, seed: int, base: BaseKind) -> str:
+        """The folder (and name) of this kind's task for ``seed`` and ``base``."""
+        return f"seed{seed}/{cls.kind}-{base}"
+
     @property
     def name(self) -> str:
-        return f"seed{self.seed}/train-{self.base}"
+        return self.label_of(self.seed, self.base)
+
+
+@registered
+@dataclass(frozen=True)
+class TrainTask(SeededTask):
+    """A reproduction base: ``base`` trained on the scenario's rule with seed ``seed``."""
+
+    kind: ClassVar[TaskKind] = TaskKind.TRAIN
 
     def run(self) -> None:
         scenario = self.resolved()
@@ -124,18 +136,12 @@ class TrainTask(Task):
 
 @registered
 @dataclass(frozen=True)
-class AdaptTask(Task):
+class AdaptTask(SeededTask):
     """A reproduction adaptation: the base its seed trained (its sibling ``train-BASE``
     folder), or a fresh network, to ``target_scenario``'s rule."""
 
     kind: ClassVar[TaskKind] = TaskKind.ADAPT
-    seed: int = 0
-    base: BaseKind = BaseKind.DQN
     target_scenario: str = "gap120"
-
-    @property
-    def name(self) -> str:
-        return f"seed{self.seed}/adapt-{self.base}"
 
     def run(self) -> None:
         checkpoint = None if self.base == BaseKind.SCRATCH else base_checkpoint(self)
@@ -189,22 +195,17 @@ class McqTask(Task):
 
 @registered
 @dataclass(frozen=True)
-class QErrorTask(Task):
+class QErrorTask(SeededTask):
     """A reproduction base's Q error against the ``mc-q`` table."""
 
     kind: ClassVar[TaskKind] = TaskKind.QERROR
-    seed: int = 0
-    base: BaseKind = BaseKind.DQN
-
-    @property
-    def name(self) -> str:
-        return f"seed{self.seed}/qerror-{self.base}"
 
     def run(self) -> None:
         table = QTable.load(Path(self.out).parent.parent / "mc-q" / "qtable.npz")
-        model = load_dqn(base_checkpoint(self))
+        checkpoint = base_checkpoint(self)
+        model = load_dqn(checkpoint)
         run = self.run_dir()
-        settings = {"base_checkpoint": str(base_checkpoint(self))}
+        settings = {"base_checkpoint": relative_path(checkpoint)}
         extra = {"base": self.base, "seed": self.seed, **q_errors(model, table)}
         run.write("summary.json", run_record(self.record_command(), settings, **extra))
 
@@ -270,11 +271,11 @@ class DoseQErrorTask(DoseTask):
         writer.writeheader()
         writer.writerows(rows)
         run.write("q_errors.csv", text.getvalue())
-        settings = {"ground_truth": str(table)}
+        settings = {"ground_truth": relative_path(table)}
         run.write("summary.json", run_record(self.record_command(), settings, bases=len(rows)))
 
 
-def base_checkpoint(task: Task) -> Path:
+def base_checkpoint(task: SeededTask) -> Path:
     """The checkpoint a reproduction task's seed trained for its base (``seedS/train-BASE``)."""
     return Path(task.out).parent / f"train-{task.base}" / "model.zip"
 

@@ -34,15 +34,16 @@ def crossing_figures(c: CrossingResults, labels: Labels, figdir: Path) -> list[s
     return ["fig_original_task.png", "fig_adaptation.png", "fig_qerror_vs_adaptation.png"]
 
 
-def dose_figures(request: ReportRequest, figdir: Path) -> dict[str, list[str]]:
-    """Copy each dose study's figures next to the report; their names per study folder."""
-    out: dict[str, list[str]] = {}
+def dose_figures(request: ReportRequest, figdir: Path) -> dict[str, list[tuple[str, str]]]:
+    """Copy each dose study's figures next to the report; per study folder, (the figure's own
+    name, the copy's file name)."""
+    out: dict[str, list[tuple[str, str]]] = {}
     for folder in (request.grid_dose, request.crossing_dose):
         out[folder.name] = []
         for png in sorted(folder.glob("dose_*.png")):
             target = figdir / f"{folder.name}_{png.name}"
             shutil.copyfile(png, target)
-            out[folder.name].append(target.name)
+            out[folder.name].append((png.stem, target.name))
     return out
 
 

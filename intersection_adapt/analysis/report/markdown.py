@@ -94,9 +94,7 @@ def dose_section(request: ReportRequest, inputs: ReportInputs, figures: dict, re
         truth = inputs.ground_truths.get(folder.name)
         if truth is not None:
             out.append(ground_truth_text(truth))
-        for png in figures[folder.name]:  # named after the study's own file
-            alt = Path(png).stem.removeprefix(f"{folder.name}_")
-            out.append(f"![{alt}]({rel}/{png})\n")
+        out += [f"![{alt}]({rel}/{png})\n" for alt, png in figures[folder.name]]
     verdicts = [s["verdict"] if s else Verdict.INCONCLUSIVE for s in (d.grid, d.crossing)]
     out.append(f"**Central claim, both experiments: {combined_verdict(verdicts)}.**\n")
     return out

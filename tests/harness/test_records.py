@@ -47,12 +47,18 @@ def test_every_shipped_adaptation_record_loads() -> None:
         if "transfer" in (text := p.read_text()) and '"base_checkpoint"' in text
     ]
     assert len(paths) >= 200
-    absolute = 0
     for path in paths:
-        absolute += Path(json.loads(path.read_text())["base_checkpoint"] or ".").is_absolute()
+        raw = json.loads(path.read_text())["base_checkpoint"]
+        assert raw is None or not Path(raw).is_absolute(), path  # as shipped, not only as read
         s = RunSummary.load(path)
         assert s.base_checkpoint is None or not Path(s.base_checkpoint).is_absolute(), path
-    assert absolute >= 100  # the study's temporary clones named them by a machine's path
+
+
+def test_a_schema_1_record_naming_its_base_by_a_clone_path_is_migrated_on_read() -> None:
+    raw = json.loads(SHIPPED["transfer"].read_text())
+    old = {**raw, "base_checkpoint": "/tmp/clone/checkpoints/family/dqn-gap80-paper.zip"}
+    s = RunSummary.from_json(json.dumps(old))
+    assert s.base_checkpoint == raw["base_checkpoint"] == "checkpoints/family/dqn-gap80-paper.zip"
 
 
 def test_the_family_key_comes_from_the_record_not_the_folder(tmp_path: Path) -> None:

@@ -241,3 +241,71 @@ def test_the_stratified_statistics_ignore_per_kind_shifts(q, cost, shifts) -> No
     assert (np.isnan(s1) and np.isnan(s2)) or s1 == pytest.approx(s2, abs=1e-9)
     k1, k2 = dose.stratified_kendall(q, cost, UNEQUAL), dose.stratified_kendall(q2, c2, UNEQUAL)
     assert (np.isnan(k1) and np.isnan(k2)) or k1 == pytest.approx(k2, abs=1e-9)
+
+
+def _crossing_dose_folder(root, bases: dict[str, list[dict]]) -> None:
+    """A ``study --design dose`` folder by hand: the ground truth's rules, one q_errors.csv row
+    per base (mse_r80 = 10 * i + 1, mse_expert_r80 = i + 0.5, mse_r120 = 100 + i) and each
+    base's adaptation summaries (``transfer`` blocks)."""
+    import json
+
+    (root / "ground-truth").mkdir(parents=True)
+    (root / "ground-truth" / "summary.json").write_text(json.dumps({"rules_px": [80.0, 120.0]}))
+    (root / "q-errors").mkdir()
+    rows = ["base,kind,mse_r80,mse_expert_r80,mse_r120,mse_expert_r120"]
+    for i, (base, runs) in enumerate(bases.items()):
+        rows.append(f"{base},{base.split('/')[0]},{10 * i + 1},{i + 0.5},{100 + i},0")
+        for s, transfer in enumerate(runs):
+            run = root / "adapt" / base / f"seed{s}"
+            run.mkdir(parents=True)
+            (run / "summary.json").write_text(json.dumps({"transfer": transfer}))
+    (root / "q-errors" / "q_errors.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_the_crossing_dose_folder_is_read_per_base_by_hand(tmp_path) -> None:
+    def t(auc, reach):
+        return {"auc": auc, "steps_to_reach": reach, "adapt_env_steps": 9000}
+
+    _crossing_dose_folder(
+        tmp_path,
+        {
+            "dqn/a": [t(0.5, 1000), t(0.7, None)],  # cost 0.4, reach (1000 + 9000) / 2
+            "bc/b": [t(0.9, 3000)],  # one seed: no spread
+        },
+    )
+    d = dose.load_crossing_dose(tmp_path)
+    assert list(d["base"]) == ["dqn/a", "bc/b"] and list(d["kind"]) == ["dqn", "bc"]
+    assert d["mse_q"].tolist() == [1.0, 11.0]
+    assert d["mse_expert"].tolist() == [0.5, 1.5]
+    assert d["mse_target"].tolist() == [100.0, 101.0]
+    assert d["cost"] == pytest.approx([0.4, 0.1], abs=1e-12)
+    assert d["auc_sd"][0] == pytest.approx(np.std([0.5, 0.7], ddof=1)) and np.isnan(d["auc_sd"][1])
+    assert d["reach"].tolist() == [5000.0, 3000.0]
+    assert d["seeds"].tolist() == [2, 1]
+    (tmp_path / "adapt" / "bc" / "b" / "seed0" / "summary.json").unlink()
+    with pytest.raises(ValueError, match="base bc/b has no adaptation runs"):
+        dose.load_crossing_dose(tmp_path)
+
+
+def test_the_crossing_study_writes_its_cell_per_measure_and_its_figure(tmp_path) -> None:
+    rng = np.random.default_rng(0)
+    bases = {
+        f"{kind}/{i}": [{"auc": float(a), "steps_to_reach": 1, "adapt_env_steps": 2}]
+        for kind in ("dqn", "bc")
+        for i, a in enumerate(rng.uniform(0.2, 0.8, 6))
+    }
+    _crossing_dose_folder(tmp_path, bases)
+    results = dose.crossing_study(tmp_path, resamples=50)
+    assert list(results) == ["policy+expert"]
+    assert list(results["policy+expert"]) == ["mse_q", "mse_expert"]
+    assert (tmp_path / "dose_crossing.png").stat().st_size > 0
+    table = dose.to_markdown(results, "results/x").splitlines()
+    assert table[0] == "Dose-response of `results/x` (verdict rule: docs/dose.md)."
+    assert [row.split(" | ")[:3] for row in table[4:6]] == [
+        ["| policy+expert", "mse_q", "dqn 6, bc 6"],
+        ["| policy+expert", "mse_expert", "dqn 6, bc 6"],
+    ]
+    verdicts = [r.verdict for r in results["policy+expert"].values()]
+    assert table[-1] == (
+        f"Experiment verdict (every cell must hold): **{dose.combined_verdict(verdicts)}**"
+    )

@@ -141,3 +141,74 @@ def test_wilson_of_no_episodes_is_undefined_and_of_one_is_an_interval() -> None:
     assert lo == 0.0 and 0.5 < hi < 1.0
     ref = binomtest(1, 1).proportion_ci(method="wilson")
     assert (lo, hi) == pytest.approx((1 - ref.high, 1 - ref.low))
+
+
+def test_every_field_of_the_transfer_block_by_hand() -> None:
+    # curve 0.6, 0.8, 0.95, 0.96 at 0..3000 steps over 200 episodes: bounds 0.53, 0.74, 0.91, 0.92
+    m = transfer_metrics(
+        points=_curve([0.6, 0.8, 0.95, 0.96]),
+        curve_episodes=200,
+        bound=0.85,
+        final={"accuracy": 0.9, "episodes": 500},
+        scratch_initial_accuracy=0.1,
+        scratch=SimpleNamespace(transfer=SimpleNamespace(auc=0.4)),
+        base_steps=60000,
+        safety={"policy": {"safe": 3, "collision": 2, "unsafe": 1}, "expert": {"frozen": 4}},
+        source={"gap_px": 80.0, "before": 0.97, "after": 0.7},
+    )
+    area = (700 + 875 + 955) / 3000  # trapezoids of 1000 steps each
+    ci = binomtest(450, 500).proportion_ci(method="wilson")
+    assert m.criterion == "Wilson 95% lower bound >= 0.85 over 200 episodes"
+    assert (m.initial_accuracy, m.scratch_initial_accuracy) == (0.6, 0.1)
+    assert (m.steps_to_reach, m.steps_to_settle) == (2000, 2000)
+    assert m.auc == pytest.approx(area, abs=1e-12)
+    assert m.final_accuracy == 0.9 and m.final_episodes == 500
+    assert m.final_accuracy_ci == pytest.approx([ci.low, ci.high], abs=1e-12)
+    assert m.scratch_auc == 0.4 and m.transfer_ratio == pytest.approx(area / 0.4)
+    assert (m.base_env_steps, m.adapt_env_steps, m.total_env_steps) == (60000, 3000, 63000)
+    assert m.training_outcomes == {"safe": 3, "unsafe": 1, "collision": 2, "frozen": 4}
+    assert m.training_outcomes_by_behaviour["expert"] == {"frozen": 4}
+    assert (m.source_gap_px, m.source_accuracy_before, m.source_accuracy_after) == (80.0, 0.97, 0.7)
+    assert m.forgetting == pytest.approx(0.27, abs=1e-12)
+
+
+def test_the_transfer_block_without_scratch_base_record_or_source_before() -> None:
+    common = dict(
+        points=_curve([0.1, 0.3]),
+        curve_episodes=50,
+        bound=0.85,
+        final={"accuracy": 0.3, "episodes": 50},
+        scratch_initial_accuracy=0.1,
+        safety={},
+    )
+    m = transfer_metrics(
+        **common, scratch=None, base_steps=None, source={"gap_px": 120.0, "after": 0.2}
+    )
+    assert m.scratch_auc is None and m.transfer_ratio is None
+    assert m.base_env_steps is None and m.total_env_steps is None
+    assert m.source_accuracy_before is None and m.forgetting is None
+    assert m.steps_to_reach is None and m.steps_to_settle is None
+    assert m.training_outcomes == {"safe": 0, "unsafe": 0, "collision": 0, "frozen": 0}
+    zero = SimpleNamespace(transfer=SimpleNamespace(auc=0.0))
+    m = transfer_metrics(**common, scratch=zero, base_steps=0, source={"gap_px": 1.0, "after": 0})
+    assert m.scratch_auc == 0.0 and m.transfer_ratio is None  # no ratio to a zero area
+    assert m.total_env_steps == 1000
+
+
+def test_auc_of_a_curve_that_never_left_step_zero_is_its_last_accuracy() -> None:
+    points = [CurvePoint(0, 0, 0.0, a, 0.0, 0.0, 0.0, 0.0) for a in (0.2, 0.7)]
+    assert auc(points) == 0.7
+    assert auc(_curve([0.2, 0.4])) == pytest.approx(0.3)  # two points: one trapezoid
+
+
+def test_base_env_steps_falls_back_to_the_run_folders_summary(tmp_path) -> None:
+    zip_ = tmp_path / "run" / "final.zip"
+    zip_.parent.mkdir()
+    (zip_.parent / "summary.json").write_text(json.dumps({"env_steps": 1234}))
+    assert base_env_steps(zip_) == 1234
+    zip_.with_suffix(".json").write_text("not json")  # an unreadable record is skipped
+    assert base_env_steps(zip_) == 1234
+    zip_.with_suffix(".json").write_text(json.dumps({"env_steps": 99, "labelled_states": 5}))
+    assert base_env_steps(zip_) == 99  # the record beside the checkpoint comes first
+    zip_.with_suffix(".json").write_text(json.dumps({"other": 1}))
+    assert base_env_steps(zip_) is None  # a record without either count: unknown

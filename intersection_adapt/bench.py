@@ -2,12 +2,15 @@
 
     python -m intersection_adapt.bench [--steps 2000] [--repeats 3] [--plain] [--json]
     python -m intersection_adapt.bench --training [--steps 5000]
+    python -m intersection_adapt.bench --ensemble [--steps 4000]
     python -m intersection_adapt.bench --memory [--memory-steps 200000] [--every 10000]
 
 Default: env steps/s of stock ``intersection-v0`` and of the crossing (``--plain`` adds the
 crossing without its overrides), medians of alternating runs and their ratio. ``--training``:
 base training and adaptation on the highway-env path and the batched one, the gradient step
-alone and the limit it sets, the speedup, and the env alone. ``--memory``:
+alone and the limit it sets, the speedup, and the env alone. ``--ensemble``: the single-run
+batched path against ensembles of 1, 4, 8 and 16 members (aggregate env steps/s on one core),
+ms per member-update, the speedup, the FLOP floor and RSS at 16 members. ``--memory``:
 resident memory through a long adaptation; exits 1 unless it stays flat once the replay buffer
 is full. What each measures: ``harness/bench.py``.
 """
@@ -33,6 +36,7 @@ FLAGS = {
     "--json": {"action": "store_true", "help": "print one JSON object"},
     "--flags": {"choices": choices(FlagMode), "help": "observation mode (default: the scenario's)"},
     "--training": {"action": "store_true", "help": "time DQN learning instead"},
+    "--ensemble": {"action": "store_true", "help": "time K members learning together"},
     "--memory": {"action": "store_true", "help": "sample RSS through a long adaptation"},
     "--memory-steps": {"type": cli.positive_int, "default": 200_000, "help": "--memory steps"},
     "--every": {"type": cli.positive_int, "default": 10_000, "help": "--memory: sample every"},
@@ -51,14 +55,12 @@ def main(argv: list[str] | None = None) -> int:
         result = bench.bench_memory(scenario, args.memory_steps, args.every, args.max_growth)
         rows = {f"rss at {r['steps']:,} steps [MiB]": r["rss_mb"] for r in result["rss_mb"]}
         rows["growth after the buffer filled"] = f"{result['growth_after_full']:+.2%}"
+    elif args.ensemble:
+        result = bench.bench_ensemble(scenario, args.steps, args.repeats, args.seed)
+        rows = bench.ensemble_rows(result)
     elif args.training:
         result = bench.bench_training(scenario, args.steps, args.repeats, args.seed)
-        rows = {f"{k} [env steps/s]": f"{v:,.0f}" for k, v in result["env_steps_per_s"].items()}
-        rows |= {
-            f"{k} [ms/gradient step]": f"{v:.3f}" for k, v in result["ms_per_gradient_step"].items()
-        }
-        for key in ("limit_env_steps_per_s", "training_speedup", "fraction_of_limit"):
-            rows[key] = f"{result[key]:,.2f}"
+        rows = bench.training_rows(result)
     else:
         result = bench.bench_env(scenario, args.steps, args.repeats, args.seed, args.plain)
         rows = {f"{k} [steps/s]": f"{v:,.0f}" for k, v in result["steps_per_s"].items()}

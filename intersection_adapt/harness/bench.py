@@ -9,6 +9,7 @@ harness, with its evaluations and snapshots) while sampling the resident memory.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import statistics
 import tempfile
@@ -27,6 +28,7 @@ from intersection_adapt.harness.vecenv import make_vec_env, n_envs
 from intersection_adapt.vocab import Backend, BaseKind
 from intersection_adapt.world.batched import BatchedCrossing
 from intersection_adapt.world.env import make_env
+from intersection_adapt.world.observation import size as observation_size
 
 BENCH_LEARNING_STARTS = 100  # --training: transitions before the first gradient step
 
@@ -177,6 +179,167 @@ def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
         "fraction_of_limit": med["adapt_batched"] / limit,
         "env_alone_steps_per_s": {k: statistics.median(v) for k, v in alone.items()},
     }
+
+
+ENSEMBLE_SIZES = (1, 4, 8, 16)  # bench --ensemble: members per ensemble
+
+
+def _members(scenario, kind: str, k: int, seed: int) -> list:
+    """``k`` members set up as ``training_rate`` sets up its one model (seeds ``seed + i``)."""
+    gap, out = scenario.rule.gap_px, []
+    for i in range(k):
+        env = make_vec_env(scenario)
+        if kind == "base":
+            model = new_dqn(env, scenario, seed + i, stream="dqn_train")
+            model.set_regime(scenario.train.regime, gap, scenario)
+        else:
+            path = shipped_checkpoint(BaseKind.DQN, BASE_GAP_PX, scenario)
+            model = load_base(BaseKind.DQN, path, env, scenario, seed + i)
+            model.set_regime(scenario.adapt.regime, gap, scenario)
+        out.append(model)
+    return out
+
+
+def ensemble_rate(scenario, kind: str, k: int, steps: int, seed: int = 0) -> float:
+    """Aggregate env steps/s (all members) of ``k`` members learning together on the batched
+    simulator: ``base`` training or ``adapt`` (as ``training_rate``), past the first update."""
+    from intersection_adapt.agents.ensemble import EnsembleDQN
+
+    n = n_envs(scenario.with_sim(Backend.BATCHED))
+    sc = _bench_scenario(scenario, Backend.BATCHED, -(-BENCH_LEARNING_STARTS // n) * n)
+    stream = "dqn_train" if kind == "base" else "adapt"
+    ens = EnsembleDQN(_members(sc, kind, k, seed), sc, [seed + i for i in range(k)], stream)
+    start = time.perf_counter()
+    ens.learn(steps)
+    return k * steps / (time.perf_counter() - start)
+
+
+def member_update_ms(scenario, k: int, steps: int = 100) -> float:
+    """Milliseconds per member-update of a ``k``-member ensemble at batch ``dqn.batch_size``
+    (replay sampling included, as in ``train``), on a buffer of 4 batches of transitions."""
+    from intersection_adapt.agents.ensemble import EnsembleDQN
+
+    sc = _bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
+    ens = EnsembleDQN(_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
+    ens.learn(sc.dqn.batch_size * 4)  # fills the buffers, no update yet
+    ens._total = float(steps)
+    ens.train(5)  # warm-up
+    start = time.perf_counter()
+    ens.train(steps)
+    return (time.perf_counter() - start) / (steps * k) * 1e3
+
+
+def update_mflop(scenario) -> float:
+    """Floating-point work of one DQN update [MFLOP]: the online network's forward and
+    backward (no input gradient at the first layer) and the target network's forward."""
+    sizes = [observation_size(scenario), *scenario.dqn.net_arch, 2]
+    b = scenario.dqn.batch_size
+    layers = list(itertools.pairwise(sizes))
+    forward = sum(2 * b * i * o for i, o in layers)
+    backward = forward + sum(2 * b * i * o for i, o in layers[1:])
+    return (2 * forward + backward) / 1e6
+
+
+def gemm_gflops(size: int = 512, repeats: int = 20) -> float:
+    """This core's single-precision matrix-product rate [GFLOP/s] (one thread, square)."""
+    import torch as th
+
+    a, b = th.rand(size, size), th.rand(size, size)
+    a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * size**3 * repeats / (time.perf_counter() - start) / 1e9
+
+
+def ensemble_rss_mb(scenario, k: int = 16) -> dict[str, float]:
+    """Resident memory [MiB] before and after building ``k`` members with full replay buffers
+    (``dqn.buffer_size`` transitions each, every page written)."""
+    from intersection_adapt.agents.ensemble import EnsembleDQN
+
+    sc = scenario.with_sim(Backend.BATCHED)
+    before = rss_mb()
+    ens = EnsembleDQN(_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
+    replay = ens.replay
+    for name in ("obs", "next_obs", "actions", "rewards", "dones"):
+        getattr(replay, name).fill(1)
+    replay.size = replay.capacity
+    return {"k": k, "buffer_size": replay.capacity, "before": before, "after": rss_mb()}
+
+
+def bench_ensemble(scenario, steps: int, repeats: int, seed: int = 0) -> dict[str, object]:
+    """Everything ``bench --ensemble`` reports, side by side in alternating repeats
+    (medians): the single-run batched path and ensembles of ``ENSEMBLE_SIZES`` members, for
+    base training and adaptation (aggregate env steps/s on one core); ms per member-update
+    against ``train()`` and the bare torch step; the speedup (per K the lower of training and
+    adaptation over the single path, then the best K); the FLOP floor; RSS at K = 16."""
+    import torch
+
+    torch.set_num_threads(1)
+    rates: dict[str, list[float]] = {}
+    ms: dict[str, list[float]] = {}
+    for _ in range(repeats):
+        for kind in ("base", "adapt"):
+            rates.setdefault(f"{kind}_single", []).append(
+                training_rate(scenario, kind, Backend.BATCHED, steps, seed)
+            )
+            for k in ENSEMBLE_SIZES:
+                rates.setdefault(f"{kind}_k{k}", []).append(
+                    ensemble_rate(scenario, kind, k, steps, seed)
+                )
+        for name, v in gradient_step_ms(scenario).items():
+            ms.setdefault(name, []).append(v)
+        for k in ENSEMBLE_SIZES:
+            ms.setdefault(f"member_k{k}", []).append(member_update_ms(scenario, k))
+    med = {name: statistics.median(v) for name, v in rates.items()}
+    ms_med = {name: statistics.median(v) for name, v in ms.items()}
+    by_k = {
+        k: min(med[f"{kind}_k{k}"] / med[f"{kind}_single"] for kind in ("base", "adapt"))
+        for k in ENSEMBLE_SIZES
+    }
+    best = max(by_k, key=by_k.get)
+    gflops = gemm_gflops()
+    floor_ms = update_mflop(scenario) / gflops  # MFLOP / (GFLOP/s) = ms
+    best_ms = min(ms_med[f"member_k{k}"] for k in ENSEMBLE_SIZES)
+    return {
+        "steps": steps,
+        "repeats": repeats,
+        "n_envs": n_envs(scenario.with_sim(Backend.BATCHED)),
+        "env_steps_per_s": med,
+        "all_runs": rates,
+        "ms_per_update": ms_med,
+        "speedup_by_k": by_k,
+        "best_k": best,
+        "ensemble_speedup": by_k[best],
+        "best_aggregate_env_steps_per_s": min(med[f"{kind}_k{best}"] for kind in ("base", "adapt")),
+        "update_mflop": update_mflop(scenario),
+        "gemm_gflops": gflops,
+        "flop_floor_ms": floor_ms,
+        "fraction_of_floor": floor_ms / best_ms,
+        "rss_mb_k16_full_buffers": ensemble_rss_mb(scenario, 16),
+    }
+
+
+def training_rows(result: dict[str, object]) -> dict[str, str]:
+    """``bench --training``'s table: label -> formatted value."""
+    rows = {f"{k} [env steps/s]": f"{v:,.0f}" for k, v in result["env_steps_per_s"].items()}
+    rows |= {
+        f"{k} [ms/gradient step]": f"{v:.3f}" for k, v in result["ms_per_gradient_step"].items()
+    }
+    for key in ("limit_env_steps_per_s", "training_speedup", "fraction_of_limit"):
+        rows[key] = f"{result[key]:,.2f}"
+    return rows
+
+
+def ensemble_rows(result: dict[str, object]) -> dict[str, str]:
+    """``bench --ensemble``'s table: label -> formatted value."""
+    rows = {f"{k} [env steps/s]": f"{v:,.0f}" for k, v in result["env_steps_per_s"].items()}
+    rows |= {f"{k} [ms/update]": f"{v:.3f}" for k, v in result["ms_per_update"].items()}
+    for key in ("best_k", "ensemble_speedup", "fraction_of_floor", "flop_floor_ms"):
+        rows[key] = f"{result[key]:,.3f}"
+    rss = result["rss_mb_k16_full_buffers"]
+    rows["RSS, 16 members, full buffers [MiB]"] = f"{rss['after']:,.0f}"
+    return rows
 
 
 def rss_mb() -> float:

@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+from intersection_adapt.config import load_scenario
+
 
 def _run(module: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
@@ -94,3 +96,34 @@ def test_bench_training_reports_both_paths_the_limit_and_the_speedup() -> None:
         rates["adapt_batched"] / r["limit_env_steps_per_s"]
     )
     assert r["n_envs"] == 20 and set(r["env_alone_steps_per_s"]) == {"highway", "batched_n64"}
+
+
+def test_bench_ensemble_derives_its_speedup_from_the_rates_it_measured(monkeypatch) -> None:
+    from intersection_adapt.harness import bench
+
+    monkeypatch.setattr(bench, "ENSEMBLE_SIZES", (1, 2))
+    smoke = load_scenario("smoke")
+    r = bench.bench_ensemble(smoke, steps=200, repeats=1)
+    rates = r["env_steps_per_s"]
+    assert set(rates) == {
+        f"{kind}_{p}" for kind in ("base", "adapt") for p in ("single", "k1", "k2")
+    }
+    by_k = {
+        k: min(rates[f"{kind}_k{k}"] / rates[f"{kind}_single"] for kind in ("base", "adapt"))
+        for k in (1, 2)
+    }
+    assert r["speedup_by_k"] == pytest.approx(by_k)
+    assert r["ensemble_speedup"] == pytest.approx(max(by_k.values()))
+    assert r["speedup_by_k"][r["best_k"]] == r["ensemble_speedup"]
+    assert set(r["ms_per_update"]) == {"train", "raw_torch", "member_k1", "member_k2"}
+    # 16-1024-2 at batch 64: 2 forwards of 2.36 MFLOP, one backward of 2.62 (no input gradient)
+    assert r["update_mflop"] == pytest.approx((2 * 2.359296 + 2.621440), rel=1e-6)
+    assert r["flop_floor_ms"] == pytest.approx(r["update_mflop"] / r["gemm_gflops"])
+    best_ms = min(r["ms_per_update"]["member_k1"], r["ms_per_update"]["member_k2"])
+    assert r["fraction_of_floor"] == pytest.approx(r["flop_floor_ms"] / best_ms)
+    rss = r["rss_mb_k16_full_buffers"]
+    assert rss["k"] == 16 and rss["buffer_size"] == smoke.dqn.buffer_size
+    # two (16, 5000, 16) float32 arrays and three (16, 5000) ones were written: >= 11 MiB more
+    assert (
+        rss["after"] - rss["before"] >= (2 * 16 * 5000 * 16 * 4 + 3 * 16 * 5000 * 4) / 2**20 * 0.9
+    )

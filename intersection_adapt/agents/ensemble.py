@@ -1,0 +1,419 @@
+"""K DQN members trained at once: stacked weights, batched matrix products, one simulator.
+
+An ``EnsembleDQN`` takes K ``RegimeDQN`` models of one configuration (the same scenario and
+hyperparameters; different seeds, or different bases of the same architecture) and runs SB3's
+DQN loop for all of them in lockstep:
+
+- every member's ``n_envs`` scenes live in one ``BatchedCrossing`` of ``K * n_envs`` scenes,
+  member ``k`` owning rows ``k * n_envs ... (k + 1) * n_envs - 1``, seeded from the member's
+  own run seed exactly as ``BatchedVecEnv.seed`` seeds its scenes;
+- per VecEnv step, in SB3's order (``OffPolicyAlgorithm.collect_rollouts``, ``DQN._on_step``):
+  act, step, count ``n_envs`` transitions per member, call the callback, store, update the
+  progress and the exploration rate, copy the target network every
+  ``max(target_update_interval // n_envs, 1)`` steps, then ``gradient_steps`` updates once
+  more than ``learning_starts`` transitions were collected;
+- each member keeps its own replay buffer (uniform over its own transitions), its own
+  regime cycle and episode counts, and its own generators for exploration, random actions and
+  replay sampling (``member_rngs``: seeded by the member's stream and run seed, so a member's
+  draws do not depend on which ensemble it runs in);
+- one update (``update``) is SB3's ``DQN.train`` step for every member at once: the target
+  network's max, the 1-step target, gather, Huber (or MSE) loss averaged per member, backward,
+  the gradient-norm clip of each member over its own parameters only, and Adam on the stacked
+  tensors (elementwise, so each member's moments are its own).
+
+``sync`` writes the stacked state back into the K models (weights, target, Adam moments,
+counters, outcome tallies), so that each member saves as an ordinary SB3 DQN zip and is
+evaluated by the same code as a single run. What differs from K separate ``RegimeDQN.learn``
+calls is only where random numbers come from (SB3 draws exploration from numpy's global
+generator and samples its buffer with ``np.random.randint``); the update itself is the same,
+which ``tests/agents/test_ensemble.py`` checks to 1e-5.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch as th
+import torch.nn.functional as F
+
+from intersection_adapt.agents.dqn import END_OUTCOMES, RegimeDQN
+from intersection_adapt.config import Scenario
+from intersection_adapt.seeds import STREAMS, stream_seed
+from intersection_adapt.vocab import Behaviour, parse_regime
+from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
+
+#: what an ``EnsembleDQN`` must share across members (SB3 attribute names)
+SHARED = (
+    "n_envs",
+    "batch_size",
+    "gamma",
+    "gradient_steps",
+    "train_freq",
+    "learning_starts",
+    "target_update_interval",
+    "max_grad_norm",
+    "buffer_size",
+    "loss",
+)
+EXPLORE, REPLAY = 1, 2  # the two generators of a member (``member_rngs``)
+BEHAVIOURS = tuple(Behaviour)
+
+
+def member_rngs(stream: str, seed: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """A member's exploration generator (epsilon draws and random actions) and its replay
+    sampling generator, from its stream and run seed (``intersection_adapt.seeds``)."""
+    return tuple(np.random.default_rng([STREAMS[stream], seed, tag]) for tag in (EXPLORE, REPLAY))
+
+
+class StackedQ:
+    """K multilayer perceptrons of one architecture with stacked parameters.
+
+    Layer ``l`` of member ``k`` is ``weights[l][k]`` ``(in, out)`` and ``biases[l][k]``
+    ``(1, out)``: an SB3 ``QNetwork``'s ``Linear`` layers transposed, ReLU between them.
+    """
+
+    def __init__(self, weights: list[th.Tensor], biases: list[th.Tensor]):
+        self.weights = [w.detach().clone().requires_grad_(True) for w in weights]
+        self.biases = [b.detach().clone().requires_grad_(True) for b in biases]
+
+    @property
+    def k(self) -> int:
+        return self.weights[0].shape[0]
+
+    def parameters(self) -> list[th.Tensor]:
+        """Weights and biases, layer by layer."""
+        return [p for pair in zip(self.weights, self.biases, strict=True) for p in pair]
+
+    @staticmethod
+    def linears(q_net: th.nn.Module) -> list[th.nn.Linear]:
+        """The ``Linear`` layers of an SB3 ``QNetwork``, in order."""
+        return [m for m in q_net.modules() if isinstance(m, th.nn.Linear)]
+
+    @classmethod
+    def of(cls, q_nets: list[th.nn.Module]) -> StackedQ:
+        """The stack of ``q_nets`` (SB3 ``QNetwork`` instances of one architecture)."""
+        layers = [cls.linears(q) for q in q_nets]
+        weights = [
+            th.stack([m[i].weight.detach().T for m in layers]) for i in range(len(layers[0]))
+        ]
+        biases = [
+            th.stack([m[i].bias.detach()[None] for m in layers]) for i in range(len(layers[0]))
+        ]
+        return cls(weights, biases)
+
+    def forward(self, x: th.Tensor) -> th.Tensor:
+        """Q-values ``(K, B, A)`` of observations ``(K, B, D)``, each member on its own rows."""
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = th.baddbmm(b, x, w)
+            if i < last:
+                x = th.relu(x)
+        return x
+
+    __call__ = forward
+
+    def copy_from(self, other: StackedQ) -> None:
+        """Copy ``other``'s values in place (the target network's hard update)."""
+        with th.no_grad():
+            for mine, theirs in zip(self.parameters(), other.parameters(), strict=True):
+                mine.copy_(theirs)
+
+    def write(self, k: int, q_net: th.nn.Module) -> None:
+        """Member ``k``'s values into ``q_net`` (an SB3 ``QNetwork`` of the architecture)."""
+        with th.no_grad():
+            for m, w, b in zip(self.linears(q_net), self.weights, self.biases, strict=True):
+                m.weight.copy_(w[k].T)
+                m.bias.copy_(b[k, 0])
+
+
+def clip_per_member(params: list[th.Tensor], max_norm: float) -> th.Tensor:
+    """``torch.nn.utils.clip_grad_norm_`` of each member over its own parameters: member
+    ``k``'s gradients (index ``k`` of the first axis) scaled by ``min(1, max_norm / (norm_k
+    + 1e-6))``. Returns the norms before clipping, ``(K,)``."""
+    k = params[0].shape[0]
+    squares = sum(p.grad.reshape(k, -1).square().sum(dim=1) for p in params)
+    norms = squares.sqrt()
+    coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
+    for p in params:
+        p.grad.mul_(coef.view(k, *([1] * (p.dim() - 1))))
+    return norms
+
+
+@dataclass
+class Batch:
+    """One replay batch per member: ``obs``/``next_obs`` ``(K, B, D)`` float32, ``actions``
+    ``(K, B, 1)`` int64, ``rewards``/``dones`` ``(K, B, 1)`` float32."""
+
+    obs: th.Tensor
+    actions: th.Tensor
+    next_obs: th.Tensor
+    rewards: th.Tensor
+    dones: th.Tensor
+
+
+class StackedReplay:
+    """K replay buffers of ``capacity`` transitions each, filled in lockstep (``n`` per add),
+    sampled uniformly over each member's stored transitions with its own generator."""
+
+    def __init__(self, k: int, capacity: int, obs_size: int):
+        self.k, self.capacity = k, capacity
+        self.obs = np.zeros((k, capacity, obs_size), np.float32)
+        self.next_obs = np.zeros((k, capacity, obs_size), np.float32)
+        self.actions = np.zeros((k, capacity), np.int64)
+        self.rewards = np.zeros((k, capacity), np.float32)
+        self.dones = np.zeros((k, capacity), np.float32)
+        self.pos, self.size = 0, 0
+
+    def add(self, obs, next_obs, actions, rewards, dones) -> None:
+        """Store ``n`` transitions per member (arrays ``(K, n, ...)``), overwriting the oldest."""
+        n = obs.shape[1]
+        rows = (self.pos + np.arange(n)) % self.capacity
+        self.obs[:, rows], self.next_obs[:, rows] = obs, next_obs
+        self.actions[:, rows], self.rewards[:, rows], self.dones[:, rows] = actions, rewards, dones
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.capacity, self.size + n)
+
+    def sample(self, batch_size: int, rngs: list[np.random.Generator]) -> Batch:
+        """``batch_size`` transitions per member, drawn with replacement by its generator."""
+        idx = np.stack([rng.integers(0, self.size, batch_size) for rng in rngs])
+        rows = np.arange(self.k)[:, None]
+        return Batch(
+            obs=th.from_numpy(self.obs[rows, idx]),
+            actions=th.from_numpy(self.actions[rows, idx][..., None]),
+            next_obs=th.from_numpy(self.next_obs[rows, idx]),
+            rewards=th.from_numpy(self.rewards[rows, idx][..., None]),
+            dones=th.from_numpy(self.dones[rows, idx][..., None]),
+        )
+
+
+def _adam_of(models: list[RegimeDQN], params: list[th.Tensor]) -> th.optim.Adam:
+    """An Adam over the stacked ``params`` with the members' settings and moments (a loaded
+    base brings its own; members must agree on the step count)."""
+    groups = [m.policy.optimizer.param_groups[0] for m in models]
+    g = groups[0]
+    adam = th.optim.Adam(
+        params,
+        lr=g["lr"],
+        betas=g["betas"],
+        eps=g["eps"],
+        weight_decay=g["weight_decay"],
+        amsgrad=g["amsgrad"],
+        fused=True,
+    )
+    states = [[m.policy.optimizer.state.get(p) for p in _linear_params(m)] for m in models]
+    if all(not any(s) for s in states):
+        return adam
+    if any(not all(s) for s in states):
+        raise ValueError("members must all have Adam state or none")
+    steps = {float(s[0]["step"]) for s in states}
+    if len(steps) != 1:
+        raise ValueError(f"members have taken different numbers of Adam steps: {sorted(steps)}")
+    step = steps.pop()
+    for i, p in enumerate(params):  # stacked layer order: w0, b0, w1, b1, ...
+        layer, is_bias = divmod(i, 2)
+        adam.state[p] = {
+            "step": th.tensor(step),
+            "exp_avg": _stack_state(states, 2 * layer + is_bias, "exp_avg", is_bias),
+            "exp_avg_sq": _stack_state(states, 2 * layer + is_bias, "exp_avg_sq", is_bias),
+        }
+    return adam
+
+
+def _stack_state(states, j: int, key: str, is_bias: int) -> th.Tensor:
+    parts = [s[j][key] for s in states]
+    return th.stack([p[None] for p in parts]) if is_bias else th.stack([p.T for p in parts])
+
+
+def _linear_params(model: RegimeDQN) -> list[th.Tensor]:
+    """The Q-network's parameters in the stacked order (weight, bias per layer)."""
+    return [p for m in StackedQ.linears(model.q_net) for p in (m.weight, m.bias)]
+
+
+class EnsembleDQN:
+    """K ``RegimeDQN`` members of one configuration, trained together.
+
+    Args:
+        models: the members, each set up as for a single run (``new_dqn`` or ``load_base``
+            and ``set_regime``); their envs only give the spaces and the scene count.
+        scenario: the scenario all members train on.
+        seeds: each member's run seed.
+        stream: the seeds' stream (``dqn_train`` or ``adapt``).
+    """
+
+    def __init__(self, models: list[RegimeDQN], scenario: Scenario, seeds: list[int], stream: str):
+        if not models or len(models) != len(seeds):
+            raise ValueError("an ensemble needs one seed per member and at least one member")
+        for name in SHARED:
+            values = {repr(getattr(m, name)) for m in models}
+            if len(values) != 1:
+                raise ValueError(f"members differ in {name}: {sorted(values)}")
+        self.models, self.scenario, self.seeds = models, scenario, list(seeds)
+        first = models[0]
+        self.k, self.n = len(models), first.n_envs
+        self.q = StackedQ.of([m.q_net for m in models])
+        self.target = StackedQ.of([m.q_net_target for m in models])
+        self.adam = _adam_of(models, self.q.parameters())
+        self.rngs = [member_rngs(stream, s) for s in seeds]
+        self.sim = BatchedCrossing(scenario, self.k * self.n)
+        for k, s in enumerate(seeds):
+            for j in range(self.n):
+                self.sim.reset_scene(k * self.n + j, stream_seed(stream, s) + j)
+        self.obs = self.sim.observe()
+        obs_size = self.obs.shape[1]
+        self.replay = StackedReplay(self.k, max(first.buffer_size, self.n), obs_size)
+        self.cycles = [[BEHAVIOURS.index(b) for b in parse_regime(m.regime)] for m in models]
+        self.episodes = np.zeros((self.k, self.n), np.int64)
+        self.outcomes = [
+            {b: dict.fromkeys(END_OUTCOMES, 0) for b in dict.fromkeys(parse_regime(m.regime))}
+            for m in models
+        ]
+        self.exploration_rate = np.array([m.exploration_rate for m in models])
+        self.num_timesteps = 0
+        self.n_calls = 0
+        self.n_updates = np.array([m._n_updates for m in models])
+        self.loss_fn = F.smooth_l1_loss if first.loss == "huber" else F.mse_loss
+        self.last_loss = float("nan")  # the members' mean loss over the last train() call
+
+    # --- acting ---------------------------------------------------------------------------
+    def behaviours(self) -> np.ndarray:
+        """The behaviour index (into ``BEHAVIOURS``) of every scene's episode, ``(K, n)``."""
+        out = np.empty((self.k, self.n), np.int64)
+        for k, cycle in enumerate(self.cycles):
+            out[k] = np.asarray(cycle)[self.episodes[k] % len(cycle)]
+        return out
+
+    def greedy(self, obs: np.ndarray) -> np.ndarray:
+        """Each member's greedy actions on its own observations ``(K, m, D)`` -> ``(K, m)``."""
+        with th.no_grad():
+            return self.q(th.from_numpy(obs)).argmax(dim=2).numpy()
+
+    def act(self) -> np.ndarray:
+        """Every scene's action, ``(K * n,)``: the member's epsilon-greedy policy, a uniform
+        action or the expert's, per its episode's behaviour."""
+        kinds = self.behaviours()
+        actions = np.zeros((self.k, self.n), np.int64)
+        policy = kinds == BEHAVIOURS.index(Behaviour.POLICY)
+        if policy.any():
+            greedy = self.greedy(self.obs.reshape(self.k, self.n, -1))
+            for k, (explore, _) in enumerate(self.rngs):
+                if not policy[k].any():
+                    continue
+                draw = explore.random(self.n) < self.exploration_rate[k]
+                uniform = explore.integers(0, 2, self.n)
+                actions[k] = np.where(draw, uniform, greedy[k])
+        random = kinds == BEHAVIOURS.index(Behaviour.RANDOM)
+        for k in np.flatnonzero(random.any(axis=1)):
+            actions[k, random[k]] = self.rngs[k][0].integers(0, 2, int(random[k].sum()))
+        expert = kinds == BEHAVIOURS.index(Behaviour.EXPERT)
+        if expert.any():
+            gap = self.models[0].expert_gap_px
+            actions[expert] = self.sim.expert_actions(gap).reshape(self.k, self.n)[expert]
+        return actions.reshape(-1)
+
+    # --- learning ---------------------------------------------------------------------------
+    def update(self, batch: Batch) -> th.Tensor:
+        """One gradient step of every member on its own batch; returns the members' mean loss."""
+        with th.no_grad():
+            next_q = self.target(batch.next_obs).max(dim=2, keepdim=True).values
+            target = batch.rewards + (1 - batch.dones) * self.models[0].gamma * next_q
+        current = th.gather(self.q(batch.obs), dim=2, index=batch.actions)
+        # the sum over members of each member's mean loss: member k's gradient is its own
+        loss = self.loss_fn(current, target, reduction="sum") / current.shape[1]
+        self.adam.zero_grad()
+        loss.backward()
+        clip_per_member(self.q.parameters(), self.models[0].max_grad_norm)
+        self.adam.step()
+        return loss.detach() / self.k
+
+    def train(self, gradient_steps: int) -> None:
+        """``gradient_steps`` updates of every member, each on a fresh sample of its buffer."""
+        progress = 1.0 - self.num_timesteps / self._total
+        for group in self.adam.param_groups:
+            group["lr"] = self.models[0].lr_schedule(progress)
+        losses = []
+        replay_rngs = [r for _, r in self.rngs]
+        batch_size = self.models[0].batch_size
+        for _ in range(gradient_steps):
+            losses.append(self.update(self.replay.sample(batch_size, replay_rngs)))
+        self.n_updates += gradient_steps
+        if losses:
+            self.last_loss = float(th.stack(losses).mean())
+
+    def learn(
+        self, total_steps: int, callback: Callable[[EnsembleDQN], bool] | None = None
+    ) -> None:
+        """Collect ``total_steps`` transitions per member (in VecEnv steps of ``n``), training
+        as SB3's DQN does. ``callback(self)`` runs after each VecEnv step, before the
+        transitions are stored (SB3's ``on_step``); returning False stops."""
+        first = self.models[0]
+        self._total = float(total_steps)
+        every = max(first.target_update_interval // self.n, 1)
+        scale = self.scenario.rewards.scale
+        k, n = self.k, self.n
+        while self.num_timesteps < total_steps:
+            actions = self.act()
+            out = self.sim.step(actions)
+            self.num_timesteps += n
+            if callback is not None and callback(self) is False:
+                break
+            dones = out["terminated"]
+            rewards = (out["reward"] * scale).astype(np.float32)
+            self.replay.add(
+                self.obs.reshape(k, n, -1),
+                out["obs"].reshape(k, n, -1),
+                actions.reshape(k, n),
+                rewards.reshape(k, n),
+                dones.reshape(k, n).astype(np.float32),
+            )
+            if dones.any():
+                self._episodes_ended(np.flatnonzero(dones), out["outcome"])
+                self.obs = self.sim.observe()
+            else:
+                self.obs = out["obs"]
+            self.n_calls += 1
+            if self.n_calls % every == 0:
+                self.target.copy_from(self.q)
+            progress = 1.0 - self.num_timesteps / self._total
+            self.exploration_rate[:] = [m.exploration_schedule(progress) for m in self.models]
+            if self.num_timesteps > first.learning_starts:
+                self.train(first.gradient_steps)
+
+    def _episodes_ended(self, rows: np.ndarray, outcome: np.ndarray) -> None:
+        kinds = self.behaviours().reshape(-1)
+        for i in rows:
+            k = int(i) // self.n
+            tally = self.outcomes[k][BEHAVIOURS[kinds[i]].value]
+            name = OUTCOMES[outcome[i]]
+            tally[name] = tally.get(name, 0) + 1
+            self.sim.reset_scene(int(i))
+        np.add.at(self.episodes.reshape(-1), rows, 1)
+
+    # --- members as SB3 models ---------------------------------------------------------------
+    def sync(self) -> list[RegimeDQN]:
+        """Write the stacked state into the K models and return them: weights, target, Adam
+        moments and step, ``num_timesteps``, ``_n_updates``, the exploration rate, the episode
+        counts and the training outcomes. Each then saves as an ordinary SB3 checkpoint."""
+        for k, m in enumerate(self.models):
+            self.q.write(k, m.q_net)
+            self.target.write(k, m.q_net_target)
+            opt = m.policy.optimizer
+            for j, p in enumerate(_linear_params(m)):
+                stacked = self.q.parameters()[j]
+                state = self.adam.state.get(stacked)
+                if not state:
+                    continue
+                is_bias = j % 2
+                avg, sq = state["exp_avg"][k], state["exp_avg_sq"][k]
+                opt.state[p] = {
+                    "step": state["step"].clone(),
+                    "exp_avg": (avg[0] if is_bias else avg.T).clone(),
+                    "exp_avg_sq": (sq[0] if is_bias else sq.T).clone(),
+                }
+            m.num_timesteps = self.num_timesteps
+            m._n_updates = int(self.n_updates[k])
+            m.exploration_rate = float(self.exploration_rate[k])
+            m.episodes_started = self.episodes[k].copy()
+            m.training_outcomes = {b: dict(c) for b, c in self.outcomes[k].items()}
+        return self.models

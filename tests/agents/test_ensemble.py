@@ -1,0 +1,229 @@
+"""EnsembleDQN: the same update as RegimeDQN.train, a clip per member, members independent of
+their ensemble, and members that save as SB3 checkpoints."""
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
+
+from intersection_adapt.agents.checkpoints import load_dqn
+from intersection_adapt.agents.dqn import RegimeDQN, new_dqn
+from intersection_adapt.agents.ensemble import (
+    Batch,
+    EnsembleDQN,
+    StackedQ,
+    StackedReplay,
+    clip_per_member,
+)
+from intersection_adapt.config import load_scenario
+from intersection_adapt.harness.vecenv import make_vec_env
+
+SMOKE = load_scenario("smoke")
+
+
+def _member(seed: int, regime: str = "random+expert", **overrides) -> RegimeDQN:
+    model = new_dqn(make_vec_env(SMOKE), SMOKE, seed, stream="dqn_train", **overrides)
+    model.set_regime(regime, SMOKE.rule.gap_px, SMOKE)
+    return model
+
+
+def _batches(n: int, k: int, seed: int = 0, reward_scale: float = 1.0) -> list[Batch]:
+    """``n`` random replay batches for ``k`` members (64 transitions each)."""
+    g = th.Generator().manual_seed(seed)
+    d = 16
+    out = []
+    for _ in range(n):
+        out.append(
+            Batch(
+                obs=th.rand(k, 64, d, generator=g) * 2 - 1,
+                actions=th.randint(0, 2, (k, 64, 1), generator=g),
+                next_obs=th.rand(k, 64, d, generator=g) * 2 - 1,
+                rewards=(th.rand(k, 64, 1, generator=g) - 0.5) * reward_scale,
+                dones=(th.rand(k, 64, 1, generator=g) < 0.1).float(),
+            )
+        )
+    return out
+
+
+def _weights(model: RegimeDQN) -> list[np.ndarray]:
+    return [p.detach().numpy().copy() for p in model.q_net.parameters()]
+
+
+def _stacked(ens: EnsembleDQN, k: int) -> list[np.ndarray]:
+    """Member ``k``'s parameters in SB3's layout (weight ``(out, in)``, bias ``(out,)``)."""
+    out = []
+    for w, b in zip(ens.q.weights, ens.q.biases, strict=True):
+        out += [w[k].detach().numpy().T.copy(), b[k, 0].detach().numpy().copy()]
+    return out
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_one_member_takes_regime_dqns_update_step_for_step(fused) -> None:
+    """The same start weights and the same 10 batches: SB3's update (``RegimeDQN.train``) and
+    member 1 of a 3-member ensemble end within 1e-5."""
+    models = [_member(s) for s in (0, 1, 2)]
+    reference = _member(1)
+    reference.fused_adam = fused
+    ens = EnsembleDQN(models, SMOKE, [0, 1, 2], "dqn_train")
+    batches = _batches(10, 3)
+    queue = [
+        ReplayBufferSamples(b.obs[1], b.actions[1], b.next_obs[1], b.dones[1], b.rewards[1])
+        for b in batches
+    ]
+    reference.replay_buffer.sample = lambda *a, **kw: queue.pop(0)
+    reference.set_logger(configure(None, [""]))  # train() logs; learn() would set this up
+    start = _weights(reference)
+    for got, want in zip(_stacked(ens, 1), start, strict=True):
+        np.testing.assert_array_equal(got, want)  # the stack holds the member's own weights
+    reference.train(gradient_steps=10, batch_size=64)
+    for b in batches:
+        ens.update(b)
+    after = _weights(reference)
+    assert max(np.abs(a - s).max() for a, s in zip(after, start, strict=True)) > 1e-4  # it moved
+    for got, want in zip(_stacked(ens, 1), after, strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
+
+
+def test_the_gradient_clip_is_per_member(monkeypatch) -> None:
+    """Member 1 sees observations a million times larger (the Huber loss bounds the gradient
+    in the targets, not in the inputs): its gradient is clipped to the norm, and
+    members 0 and 2 move exactly as they do beside an ordinary member 1."""
+    import intersection_adapt.agents.ensemble as module
+
+    plain = EnsembleDQN([_member(s) for s in (0, 1, 2)], SMOKE, [0, 1, 2], "dqn_train")
+    huge = EnsembleDQN([_member(s) for s in (0, 1, 2)], SMOKE, [0, 1, 2], "dqn_train")
+    (batch,) = _batches(1, 3)
+    loud = Batch(batch.obs.clone(), batch.actions, batch.next_obs, batch.rewards, batch.dones)
+    loud.obs[1] *= 1e6
+    seen = []
+
+    def recording(params, max_norm):
+        before = clip_per_member(params, max_norm)
+        after = sum(p.grad.reshape(3, -1).square().sum(1) for p in params).sqrt()
+        seen.append((before.clone(), after))
+        return before
+
+    monkeypatch.setattr(module, "clip_per_member", recording)
+    plain.update(batch)
+    huge.update(loud)
+    (plain_before, _), (huge_before, huge_after) = seen
+    max_norm = SMOKE.dqn.max_grad_norm
+    assert huge_before[1] > 1e4 * max_norm  # the loud member's gradient was huge
+    assert huge_after[1] == pytest.approx(max_norm, rel=1e-4)  # and clipped to the norm
+    th.testing.assert_close(huge_before[[0, 2]], plain_before[[0, 2]], rtol=0, atol=0)
+    for k in (0, 2):
+        for a, b in zip(_stacked(plain, k), _stacked(huge, k), strict=True):
+            np.testing.assert_array_equal(a, b)  # the others' updates are unchanged
+
+
+def test_clip_per_member_is_torchs_clip_for_each_member() -> None:
+    g = th.Generator().manual_seed(3)
+    params = [th.zeros(4, 5, 3, requires_grad=True), th.zeros(4, 1, 3, requires_grad=True)]
+    grads = [th.randn(p.shape, generator=g) * s for p, s in zip(params, (1.0, 30.0), strict=True)]
+    for p, gr in zip(params, grads, strict=True):
+        p.grad = gr.clone()
+    clip_per_member(params, 5.0)
+    for k in range(4):
+        single = [th.zeros(gr[k].shape, requires_grad=True) for gr in grads]
+        for p, gr in zip(single, grads, strict=True):
+            p.grad = gr[k].clone()
+        th.nn.utils.clip_grad_norm_(single, 5.0)
+        for p, s in zip(params, single, strict=True):
+            th.testing.assert_close(p.grad[k], s.grad, atol=1e-6, rtol=1e-6)
+
+
+def test_a_member_learns_the_same_alone_and_in_an_ensemble() -> None:
+    """Member seed 1 trained alone and as the second of three: its scenes, its draws and its
+    updates are its own, so its weights, counters and outcomes agree."""
+    steps = 600
+    alone = EnsembleDQN([_member(1)], SMOKE, [1], "dqn_train")
+    alone.learn(steps)
+    three = EnsembleDQN([_member(s) for s in (0, 1, 2)], SMOKE, [0, 1, 2], "dqn_train")
+    three.learn(steps)
+    assert alone.n_updates[0] == three.n_updates[1] > 0
+    assert alone.outcomes[0] == three.outcomes[1]
+    np.testing.assert_array_equal(alone.episodes[0], three.episodes[1])
+    for a, b in zip(_stacked(alone, 0), _stacked(three, 1), strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-6, rtol=0)
+    assert any(
+        not np.allclose(a, b) for a, b in zip(_stacked(three, 0), _stacked(three, 1), strict=True)
+    )  # and the members differ
+
+
+def test_learning_follows_sb3s_schedule() -> None:
+    """Counters after 600 transitions per member of 20 scenes: 30 VecEnv steps; updates from
+    the first step past learning_starts (100), 5 per step; the target copied every 10 steps;
+    epsilon on SB3's linear schedule."""
+    member = _member(0, regime="policy")
+    ens = EnsembleDQN([member], SMOKE, [0], "dqn_train")
+    copies = []
+    original = ens.target.copy_from
+    ens.target.copy_from = lambda other: (copies.append(ens.n_calls), original(other))
+    ens.learn(600)
+    n, per_step = SMOKE.sim.n_envs, SMOKE.sim.n_envs // SMOKE.dqn.train_freq
+    assert ens.num_timesteps == 600 and ens.n_calls == 600 // n
+    first_training_step = SMOKE.dqn.learning_starts // n + 1  # num_timesteps > learning_starts
+    assert ens.n_updates[0] == per_step * (600 // n - first_training_step + 1)
+    assert copies == list(range(10, 31, 10))  # target_update_interval 200 // 20 scenes
+    assert ens.exploration_rate[0] == SMOKE.dqn.exploration_final_eps  # past the fraction
+    assert sum(sum(c.values()) for c in ens.outcomes[0].values()) == ens.episodes.sum() > 0
+
+
+def test_members_differ_in_what_they_must_share_is_refused() -> None:
+    with pytest.raises(ValueError, match="members differ in batch_size"):
+        EnsembleDQN([_member(0), _member(1, batch_size=32)], SMOKE, [0, 1], "dqn_train")
+    with pytest.raises(ValueError, match="one seed per member"):
+        EnsembleDQN([_member(0)], SMOKE, [0, 1], "dqn_train")
+
+
+def test_the_replay_is_uniform_over_each_members_own_transitions() -> None:
+    replay = StackedReplay(k=2, capacity=5, obs_size=1)
+    for t in range(3):  # 6 transitions of 2 scenes into 5 slots: the oldest is overwritten
+        obs = np.array([[[t * 2], [t * 2 + 1]], [[100 + t * 2], [101 + t * 2]]], np.float32)
+        z = np.zeros((2, 2))
+        replay.add(obs, obs, z.astype(np.int64), z, z)
+    assert replay.size == 5 and replay.pos == 1
+    rngs = [np.random.default_rng(0), np.random.default_rng(1)]
+    batch = replay.sample(400, rngs)
+    assert set(batch.obs[0, :, 0].tolist()) == {1, 2, 3, 4, 5}
+    assert set(batch.obs[1, :, 0].tolist()) == {101, 102, 103, 104, 105}
+
+
+def test_a_synced_member_saves_and_loads_as_its_ensemble_member(tmp_path) -> None:
+    ens = EnsembleDQN([_member(s) for s in (0, 1)], SMOKE, [0, 1], "dqn_train")
+    ens.learn(400)
+    models = ens.sync()
+    path = tmp_path / "member1.zip"
+    models[1].save(path)
+    loaded = load_dqn(path, make_vec_env(SMOKE), cls=RegimeDQN)
+    obs = ens.sim.observe().reshape(2, SMOKE.sim.n_envs, -1)
+    with th.no_grad():
+        q_stack = ens.q(th.from_numpy(obs))[1].numpy()
+        q_loaded = loaded.q_net(th.from_numpy(obs[1])).numpy()
+    np.testing.assert_allclose(q_loaded, q_stack, atol=1e-5, rtol=1e-5)
+    assert loaded.num_timesteps == 400 and loaded._n_updates == int(ens.n_updates[1])
+    state = loaded.policy.optimizer.state_dict()["state"]
+    assert float(state[0]["step"]) == ens.n_updates[1]  # Adam's moments came along
+    # and the stack rebuilt from the loaded member is the member
+    for a, b in zip(StackedQ.of([loaded.q_net]).parameters(), ens.q.parameters(), strict=True):
+        th.testing.assert_close(a[0], b[1].detach())
+
+
+def test_epsilon_follows_sb3s_linear_schedule_after_each_step() -> None:
+    """The rate the callback sees at a step is the schedule at the step before (SB3 updates it
+    in ``_on_step``, after the callback); a fresh model starts at 0, as SB3's does."""
+    cfg, n = SMOKE.dqn, SMOKE.sim.n_envs
+    ens = EnsembleDQN([_member(0, regime="policy")], SMOKE, [0], "dqn_train")
+    seen = []
+    ens.learn(2000, callback=lambda e: seen.append(float(e.exploration_rate[0])))
+    assert seen[0] == 0.0
+    for step, rate in enumerate(seen[1:6], start=1):
+        done = step * n / 2000  # the share of the budget behind the previous step
+        want = (
+            cfg.exploration_initial_eps
+            + done
+            * (cfg.exploration_final_eps - cfg.exploration_initial_eps)
+            / cfg.exploration_fraction
+        )
+        assert rate == pytest.approx(want, abs=1e-12)

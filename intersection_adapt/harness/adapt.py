@@ -282,7 +282,6 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     out.write_json("scenario.json", as_dict(scenario))
     out.write("command.txt", run.command + "\n")
 
-    ev = scenario.evaluation
     curve = curve_callback(scenario, scenario.adapt.eval_every_steps, points, wall_before)
     snap = _SnapshotAfterEvaluation(curve, run, wall_before)
     start = time.perf_counter()
@@ -297,17 +296,32 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     if curve.points[-1].steps < model.num_timesteps:
         curve.evaluate_now()
     wall = wall_before + time.perf_counter() - start
+    return finish_adaptation(run, model, curve.points, regime, wall)
 
+
+def finish_adaptation(
+    run: AdaptRun,
+    model: RegimeDQN,
+    points: list,
+    regime: str,
+    wall: float,
+    ensemble: dict[str, object] | None = None,
+) -> RunSummary:
+    """Everything after learning, for a single run or one ensemble member: the model, its
+    curve and figure, the videos, the transfer metrics and the record (with ``ensemble``,
+    the member's place in its ensemble); clears the snapshot. Returns the record."""
+    scenario, out = run.scenario, run.out
+    gap = scenario.rule.gap_px
     save_model(model, out.file("model.zip"))
-    out.write("curve.csv", to_csv(curve.points))
-    threshold = ev.target_accuracy
+    out.write("curve.csv", to_csv(points))
+    threshold = scenario.evaluation.target_accuracy
     title = f"adapt from {run.base} to gap {gap:g} px ({regime}), seed {run.seed}"
-    plot(curve.points, out.file("curve.png"), title, threshold)
+    plot(points, out.file("curve.png"), title, threshold)
     videos = []
     if run.videos:
         model_path = str(out.file("model.zip"))
         videos = record(scenario, model_path, gap, run.videos, 0, run.video_dir, run.hud)
-    transfer, final = _transfer(run, model, curve.points)
+    transfer, final = _transfer(run, model, points)
     summary = RunSummary(
         command=run.command,
         settings=as_dict(scenario),
@@ -320,14 +334,15 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
         regime=regime,
         seed=run.seed,
         env_steps=model.num_timesteps,
-        episodes=curve.points[-1].episodes,
+        episodes=points[-1].episodes,
         wall_s=wall,
         steps_per_s=model.num_timesteps / wall if wall > 0 else None,
         resumed=run.resume,
-        curve=summarise(curve.points, threshold),
+        curve=summarise(points, threshold),
         final_evaluation=final,
         transfer=transfer,
         videos=videos,
+        ensemble=ensemble,
     )
     out.write("summary.json", summary.to_json())
     snapshots.clear(out)

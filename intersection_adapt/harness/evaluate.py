@@ -71,7 +71,7 @@ def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
         outcomes.append(info["outcome"])
         returns.append(total)
         lengths.append(steps)
-    return _tally(outcomes, returns, lengths)
+    return tally(outcomes, returns, lengths)
 
 
 def greedy(model) -> Policy:
@@ -89,7 +89,7 @@ def expert_batch(gap_px: float) -> BatchPolicy:
     return lambda obs, sim, active: sim.expert_actions(gap_px)[active]
 
 
-def _tally(outcomes: list[str], returns, lengths) -> EvalResult:
+def tally(outcomes: list[str], returns, lengths) -> EvalResult:
     n = len(outcomes)
     return EvalResult(
         episodes=n,
@@ -122,7 +122,7 @@ def evaluate_batched(policy: BatchPolicy, scenario: Scenario, seeds: list[int]) 
         outcome[ended] = out["outcome"][ended]
         active &= ~ended
         obs = out["obs"]
-    return _tally([OUTCOMES[k] for k in outcome], returns, lengths)
+    return tally([OUTCOMES[k] for k in outcome], returns, lengths)
 
 
 def model_evaluator(scenario: Scenario, seeds: list[int], sim: str | None = None):

@@ -144,6 +144,8 @@ class RunSummary(Header):
         curve: what the accuracy curve says (``harness/curves.summarise``).
         final_evaluation: the final evaluation of the adapted model.
         transfer: the transfer metrics.
+        ensemble: for a member of an ensemble (``agents/ensemble.py``): ``members``, its
+            ``index`` and every member's ``seeds``; None for a single run.
     """
 
     base: BaseKind
@@ -161,6 +163,7 @@ class RunSummary(Header):
     transfer: TransferMetrics
     videos: list[Any] = field(default_factory=list)
     base_sha256: str | None = None
+    ensemble: dict[str, Any] | None = None
     schema: int = SCHEMA
 
     @property
@@ -182,7 +185,7 @@ class RunSummary(Header):
         """
         data = migrate(json.loads(text))
         names = {f.name for f in dataclasses.fields(cls)}
-        missing = names - set(data) - {"videos", "base_sha256", "schema"}
+        missing = names - set(data) - {"videos", "base_sha256", "ensemble", "schema"}
         if missing:
             raise ValueError(f"not an adaptation record: no {', '.join(sorted(missing))}")
         kwargs = {k: v for k, v in data.items() if k in names}
@@ -207,6 +210,7 @@ class BaseRecord(Header):
         labelled_states: a BC base's labelled states (None for a DQN).
         final_evaluation, curve: as for an adaptation.
         shipped_to: the checkpoint it was copied to, relative to the repository root.
+        ensemble: as for an adaptation (None: trained alone).
     """
 
     base: BaseKind
@@ -220,6 +224,7 @@ class BaseRecord(Header):
     final_evaluation: dict[str, Any]
     curve: dict[str, Any]
     shipped_to: str | None = None
+    ensemble: dict[str, Any] | None = None
     schema: int = SCHEMA
 
     def to_json(self) -> str:
@@ -235,7 +240,7 @@ class BaseRecord(Header):
         data = migrate(json.loads(text))
         data["shipped_to"] = relative_path(data.get("shipped_to"))
         names = {f.name for f in dataclasses.fields(cls)}
-        missing = names - set(data) - {"shipped_to", "schema"}
+        missing = names - set(data) - {"shipped_to", "ensemble", "schema"}
         if missing:
             raise ValueError(f"not a base record: no {', '.join(sorted(missing))}")
         kwargs = {k: v for k, v in data.items() if k in names}

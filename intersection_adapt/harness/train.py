@@ -141,7 +141,6 @@ def run_bc(scenario: Scenario, seed: int):
 def train_base(run: TrainRun) -> BaseRecord:
     """Train ``run.base``, write its run folder (and ship it); return the summary."""
     scenario, out = run.scenario, run.out
-    gap = scenario.rule.gap_px
     out.write_json("scenario.json", as_dict(scenario))
     start = time.perf_counter()
     if run.base == BaseKind.DQN:
@@ -149,6 +148,17 @@ def train_base(run: TrainRun) -> BaseRecord:
     else:
         model, points = run_bc(scenario, run.seed)
     wall = time.perf_counter() - start
+    return finish_base(run, model, points, wall)
+
+
+def finish_base(
+    run: TrainRun, model, points: list[CurvePoint], wall: float, ensemble: dict | None = None
+) -> BaseRecord:
+    """Everything after training, for a single run or one ensemble member: the model, its
+    curve and figure, the final evaluation and the record (with ``ensemble``, the member's
+    place in its ensemble), and the shipped copy. Returns the record."""
+    scenario, out = run.scenario, run.out
+    gap = scenario.rule.gap_px
     save_model(model, out.file("model.zip"))
     out.write("curve.csv", to_csv(points))
     threshold = scenario.evaluation.target_accuracy
@@ -171,6 +181,7 @@ def train_base(run: TrainRun) -> BaseRecord:
         final_evaluation=final_evaluation(model, scenario),
         curve=summarise(points, threshold),
         shipped_to=relative_path(shipped_checkpoint(run.base, gap, scenario)) if run.ship else None,
+        ensemble=ensemble,
     )
     out.write("summary.json", summary.to_json())
     if run.ship:

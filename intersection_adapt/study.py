@@ -2,7 +2,7 @@
 
     python -m intersection_adapt.study --seeds 5 --out results/intersection
         [--executor local|ray] [--address HOST:PORT] [--workers N] [--scenario gap80]
-        [--target-scenario gap120] [--allow-mixed]
+        [--target-scenario gap120] [--allow-mixed] [--ensemble K]
     python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
     python -m intersection_adapt.study --design dose --seeds 3 --out results/crossing-dose
 
@@ -10,7 +10,9 @@ Runs every base training, adaptation and Q-error task (``harness/study/``) on a 
 pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra);
 ``--design transfer`` runs the task family's transfer study instead (``[transfer_study]`` of
 ``--scenario``, default ``family``), and ``--design dose`` the crossing's dose-response study
-(``[dose_study]``, default ``family-dose``; ``--seeds`` adaptations per base). It refuses to
+(``[dose_study]``, default ``family-dose``; ``--seeds`` adaptations per base). Runs of one
+configuration train together in ensembles of up to ``--ensemble`` members (default the
+scenario's ``[sim] ensemble_size``; ``--ensemble 1``: one run per process). It refuses to
 start from a dirty tree, or to add to results made at another commit, unless
 ``--allow-mixed``. ``python -m intersection_adapt.report`` turns the results into the report.
 """
@@ -43,6 +45,7 @@ FLAGS = {
     "--allow-mixed": {"action": "store_true", "help": "mix commits or run from a dirty tree"},
     "--sim": {"choices": choices(Backend), "help": "simulator (default: the scenario's)"},
     "--flags": {"choices": choices(FlagMode), "help": "observation mode (default: the scenario's)"},
+    "--ensemble": {"type": cli.positive_int, "help": "members per ensemble (1: one per process)"},
 }
 
 
@@ -60,6 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         **{k: getattr(args, k) for k in ("out", "target_scenario", "workers", "address", "sim")},
         flags=args.flags,
         design=design,
+        ensemble=args.ensemble,
     )
     runner.validate(study)
     here = runner.check_provenance(study, args.allow_mixed)

@@ -58,7 +58,12 @@ SHARED = (
     "loss",
 )
 EXPLORE, REPLAY = 1, 2  # the two generators of a member (``member_rngs``)
+ADAM_STEP_TOLERANCE = 1e-6  # members' bias corrections may differ by this much (``_adam_of``)
 BEHAVIOURS = tuple(Behaviour)
+
+
+class EnsembleMismatch(ValueError):
+    """Models that cannot train as one ensemble (they differ in what members must share)."""
 
 
 def member_rngs(stream: str, seed: int) -> tuple[np.random.Generator, np.random.Generator]:
@@ -190,7 +195,10 @@ class StackedReplay:
 
 def _adam_of(models: list[RegimeDQN], params: list[th.Tensor]) -> th.optim.Adam:
     """An Adam over the stacked ``params`` with the members' settings and moments (a loaded
-    base brings its own; members must agree on the step count)."""
+    base brings its own). One step count serves the stack: members whose counts differ are
+    accepted only while Adam's bias corrections ``1 - beta**t`` agree within
+    ``ADAM_STEP_TOLERANCE`` (bases trained 14,750 updates and more all do), and take the
+    first member's."""
     groups = [m.policy.optimizer.param_groups[0] for m in models]
     g = groups[0]
     adam = th.optim.Adam(
@@ -206,11 +214,16 @@ def _adam_of(models: list[RegimeDQN], params: list[th.Tensor]) -> th.optim.Adam:
     if all(not any(s) for s in states):
         return adam
     if any(not all(s) for s in states):
-        raise ValueError("members must all have Adam state or none")
-    steps = {float(s[0]["step"]) for s in states}
-    if len(steps) != 1:
-        raise ValueError(f"members have taken different numbers of Adam steps: {sorted(steps)}")
-    step = steps.pop()
+        raise EnsembleMismatch("members must all have Adam state or none")
+    steps = sorted({float(s[0]["step"]) for s in states})
+    betas = g["betas"]
+    spread = max(abs(b ** steps[0] - b ** steps[-1]) for b in betas)
+    if spread > ADAM_STEP_TOLERANCE:
+        raise EnsembleMismatch(
+            f"members have taken different numbers of Adam steps ({steps[0]:.0f} to "
+            f"{steps[-1]:.0f}): their bias corrections differ by {spread:.1e}"
+        )
+    step = float(states[0][0]["step"])
     for i, p in enumerate(params):  # stacked layer order: w0, b0, w1, b1, ...
         layer, is_bias = divmod(i, 2)
         adam.state[p] = {
@@ -234,6 +247,9 @@ def _linear_params(model: RegimeDQN) -> list[th.Tensor]:
 class EnsembleDQN:
     """K ``RegimeDQN`` members of one configuration, trained together.
 
+    Raises:
+        EnsembleMismatch: the models differ in what members share (``SHARED``, Adam's step).
+
     Args:
         models: the members, each set up as for a single run (``new_dqn`` or ``load_base``
             and ``set_regime``); their envs only give the spaces and the scene count.
@@ -244,11 +260,11 @@ class EnsembleDQN:
 
     def __init__(self, models: list[RegimeDQN], scenario: Scenario, seeds: list[int], stream: str):
         if not models or len(models) != len(seeds):
-            raise ValueError("an ensemble needs one seed per member and at least one member")
+            raise EnsembleMismatch("an ensemble needs one seed per member and at least one member")
         for name in SHARED:
             values = {repr(getattr(m, name)) for m in models}
             if len(values) != 1:
-                raise ValueError(f"members differ in {name}: {sorted(values)}")
+                raise EnsembleMismatch(f"members differ in {name}: {sorted(values)}")
         self.models, self.scenario, self.seeds = models, scenario, list(seeds)
         first = models[0]
         self.k, self.n = len(models), first.n_envs

@@ -264,6 +264,8 @@ class SimConfig(Checked):
 
     backend: Backend = Backend.BATCHED
     n_envs: int = checked(20, positive)  # scenes stepped together (divides every eval interval)
+    # a study's runs of one configuration trained together (agents/ensemble.py); 1: one by one
+    ensemble_size: int = checked(8, positive)
 
 
 @dataclass(frozen=True)

@@ -227,3 +227,30 @@ def test_epsilon_follows_sb3s_linear_schedule_after_each_step() -> None:
             / cfg.exploration_fraction
         )
         assert rate == pytest.approx(want, abs=1e-12)
+
+
+def test_loaded_bases_bring_their_adam_moments_and_close_step_counts_are_accepted() -> None:
+    from intersection_adapt.agents.ensemble import EnsembleMismatch
+    from intersection_adapt.harness.adapt import load_base
+    from intersection_adapt.harness.train import CHECKPOINT_DIR
+
+    path = CHECKPOINT_DIR / "dqn-gap80.zip"
+
+    def loaded(seed, step=None):
+        m = load_base("dqn", path, make_vec_env(SMOKE), SMOKE, seed)
+        m.set_regime("policy", 120.0, SMOKE)
+        if step is not None:
+            for state in m.policy.optimizer.state.values():
+                state["step"] = th.tensor(float(step))
+        return m
+
+    a, b = loaded(0), loaded(1, step=30_000)  # 14,750 and 30,000 updates: 0.999^t < 1e-6
+    ens = EnsembleDQN([a, b], SMOKE, [0, 1], "adapt")
+    first = ens.q.parameters()[0]
+    want = a.policy.optimizer.state[next(iter(a.q_net.parameters()))]["exp_avg"]
+    th.testing.assert_close(ens.adam.state[first]["exp_avg"][0], want.T)
+    assert float(ens.adam.state[first]["step"]) == 14_750
+    with pytest.raises(EnsembleMismatch, match="different numbers of Adam steps"):
+        EnsembleDQN([loaded(0), loaded(1, step=2_000)], SMOKE, [0, 1], "adapt")
+    with pytest.raises(EnsembleMismatch, match="Adam state or none"):
+        EnsembleDQN([loaded(0), _member(1)], SMOKE, [0, 1], "adapt")

@@ -8,6 +8,7 @@ import pytest
 from intersection_adapt import provenance
 from intersection_adapt.cli import UsageError
 from intersection_adapt.harness.study import StudyRun, plan, run_task
+from intersection_adapt.harness.study.executors import groups
 from intersection_adapt.study import main
 
 CLEAN = {"commit": "a" * 40, "dirty": False}
@@ -66,6 +67,48 @@ def test_sweep_is_resumable(local_run) -> None:
     record = json.loads((local_run / "study.json").read_text())
     assert {t["status"] for t in record["tasks"]} == {"skipped"}
     assert (local_run / "seed0" / "train-dqn" / "summary.json").read_text() == before
+
+
+def test_runs_of_one_configuration_train_as_ensembles(local_run) -> None:
+    """The smoke study's DQN bases, and each base kind's adaptations, trained as ensembles of
+    its 2 seeds ([sim] ensemble_size 8); BC bases alone (their records say so)."""
+    for seed in (0, 1):
+        for name in ("train-dqn", "adapt-dqn", "adapt-bc", "adapt-scratch", "train-bc"):
+            path = local_run / f"seed{seed}" / name / "summary.json"
+            membership = json.loads(path.read_text())["ensemble"]
+            want = None if name == "train-bc" else {"members": 2, "index": seed, "seeds": [0, 1]}
+            assert membership == want, (seed, name)
+        summary = json.loads((local_run / f"seed{seed}" / "adapt-dqn" / "summary.json").read_text())
+        assert summary["base_checkpoint"].endswith(f"seed{seed}/train-dqn/model.zip")
+
+
+def test_groups_fill_ensembles_of_one_key_and_leave_the_rest_alone(tmp_path) -> None:
+    tasks = plan(StudyRun([0, 1, 2], tmp_path, "smoke", "smoke"))[0]
+    units = groups(tasks, 2)
+    dqn = [[t.name for t in u] for u in units if u[0].name.endswith("train-dqn")]
+    assert dqn == [["seed0/train-dqn", "seed1/train-dqn"], ["seed2/train-dqn"]]
+    assert all(len(u) == 1 for u in units if not u[0].name.endswith("train-dqn"))
+    assert [len(u) for u in groups(tasks, 1)] == [1] * len(tasks)  # --ensemble 1: one by one
+    done = Path(tasks[0].out)  # seed0/train-dqn finished: it never joins a group
+    done.mkdir(parents=True)
+    (done / "summary.json").write_text("{}")
+    dqn = [[t.name for t in u] for u in groups(tasks, 8) if u[0].name.endswith("train-dqn")]
+    assert dqn == [["seed0/train-dqn"], ["seed1/train-dqn", "seed2/train-dqn"]]
+
+
+def test_a_resumed_study_reruns_only_the_unfinished_member(local_run, tmp_path) -> None:
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(local_run, out)
+    (out / "seed1" / "train-dqn" / "summary.json").unlink()
+    assert main([*SMOKE_STUDY, "--out", str(out)]) == 0
+    record = json.loads((out / "study.json").read_text())
+    statuses = {t["task"]: t["status"] for t in record["tasks"]}
+    assert statuses.pop("seed1/train-dqn") == "done"
+    assert set(statuses.values()) == {"skipped"}
+    again = json.loads((out / "seed1" / "train-dqn" / "summary.json").read_text())
+    assert again["ensemble"] is None  # alone: its ensemble partner had finished
 
 
 def test_ray_executor_gives_the_same_summaries(local_run, tmp_path) -> None:

@@ -1,10 +1,15 @@
 """Running a study's tasks: one at a time in a process (``run_task``), on a local process
 pool or on Ray (``execute``), phase after phase (``run_study``).
 
-A finished task (its ``summary.json`` exists) is skipped on restart; a failed one is reported
-and does not stop the others. On Ray a task lost with its node is retried elsewhere
-(``RAY_TASK_RETRIES``). Every task's record carries its commit; ``check_provenance`` refuses to
-mix commits.
+Tasks of one configuration (``Task.ensemble_key``) are grouped into ensembles of up to
+``ensemble`` members (``groups``; ``[sim] ensemble_size`` unless the study says), and a group
+is the unit the pool or Ray runs (``run_group``): one process trains its members together
+(``agents/ensemble.py``). A group of one is today's single-run path. A finished task (its
+``summary.json`` exists) is skipped on restart and never joins a group; a failed one is
+reported and does not stop the others. On Ray a group lost with its node is retried elsewhere,
+whole (``RAY_TASK_RETRIES``); its members write their records only at its end, so nothing is
+written twice. Every task's record carries its commit; ``check_provenance`` refuses to mix
+commits.
 """
 
 from __future__ import annotations
@@ -52,6 +57,61 @@ def check_provenance(study: StudyRun, allow_mixed: bool) -> dict[str, object]:
     return here
 
 
+def groups(tasks: list[Task], size: int) -> list[list[Task]]:
+    """``tasks`` as the units to run, in plan order: unfinished tasks of one ensemble key in
+    groups of up to ``size``, every other task alone."""
+    out: list[list[Task]] = []
+    filling: dict[tuple, list[Task]] = {}
+    for task in tasks:
+        key = task.ensemble_key() if size > 1 else None
+        if key is None or (Path(task.out) / "summary.json").is_file():
+            out.append([task])
+            continue
+        group = filling.get(key)
+        if group is None or len(group) == size:
+            group = filling[key] = []
+            out.append(group)
+        group.append(task)
+    return out
+
+
+def run_group(group: list[Task]) -> list[dict[str, object]]:
+    """Run one unit in this process: a task alone (``run_task``), or its tasks as one ensemble
+    (the members' statuses; never raises). Tasks the ensemble refuses to hold together
+    (``EnsembleMismatch``: e.g. bases whose Adam step counts differ) run one after another."""
+    if len(group) == 1:
+        return [run_task(group[0])]
+    import torch
+
+    from intersection_adapt.agents.ensemble import EnsembleMismatch
+
+    torch.set_num_threads(1)
+    _maybe_kill_own_node()
+    start = time.perf_counter()
+    try:
+        type(group[0]).run_together(group)
+        status = "done"
+    except EnsembleMismatch as err:
+        results = [run_task(t) for t in group]
+        return [r | {"alone": str(err)} for r in results]
+    except BaseException as err:  # a failed ensemble fails its members, the others go on
+        status = f"failed ({type(err).__name__}: {err})"
+        for task in group:
+            Path(task.out).mkdir(parents=True, exist_ok=True)
+            (Path(task.out) / "error.txt").write_text(traceback.format_exc())
+    seconds = time.perf_counter() - start
+    return [
+        {
+            "task": t.name,
+            "status": status,
+            "seconds": seconds,
+            "ensemble": len(group),
+            "provenance": _task_provenance(t),
+        }
+        for t in group
+    ]
+
+
 def run_task(task: Task) -> dict[str, object]:
     """Run one task in this process; returns its status (never raises)."""
     import torch
@@ -96,21 +156,25 @@ def _maybe_kill_own_node() -> None:
     os._exit(1)
 
 
-def run_local(tasks: list[Task], workers: int, on_result: Callable[[dict], None]) -> list[dict]:
-    """Run tasks on a local process pool; results in completion order."""
+def run_local(
+    units: list[list[Task]], workers: int, on_result: Callable[[dict], None]
+) -> list[dict]:
+    """Run units (``groups``) on a local process pool; results in completion order."""
     results: list[dict] = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for future in as_completed([pool.submit(run_task, t) for t in tasks]):
-            results.append(future.result())
-            on_result(results[-1])
+        for future in as_completed([pool.submit(run_group, u) for u in units]):
+            for result in future.result():
+                results.append(result)
+                on_result(result)
     return results
 
 
 def run_ray(
-    tasks: list[Task], workers: int, on_result: Callable[[dict], None], address: str | None
+    units: list[list[Task]], workers: int, on_result: Callable[[dict], None], address: str | None
 ) -> list[dict]:
-    """Run tasks on Ray; a task whose worker or node dies is retried (``RAY_TASK_RETRIES``),
-    and one lost for good is reported as failed, like a task that raised."""
+    """Run units (``groups``) on Ray; a unit whose worker or node dies is retried whole
+    (``RAY_TASK_RETRIES``), and one lost for good is reported as failed, like one that
+    raised."""
     import ray
 
     if not ray.is_initialized():
@@ -118,19 +182,21 @@ def run_ray(
             ray.init(address=address, log_to_driver=False)
         else:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(run_task)
-    pending = {remote.remote(t): t for t in tasks}
+    remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(run_group)
+    pending = {remote.remote(u): u for u in units}
     results: list[dict] = []
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
         for ref in done:
-            task = pending.pop(ref)
+            unit = pending.pop(ref)
             try:
-                results.append(ray.get(ref))
+                got = ray.get(ref)
             except Exception as err:  # lost with its node after every retry
                 message = str(err).splitlines()[0] if str(err) else type(err).__name__
-                results.append({"task": task.name, "status": f"failed (ray: {message})"})
-            on_result(results[-1])
+                got = [{"task": t.name, "status": f"failed (ray: {message})"} for t in unit]
+            for result in got:
+                results.append(result)
+                on_result(result)
     return results
 
 
@@ -140,19 +206,23 @@ def execute(
     workers: int,
     on_result: Callable[[dict], None],
     address: str | None = None,
+    ensemble: int = 1,
 ) -> list[dict]:
-    """Run tasks locally (a process pool) or on Ray; results in completion order."""
+    """Run tasks locally (a process pool) or on Ray, in ensembles of up to ``ensemble``
+    members (``groups``); one result per task, in completion order."""
+    units = groups(tasks, ensemble)
     if executor == Executor.RAY:
-        return run_ray(tasks, workers, on_result, address)
-    return run_local(tasks, workers, on_result)
+        return run_ray(units, workers, on_result, address)
+    return run_local(units, workers, on_result)
 
 
 def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) -> dict:
     """Run every phase; write and return ``study.json`` (provenance, tasks, wall time)."""
     start = time.perf_counter()
     results: list[dict] = []
+    size = study.ensemble_size()
     for phase in plan(study):
-        results += execute(phase, study.executor, study.workers, on_result, study.address)
+        results += execute(phase, study.executor, study.workers, on_result, study.address, size)
     labels = [r.get("provenance", "unknown") for r in results]
     record = {
         "command": study.command,
@@ -164,6 +234,7 @@ def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) ->
         "flags": study.flags,
         "design": study.design,
         "workers": study.workers,
+        "ensemble": size,
         "wall_s": time.perf_counter() - start,
         "tasks": sorted(results, key=lambda r: r["task"]),
     }

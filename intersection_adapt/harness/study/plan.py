@@ -63,7 +63,7 @@ DEFAULT_SCENARIOS = {
 
 @dataclass(frozen=True)
 class StudyRun:
-    """A whole study: its seeds, folder, scenarios and executor."""
+    """A whole study: its seeds, folder, scenarios, executor and ensemble size."""
 
     seeds: list[int]
     out: Path
@@ -76,6 +76,13 @@ class StudyRun:
     sim: Backend | None = None
     flags: FlagMode | None = None
     design: Design = Design.REPRODUCTION
+    ensemble: int | None = None  # members per ensemble (None: the scenario's sim.ensemble_size)
+
+    def ensemble_size(self) -> int:
+        """Members per ensemble: the study's, or its scenario's ``[sim] ensemble_size``."""
+        if self.ensemble is not None:
+            return self.ensemble
+        return load_scenario(self.scenario).sim.ensemble_size
 
     def common(self) -> dict[str, object]:
         """The fields every task of this study shares, but its folder."""

@@ -19,7 +19,8 @@ from intersection_adapt.agents.checkpoints import load_dqn
 from intersection_adapt.atomic import atomic_path
 from intersection_adapt.config import Scenario, load_scenario
 from intersection_adapt.harness import dose
-from intersection_adapt.harness.adapt import AdaptRequest, prepare, run_adaptation
+from intersection_adapt.harness.adapt import AdaptRequest, AdaptRun, prepare, run_adaptation
+from intersection_adapt.harness.ensemble import adapt_together, train_together
 from intersection_adapt.harness.qvalues import QTable, estimate, q_errors
 from intersection_adapt.harness.records import relative_path
 from intersection_adapt.harness.runs import RunDir
@@ -77,6 +78,16 @@ class Task:
     def run(self) -> None:
         raise NotImplementedError
 
+    def ensemble_key(self) -> tuple | None:
+        """Tasks with one key (not None) may train together as one ensemble (``run_together``):
+        the same kind, scenario and everything else but the seed and the folders."""
+        return None
+
+    @classmethod
+    def run_together(cls, tasks: list[Task]) -> None:
+        """Run ``tasks`` (of this class, one ensemble key) as one ensemble."""
+        raise NotImplementedError
+
     def resolved(self) -> Scenario:
         """The task's scenario on the study's simulator and observation mode."""
         return load_scenario(self.scenario).with_sim(self.sim).with_flags(self.flags)
@@ -127,11 +138,23 @@ class TrainTask(SeededTask):
 
     kind: ClassVar[TaskKind] = TaskKind.TRAIN
 
-    def run(self) -> None:
-        scenario = self.resolved()
-        run = self.run_dir()
+    def train_run(self) -> TrainRun:
+        """The resolved run (its folder emptied of any unfinished attempt)."""
+        scenario, run = self.resolved(), self.run_dir()
         steps = scenario.train.steps
-        train_base(TrainRun(self.base, scenario, self.seed, steps, run, self.record_command()))
+        return TrainRun(self.base, scenario, self.seed, steps, run, self.record_command())
+
+    def run(self) -> None:
+        train_base(self.train_run())
+
+    def ensemble_key(self) -> tuple | None:
+        if self.base != BaseKind.DQN:  # BC bases are a short supervised loop, one at a time
+            return None
+        return (self.kind, self.scenario, self.sim, self.flags, self.base)
+
+    @classmethod
+    def run_together(cls, tasks: list[Task]) -> None:
+        train_together([t.train_run() for t in tasks])
 
 
 @registered
@@ -143,10 +166,21 @@ class AdaptTask(SeededTask):
     kind: ClassVar[TaskKind] = TaskKind.ADAPT
     target_scenario: str = "gap120"
 
-    def run(self) -> None:
+    def adapt_run(self) -> AdaptRun:
+        """The resolved run (``harness.adapt.prepare``)."""
         checkpoint = None if self.base == BaseKind.SCRATCH else base_checkpoint(self)
         gap = load_scenario(self.target_scenario).rule.gap_px
-        _adapt(self, self.target_scenario, gap, None, checkpoint, None)
+        return _adapt_run(self, self.target_scenario, gap, None, checkpoint, None)
+
+    def run(self) -> None:
+        run_adaptation(self.adapt_run())
+
+    def ensemble_key(self) -> tuple | None:
+        return (self.kind, self.scenario, self.target_scenario, self.sim, self.flags, self.base)
+
+    @classmethod
+    def run_together(cls, tasks: list[Task]) -> None:
+        adapt_together([t.adapt_run() for t in tasks])
 
 
 @registered
@@ -163,10 +197,22 @@ class TransferTask(LabelledTask):
     scratch: str | None = None
     checkpoint: str | None = None
 
-    def run(self) -> None:
+    def adapt_run(self) -> AdaptRun:
+        """The resolved run (``harness.adapt.prepare``)."""
         checkpoint = Path(self.checkpoint) if self.checkpoint else None
         reference = None if self.scratch is None else Path(self.scratch)
-        _adapt(self, self.scenario, self.gap, self.regime, checkpoint, reference)
+        return _adapt_run(self, self.scenario, self.gap, self.regime, checkpoint, reference)
+
+    def run(self) -> None:
+        run_adaptation(self.adapt_run())
+
+    def ensemble_key(self) -> tuple | None:
+        key = (self.scenario, self.sim, self.flags, self.base, self.gap, self.regime)
+        return (self.kind, *key)
+
+    @classmethod
+    def run_together(cls, tasks: list[Task]) -> None:
+        adapt_together([t.adapt_run() for t in tasks])
 
 
 @registered
@@ -280,14 +326,14 @@ def base_checkpoint(task: SeededTask) -> Path:
     return Path(task.out).parent / f"train-{task.base}" / "model.zip"
 
 
-def _adapt(
+def _adapt_run(
     task: Task,
     scenario: str,
     gap: float,
     regime: str | None,
     checkpoint: Path | None,
     reference: Path | None,
-) -> None:
+) -> AdaptRun:
     request = AdaptRequest(
         base=task.base,
         gap=gap,
@@ -302,4 +348,4 @@ def _adapt(
         flags=task.flags,
         scratch_reference=reference,
     )
-    run_adaptation(prepare(request, task.record_command()))
+    return prepare(request, task.record_command())

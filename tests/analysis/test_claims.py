@@ -317,3 +317,200 @@ def test_verdict_rule_threshold_is_data() -> None:
     assert C.verdict_from_p((0.9, 0.7, 1.0)) == C.HOLDS
     assert C.verdict_from_p((0.9, 0.7, 1.0), threshold=0.8) == C.INCONCLUSIVE
     assert C.verdict_from_p((0.1, 0.0, 0.3)) == C.FAILS
+
+
+# --- the readers, on folders written by hand ---------------------------------------------------
+
+
+def test_the_grid_rows_are_read_with_never_settled_as_none(tmp_path) -> None:
+    from intersection_adapt.errors import UsageError
+
+    (tmp_path / "per_seed.csv").write_text(
+        "table,base,regime,seed,final_acc,epi,mse_star,mse_q\n"
+        "1,,policy,0,0.857143,settles at 86%,50.5,3808.5\n"
+        "2,supervised,policy+expert,3,1.0,1300,0.25,12.0\n"
+    )
+    g = C.load_grid(tmp_path)
+    assert g.rows == (
+        C.GridSeed(1, "", "policy", 0, 0.857143, None, 50.5, 3808.5),
+        C.GridSeed(2, "supervised", "policy+expert", 3, 1.0, 1300, 0.25, 12.0),
+    )
+    with pytest.raises(UsageError, match=r"per_seed\.csv: run python -m grid first"):
+        C.load_grid(tmp_path / "nowhere")
+
+
+def _crossing_run(root, seed: int, name: str, env_steps: int, curve: bool = True) -> None:
+    import json
+
+    run = root / f"seed{seed}" / name
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps({"env_steps": env_steps, "curve": {"k": seed}}))
+    if curve:
+        (run / "curve.csv").write_text(
+            "steps,episodes,wall_s,accuracy,collision,unsafe,frozen,mean_return\n"
+            f"0,0,0.0,0.5,0,0,0.5,-1\n{env_steps},7,1.0,0.9,0,0,0.1,2\n"
+        )
+
+
+def test_the_crossing_runs_are_read_per_name_and_seed_with_their_curves(tmp_path) -> None:
+    import json
+
+    from intersection_adapt.errors import UsageError
+
+    for seed in (0, 2):
+        for base in ("dqn", "bc", "scratch"):
+            _crossing_run(tmp_path, seed, f"adapt-{base}", 600)
+    _crossing_run(tmp_path, 1, "adapt-dqn", 600)  # seed 1 has only one of the three
+    _crossing_run(tmp_path, 0, "train-bc", 40, curve=False)
+    (tmp_path / "seed0" / "empty").mkdir()  # a folder without a summary is no run
+    (tmp_path / "study.json").write_text(json.dumps({"seeds": [0, 1, 2]}))
+    c = C.load_crossing(tmp_path)
+    assert sorted(c.runs) == ["adapt-bc", "adapt-dqn", "adapt-scratch", "train-bc"]
+    assert sorted(c.runs["adapt-dqn"]) == [0, 1, 2] and list(c.runs["train-bc"]) == [0]
+    assert c.adapt_seeds() == [0, 2] and c.budget() == 600
+    assert c.study == {"seeds": [0, 1, 2]}
+    points = c.runs["adapt-bc"][2]["points"]
+    assert [(p.steps, p.episodes, p.accuracy) for p in points] == [(0, 0, 0.5), (600, 7, 0.9)]
+    assert "points" not in c.runs["train-bc"][0]
+    assert c.adapt("dqn", "k").tolist() == [0.0, 2.0]
+    (tmp_path / "study.json").unlink()
+    assert C.load_crossing(tmp_path).study == {}
+    for seed in (0, 2):
+        for path in (tmp_path / f"seed{seed}" / "adapt-scratch").iterdir():
+            path.unlink()
+    with pytest.raises(UsageError, match="has no seed with all three adaptations finished"):
+        C.load_crossing(tmp_path)
+    with pytest.raises(UsageError, match=r"no study results in .*: run python -m intersection"):
+        C.load_crossing(tmp_path / "nowhere")
+
+
+def test_the_dose_results_are_read_where_analysed(tmp_path) -> None:
+    import json
+
+    (tmp_path / "grid").mkdir()
+    (tmp_path / "grid" / "dose.json").write_text(json.dumps({"verdict": "holds"}))
+    d = C.DoseResults.load(tmp_path / "grid", tmp_path / "crossing")
+    assert d == C.DoseResults({"verdict": "holds"}, None)
+
+
+def test_every_claim_is_measured_on_its_own_experiment() -> None:
+    seen = []
+
+    class Probe:
+        def __init__(self, name):
+            self.name = name
+
+    probes = {k: Probe(k) for k in ("grid", "crossing")}
+    cfg = C.ReportConfig()
+    original = [c.measure for c in C.CLAIMS]
+    try:
+        for c in C.CLAIMS:
+            object.__setattr__(
+                c, "measure", lambda data, cfg, c=c: seen.append((c.id, data)) or c.id
+            )
+        out = C.evaluate_claims(probes["grid"], probes["crossing"], cfg)
+    finally:
+        for c, m in zip(C.CLAIMS, original, strict=True):
+            object.__setattr__(c, "measure", m)
+    assert [(c.id, m) for c, m in out] == [(c.id, c.id) for c in C.CLAIMS]
+    for claim_id, data in seen:
+        experiment = next(c.experiment for c in C.CLAIMS if c.id == claim_id)
+        if experiment == "dose":
+            assert data == C.DoseResults()  # no dose results given: both studies missing
+        else:
+            assert data is probes[experiment]
+    ids = [c.id for c in C.CLAIMS]
+    assert ids[3:9] == [
+        "grid-supervised-supervised-fastest",
+        "grid-supervised-single-behaviour",
+        "grid-supervised-op-ed-converges",
+        "grid-policy+expert-supervised-fastest",
+        "grid-policy+expert-single-behaviour",
+        "grid-policy+expert-op-ed-converges",
+    ]
+    assert C.CLAIMS[3].words.startswith("Grid, one-hot base: supervised retraining settles")
+    assert C.CLAIMS[8].words.startswith("Grid, DQN base: on-policy + expert converges quickly")
+
+
+# --- what each grid measurement says, written out ---------------------------------------------
+
+
+def test_the_grid_measurements_texts_by_hand() -> None:
+    g = grid({"policy+expert": {"final_acc": 1.0}, "supervised": {"final_acc": 1.0}})
+    assert C.grid_full_accuracy(g, CFG).text == (
+        "ACC 1.00 in every seed for: policy+expert, supervised"
+    )
+    assert C.grid_full_accuracy(grid(), CFG).text == "ACC 1.00 in every seed for: no regime"
+    g = grid({"policy+expert": {"mse_star": 0.001, "mse_q": 5000.0}})
+    assert C.grid_op_ed_q_errors(g, CFG).text == (
+        "MSE* 0.0010 (lowest: True); MSEq 5,000.00 vs the median over regimes 100.00"
+    )
+    g = grid({r: {"mse_q": 50.0 + len(r)} for r in REGIMES if "random" in r})
+    m = C.grid_random_lowers_mseq(g, CFG)
+    assert m.text == "MSEq with random episodes 56.00-70.00; without 100.00-100.00"
+    assert m.verdict == C.HOLDS
+    g = grid({"random": {"mse_q": 50.0}, "expert": {"mse_q": 10.0}})
+    m = C.grid_random_lowers_mseq(g, CFG)
+    assert m.text == "MSEq with random episodes 50.00-100.00; without 10.00-100.00"
+    assert m.verdict == C.FAILS  # means 87.5 with random episodes, 77.5 without
+    base = "supervised"
+    cells = {(base, r): {"epi": 5000} for r in REGIMES}
+    cells[(base, "supervised")] = {"epi": 60, "mse_q": 9000.0}
+    m = C.grid_supervised_fastest(base)(grid(table2=cells), CFG)
+    assert (
+        m.text == "fastest to settle: supervised; supervised EPI 60, MSEq rank 1 of 8 (1 = highest)"
+    )
+    m = C.grid_single_behaviour_never_settles(base)(grid(), CFG)
+    assert m.text == "policy: settled at 100% in 0/4 seeds; expert: settled at 100% in 0/4 seeds"
+    cells = {(base, r): {"epi": 3000} for r in REGIMES}
+    cells[(base, "policy+expert")] = {"epi": 2500, "mse_star": 0.001}
+    m = C.grid_op_ed_converges(base)(grid(table2=cells), CFG)
+    assert m.text == (
+        "EPI 2,500 (settled in 4/4 seeds) vs the median EPI of the regimes that settle, 3,000; "
+        "lowest MSE*: policy+expert"
+    )
+
+
+def test_among_the_highest_includes_the_last_rank_allowed() -> None:
+    base = "supervised"
+    cells = {(base, r): {"epi": 5000} for r in REGIMES}
+    cells[(base, "supervised")] = {"epi": 60, "mse_q": 9000.0}
+    cells[(base, "policy")] = {"epi": 5000, "mse_q": 9500.0}
+    cells[(base, "expert")] = {"epi": 5000, "mse_q": 9900.0}  # supervised third highest
+    m = C.grid_supervised_fastest(base)(grid(table2=cells), CFG)
+    assert "MSEq rank 3 of 8" in m.text and m.verdict == C.HOLDS  # among_highest = 3
+
+
+def test_a_q_error_exactly_at_the_median_is_not_high() -> None:
+    # every regime ties: the lowest MSE* (a tie counts) but not above the median MSEq
+    assert C.grid_op_ed_q_errors(grid(), CFG).verdict == C.PARTLY
+
+
+def test_the_tables_keep_their_own_regimes() -> None:
+    rows = [C.GridSeed(1, "", r, 0, 1.0, 10, 1.0, float(i)) for i, r in enumerate(REGIMES)]
+    rows += [C.GridSeed(2, "supervised", "policy", 0, 1.0, 10, 1.0, 1.0)]
+    g = C.GridResults(tuple(rows))
+    assert g.regimes(1) == list(REGIMES) and g.regimes(2) == ["policy"]
+    m = C.grid_full_accuracy(g, CFG)  # table 1's regimes, not table 2's
+    assert m.text == f"ACC 1.00 in every seed for: {', '.join(REGIMES)}"
+    m = C.grid_op_ed_q_errors(g, CFG)
+    assert m.text.endswith("MSEq 5.00 vs the median over regimes 3.50")
+    assert C.grid_random_lowers_mseq(g, CFG).text == (
+        "MSEq with random episodes 1.00-6.00; without 0.00-7.00"
+    )
+
+
+def test_grid_cells_by_default_are_the_original_tables() -> None:
+    import warnings
+
+    rows = (C.GridSeed(1, "", "policy", 0, 1.0, 30, 1.0, 1.0),)
+    rows += (C.GridSeed(1, "", "policy", 1, 1.0, 50, 1.0, 1.0),)
+    g = C.GridResults(rows)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the mean of no settled seeds is NaN, without a warning
+        assert g.epi_mean(1, "policy") == 40.0 and g.settled(1, "policy") == (2, 2)
+        assert np.isnan(C.GridResults(rows[:0]).epi_mean(1, "policy"))
+
+
+def test_relapses_start_at_the_first_evaluation_at_the_threshold() -> None:
+    assert C.relapses(_points([0.9, 0.8, 0.9, 0.7]), 0.9) == 2

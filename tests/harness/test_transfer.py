@@ -212,3 +212,20 @@ def test_base_env_steps_falls_back_to_the_run_folders_summary(tmp_path) -> None:
     assert base_env_steps(zip_) == 99  # the record beside the checkpoint comes first
     zip_.with_suffix(".json").write_text(json.dumps({"other": 1}))
     assert base_env_steps(zip_) is None  # a record without either count: unknown
+
+
+def test_a_lower_bound_exactly_at_the_bound_counts_as_reached_and_settled() -> None:
+    points = _curve([0.3, 0.9, 0.9])
+    (exact,) = lower_bounds(points[1:2], 200)  # 180/200: the bound itself
+    assert robust_reach(points, 200, exact) == 1000
+    assert robust_settle(points, 200, exact) == 1000
+    assert robust_settle(_curve([0.2, 0.95]), 200, 0.85) == 1000  # up only at the last one
+    assert robust_settle(_curve([0.95, 0.2]), 200, 0.85) is None  # down at the last one
+
+
+def test_auc_of_curves_with_a_repeated_or_a_one_step_end() -> None:
+    repeated = [
+        CurvePoint(s, 0, 0.0, a, 0.0, 0.0, 0.0, 0.0) for s, a in ((0, 0), (0, 0.5), (1000, 1))
+    ]
+    assert auc(repeated) == pytest.approx(750 / 1000)  # the zero-width trapezoid adds nothing
+    assert auc(_curve([0.0, 1.0], every=1)) == pytest.approx(0.5)  # a one-step curve

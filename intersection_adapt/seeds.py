@@ -19,6 +19,11 @@ whose block is the run seed). DQN training and adaptation seed their env once, w
 later episodes continue that generator. The evaluation layout is the one every shipped number
 was measured with; ``EvalConfig`` keeps ``seed_offset`` inside ``[0, 2**48 - 1e4 * 2**20)``.
 ``tests/test_seeds.py`` proves the intervals disjoint over the whole accepted range.
+
+An ensemble member (``agents/ensemble.py``) also draws its exploration and replay indices from
+two generators of its own, ``np.random.default_rng([STREAMS[stream], seed, tag])`` with
+``tag`` 1 or 2: seed sequences of three words, which no env seed (one integer below
+``5 * 2**48``, at most two 32-bit words) can equal.
 """
 
 from __future__ import annotations

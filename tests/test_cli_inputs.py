@@ -154,6 +154,7 @@ CASES = {
         ["--out", "{under_file}"],
         ["--scenario", "{gamma}"],
         ["--target-scenario", "{regime}"],
+        ["--ensemble", "0"],
     ],
     "report": [
         ["--out", "{under_file}/REPORT.md", "--no-readme", "--allow-mixed", *RESULTS],
@@ -345,6 +346,7 @@ MESSAGES = {
         "argument --executor: invalid choice: 'dask' (choose from 'local', 'ray')"
     ),
     "study --address localhost:6379": "--address is for --executor ray",
+    "study --ensemble 0": "argument --ensemble: expected a positive whole number, got 0",
     "study --out {under_file}": "--out {path} cannot be used (Not a directory)",
     "study --scenario {gamma}": "{path} 'dqn.gamma' must be in [0, 1], not 1.5",
     "study --target-scenario {regime}": (

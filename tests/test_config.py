@@ -65,6 +65,7 @@ def test_extends_merges_deeply(tmp_path: Path, gap80) -> None:
         ("[dose_study]\nbcq_seeds = [-1]\n", "'dose_study.bcq_seeds'"),
         ("[observation]\nflags = 'leaky'\n", "'observation.flags' must be one of"),
         ("[sim]\nbackend = 'gpu'\n", "'sim.backend' must be one of"),
+        ("[sim]\nensemble_size = 0\n", "'sim.ensemble_size' must be positive"),
         ("[transfer_study]\nbases = ['dqn', 'ppo']\n", "'transfer_study.bases' must be one of"),
         ("[observation]\nflags = 3\n", "'observation.flags' must be a string"),
         ("[rule]\ngap_px = -1\n", "'rule.gap_px' must be positive"),

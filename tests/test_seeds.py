@@ -67,3 +67,25 @@ def test_a_scenario_offset_that_would_overlap_training_is_refused(tmp_path) -> N
     path.write_text(f'extends = "{parent}"\n[evaluation]\nseed_offset = {1 << 48}\n')
     with pytest.raises(ScenarioError, match="seed_offset"):
         load_scenario(path)
+
+
+def test_a_members_generators_are_its_own_and_not_an_env_seeds() -> None:
+    import numpy as np
+
+    from intersection_adapt.agents.ensemble import member_rngs
+
+    explore, replay = member_rngs("adapt", 3)
+    again, _ = member_rngs("adapt", 3)
+    assert explore.integers(0, 2**62) == again.integers(0, 2**62)  # reproducible
+    draws = {
+        name: member_rngs(stream, seed)[i].integers(0, 2**62)
+        for name, (stream, seed, i) in {
+            "explore": ("adapt", 3, 0),
+            "replay": ("adapt", 3, 1),
+            "other seed": ("adapt", 4, 0),
+            "other stream": ("dqn_train", 3, 0),
+        }.items()
+    }
+    assert len(set(draws.values())) == 4
+    entropy = np.random.default_rng(seeds.stream_seed("adapt", 3)).bit_generator.seed_seq.entropy
+    assert entropy != replay.bit_generator.seed_seq.entropy

@@ -157,3 +157,129 @@ def test_the_q_of_an_ego_already_crossing_an_empty_lane_by_hand(family, steps_le
     assert est.q[0, 1] == pytest.approx(go, rel=1e-12)
     assert est.q[0, 0] == pytest.approx(stop, rel=1e-12)
     assert est.se[0].max() == 0.0  # nothing random happens before it has crossed
+
+
+def _by_hand_table() -> gt.GroundTruth:
+    """A table by hand: 3 states (2 from the expert, 1 random), rules 80 and 120 px."""
+    q = np.array([[[1.0, 2.0], [3.0, 5.0], [-1.0, 0.0]], [[0.0, 4.0], [2.0, 2.0], [1.0, 3.0]]])
+    se = np.array([[[0.1, 0.2], [0.3, 0.1], [0.4, 0.1]], [[0.5, 0.1], [0.1, 0.1], [0.2, 0.3]]])
+    rollouts = np.array([[[8, 16], [8, 8], [32, 8]], [[8, 8], [8, 8], [8, 64]]])
+    return gt.GroundTruth(
+        obs=np.zeros((3, 16), np.float32),
+        source=np.array(["expert", "expert", "random"]),
+        rules_px=np.array([80.0, 120.0]),
+        q=q,
+        se=se,
+        rollouts=rollouts,
+        expert_action=np.array([[1, 1, 0], [0, 1, 1]]),
+        spread=np.array([2.0, 1.0]),
+    )
+
+
+def test_the_table_describes_itself_by_hand() -> None:
+    d = _by_hand_table().describe(share=0.1)
+    assert d["states"] == 3 and d["states_per_source"] == {"expert": 2, "random": 1}
+    assert d["rules_px"] == [80.0, 120.0]
+    assert d["per_rule"]["80"] == {
+        "spread": 2.0,
+        "max_se": 0.4,
+        "median_se": pytest.approx(0.15),
+        "max_se_share_of_spread": 0.2,
+        "pairs_below_share": 3,  # 0.1, 0.1, 0.1 < 0.2
+        "pairs": 6,
+        "rollouts_min": 8,
+        "rollouts_median": 8.0,
+        "rollouts_max": 32,
+        "rollouts_total": 80,
+        "q_min": -1.0,
+        "q_max": 5.0,
+    }
+    assert d["per_rule"]["120"]["pairs_below_share"] == 0  # none below 0.1 * 1.0
+    assert d["per_rule"]["120"]["rollouts_total"] == 104 and d["per_rule"]["120"]["q_max"] == 4.0
+
+
+def test_a_table_saves_loads_and_finds_its_rules(tmp_path) -> None:
+    table = _by_hand_table()
+    table.save(tmp_path / "t.npz")
+    back = gt.GroundTruth.load(tmp_path / "t.npz")
+    for name in table.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(back, name), getattr(table, name))
+    assert table.rule(80.0) == 0 and table.rule(120.0) == 1 and table.rule(120.0 + 1e-12) == 1
+    with pytest.raises(ValueError):
+        table.rule(100.0)
+
+
+def test_q_errors_of_a_model_by_hand() -> None:
+    class Net(th.nn.Module):
+        def forward(self, x):
+            return th.tensor([[1.0, 2.0], [3.0, 3.0], [0.0, 0.0]]) + 0 * x[:, :2]
+
+    errors = gt.q_errors(SimpleNamespace(q_net=Net()), _by_hand_table())
+    # rule 80: squared errors [[0, 0], [0, 4], [1, 0]]; rule 120: [[1, 4], [1, 1], [1, 9]]
+    assert errors == {
+        "mse_r80": pytest.approx(5 / 6),
+        "mse_expert_r80": pytest.approx((0 + 4 + 1) / 3),
+        "mse_r80_from_expert": pytest.approx(4 / 4),
+        "mse_r80_from_random": pytest.approx(1 / 2),
+        "mse_r120": pytest.approx(17 / 6),
+        "mse_expert_r120": pytest.approx((1 + 1 + 9) / 3),
+        "mse_r120_from_expert": pytest.approx(7 / 4),
+        "mse_r120_from_random": pytest.approx(10 / 2),
+    }
+
+
+def test_the_behaviour_policies(family) -> None:
+    sim = BatchedCrossing(family, 400)
+    for i in range(sim.n):
+        sim.reset_scene(i, 9000 + i)
+    obs = sim.observe()
+    expert = sim.expert_actions(80.0)
+    np.testing.assert_array_equal(gt.expert_policy(80.0)(sim, obs), expert)
+    rng = np.random.default_rng(3)
+    random = gt.random_policy(rng)(sim, obs)
+    assert random.shape == (400,) and set(random.tolist()) == {0, 1}
+    assert 150 < random.sum() < 250  # uniform
+    never = gt.perturbed_expert(80.0, 0.0, np.random.default_rng(1))(sim, obs)
+    np.testing.assert_array_equal(never, expert)
+    always = gt.perturbed_expert(80.0, 1.0, np.random.default_rng(1))(sim, obs)
+    draw = np.random.default_rng(1)
+    draw.random(400)
+    np.testing.assert_array_equal(always, draw.integers(2, size=400))  # every action redrawn
+    half = gt.perturbed_expert(80.0, 0.5, np.random.default_rng(2))(sim, obs)
+    assert 0 < (half != expert).sum() < 400
+
+    class Net(th.nn.Module):
+        def forward(self, x):
+            return th.stack([x[:, 0], -x[:, 0]], dim=1)  # go (1) where the first input < 0
+
+    greedy = gt.model_policy(SimpleNamespace(q_net=Net()))(sim, obs)
+    np.testing.assert_array_equal(greedy, (obs[:, 0] < 0).astype(int))
+
+
+def test_sampling_keeps_each_state_with_its_probability_and_in_episode_order(family) -> None:
+    seeds = list(range(800, 810))
+    every = gt.sample_states(
+        family, gt.expert_policy(80.0), seeds, 30, 1.0, np.random.default_rng(0), batch=4
+    )
+    first = BatchedCrossing(family, 4)
+    for i in range(4):
+        first.reset_scene(i, seeds[i])
+    np.testing.assert_array_equal(every.observe()[:4], first.observe())  # the first step's scenes
+    assert every.n == 30
+    for rng_state in (0, 1):
+        again = gt.sample_states(
+            family,
+            gt.expert_policy(80.0),
+            seeds,
+            30,
+            1.0,
+            np.random.default_rng(rng_state),
+            batch=4,
+        )
+        np.testing.assert_array_equal(
+            again.observe(), every.observe()
+        )  # keep_prob 1: no draw matters
+    sparse = gt.sample_states(
+        family, gt.expert_policy(80.0), seeds, 5, 0.05, np.random.default_rng(0)
+    )
+    assert sparse.n == 5

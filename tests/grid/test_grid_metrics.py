@@ -56,3 +56,23 @@ def test_bootstrap_ci() -> None:
     assert 1.0 <= lo < 2.5 < hi <= 4.0
     assert bootstrap_ci(np.array([3.0, 3.0]), rng) == (3.0, 3.0, 3.0)
     assert np.isnan(bootstrap_ci(np.array([]), rng)[0])
+
+
+def test_the_grid_bootstrap_ci_replayed_by_hand() -> None:
+    values = np.array([1.0, 4.0, 2.0, 8.0, 5.0])
+    got = bootstrap_ci(values, np.random.default_rng(7), resamples=400, level=0.9)
+    idx = np.random.default_rng(7).integers(0, 5, size=(400, 5))
+    lo, hi = np.quantile(values[idx].mean(axis=1), [0.05, 0.95])
+    assert got == (4.0, float(lo), float(hi))
+    assert bootstrap_ci([3.0], np.random.default_rng(0), resamples=50) == (3.0, 3.0, 3.0)
+    assert all(np.isnan(bootstrap_ci([], np.random.default_rng(0))))
+
+
+def test_sampled_accuracy_keeps_the_leading_axes() -> None:
+    success = np.zeros((2, 3, 4), bool)
+    success[1, 2] = True  # every start of one cell succeeds
+    success[0, 1, :2] = True  # half the starts of another
+    got = sampled_accuracy(success, 1000, np.random.default_rng(0))
+    assert got.shape == (2, 3)
+    assert got[1, 2] == 1.0 and got[0, 0] == 0.0
+    assert 0.45 < got[0, 1] < 0.55

@@ -6,8 +6,6 @@ thin and answer --help, and ruff alone owns the layout (no format-skip markers).
 from __future__ import annotations
 
 import ast
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -163,17 +161,18 @@ def test_the_stray_spelling_check_can_fail(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("command", COMMANDS)
-def test_commands_are_thin_and_answer_help(command) -> None:
+def test_commands_are_thin_and_answer_help(command, capsys) -> None:
+    """Each command's ``main(["--help"])`` in this process (the subprocess tests of adapt,
+    train, bench and study run their ``python -m`` entry points for real)."""
+    import importlib
+
     lines = (PACKAGE / f"{command}.py").read_text().count("\n")
     assert lines <= MAX_COMMAND_LINES, f"{command}.py has {lines} lines"
-    res = subprocess.run(
-        [sys.executable, "-m", f"intersection_adapt.{command}", "--help"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=ROOT,
-    )
-    assert res.returncode == 0 and "usage:" in res.stdout, res.stderr
+    module = importlib.import_module(f"intersection_adapt.{command}")
+    with pytest.raises(SystemExit) as exit_:
+        module.main(["--help"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.startswith(f"usage: python -m intersection_adapt.{command}")
 
 
 def test_ruff_owns_the_layout() -> None:

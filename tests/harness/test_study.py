@@ -191,3 +191,34 @@ def test_the_transfer_study_refuses_missing_bases_before_any_work(tmp_path) -> N
 
     assert run_cli(main, [*argv, "--allow-mixed"]) == 2
     assert not any(p.is_dir() for p in out.glob("*"))
+
+
+def test_a_failed_ensemble_fails_its_members_and_a_mismatch_runs_them_alone(
+    tmp_path, monkeypatch
+) -> None:
+    from intersection_adapt.agents.ensemble import EnsembleMismatch
+    from intersection_adapt.harness.study import executors
+    from intersection_adapt.harness.study.tasks import TrainTask
+
+    tasks = [t for t in plan(StudyRun([0, 1], tmp_path, "smoke", "smoke"))[0] if t.kind == "train"]
+    group = [t for t in tasks if t.base == "dqn"]
+
+    def boom(cls, members):
+        raise RuntimeError("out of memory")
+
+    monkeypatch.setattr(TrainTask, "run_together", classmethod(boom))
+    results = executors.run_group(group)
+    assert [r["status"] for r in results] == ["failed (RuntimeError: out of memory)"] * 2
+    assert all(r["ensemble"] == 2 for r in results)
+    for task in group:
+        assert "out of memory" in (Path(task.out) / "error.txt").read_text()
+
+    def refuse(cls, members):
+        raise EnsembleMismatch("members differ in gamma")
+
+    ran = []
+    monkeypatch.setattr(TrainTask, "run_together", classmethod(refuse))
+    monkeypatch.setattr(executors, "run_task", lambda t: ran.append(t.name) or {"task": t.name})
+    results = executors.run_group(group)
+    assert ran == [t.name for t in group]  # one after another, on the single path
+    assert [r["alone"] for r in results] == ["members differ in gamma"] * 2

@@ -514,3 +514,47 @@ def test_grid_cells_by_default_are_the_original_tables() -> None:
 
 def test_relapses_start_at_the_first_evaluation_at_the_threshold() -> None:
     assert C.relapses(_points([0.9, 0.8, 0.9, 0.7]), 0.9) == 2
+
+
+def test_the_crossing_measurements_texts_by_hand() -> None:
+    """Constant values per condition: every bootstrap resample gives the same statistic, so
+    each CI is the value itself and each text can be written out."""
+    c = crossing(
+        {"dqn": [1000] * 5, "bc": [4000] * 5, "scratch": [None] * 5},
+        reach_episodes={"bc": [50] * 5, "dqn": [600] * 5},
+        curves={"dqn": [0.5, 0.95, 0.95], "bc": [0.95, 0.5, 0.95]},
+    )
+    assert C.crossing_dqn_settles_sooner(c, CFG).text == (
+        "steps to settle: DQN 1,000 [1,000, 1,000], BC 4,000 [4,000, 4,000]; "
+        "P(DQN sooner) = 1.00 [1.00, 1.00]"
+    )
+    assert C.crossing_dqn_beats_scratch(c, CFG).text == (
+        "steps to settle: DQN base 1,000 [1,000, 1,000], scratch 10,000 [10,000, 10,000]; "
+        "P(DQN sooner) = 1.00 [1.00, 1.00]"
+    )
+    assert C.crossing_bc_learns_faster(c, CFG).text == (
+        "episodes to 90%: BC 50 [50, 50], DQN 600 [600, 600]; P(BC faster) = 1.00 [1.00, 1.00]"
+    )
+    m = C.crossing_bc_less_stable(c, CFG)  # DQN never dips after reaching; BC dips once
+    assert m.text == (
+        "evaluations below 90% after first reaching it: DQN 0.0 [0.0, 0.0], BC 1.0 [1.0, 1.0]; "
+        "P(DQN fewer) = 1.00 [1.00, 1.00]"
+    )
+    assert c.relapses("bc", 0.9).dtype == float
+
+
+def test_the_pooled_q_error_pairs_every_base_with_its_own_settling() -> None:
+    c = crossing(
+        {"dqn": [1000, 2000, 3000], "bc": [7000, 8000, 9000], "scratch": [None] * 3},
+        q={"dqn": [1.0, 2.0, 3.0], "bc": [10.0, 20.0]},  # bc seed 2 has no Q error
+    )
+    xs, ys, kinds = C.q_error_pairs(c)
+    assert xs.tolist() == [1.0, 2.0, 3.0, 10.0, 20.0]
+    assert ys.tolist() == [1000, 2000, 3000, 7000, 8000]
+    assert kinds == ["dqn", "dqn", "dqn", "bc", "bc"]
+    m = C.crossing_pooled_q_error(c, CFG)
+    assert m.text.startswith("P(DQN base has the lower Q error) = 1.00 [1.00, 1.00]; ")
+    assert "over 5 bases" in m.text
+    none = crossing({"dqn": [1000] * 3, "bc": [2000] * 3, "scratch": [None] * 3})
+    assert C.q_error_pairs(none)[0].size == 0  # no Q-error runs: no pairs
+    assert C.base_episodes_to_reach(none, "bc").size == 0  # no base-training runs

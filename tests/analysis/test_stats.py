@@ -118,3 +118,18 @@ def test_the_spearman_ci_resamples_pairs() -> None:
     assert rho == pytest.approx(spearman(x, y))
     rho, low, high = spearman_ci(np.ones(6), x[:6], np.random.default_rng(0), resamples=50)
     assert np.isnan(rho) and np.isnan(low) and np.isnan(high)
+
+
+def test_spearman_with_tied_ranks_of_unit_spread_and_of_a_constant() -> None:
+    import warnings
+
+    from scipy.stats import spearmanr
+
+    from intersection_adapt.analysis.stats import spearman
+
+    x, y = [0, 0, 1, 1], [0, 1, 2, 3]  # x's ranks 1.5, 1.5, 3.5, 3.5 have a spread of exactly 1
+    assert spearman(x, y) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+    assert spearman(y, x) == pytest.approx(spearmanr(y, x).statistic, abs=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a constant side is undefined, without dividing by 0
+        assert np.isnan(spearman([2, 2, 2, 2], y)) and np.isnan(spearman(y, [5, 5, 5, 5]))

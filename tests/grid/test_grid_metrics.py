@@ -76,3 +76,12 @@ def test_sampled_accuracy_keeps_the_leading_axes() -> None:
     assert got.shape == (2, 3)
     assert got[1, 2] == 1.0 and got[0, 0] == 0.0
     assert 0.45 < got[0, 1] < 0.55
+
+
+def test_settling_reads_the_last_dip_the_final_value_and_the_window() -> None:
+    s = settling(np.array([0.2, 1.0, 0.5, 1.0, 1.0]), eval_every=10, window=3)
+    assert (s.episodes, s.final, s.label) == (30, 1.0, "30")  # after the last dip, not the first
+    s = settling(np.array([0.1, 0.2, 0.857, 0.857, 0.857]), eval_every=10, window=3)
+    assert (s.episodes, s.final, s.label) == (None, 0.857, "settles at 86%")
+    s = settling(np.array([0.857, 0.857, 0.5, 0.857, 0.857]), eval_every=10, window=3)
+    assert (s.final, s.label) == (0.857, "does not settle")  # the last 3 evaluations, not 2

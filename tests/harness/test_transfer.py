@@ -229,3 +229,8 @@ def test_auc_of_curves_with_a_repeated_or_a_one_step_end() -> None:
     ]
     assert auc(repeated) == pytest.approx(750 / 1000)  # the zero-width trapezoid adds nothing
     assert auc(_curve([0.0, 1.0], every=1)) == pytest.approx(0.5)  # a one-step curve
+
+
+def test_wilson_is_exactly_one_at_k_equal_n_where_the_formula_falls_short() -> None:
+    # at n = 10 the formula's upper bound is 1 - 1e-16: the bound at k = n is exactly 1
+    assert wilson(10, 10)[1] == 1.0 and wilson(13, 13)[1] == 1.0

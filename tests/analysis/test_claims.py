@@ -558,3 +558,46 @@ def test_the_pooled_q_error_pairs_every_base_with_its_own_settling() -> None:
     none = crossing({"dqn": [1000] * 3, "bc": [2000] * 3, "scratch": [None] * 3})
     assert C.q_error_pairs(none)[0].size == 0  # no Q-error runs: no pairs
     assert C.base_episodes_to_reach(none, "bc").size == 0  # no base-training runs
+
+
+def test_the_central_claims_text_by_hand() -> None:
+    crossing = _dose_study(["holds", "does not hold"], "does not hold")
+    crossing["results"]["policy+expert"]["m1"]["spearman"] = [-0.3, -0.6, -0.1]
+    m = C.closer_q_adapts_faster(C.DoseResults(None, crossing), CFG)
+    assert m.text == (
+        "within-kind rho per cell, grid: not run; crossing (6 bases): 0.50 [0.10, 0.80], "
+        "-0.30 [-0.60, -0.10] -> does not hold (every cell must hold)"
+    )
+    assert m.verdict == C.FAILS  # a missing study does not stop a failing one from deciding
+
+
+def test_the_dqn_base_claim_counts_rows_and_needs_more_than_half() -> None:
+    def lower_in(n: int) -> C.GridResults:
+        return grid(table2={("policy+expert", r): {"mse_q": 10.0} for r in REGIMES[:n]})
+
+    m = C.grid_dqn_base_lower_q_error(lower_in(5), CFG)
+    assert (m.text, m.verdict) == ("MSEq lower from the DQN base for 5 of 8 regimes", C.PARTLY)
+    assert C.grid_dqn_base_lower_q_error(lower_in(4), CFG).verdict == C.FAILS  # half is not more
+    assert C.grid_dqn_base_lower_q_error(lower_in(3), CFG).verdict == C.FAILS
+    m = C.grid_dqn_base_lower_q_error(lower_in(8), CFG)
+    assert (m.text, m.verdict) == ("MSEq lower from the DQN base for 8 of 8 regimes", C.HOLDS)
+
+
+def test_both_dose_results_are_read_and_the_config_reaches_every_claim(tmp_path) -> None:
+    import json
+
+    for name, verdict in (("grid", "holds"), ("crossing", "inconclusive")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "dose.json").write_text(json.dumps({"verdict": verdict}))
+    d = C.DoseResults.load(tmp_path / "grid", tmp_path / "crossing")
+    assert d == C.DoseResults({"verdict": "holds"}, {"verdict": "inconclusive"})
+    seen = set()
+    original = [c.measure for c in C.CLAIMS]
+    try:
+        for c in C.CLAIMS:
+            object.__setattr__(c, "measure", lambda data, cfg: seen.add(id(cfg)))
+        C.evaluate_claims(None, None, CFG)
+    finally:
+        for c, m in zip(C.CLAIMS, original, strict=True):
+            object.__setattr__(c, "measure", m)
+    assert seen == {id(CFG)}

@@ -82,3 +82,11 @@ def test_the_judge_is_monotone_in_the_gap_entered(rule, entered, wider) -> None:
     wide = judge({**info, "gap_px": wider}, rule, RewardConfig())
     assert narrow.success <= wide.success
     assert narrow.reward <= wide.reward
+
+
+def test_the_rule_records_its_arguments_and_resets_success(gap80) -> None:
+    rewards = RewardConfig(scale=0.5)
+    rule = GapRule(CrossingEnv(gap80), gap_px=0.5, rewards=rewards)  # any positive gap
+    assert rule._saved_kwargs == {"gap_px": 0.5, "rewards": rewards}  # gymnasium's spec
+    _, info = rule.reset(seed=0)
+    assert info["is_success"] is False

@@ -201,6 +201,9 @@ def _adam_of(models: list[RegimeDQN], params: list[th.Tensor]) -> th.optim.Adam:
     first member's."""
     groups = [m.policy.optimizer.param_groups[0] for m in models]
     g = groups[0]
+    for key in ("lr", "betas", "eps", "weight_decay", "amsgrad"):
+        if len({repr(group[key]) for group in groups}) != 1:
+            raise EnsembleMismatch(f"members' optimisers differ in {key}")
     adam = th.optim.Adam(
         params,
         lr=g["lr"],
@@ -224,12 +227,12 @@ def _adam_of(models: list[RegimeDQN], params: list[th.Tensor]) -> th.optim.Adam:
             f"{steps[-1]:.0f}): their bias corrections differ by {spread:.1e}"
         )
     step = float(states[0][0]["step"])
-    for i, p in enumerate(params):  # stacked layer order: w0, b0, w1, b1, ...
-        layer, is_bias = divmod(i, 2)
+    for i, p in enumerate(params):  # stacked order: w0, b0, w1, b1, ... (SB3's order)
+        is_bias = i % 2
         adam.state[p] = {
             "step": th.tensor(step),
-            "exp_avg": _stack_state(states, 2 * layer + is_bias, "exp_avg", is_bias),
-            "exp_avg_sq": _stack_state(states, 2 * layer + is_bias, "exp_avg_sq", is_bias),
+            "exp_avg": _stack_state(states, i, "exp_avg", is_bias),
+            "exp_avg_sq": _stack_state(states, i, "exp_avg_sq", is_bias),
         }
     return adam
 

@@ -254,3 +254,7 @@ def test_loaded_bases_bring_their_adam_moments_and_close_step_counts_are_accepte
         EnsembleDQN([loaded(0), loaded(1, step=2_000)], SMOKE, [0, 1], "adapt")
     with pytest.raises(EnsembleMismatch, match="Adam state or none"):
         EnsembleDQN([loaded(0), _member(1)], SMOKE, [0, 1], "adapt")
+    other = loaded(1)
+    other.policy.optimizer.param_groups[0]["lr"] = 1e-3
+    with pytest.raises(EnsembleMismatch, match="optimisers differ in lr"):
+        EnsembleDQN([loaded(0), other], SMOKE, [0, 1], "adapt")

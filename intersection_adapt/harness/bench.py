@@ -254,17 +254,26 @@ def gemm_gflops(size: int = 512, repeats: int = 20) -> float:
 
 def ensemble_rss_mb(scenario, k: int = 16) -> dict[str, float]:
     """Resident memory [MiB] before and after building ``k`` members with full replay buffers
-    (``dqn.buffer_size`` transitions each, every page written)."""
+    (``dqn.buffer_size`` transitions each, every page written), and the buffers' own size
+    (``replay_mib``; in a process that freed memory before, RSS may grow by less)."""
     from intersection_adapt.agents.ensemble import EnsembleDQN
 
     sc = scenario.with_sim(Backend.BATCHED)
     before = rss_mb()
     ens = EnsembleDQN(_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
     replay = ens.replay
-    for name in ("obs", "next_obs", "actions", "rewards", "dones"):
+    names = ("obs", "next_obs", "actions", "rewards", "dones")
+    for name in names:
         getattr(replay, name).fill(1)
     replay.size = replay.capacity
-    return {"k": k, "buffer_size": replay.capacity, "before": before, "after": rss_mb()}
+    arrays = sum(getattr(replay, name).nbytes for name in names)
+    return {
+        "k": k,
+        "buffer_size": replay.capacity,
+        "replay_mib": arrays / 2**20,
+        "before": before,
+        "after": rss_mb(),
+    }
 
 
 def bench_ensemble(scenario, steps: int, repeats: int, seed: int = 0) -> dict[str, object]:

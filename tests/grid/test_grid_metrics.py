@@ -85,3 +85,8 @@ def test_settling_reads_the_last_dip_the_final_value_and_the_window() -> None:
     assert (s.episodes, s.final, s.label) == (None, 0.857, "settles at 86%")
     s = settling(np.array([0.857, 0.857, 0.5, 0.857, 0.857]), eval_every=10, window=3)
     assert (s.final, s.label) == (0.857, "does not settle")  # the last 3 evaluations, not 2
+
+
+def test_settling_counts_from_the_last_of_three_dips() -> None:
+    s = settling(np.array([0.2, 1.0, 0.5, 1.0, 0.9, 1.0]), eval_every=10, window=3)
+    assert s.episodes == 50  # after the dip at index 4, not the one at index 2

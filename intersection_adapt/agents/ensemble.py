@@ -290,6 +290,7 @@ class EnsembleDQN:
         ]
         self.exploration_rate = np.array([m.exploration_rate for m in models])
         self.num_timesteps = 0
+        self.total_steps = float("inf")  # the current learn() call's budget (none yet: progress 1)
         self.n_calls = 0
         self.n_updates = np.array([m._n_updates for m in models])
         self.loss_fn = F.smooth_l1_loss if first.loss == "huber" else F.mse_loss
@@ -348,7 +349,7 @@ class EnsembleDQN:
 
     def train(self, gradient_steps: int) -> None:
         """``gradient_steps`` updates of every member, each on a fresh sample of its buffer."""
-        progress = 1.0 - self.num_timesteps / self._total
+        progress = 1.0 - self.num_timesteps / self.total_steps
         for group in self.adam.param_groups:
             group["lr"] = self.models[0].lr_schedule(progress)
         losses = []
@@ -367,7 +368,7 @@ class EnsembleDQN:
         as SB3's DQN does. ``callback(self)`` runs after each VecEnv step, before the
         transitions are stored (SB3's ``on_step``); returning False stops."""
         first = self.models[0]
-        self._total = float(total_steps)
+        self.total_steps = float(total_steps)
         every = max(first.target_update_interval // self.n, 1)
         scale = self.scenario.rewards.scale
         k, n = self.k, self.n
@@ -394,7 +395,7 @@ class EnsembleDQN:
             self.n_calls += 1
             if self.n_calls % every == 0:
                 self.target.copy_from(self.q)
-            progress = 1.0 - self.num_timesteps / self._total
+            progress = 1.0 - self.num_timesteps / self.total_steps
             self.exploration_rate[:] = [m.exploration_schedule(progress) for m in self.models]
             if self.num_timesteps > first.learning_starts:
                 self.train(first.gradient_steps)

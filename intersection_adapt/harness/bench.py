@@ -74,15 +74,7 @@ def training_rate(scenario, kind: str, sim: str, steps: int, seed: int = 0) -> f
 
     n = n_envs(scenario.with_sim(sim))
     sc = _bench_scenario(scenario, sim, -(-BENCH_LEARNING_STARTS // n) * n)
-    env, gap = make_vec_env(sc), sc.rule.gap_px
-    if kind == "base":
-        model = new_dqn(env, sc, seed, stream="dqn_train")
-        model.set_regime(sc.train.regime, gap, sc)
-    else:
-        model = load_base(
-            BaseKind.DQN, shipped_checkpoint(BaseKind.DQN, BASE_GAP_PX, sc), env, sc, seed
-        )
-        model.set_regime(sc.adapt.regime, gap, sc)
+    (model,) = _members(sc, kind, 1, seed)
     start = time.perf_counter()
     model.learn(steps)
     return steps / (time.perf_counter() - start)
@@ -185,7 +177,8 @@ ENSEMBLE_SIZES = (1, 4, 8, 16)  # bench --ensemble: members per ensemble
 
 
 def _members(scenario, kind: str, k: int, seed: int) -> list:
-    """``k`` members set up as ``training_rate`` sets up its one model (seeds ``seed + i``)."""
+    """``k`` models set up for ``kind`` (seeds ``seed + i``): a fresh network with the
+    ``[train]`` regime, or the shipped gap-80 DQN base with the ``[adapt]`` regime."""
     gap, out = scenario.rule.gap_px, []
     for i in range(k):
         env = make_vec_env(scenario)
@@ -222,7 +215,6 @@ def member_update_ms(scenario, k: int, steps: int = 100) -> float:
     sc = _bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
     ens = EnsembleDQN(_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
     ens.learn(sc.dqn.batch_size * 4)  # fills the buffers, no update yet
-    ens._total = float(steps)
     ens.train(5)  # warm-up
     start = time.perf_counter()
     ens.train(steps)

@@ -23,13 +23,12 @@ from intersection_adapt.agents.ensemble import EnsembleDQN, StackedQ
 from intersection_adapt.config import Scenario, as_dict
 from intersection_adapt.harness.adapt import AdaptRun, finish_adaptation, load_base
 from intersection_adapt.harness.curves import CurvePoint
-from intersection_adapt.harness.evaluate import EvalResult, tally
+from intersection_adapt.harness.evaluate import EvalResult, play_batched, tally
 from intersection_adapt.harness.records import BaseRecord, RunSummary
-from intersection_adapt.harness.train import TrainRun, finish_base
+from intersection_adapt.harness.train import TrainRun, curve_seeds, finish_base
 from intersection_adapt.harness.vecenv import make_vec_env
-from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.vocab import BaseKind
-from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
+from intersection_adapt.world.batched import BatchedCrossing
 
 
 def evaluate_members(q: StackedQ, scenario: Scenario, seeds: list[int]) -> list[EvalResult]:
@@ -37,25 +36,14 @@ def evaluate_members(q: StackedQ, scenario: Scenario, seeds: list[int]) -> list[
     in one ``BatchedCrossing``: member ``k``'s result equals ``evaluate_batched`` of its
     network alone on ``seeds``."""
     k, e = q.k, len(seeds)
-    sim = BatchedCrossing(scenario, k * e)
-    for m in range(k):
-        for i, s in enumerate(seeds):
-            sim.reset_scene(m * e + i, s)
-    obs, active = sim.observe(), np.ones(k * e, bool)
-    returns, lengths = np.zeros(k * e), np.zeros(k * e, np.int64)
-    outcome = np.zeros(k * e, np.int64)
-    while active.any():
+
+    def act(obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray) -> np.ndarray:
         with th.no_grad():
-            actions = q(th.from_numpy(obs.reshape(k, e, -1))).argmax(dim=2).numpy().reshape(-1)
-        out = sim.step(np.where(active, actions, 0), active)
-        returns[active] += out["reward"][active]
-        lengths[active] += 1
-        ended = active & out["terminated"]
-        outcome[ended] = out["outcome"][ended]
-        active &= ~ended
-        obs = out["obs"]
-    rows = np.arange(k * e).reshape(k, e)
-    return [tally([OUTCOMES[j] for j in outcome[r]], returns[r], lengths[r]) for r in rows]
+            return q(th.from_numpy(obs.reshape(k, e, -1))).argmax(dim=2).numpy().reshape(-1)
+
+    outcomes, returns, lengths = play_batched(scenario, list(seeds) * k, act)  # member-major
+    parts = [slice(m * e, (m + 1) * e) for m in range(k)]
+    return [tally(outcomes[p], returns[p], lengths[p]) for p in parts]
 
 
 class EnsembleCurve:
@@ -67,9 +55,8 @@ class EnsembleCurve:
     """
 
     def __init__(self, scenario: Scenario, every_steps: int, k: int):
-        ev = scenario.evaluation
         self.scenario, self.every_steps = scenario, every_steps
-        self.seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+        self.seeds = curve_seeds(scenario)
         self.points: list[list[CurvePoint]] = [[] for _ in range(k)]
         self.start = time.perf_counter()
 

@@ -102,9 +102,14 @@ def tally(outcomes: list[str], returns, lengths) -> EvalResult:
     )
 
 
-def evaluate_batched(policy: BatchPolicy, scenario: Scenario, seeds: list[int]) -> EvalResult:
-    """One episode per seed, all in one ``BatchedCrossing``: the same episodes as ``evaluate``
-    on the highway-env env with those seeds, stepping the scenes still running together."""
+def play_batched(
+    scenario: Scenario,
+    seeds: list[int],
+    act: Callable[[np.ndarray, BatchedCrossing, np.ndarray], np.ndarray],
+) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """One episode per seed, all in one ``BatchedCrossing``, stepping the scenes still running
+    together. ``act(obs (n, d), sim, active (n,))`` gives every scene's action ``(n,)`` (those
+    of ended scenes are ignored). Returns each episode's outcome, unscaled return and length."""
     n = len(seeds)
     sim = BatchedCrossing(scenario, n)
     for i, s in enumerate(seeds):
@@ -113,16 +118,26 @@ def evaluate_batched(policy: BatchPolicy, scenario: Scenario, seeds: list[int]) 
     returns, lengths = np.zeros(n), np.zeros(n, np.int64)
     outcome = np.zeros(n, np.int64)
     while active.any():
-        actions = np.zeros(n, np.int64)
-        actions[active] = policy(obs[active], sim, active)
-        out = sim.step(actions, active)
+        out = sim.step(np.where(active, act(obs, sim, active), 0), active)
         returns[active] += out["reward"][active]
         lengths[active] += 1
         ended = active & out["terminated"]
         outcome[ended] = out["outcome"][ended]
         active &= ~ended
         obs = out["obs"]
-    return tally([OUTCOMES[k] for k in outcome], returns, lengths)
+    return [OUTCOMES[k] for k in outcome], returns, lengths
+
+
+def evaluate_batched(policy: BatchPolicy, scenario: Scenario, seeds: list[int]) -> EvalResult:
+    """One episode per seed (``play_batched``): the same episodes as ``evaluate`` on the
+    highway-env env with those seeds; the policy sees the running scenes only."""
+
+    def act(obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray) -> np.ndarray:
+        actions = np.zeros(len(obs), np.int64)
+        actions[active] = policy(obs[active], sim, active)
+        return actions
+
+    return tally(*play_batched(scenario, seeds, act))
 
 
 def model_evaluator(scenario: Scenario, seeds: list[int], sim: str | None = None):

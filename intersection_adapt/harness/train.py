@@ -88,10 +88,15 @@ def final_evaluation(model, scenario: Scenario) -> dict[str, object]:
     return asdict(model_evaluator(scenario, seeds)(model))
 
 
-def curve_callback(scenario: Scenario, every_steps: int, points=None, wall_offset_s: float = 0.0):
-    """Test-while-train on the curve block's fixed episodes (``evaluation.curve_block``)."""
+def curve_seeds(scenario: Scenario) -> list[int]:
+    """The curve block's fixed evaluation episodes (``evaluation.curve_block``)."""
     ev = scenario.evaluation
-    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+    return eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+
+
+def curve_callback(scenario: Scenario, every_steps: int, points=None, wall_offset_s: float = 0.0):
+    """Test-while-train on the curve block's fixed episodes (``curve_seeds``)."""
+    seeds = curve_seeds(scenario)
     return CurveCallback(model_evaluator(scenario, seeds), every_steps, points, wall_offset_s)
 
 

@@ -68,34 +68,6 @@ def test_base_env_steps_reads_the_record_beside_the_checkpoint(tmp_path) -> None
     assert base_env_steps(None) == 0
 
 
-def test_the_transfer_block() -> None:
-    points = _curve([0.6, 0.8, 0.95, 0.96])
-    safety = {
-        "policy": {"safe": 3, "collision": 2, "unsafe": 1, "frozen": 0},
-        "expert": {"safe": 5},
-    }
-    m = transfer_metrics(
-        points=points,
-        curve_episodes=200,
-        bound=0.85,
-        final={"accuracy": 0.9, "episodes": 500},
-        scratch_initial_accuracy=0.1,
-        scratch=SimpleNamespace(transfer=SimpleNamespace(auc=0.4)),
-        base_steps=60000,
-        safety=safety,
-        source={"gap_px": 80.0, "before": 0.97, "after": 0.7},
-    )
-    assert m.jumpstart == pytest.approx(0.5)
-    assert m.steps_to_reach == 2000 and m.steps_to_settle == 2000
-    assert m.transfer_ratio == pytest.approx(m.auc / 0.4)
-    assert m.total_env_steps == 63000 and m.adapt_env_steps == 3000
-    assert m.training_outcomes == {"safe": 8, "unsafe": 1, "collision": 2, "frozen": 0}
-    assert m.forgetting == pytest.approx(0.27)
-    lo, hi = m.final_accuracy_ci
-    assert lo < 0.9 < hi and hi - lo < 0.06
-    assert np.isfinite(m.auc)
-
-
 @pytest.mark.parametrize(
     ("k", "n", "low"),
     # k / n * n falls just below k for these: int() would count one safe episode fewer
@@ -153,21 +125,25 @@ def test_every_field_of_the_transfer_block_by_hand() -> None:
         scratch_initial_accuracy=0.1,
         scratch=SimpleNamespace(transfer=SimpleNamespace(auc=0.4)),
         base_steps=60000,
-        safety={"policy": {"safe": 3, "collision": 2, "unsafe": 1}, "expert": {"frozen": 4}},
+        safety={
+            "policy": {"safe": 3, "collision": 2, "unsafe": 1},
+            "expert": {"safe": 5, "frozen": 4},  # one outcome in both behaviours, one in one
+        },
         source={"gap_px": 80.0, "before": 0.97, "after": 0.7},
     )
     area = (700 + 875 + 955) / 3000  # trapezoids of 1000 steps each
     ci = binomtest(450, 500).proportion_ci(method="wilson")
     assert m.criterion == "Wilson 95% lower bound >= 0.85 over 200 episodes"
     assert (m.initial_accuracy, m.scratch_initial_accuracy) == (0.6, 0.1)
+    assert m.jumpstart == pytest.approx(0.5)
     assert (m.steps_to_reach, m.steps_to_settle) == (2000, 2000)
     assert m.auc == pytest.approx(area, abs=1e-12)
     assert m.final_accuracy == 0.9 and m.final_episodes == 500
     assert m.final_accuracy_ci == pytest.approx([ci.low, ci.high], abs=1e-12)
     assert m.scratch_auc == 0.4 and m.transfer_ratio == pytest.approx(area / 0.4)
     assert (m.base_env_steps, m.adapt_env_steps, m.total_env_steps) == (60000, 3000, 63000)
-    assert m.training_outcomes == {"safe": 3, "unsafe": 1, "collision": 2, "frozen": 4}
-    assert m.training_outcomes_by_behaviour["expert"] == {"frozen": 4}
+    assert m.training_outcomes == {"safe": 8, "unsafe": 1, "collision": 2, "frozen": 4}
+    assert m.training_outcomes_by_behaviour["expert"] == {"safe": 5, "frozen": 4}
     assert (m.source_gap_px, m.source_accuracy_before, m.source_accuracy_after) == (80.0, 0.97, 0.7)
     assert m.forgetting == pytest.approx(0.27, abs=1e-12)
 

@@ -69,6 +69,8 @@ def test_extends_merges_deeply(tmp_path: Path, gap80) -> None:
         ("[transfer_study]\nbases = ['dqn', 'ppo']\n", "'transfer_study.bases' must be one of"),
         ("[observation]\nflags = 3\n", "'observation.flags' must be a string"),
         ("[rule]\ngap_px = -1\n", "'rule.gap_px' must be positive"),
+        ("[rule]\npatience_gaps = -1\n", "'rule.patience_gaps' must be at least 0"),
+        ("[rule]\npatience_gaps = 1.5\n", "'rule.patience_gaps' must be a whole number"),
     ],
 )
 def test_bad_files_name_the_problem_and_the_file(tmp_path: Path, text: str, message: str) -> None:

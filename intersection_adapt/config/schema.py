@@ -161,9 +161,17 @@ class SceneConfig(Checked):
 
 @dataclass(frozen=True)
 class RuleConfig(Checked):
-    """The crossing rule: the smallest gap the ego may pass through."""
+    """The crossing rule: the smallest gap the ego may pass through, and how many acceptable
+    gaps it may let pass.
+
+    An acceptable gap is a maximal run of policy steps, while the ego waits at the line, in
+    which the rule's true-state expert would go (``gap_open(gap_px)``); it is rejected when the
+    run ends with the ego still waiting. With ``patience_gaps = k > 0`` the ego's k-th
+    rejection ends the episode ``frozen`` (the paper's frozen penalty); 0 turns it off.
+    """
 
     gap_px: float = checked(80.0, positive)
+    patience_gaps: int = checked(0, at_least(0))
 
 
 @dataclass(frozen=True)
@@ -438,7 +446,21 @@ class Scenario(Checked):
                 spawns (``scene.largest_gap_px``), so that no crossing could succeed.
         """
         check_gap(self, gap_px)
-        return dataclasses.replace(self, rule=RuleConfig(gap_px=float(gap_px)))
+        return dataclasses.replace(self, rule=dataclasses.replace(self.rule, gap_px=float(gap_px)))
+
+    def with_patience(self, patience_gaps: int) -> Scenario:
+        """The same scenario with another patience (``RuleConfig.patience_gaps``; 0: off).
+
+        Raises:
+            ScenarioError: not an integer >= 0.
+        """
+        if isinstance(patience_gaps, bool) or not isinstance(patience_gaps, int):
+            raise ScenarioError(f"patience_gaps must be an integer >= 0, not {patience_gaps!r}")
+        try:
+            rule = dataclasses.replace(self.rule, patience_gaps=patience_gaps)
+        except ValueError as err:
+            raise ScenarioError(str(err)) from None
+        return dataclasses.replace(self, rule=rule)
 
     def with_flags(self, mode: str | None) -> Scenario:
         """The same scenario with another observation mode (None: unchanged).

@@ -41,9 +41,8 @@ def evaluate_members(q: StackedQ, scenario: Scenario, seeds: list[int]) -> list[
         with th.no_grad():
             return q(th.from_numpy(obs.reshape(k, e, -1))).argmax(dim=2).numpy().reshape(-1)
 
-    outcomes, returns, lengths = play_batched(scenario, list(seeds) * k, act)  # member-major
-    parts = [slice(m * e, (m + 1) * e) for m in range(k)]
-    return [tally(outcomes[p], returns[p], lengths[p]) for p in parts]
+    episodes = play_batched(scenario, list(seeds) * k, act)  # member-major
+    return [tally(episodes[m * e : (m + 1) * e]) for m in range(k)]
 
 
 class EnsembleCurve:

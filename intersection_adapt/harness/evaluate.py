@@ -7,6 +7,7 @@ training stream (``intersection_adapt.seeds``).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -27,7 +28,15 @@ BatchPolicy = Callable[[np.ndarray, BatchedCrossing, np.ndarray], np.ndarray]
 
 @dataclass(frozen=True)
 class EvalResult:
-    """Rates over ``episodes`` (fractions), mean return in the paper's units, mean length."""
+    """Rates over ``episodes`` (fractions), mean return in the paper's units, mean length.
+
+    Attributes:
+        rejected_gaps_mean: acceptable gaps let pass per episode (``GapRule``).
+        median_wait_s: median time waited at the line before going (or until the end) [s].
+        median_delay_s: over the episodes that crossed, the median of the wait behind the
+            rule's own expert on the same traffic [s] (``expert_waits``); None where no
+            episode crossed or no reference was given.
+    """
 
     episodes: int
     accuracy: float
@@ -36,6 +45,30 @@ class EvalResult:
     frozen: float
     mean_return: float
     mean_length: float
+    rejected_gaps_mean: float
+    median_wait_s: float
+    median_delay_s: float | None
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """One row per episode: outcome, unscaled return, length [policy steps], acceptable gaps
+    rejected and time waited at the line [s]; arrays of shape ``(e,)``."""
+
+    outcomes: list[str]
+    returns: np.ndarray
+    lengths: np.ndarray
+    rejected_gaps: np.ndarray
+    wait_s: np.ndarray
+
+    def __getitem__(self, rows: slice) -> Episodes:
+        return Episodes(
+            self.outcomes[rows],
+            self.returns[rows],
+            self.lengths[rows],
+            self.rejected_gaps[rows],
+            self.wait_s[rows],
+        )
 
 
 @dataclass(frozen=True)
@@ -57,9 +90,11 @@ class EvalRequest:
     episodes: int
 
 
-def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
-    """Run one episode per seed and tally the outcomes."""
-    outcomes, returns, lengths = [], [], []
+def evaluate(
+    policy: Policy, env: gym.Env, seeds: list[int], reference_wait_s: np.ndarray | None = None
+) -> EvalResult:
+    """Run one episode per seed and tally the outcomes (``reference_wait_s``: see ``tally``)."""
+    outcomes, returns, lengths, rejected, waits = [], [], [], [], []
     for s in seeds:
         obs, info = env.reset(seed=s)
         total, steps, done = 0.0, 0, False
@@ -71,7 +106,10 @@ def evaluate(policy: Policy, env: gym.Env, seeds: list[int]) -> EvalResult:
         outcomes.append(info["outcome"])
         returns.append(total)
         lengths.append(steps)
-    return tally(outcomes, returns, lengths)
+        rejected.append(info["rejected_gaps"])
+        waits.append(info["wait_s"])
+    episodes = Episodes(outcomes, *(np.asarray(a) for a in (returns, lengths, rejected, waits)))
+    return tally(episodes, reference_wait_s)
 
 
 def greedy(model) -> Policy:
@@ -89,16 +127,26 @@ def expert_batch(gap_px: float) -> BatchPolicy:
     return lambda obs, sim, active: sim.expert_actions(gap_px)[active]
 
 
-def tally(outcomes: list[str], returns, lengths) -> EvalResult:
-    n = len(outcomes)
+def tally(episodes: Episodes, reference_wait_s: np.ndarray | None = None) -> EvalResult:
+    """The rates of ``episodes``; ``reference_wait_s`` ``(e,)``: the rule's expert's wait on
+    the same seeds (``expert_waits``), for the delay."""
+    outcomes, n = episodes.outcomes, len(episodes.outcomes)
+    delay = None
+    if reference_wait_s is not None:
+        crossed = np.isin(outcomes, ("safe", "unsafe"))
+        if crossed.any():
+            delay = float(np.median((episodes.wait_s - reference_wait_s)[crossed]))
     return EvalResult(
         episodes=n,
         accuracy=outcomes.count("safe") / n,
         collision=outcomes.count("collision") / n,
         unsafe=outcomes.count("unsafe") / n,
         frozen=outcomes.count("frozen") / n,
-        mean_return=float(np.mean(returns)),
-        mean_length=float(np.mean(lengths)),
+        mean_return=float(np.mean(episodes.returns)),
+        mean_length=float(np.mean(episodes.lengths)),
+        rejected_gaps_mean=float(np.mean(episodes.rejected_gaps)),
+        median_wait_s=float(np.median(episodes.wait_s)),
+        median_delay_s=delay,
     )
 
 
@@ -106,10 +154,10 @@ def play_batched(
     scenario: Scenario,
     seeds: list[int],
     act: Callable[[np.ndarray, BatchedCrossing, np.ndarray], np.ndarray],
-) -> tuple[list[str], np.ndarray, np.ndarray]:
+) -> Episodes:
     """One episode per seed, all in one ``BatchedCrossing``, stepping the scenes still running
     together. ``act(obs (n, d), sim, active (n,))`` gives every scene's action ``(n,)`` (those
-    of ended scenes are ignored). Returns each episode's outcome, unscaled return and length."""
+    of ended scenes are ignored)."""
     n = len(seeds)
     sim = BatchedCrossing(scenario, n)
     for i, s in enumerate(seeds):
@@ -125,10 +173,33 @@ def play_batched(
         outcome[ended] = out["outcome"][ended]
         active &= ~ended
         obs = out["obs"]
-    return [OUTCOMES[k] for k in outcome], returns, lengths
+    waits = sim.waited / scenario.scene.policy_hz
+    return Episodes([OUTCOMES[k] for k in outcome], returns, lengths, sim.rejected.copy(), waits)
 
 
-def evaluate_batched(policy: BatchPolicy, scenario: Scenario, seeds: list[int]) -> EvalResult:
+def expert_waits(scenario: Scenario, seeds: list[int]) -> np.ndarray:
+    """See ``_expert_waits`` (cached: every run of a process shares its reference)."""
+    return _expert_waits(scenario, tuple(seeds)).copy()
+
+
+@functools.lru_cache(maxsize=16)
+def _expert_waits(scenario: Scenario, seeds: tuple[int, ...]) -> np.ndarray:
+    """The rule's own true-state expert's wait at the line on each seed [s], ``(e,)``: the
+    reference of ``median_delay_s``. The ado traffic never reacts to a waiting ego (cars
+    follow only each other), so an episode's traffic up to the moment the ego goes is the same
+    under every policy, and the two waits are measured on the same gaps."""
+    gap = scenario.rule.gap_px
+    return play_batched(
+        scenario, list(seeds), lambda obs, sim, active: sim.expert_actions(gap)
+    ).wait_s
+
+
+def evaluate_batched(
+    policy: BatchPolicy,
+    scenario: Scenario,
+    seeds: list[int],
+    reference_wait_s: np.ndarray | None = None,
+) -> EvalResult:
     """One episode per seed (``play_batched``): the same episodes as ``evaluate`` on the
     highway-env env with those seeds; the policy sees the running scenes only."""
 
@@ -137,21 +208,28 @@ def evaluate_batched(policy: BatchPolicy, scenario: Scenario, seeds: list[int]) 
         actions[active] = policy(obs[active], sim, active)
         return actions
 
-    return tally(*play_batched(scenario, seeds, act))
+    return tally(play_batched(scenario, seeds, act), reference_wait_s)
 
 
-def model_evaluator(scenario: Scenario, seeds: list[int], sim: str | None = None):
+def model_evaluator(
+    scenario: Scenario, seeds: list[int], sim: str | None = None, delay: bool = False
+):
     """``model -> EvalResult`` of the greedy policy on ``seeds``, on the scenario's simulator
-    (``sim.backend``, or ``sim``): batched, or the highway-env env."""
+    (``sim.backend``, or ``sim``): batched, or the highway-env env. ``delay``: measure the
+    delay behind the rule's expert (one expert play of ``seeds``, on the batched simulator,
+    which equals the highway-env scene)."""
+    reference = expert_waits(scenario, seeds) if delay else None
     if (sim or scenario.sim.backend) == Backend.HIGHWAY:
         env = make_env(scenario)
-        return lambda model: evaluate(greedy(model), env, seeds)
-    return lambda model: evaluate_batched(greedy_batch(model), scenario, seeds)
+        return lambda model: evaluate(greedy(model), env, seeds, reference)
+    return lambda model: evaluate_batched(greedy_batch(model), scenario, seeds, reference)
 
 
 def evaluate_policy(request: EvalRequest) -> EvalResult:
-    """Evaluate ``request.policy`` on its evaluation block."""
+    """Evaluate ``request.policy`` on its evaluation block, with the delay behind the rule's
+    expert."""
     env = make_env(request.scenario)
     policy = make_policy(request.policy, env, request.expert_gap_px, seed=request.block)
     ev = request.scenario.evaluation
-    return evaluate(policy, env, eval_seeds(ev.seed_offset, request.block, request.episodes))
+    seeds = eval_seeds(ev.seed_offset, request.block, request.episodes)
+    return evaluate(policy, env, seeds, expert_waits(request.scenario, seeds))

@@ -107,6 +107,11 @@ class TransferMetrics:
     source_accuracy_before: float | None
     source_accuracy_after: float
     forgetting: float | None
+    # the final evaluation's over-caution (issue 21; absent from older records): acceptable
+    # gaps let pass per episode, frozen share, median delay behind the rule's expert [s]
+    rejected_gaps_mean: float | None = None
+    frozen_share: float | None = None
+    median_delay_s: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

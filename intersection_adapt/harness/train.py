@@ -82,10 +82,10 @@ def shipped_checkpoint(base: str, gap_px: float, scenario: Scenario | None = Non
 
 def final_evaluation(model, scenario: Scenario) -> dict[str, object]:
     """The greedy policy on evaluation block 0 (``evaluation.final_episodes`` episodes), on the
-    scenario's simulator."""
+    scenario's simulator, with its delay behind the rule's expert."""
     ev = scenario.evaluation
     seeds = eval_seeds(ev.seed_offset, 0, ev.final_episodes)
-    return asdict(model_evaluator(scenario, seeds)(model))
+    return asdict(model_evaluator(scenario, seeds, delay=True)(model))
 
 
 def curve_seeds(scenario: Scenario) -> list[int]:

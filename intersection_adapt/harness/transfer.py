@@ -98,7 +98,8 @@ def transfer_metrics(
         points: the run's curve (target rule), from step 0.
         curve_episodes: episodes per curve evaluation.
         bound: the Wilson lower bound that counts as "at the target accuracy".
-        final: the final evaluation (``episodes``, ``accuracy``).
+        final: the final evaluation (``episodes``, ``accuracy``, ``frozen``,
+            ``rejected_gaps_mean``, ``median_delay_s``; the last two may be absent).
         scratch_initial_accuracy: a fresh network's step-0 accuracy (same seed, same episodes).
         scratch: the scratch run of the same seed and budget (its record), or None.
         base_steps: env steps behind the base (``base_env_steps``).
@@ -136,4 +137,7 @@ def transfer_metrics(
         source_accuracy_before=before,
         source_accuracy_after=after,
         forgetting=None if before is None else before - after,
+        rejected_gaps_mean=final.get("rejected_gaps_mean"),
+        frozen_share=final.get("frozen"),
+        median_delay_s=final.get("median_delay_s"),
     )

@@ -105,6 +105,8 @@ class BatchedCrossing:
         self.last = np.full(n, -1)  # the most upstream car's slot
         self.spawned = np.zeros(n, np.int64)
         self.time = np.zeros(n)
+        self.rejected = np.zeros(n, np.int64)  # acceptable gaps let pass (GapRule's count)
+        self.waited = np.zeros(n, np.int64)  # policy steps waited at the line
         self._prediction = None  # predict_go of the current state, once computed
 
     #: Every attribute holding one row per scene (the rest is shared by all scenes).
@@ -129,6 +131,8 @@ class BatchedCrossing:
         "last",
         "spawned",
         "time",
+        "rejected",
+        "waited",
     )
 
     def take(self, rows: np.ndarray) -> BatchedCrossing:
@@ -189,6 +193,7 @@ class BatchedCrossing:
         self.ego_y[i] = 0.0
         self.ego_crashed[i], self.ego_impact[i] = False, np.nan
         self.entry_gap[i], self.time[i] = np.nan, 0.0
+        self.rejected[i], self.waited[i] = 0, 0
         scene = self.scenario.scene
         y = self.despawn_y - self.rngs[i].uniform(0, scene.headway_max_m)
         ys = []
@@ -316,9 +321,13 @@ class BatchedCrossing:
         Returns:
             ``obs`` ``(n, d)`` float32, ``reward`` (the rule's, unscaled) ``(n,)``, ``success``,
             ``crossed``, ``crashed``, ``frozen``, ``terminated``, ``progress`` (bool ``(n,)``),
-            ``gap_px`` (NaN until logged) and ``outcome`` (indices into ``OUTCOMES``).
+            ``gap_px`` (NaN until logged), ``outcome`` (indices into ``OUTCOMES``),
+            ``rejected_gaps`` (int ``(n,)``, so far) and ``wait_s`` (``(n,)``, so far [s]), as
+            ``GapRule`` counts them.
         """
         active = np.ones(self.n, bool) if active is None else np.asarray(active, bool)
+        was_waiting = self.waiting()
+        window = was_waiting & self.gap_open(self.scenario.rule.gap_px)
         self._prediction = None
         scene = self.scenario.scene
         self.time = np.where(active, self.time + 1 / scene.policy_hz, self.time)
@@ -327,13 +336,30 @@ class BatchedCrossing:
         speed_cmd = np.where(go, scene.ego_go_speed_mps, 0.0)
         for frame in range(self.frames):
             self._frame(frame == 0, speed_cmd, active)
+        self._count_gaps(active, was_waiting, window)
         return self._outcome(last_x)
+
+    def _count_gaps(self, active: np.ndarray, was_waiting: np.ndarray, window: np.ndarray) -> None:
+        """``GapRule``'s counts after a step: a step that started and ended waiting is waited;
+        an acceptable gap open before it and closed after it, the ego still waiting, is
+        rejected."""
+        waiting = self.waiting()
+        still_open = waiting & self.gap_open(self.scenario.rule.gap_px)
+        self.waited += active & was_waiting & waiting
+        self.rejected += active & window & waiting & ~still_open
+
+    def waiting(self) -> np.ndarray:
+        """``CrossingEnv.waiting`` for every scene, ``(n,)`` bool."""
+        return self.ego_x <= self.g.ego_start_x_m + 1e-6
 
     def _outcome(self, last_x: np.ndarray) -> dict[str, np.ndarray]:
         g, scenario = self.g, self.scenario
         crossed = self.ego_x >= g.crossed_x_m
         crashed = self.ego_crashed.copy()
-        frozen = (self.time >= scenario.scene.max_duration_s - 1e-9) & ~crossed & ~crashed
+        k = scenario.rule.patience_gaps
+        impatient = (self.rejected >= k) if k > 0 else np.zeros(self.n, bool)
+        timed_out = self.time >= scenario.scene.max_duration_s - 1e-9
+        frozen = (timed_out | impatient) & ~crossed & ~crashed
         progress = self.ego_x > last_x + 1e-9
         gap_px = self.entry_gap * scenario.scene.px_per_m
         rule, r = scenario.rule.gap_px, scenario.rewards
@@ -362,6 +388,8 @@ class BatchedCrossing:
             "progress": progress,
             "gap_px": gap_px,
             "outcome": outcome,
+            "rejected_gaps": self.rejected.copy(),
+            "wait_s": self.waited / scenario.scene.policy_hz,
         }
 
     # --- what the ego sees and what the expert does ------------------------------------------
@@ -396,8 +424,7 @@ class BatchedCrossing:
 
     def expert_actions(self, gap_px: float) -> np.ndarray:
         """``CrossingEnv.expert_action`` for every scene, ``(n,)`` int64."""
-        started = self.ego_x > self.g.ego_start_x_m + 1e-6
-        go = started | self.in_crossing() | self.gap_open(gap_px)
+        go = ~self.waiting() | self.in_crossing() | self.gap_open(gap_px)
         return go.astype(np.int64) * GO
 
     def observe(self) -> np.ndarray:

@@ -158,6 +158,11 @@ class CrossingEnv(AbstractEnv):
         return bool(self.time >= limit and not self.crossed and not self.crashed)
 
     @property
+    def waiting(self) -> bool:
+        """The ego has not moved from the line (where the expert decides from the gap)."""
+        return bool(self.vehicle.position[0] <= self.geometry.ego_start_x_m + 1e-6)
+
+    @property
     def in_crossing(self) -> bool:
         x, g = float(self.vehicle.position[0]), self.geometry
         return bool(abs(x) < g.half_lane_m + g.car_length_m / 2)
@@ -194,8 +199,7 @@ class CrossingEnv(AbstractEnv):
         ``gap_open(gap_px)``. Any threshold works: nothing here reads the observation.
         (``VecEnv.env_method("expert_action", G)`` reaches it through the wrappers.)
         """
-        started = self.vehicle.position[0] > self.geometry.ego_start_x_m + 1e-6
-        if started or self.in_crossing:
+        if not self.waiting or self.in_crossing:
             return GO
         return GO if self.gap_open(gap_px) else STOP
 
@@ -281,7 +285,10 @@ def make_env(
     if gap_px is not None:
         scenario = scenario.with_gap(gap_px)
     env = CrossingEnv(scenario, render_mode=render_mode)
-    return GapRule(env, gap_px=scenario.rule.gap_px, rewards=scenario.rewards)
+    rule = scenario.rule
+    return GapRule(
+        env, gap_px=rule.gap_px, rewards=scenario.rewards, patience_gaps=rule.patience_gaps
+    )
 
 
 if ENV_ID not in gym.registry:

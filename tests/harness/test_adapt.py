@@ -221,7 +221,9 @@ def test_shipped_base_still_meets_its_recorded_accuracy(base) -> None:
     record = json.loads((CHECKPOINT_DIR / f"{base}-gap80.json").read_text())
     scenario = load_scenario("gap80")
     model = load_dqn(CHECKPOINT_DIR / f"{base}-gap80.zip")
-    assert final_evaluation(model, scenario) == record["final_evaluation"]
+    now, recorded = final_evaluation(model, scenario), record["final_evaluation"]
+    assert {key: now[key] for key in recorded} == recorded  # the keys it was recorded with
+    assert now["rejected_gaps_mean"] >= 0 and now["median_delay_s"] is not None  # issue 21's
     assert record["final_evaluation"]["accuracy"] >= (0.9 if base == "dqn" else 0.97)
 
 
@@ -333,7 +335,8 @@ def test_the_family_paper_dqn_base_still_meets_its_recorded_accuracy() -> None:
 
     record = json.loads((FAMILY_BASES / "dqn-gap80-paper.json").read_text())
     model = load_dqn(FAMILY_BASES / "dqn-gap80-paper.zip")
-    assert final_evaluation(model, load_scenario("family")) == record["final_evaluation"]
+    now, recorded = final_evaluation(model, load_scenario("family")), record["final_evaluation"]
+    assert {key: now[key] for key in recorded} == recorded  # the keys it was recorded with
 
 
 @pytest.mark.parametrize(("mode", "gap"), [("paper", "160"), ("none", "140"), ("paper", "100")])

@@ -121,7 +121,13 @@ def test_every_field_of_the_transfer_block_by_hand() -> None:
         points=_curve([0.6, 0.8, 0.95, 0.96]),
         curve_episodes=200,
         bound=0.85,
-        final={"accuracy": 0.9, "episodes": 500},
+        final={
+            "accuracy": 0.9,
+            "episodes": 500,
+            "frozen": 0.04,
+            "rejected_gaps_mean": 0.3,
+            "median_delay_s": 1.2,
+        },
         scratch_initial_accuracy=0.1,
         scratch=SimpleNamespace(transfer=SimpleNamespace(auc=0.4)),
         base_steps=60000,
@@ -146,6 +152,7 @@ def test_every_field_of_the_transfer_block_by_hand() -> None:
     assert m.training_outcomes_by_behaviour["expert"] == {"safe": 5, "frozen": 4}
     assert (m.source_gap_px, m.source_accuracy_before, m.source_accuracy_after) == (80.0, 0.97, 0.7)
     assert m.forgetting == pytest.approx(0.27, abs=1e-12)
+    assert (m.frozen_share, m.rejected_gaps_mean, m.median_delay_s) == (0.04, 0.3, 1.2)
 
 
 def test_the_transfer_block_without_scratch_base_record_or_source_before() -> None:

@@ -4,6 +4,8 @@ mode; and the VecEnv around it behaves as SB3's DummyVecEnv of highway-env cross
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -93,6 +95,61 @@ def test_the_family_scene_agrees_with_the_highway_env_scene(gap, flags) -> None:
             assert OUTCOMES[out["outcome"][i]] == info["outcome"]
             done[i] = terminated
     assert all(envs[i].unwrapped.crossed for i in range(len(seeds)))
+
+
+MODES = list(FlagMode)
+PATIENCE_RULES = (80.0, 120.0, 160.0)
+#: k x rule x mode as a Latin square: every pair of the three appears, in 9 cases.
+PATIENCE_CASES = [
+    (k, rule, MODES[(k + j) % len(MODES)])
+    for k in (1, 2, 3)
+    for j, rule in enumerate(PATIENCE_RULES)
+]
+
+
+def _patience_actions(sim: BatchedCrossing, rule: float) -> np.ndarray:
+    """Scene 0 the 160-px expert (over-cautious under laxer rules), 1 the rule's own expert, 2
+    the 80-px expert, and scene 2 + m (m = 1, 2, 3) the rule's expert once it has let m
+    acceptable gaps pass."""
+    actions = sim.expert_actions(rule)
+    for i, g in enumerate((160.0, rule, 80.0)):
+        actions[i] = sim.expert_actions(g)[i]
+    m = np.arange(sim.n) - 2
+    actions[(m > 0) & (sim.rejected < m)] = 0
+    return actions
+
+
+@pytest.mark.parametrize(("k", "rule", "flags"), PATIENCE_CASES)
+def test_patience_agrees_with_the_highway_env_rule(k, rule, flags) -> None:
+    """``[rule] patience_gaps = k``: both simulators count the same rejected gaps and waiting
+    time at every step, and end the same episodes frozen at the k-th rejection."""
+    base = load_scenario("family").with_gap(rule).with_flags(flags)
+    scenario = dataclasses.replace(base, rule=dataclasses.replace(base.rule, patience_gaps=k))
+    seeds = list(range(6))
+    sim = BatchedCrossing(scenario, len(seeds))
+    envs = [make_env(scenario) for _ in seeds]
+    for i, seed in enumerate(seeds):
+        sim.reset_scene(i, seed)
+        envs[i].reset(seed=seed)
+    done, rejected, impatient = np.zeros(len(seeds), bool), [], 0
+    while not done.all():
+        actions = _patience_actions(sim, rule)
+        out = sim.step(actions, active=~done)
+        for i in np.flatnonzero(~done):
+            obs, _, terminated, _, info = envs[i].step(int(actions[i]))
+            np.testing.assert_allclose(out["obs"][i], obs, atol=TOL, rtol=0)
+            assert out["reward"][i] == info["reward_unscaled"]
+            assert OUTCOMES[out["outcome"][i]] == info["outcome"]
+            assert bool(out["terminated"][i]) == terminated
+            assert out["rejected_gaps"][i] == info["rejected_gaps"] <= k
+            assert out["wait_s"][i] == pytest.approx(info["wait_s"], abs=1e-12)
+            if terminated:
+                done[i] = True
+                rejected.append(info["rejected_gaps"])
+                if info["outcome"] == "frozen":
+                    assert info["rejected_gaps"] == k and envs[i].unwrapped.time < 119.9
+                    impatient += 1
+    assert impatient >= 1 and (k == 1 or any(0 < r < k for r in rejected))
 
 
 def test_the_vecenv_matches_a_dummy_vecenv_of_highway_envs_across_resets() -> None:

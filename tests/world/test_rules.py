@@ -1,11 +1,16 @@
 """The reward table of the gap rules, and the wrapper around the env."""
 
+import dataclasses
+import itertools
+
+import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from intersection_adapt.config import RewardConfig
+from intersection_adapt.config import RewardConfig, RuleConfig, load_scenario
 from intersection_adapt.world.env import CrossingEnv, make_env
+from intersection_adapt.world.expert import GapExpert
 from intersection_adapt.world.rules import GapRule, judge
 
 R = RewardConfig()
@@ -87,6 +92,64 @@ def test_the_judge_is_monotone_in_the_gap_entered(rule, entered, wider) -> None:
 def test_the_rule_records_its_arguments_and_resets_success(gap80) -> None:
     rewards = RewardConfig(scale=0.5)
     rule = GapRule(CrossingEnv(gap80), gap_px=0.5, rewards=rewards)  # any positive gap
-    assert rule._saved_kwargs == {"gap_px": 0.5, "rewards": rewards}  # gymnasium's spec
+    saved = {"gap_px": 0.5, "rewards": rewards, "patience_gaps": 0}
+    assert rule._saved_kwargs == saved  # gymnasium's spec
     _, info = rule.reset(seed=0)
     assert info["is_success"] is False
+
+
+# --- patience: acceptable gaps let pass ---------------------------------------------------------
+
+
+def _patient(k: int, gap_px: float = 80.0):
+    scenario = load_scenario("family").with_gap(gap_px)
+    return make_env(dataclasses.replace(scenario, rule=RuleConfig(gap_px, patience_gaps=k)))
+
+
+def test_rejected_gaps_are_the_open_windows_that_closed_on_a_waiting_ego() -> None:
+    """Counted independently: an ego that always stops, the expert's go-signal at every state;
+    each run of go-signals that ends is one rejected gap, and the k-th ends the episode."""
+    for seed in range(3):
+        env = _patient(0)
+        env.reset(seed=seed)
+        signal = [env.unwrapped.gap_open(80.0)]
+        counts, done = [], False
+        while not done:
+            _, _, done, _, info = env.step(0)
+            signal.append(env.unwrapped.gap_open(80.0))
+            counts.append(info["rejected_gaps"])
+        closed = [int(a and not b) for a, b in itertools.pairwise(signal)]
+        assert counts == list(np.cumsum(closed))
+        assert info["outcome"] == "frozen" and counts[-1] >= 3  # ran out the 120 s
+        assert info["wait_s"] == pytest.approx(len(counts) / 5)  # every step waited
+        for k in (1, 2, 3):
+            env = _patient(k)
+            env.reset(seed=seed)
+            steps, done = 0, False
+            while not done:
+                _, _, done, _, info = env.step(0)
+                steps += 1
+            assert steps == counts.index(k) + 1  # frozen at the k-th rejection
+            assert info["outcome"] == "frozen" and info["rejected_gaps"] == k
+            assert info["reward_unscaled"] == -20000.0
+
+
+def test_an_ego_that_goes_at_its_first_gap_rejects_none_and_waits_until_it_goes() -> None:
+    env = _patient(1)
+    env.reset(seed=4)
+    expert = GapExpert(80.0)
+    steps, go_at, done = 0, None, False
+    while not done:
+        action = expert.act(env)
+        if action == 1 and go_at is None:
+            go_at = steps
+        _, _, done, _, info = env.step(action)
+        steps += 1
+    assert info["outcome"] == "safe" and info["rejected_gaps"] == 0
+    assert info["wait_s"] == pytest.approx(go_at / 5)
+
+
+def test_patience_must_be_a_count() -> None:
+    for bad in (-1, 1.5):
+        with pytest.raises(ValueError, match="patience_gaps"):
+            GapRule(CrossingEnv(load_scenario("gap80")), gap_px=80.0, patience_gaps=bad)

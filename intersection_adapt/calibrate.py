@@ -1,7 +1,7 @@
 """Calibrate a task family: ``python -m intersection_adapt.calibrate --scenario family``.
 
     python -m intersection_adapt.calibrate [--scenario family] [--rules 80 100 120 140 160]
-        [--episodes 500] [--search-episodes 200] [--out results/calibration]
+        [--episodes 500] [--search-episodes 200] [--patience K] [--out results/calibration]
 
 Prints and saves (``calibration.json``, ``calibration.md``) how the expert, the source rule's
 expert, a random policy, "go iff the 120-px paper input" and the best single-input policy of
@@ -24,6 +24,10 @@ FLAGS = {
     "--rules": {"type": cli.positive_float, "nargs": "+", "default": [80, 100, 120, 140, 160]},
     "--episodes": {"type": cli.block_episodes, "default": 500, "help": "held-out, per cell"},
     "--search-episodes": {"type": cli.block_episodes, "default": 200},
+    "--patience": {
+        "type": cli.non_negative_int,
+        "help": "judge with this many acceptable gaps let pass (default: the scenario's)",
+    },
     "--out": {"type": Path, "default": Path("results/calibration")},
 }
 
@@ -34,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument(flag, **options)
     args = p.parse_args(argv)
     scenario = load_scenario(args.scenario)
+    if args.patience is not None:
+        scenario = scenario.with_patience(args.patience)
     rules = [check_gap(scenario, rule, "rule") for rule in args.rules]
     out = cli.writable_dir(args.out, "--out")
     command = cli.command_line("intersection_adapt.calibrate", argv)

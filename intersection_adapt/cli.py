@@ -61,6 +61,17 @@ def positive_int(text: str) -> int:
     return value
 
 
+def non_negative_int(text: str) -> int:
+    """A count that may be 0 (``--patience``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value}")
+    return value
+
+
 def seed_int(text: str) -> int:
     """A run seed: a whole number in ``[0, MAX_SEED)`` (``intersection_adapt.seeds``)."""
     try:

@@ -178,6 +178,8 @@ CASES = {
         ["--episodes", "0"],
         ["--search-episodes", "20000"],
         ["--scenario", "nope"],
+        ["--patience", "-1"],
+        ["--patience", "two"],
         ["--out", "{file}"],
         ["--out", "{under_file}"],
     ],
@@ -381,6 +383,8 @@ MESSAGES = {
         "argument --search-episodes: expected at most 10000 episodes (one evaluation block), got"
     ),
     "calibrate --scenario nope": "{path} no such scenario file",
+    "calibrate --patience -1": "argument --patience: expected a whole number >= 0, got -1",
+    "calibrate --patience two": "argument --patience: expected a whole number, got 'two'",
     "calibrate --out {file}": "--out {path} exists and is not a folder",
     "calibrate --out {under_file}": "--out {path} cannot be used (Not a directory)",
 }

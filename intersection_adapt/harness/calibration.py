@@ -4,7 +4,8 @@ For a scenario and a list of rules (gap thresholds in px), on evaluation episode
 batched simulator:
 
 - ``expert``: the true-state expert of each rule, judged by that rule (it should be ~1);
-- ``expert80``: the source rule's expert judged by every rule (wider rules should fail it);
+- ``expertG``: the G-px expert judged by every rule (wider rules should fail a bold expert;
+  with patience, laxer rules should fail a cautious one);
 - ``random``: uniform stop/go actions, judged by every rule;
 - ``paper120``: under ``paper`` flags, "go iff the 120-px input", judged by every rule;
 - ``single_input``: per observation mode and rule, the best policy "before the ego has moved,
@@ -14,8 +15,11 @@ batched simulator:
 The threshold policies keep going once the ego has moved (as the expert does), which only
 makes them stronger than the literal "go iff input k > t" (that one stops inside the ado lane
 whenever the input drops, and is hit). A policy's episodes do not depend on the rule, only
-their judgement does: each policy is simulated once and judged under every rule from the gap
-it crossed through.
+their judgement does: each policy is simulated once, without patience, counting every rule's
+acceptable gaps let pass, and judged under every rule from the gap it crossed through and, with
+the scenario's patience k, the gaps it let pass (``Played.judge``: patience only ends an episode
+early, at the k-th rejection). Beside each accuracy the table keeps the frozen share, the mean
+rejected gaps and the median delay behind the rule's own expert on the same traffic.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from intersection_adapt.config import Scenario, check_gap
+from intersection_adapt.config import Scenario, ScenarioError, check_gap
 from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.vocab import FlagMode
 from intersection_adapt.world.batched import BatchedCrossing
@@ -50,50 +54,122 @@ class Bounds:
     source_expert_max: float = 0.60  # the source expert under the wider target rules
     random_max: float = 0.20  # a uniformly random policy under every rule
     rewired_max: float = 0.60  # "go iff the 120-px paper input" under the widest rule
-    single_input_max: float = 0.60  # the best single-input paper policy under the widest rule
+    single_input_max: float = 0.60  # the best single-input policy, paper and none, every rule
+    # issue 21: each expert of a pair under the other's rule (both directions)
+    far_pair: tuple[float, float] = (80.0, 160.0)
+    far_pair_max: float = 0.60  # the 160-px expert under 80 is the over-caution bound
+    adjacent_pairs: tuple[tuple[float, float], ...] = ((80.0, 120.0), (120.0, 160.0))
+    adjacent_pair_max: float = 0.80
+
+
+@dataclass(frozen=True)
+class Played:
+    """One row per episode of ``play``, judged afterwards under any of its rules.
+
+    Attributes:
+        rules_px: the rules whose acceptable gaps were counted.
+        crossed: crossed without a collision ``(n,)`` bool.
+        gap: the gap crossed through [px] ``(n,)``, NaN where the ego did not cross.
+        timed_out: ran out the time limit ``(n,)`` bool.
+        rejected: acceptable gaps of each rule let pass before the ego went ``(n, m)``.
+        wait_s: time waited at the line [s] ``(n,)``.
+    """
+
+    rules_px: tuple[float, ...]
+    crossed: np.ndarray
+    gap: np.ndarray
+    timed_out: np.ndarray
+    rejected: np.ndarray
+    wait_s: np.ndarray
+
+    def judge(self, rule_px: float, patience_gaps: int) -> tuple[np.ndarray, np.ndarray]:
+        """(safe ``(n,)``, frozen ``(n,)``) under ``rule_px`` with that patience: exactly the
+        episodes the rule would have played, since the policy sees nothing of the rule, and
+        patience only ends an episode at its k-th rejection, before the ego went."""
+        j = self.rules_px.index(rule_px)
+        impatient = (
+            self.rejected[:, j] >= patience_gaps
+            if patience_gaps > 0
+            else np.zeros_like(self.crossed)
+        )
+        safe = self.crossed & (np.nan_to_num(self.gap, nan=-1.0) >= rule_px) & ~impatient
+        return safe, self.timed_out | impatient
+
+    def outcomes(
+        self, rule_px: float, patience_gaps: int, reference_wait_s: np.ndarray
+    ) -> dict[str, float | None]:
+        """Accuracy, frozen share, mean rejected gaps (at most k) and the median delay behind
+        the rule's expert (``reference_wait_s``) over the crossings, under ``rule_px``."""
+        safe, frozen = self.judge(rule_px, patience_gaps)
+        rejected = self.rejected[:, self.rules_px.index(rule_px)]
+        if patience_gaps > 0:
+            rejected = np.minimum(rejected, patience_gaps)
+        crossed = self.crossed & ~frozen
+        delay = (self.wait_s - reference_wait_s)[crossed]
+        return {
+            "accuracy": float(safe.mean()),
+            "frozen_share": float(frozen.mean()),
+            "rejected_gaps_mean": float(rejected.mean()),
+            "median_delay_s": float(np.median(delay)) if delay.size else None,
+        }
 
 
 def play(
-    scenario: Scenario, policy: PolicyFactory, seeds: list[int], compact_below: float = 0.5
-) -> tuple[np.ndarray, np.ndarray]:
-    """One episode per seed, all in one simulator; once fewer than ``compact_below`` of its
-    scenes are still running, the simulator is cut down to those (``BatchedCrossing.take``;
-    0 never cuts), so that a few long episodes do not cost the whole batch.
+    scenario: Scenario,
+    policy: PolicyFactory,
+    seeds: list[int],
+    rules_px: tuple[float, ...] = (),
+    compact_below: float = 0.5,
+) -> Played:
+    """One episode per seed, all in one simulator, without patience (``Played.judge`` applies
+    it afterwards); the acceptable gaps of each rule ``rules_px`` are counted as ``GapRule``
+    counts its own. Once fewer than ``compact_below`` of its scenes are still running, the
+    simulator is cut down to those (``BatchedCrossing.take``; 0 never cuts), so that a few
+    long episodes do not cost the whole batch.
 
     Args:
         policy: ``rows -> SimPolicy`` for the scenes ``rows`` (indices into ``seeds``).
-
-    Returns:
-        (crossed without a collision ``(n,)`` bool, the gap crossed through [px] ``(n,)``, NaN
-        where the ego did not cross).
     """
-    n = len(seeds)
-    sim = BatchedCrossing(scenario, n)
+    n, rules_px = len(seeds), tuple(float(r) for r in rules_px)
+    sim = BatchedCrossing(scenario.with_patience(0), n)
     for i, s in enumerate(seeds):
         sim.reset_scene(i, int(s))
     rows = np.arange(n)  # the original index of each scene of ``sim``
     act = policy(rows)
     obs, active = sim.observe(), np.ones(n, bool)
     crossed, gap = np.zeros(n, bool), np.full(n, np.nan)
+    timed_out, wait = np.zeros(n, bool), np.zeros(n)
+    rejected = np.zeros((n, len(rules_px)), np.int64)
     step = 0
     while active.any():
         actions = np.where(active, act(obs, sim, step), 0)
+        windows = _windows(sim, rules_px)
         out = sim.step(actions, active)
+        closed = windows & ~_windows(sim, rules_px) & sim.waiting()[:, None]
+        rejected[rows] += closed & active[:, None]
         ended = active & out["terminated"]
         crossed[rows[ended]] = (out["crossed"] & ~out["crashed"])[ended]
         gap[rows[ended]] = out["gap_px"][ended]
+        timed_out[rows[ended]] = out["frozen"][ended]
+        wait[rows[ended]] = out["wait_s"][ended]
         active &= ~ended
         obs, step = out["obs"], step + 1
         if active.any() and active.mean() < compact_below:
             keep = np.flatnonzero(active)
             sim, rows, obs, active = sim.take(keep), rows[keep], obs[keep], active[keep]
             act = policy(rows)
-    return crossed, np.where(crossed, gap, np.nan)
+    return Played(rules_px, crossed, np.where(crossed, gap, np.nan), timed_out, rejected, wait)
 
 
-def accuracy(crossed: np.ndarray, gap: np.ndarray, rule_px: float) -> float:
+def _windows(sim: BatchedCrossing, rules_px: tuple[float, ...]) -> np.ndarray:
+    """Per scene and rule: the ego waits and the rule's expert would go, ``(n, m)`` bool."""
+    waiting = sim.waiting()
+    return np.stack([waiting & sim.gap_open(r) for r in rules_px], axis=1).reshape(sim.n, -1)
+
+
+def accuracy(played: Played, rule_px: float, patience_gaps: int = 0) -> float:
     """The fraction of episodes crossing safely under the rule ``rule_px``."""
-    return float(np.mean(crossed & (np.nan_to_num(gap, nan=-1.0) >= rule_px)))
+    return float(played.judge(rule_px, patience_gaps)[0].mean())
 
 
 def expert_policy(gap_px: float) -> PolicyFactory:
@@ -142,56 +218,61 @@ def _candidates(scenario: Scenario) -> dict[str, list[tuple[int, float]]]:
     }
 
 
-def _play_candidates(scenario: Scenario, mode: str, cands, seeds):
-    """Every candidate on every seed in one simulator; (crossed, gap) shaped ``(c, e)``."""
+def _play_candidates(scenario: Scenario, mode: str, cands, seeds, rules) -> Played:
+    """Every candidate on every seed in one simulator, candidate-major (``c * e`` rows)."""
     e = len(seeds)
     inputs = np.repeat([i for i, _ in cands], e)
     thresholds = np.repeat([t for _, t in cands], e)
-    crossed, gap = play(
-        scenario.with_flags(mode), threshold_policy(inputs, thresholds), list(seeds) * len(cands)
+    return play(
+        scenario.with_flags(mode),
+        threshold_policy(inputs, thresholds),
+        list(seeds) * len(cands),
+        rules,
     )
-    return crossed.reshape(len(cands), e), gap.reshape(len(cands), e)
 
 
 def best_single_input(
     scenario: Scenario, rules: list[float], search: list[int], held_out: list[int]
 ) -> dict[str, dict[str, dict[str, float]]]:
-    """Per mode and rule: the best (input, threshold) on ``search``, scored on ``held_out``."""
+    """Per mode and rule: the best (input, threshold) on ``search``, scored on ``held_out``,
+    both judged with the scenario's patience."""
     cands = _candidates(scenario)
-    k = scenario.scene.observed_ado
+    k, patience, e = scenario.scene.observed_ado, scenario.rule.patience_gaps, len(search)
     flag_cands = cands[FlagMode.PAPER][len(cands[FlagMode.NONE]) :]
-    played = {"positions": _play_candidates(scenario, FlagMode.NONE, cands[FlagMode.NONE], search)}
+    played = {
+        "positions": _play_candidates(scenario, FlagMode.NONE, cands[FlagMode.NONE], search, rules)
+    }
     for mode in (FlagMode.PAPER, FlagMode.ORACLE):
-        played[mode] = _play_candidates(scenario, mode, flag_cands, search)
-    held: dict[tuple[str, int, float], tuple[np.ndarray, np.ndarray]] = {}
+        played[mode] = _play_candidates(scenario, mode, flag_cands, search, rules)
+    held: dict[tuple[str, int, float], Played] = {}
 
-    def held_out_play(mode: str, i: int, t: float):
+    def held_out_play(mode: str, i: int, t: float) -> Played:
         """The held-out episodes of "go iff input i > t", played once: a position input's
         episodes are the same in every mode (only the flag inputs differ)."""
         key = ("positions" if i < k else mode, i, t)
         if key not in held:
             policy = threshold_policy(np.full(len(held_out), i), np.full(len(held_out), t))
-            held[key] = play(scenario.with_flags(mode), policy, held_out)
+            held[key] = play(scenario.with_flags(mode), policy, held_out, rules)
         return held[key]
+
+    def scores(p: Played, rule: float) -> np.ndarray:
+        return p.judge(rule, patience)[0].reshape(-1, e).mean(axis=1)
 
     out: dict[str, dict[str, dict[str, float]]] = {}
     for mode in FlagMode:
-        crossed, gap = played["positions"]
-        if mode != FlagMode.NONE:
-            crossed = np.concatenate([crossed, played[mode][0]])
-            gap = np.concatenate([gap, played[mode][1]])
         out[mode] = {}
         for rule in rules:
-            scores = np.mean(crossed & (np.nan_to_num(gap, nan=-1.0) >= rule), axis=1)
-            best = int(np.argmax(scores))
+            score = scores(played["positions"], rule)
+            if mode != FlagMode.NONE:
+                score = np.concatenate([score, scores(played[mode], rule)])
+            best = int(np.argmax(score))
             i, t = cands[mode][best]
-            c, g = held_out_play(mode, i, t)
             out[mode][f"{rule:g}"] = {
                 "input": int(i),
                 "input_name": input_name(i, k, scenario.flag_gaps_px),
                 "threshold": float(t),
-                "search_accuracy": float(scores[best]),
-                "accuracy": accuracy(c, g, rule),
+                "search_accuracy": float(score[best]),
+                "accuracy": accuracy(held_out_play(mode, i, t), rule, patience),
             }
     return out
 
@@ -212,55 +293,63 @@ def calibrate(
     search_episodes: int = 200,
     source_px: float = 80.0,
     rewired_input_px: float = 120.0,
+    bounds: Bounds | None = None,
 ) -> dict[str, object]:
-    """The calibration table of ``scenario`` under ``rules`` (see the module docstring).
+    """The calibration table of ``scenario`` under ``rules`` (see the module docstring), every
+    episode judged with the scenario's patience (``rule.patience_gaps``).
 
     Raises:
         ScenarioError: a rule wider than any gap the scenario spawns.
     """
     for rule in rules:
         check_gap(scenario, rule, "rule")
+    rules = [float(r) for r in rules]
+    if source_px not in rules:
+        raise ScenarioError(f"the source rule {source_px:g} px must be one of the rules")
+    bounds = bounds or Bounds()
+    patience = scenario.rule.patience_gaps
     ev = scenario.evaluation
     held_out = eval_seeds(ev.seed_offset, CALIBRATION_BLOCK, episodes)
     search = eval_seeds(ev.seed_offset, SEARCH_BLOCK, search_episodes)
-    rows: dict[str, dict[str, float]] = {"expert": {}}
-    for rule in rules:
-        crossed, gap = play(scenario, expert_policy(rule), held_out)
-        rows["expert"][f"{rule:g}"] = accuracy(crossed, gap, rule)
-    flag = (
-        scenario.flag_gaps_px.index(rewired_input_px)
-        if rewired_input_px in scenario.flag_gaps_px
-        else None
-    )
     policies: dict[str, tuple[Scenario, PolicyFactory]] = {
-        f"expert{source_px:g}": (scenario, expert_policy(source_px)),
-        "random": (scenario, random_policy(CALIBRATION_BLOCK, episodes, max_steps(scenario))),
+        f"expert{rule:g}": (scenario, expert_policy(rule)) for rule in rules
     }
-    if flag is not None:
+    policies["random"] = (scenario, random_policy(CALIBRATION_BLOCK, episodes, max_steps(scenario)))
+    if rewired_input_px in scenario.flag_gaps_px:
+        flag = scenario.flag_gaps_px.index(rewired_input_px)
         k = scenario.scene.observed_ado + FIRST_FLAG + flag
         policies[f"{FlagMode.PAPER}{rewired_input_px:g}"] = (
             scenario.with_flags(FlagMode.PAPER),
             threshold_policy(np.full(episodes, k), np.full(episodes, 0.5)),
         )
-    for name, (sc, policy) in policies.items():
-        crossed, gap = play(sc, policy, held_out)
-        rows[name] = {f"{rule:g}": accuracy(crossed, gap, rule) for rule in rules}
+    played = {name: play(sc, policy, held_out, rules) for name, (sc, policy) in policies.items()}
+    reference = {f"{r:g}": played[f"expert{r:g}"].wait_s for r in rules}
+    outcomes = {
+        name: {f"{r:g}": p.outcomes(r, patience, reference[f"{r:g}"]) for r in rules}
+        for name, p in played.items()
+    }
+    rows = {"expert": {f"{r:g}": outcomes[f"expert{r:g}"][f"{r:g}"]["accuracy"] for r in rules}}
+    for name, by_rule in outcomes.items():
+        rows[name] = {rule: o["accuracy"] for rule, o in by_rule.items()}
     single = best_single_input(scenario, rules, search, held_out)
     return {
         "scenario": scenario.name,
-        "rules_px": [float(r) for r in rules],
+        "rules_px": rules,
+        "patience_gaps": patience,
         "episodes": episodes,
         "search_episodes": search_episodes,
         "blocks": {"held_out": CALIBRATION_BLOCK, "search": SEARCH_BLOCK},
         "thresholds": [float(t) for t in THRESHOLDS],
         "rows": rows,
+        "outcomes": outcomes,
         "single_input": single,
-        "checks": checks(rows, single, rules, source_px, rewired_input_px, Bounds()),
+        "checks": checks(rows, single, rules, source_px, rewired_input_px, bounds),
     }
 
 
 def checks(rows, single, rules, source_px, rewired_px, bounds: Bounds) -> list[dict[str, object]]:
     """Each bound, its measured value and whether it is met."""
+    names = [f"{r:g}" for r in rules]
     widest = f"{max(rules):g}"
     wider = [f"{r:g}" for r in rules if r > rewired_px - 1e-9]
     out = []
@@ -275,6 +364,13 @@ def checks(rows, single, rules, source_px, rewired_px, bounds: Bounds) -> list[d
     for rule in wider:
         acc = rows[f"expert{source_px:g}"][rule]
         check(f"expert {source_px:g} under rule {rule}", acc, bounds.source_expert_max, False)
+    pairs = [(p, bounds.far_pair_max) for p in [bounds.far_pair]]
+    pairs += [(p, bounds.adjacent_pair_max) for p in bounds.adjacent_pairs]
+    for (a, b), limit in pairs:
+        a, b = f"{a:g}", f"{b:g}"
+        if a in names and b in names:
+            check(f"expert {a} under rule {b}", rows[f"expert{a}"][b], limit, False)
+            check(f"expert {b} under rule {a}", rows[f"expert{b}"][a], limit, False)
     for rule, acc in rows["random"].items():
         check(f"random under rule {rule}", acc, bounds.random_max, False)
     if f"{FlagMode.PAPER}{rewired_px:g}" in rows:
@@ -285,8 +381,15 @@ def checks(rows, single, rules, source_px, rewired_px, bounds: Bounds) -> list[d
             bounds.rewired_max,
             False,
         )
-    acc = single[FlagMode.PAPER][widest]["accuracy"]
-    check(f"paper: best single-input policy, rule {widest}", acc, bounds.single_input_max, False)
+    for mode in (FlagMode.PAPER, FlagMode.NONE):
+        for rule in names:
+            acc = single[mode][rule]["accuracy"]
+            check(
+                f"{mode}: best single-input policy, rule {rule}",
+                acc,
+                bounds.single_input_max,
+                False,
+            )
     return out
 
 
@@ -295,10 +398,18 @@ def to_markdown(table: dict[str, object]) -> str:
     rules = [f"{r:g}" for r in table["rules_px"]]
     head = "| policy | " + " | ".join(f"rule {r} px" for r in rules) + " |\n"
     head += "|---|" + "---:|" * len(rules) + "\n"
+    patience = table.get("patience_gaps", 0)
+    judged = (
+        f"with patience {patience} (the {patience}-th acceptable gap let pass ends an episode "
+        "frozen)"
+        if patience
+        else "without patience"
+    )
     lines = [
         f"Calibration of scenario `{table['scenario']}`: {table['episodes']} held-out episodes "
         f"per cell (evaluation block {table['blocks']['held_out']}); single-input policies "
-        f"chosen on {table['search_episodes']} episodes of block {table['blocks']['search']}.",
+        f"chosen on {table['search_episodes']} episodes of block {table['blocks']['search']}; "
+        f"judged {judged}.",
         "",
         head.rstrip("\n"),
     ]
@@ -312,9 +423,25 @@ def to_markdown(table: dict[str, object]) -> str:
             for c in (by_rule[r] for r in rules)
         )
         lines.append(f"| best single input, {mode} | {cells} |")
+    if "outcomes" in table:
+        lines += [
+            "",
+            "Frozen share / acceptable gaps let pass per episode / median delay behind the "
+            "rule's own expert on the same traffic [s] (over the crossings):",
+            "",
+            head.rstrip("\n"),
+        ]
+        for name, by_rule in table["outcomes"].items():
+            cells = " | ".join(_outcome_cell(by_rule[r]) for r in rules)
+            lines.append(f"| {name} | {cells} |")
     lines += ["", "| check | value | bound | met |", "|---|---:|---|---|"]
     for c in table["checks"]:
         lines.append(
             f"| {c['check']} | {c['value']:.3f} | {c['bound']} | {'yes' if c['met'] else 'NO'} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _outcome_cell(o: dict[str, float | None]) -> str:
+    delay = "-" if o["median_delay_s"] is None else f"{o['median_delay_s']:.1f}"
+    return f"{o['frozen_share']:.2f} / {o['rejected_gaps_mean']:.2f} / {delay}"

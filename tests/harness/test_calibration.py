@@ -14,10 +14,13 @@ from intersection_adapt.harness.calibration import (
     threshold_policy,
     to_markdown,
 )
+from intersection_adapt.harness.evaluate import play_batched
 from intersection_adapt.seeds import eval_seeds
 
 FAMILY = load_scenario("family")
+PATIENT = FAMILY.with_patience(1)
 SEEDS = eval_seeds(FAMILY.evaluation.seed_offset, 7, 60)
+RULES = (80.0, 120.0, 160.0)
 
 
 @pytest.mark.parametrize(
@@ -30,32 +33,81 @@ SEEDS = eval_seeds(FAMILY.evaluation.seed_offset, 7, 60)
     ids=["random", "thresholds", "expert"],
 )
 def test_cutting_the_simulator_down_changes_no_episode(policy) -> None:
-    whole = play(FAMILY, policy, SEEDS, compact_below=0.0)
-    cut = play(FAMILY, policy, SEEDS, compact_below=0.9)
-    np.testing.assert_array_equal(whole[0], cut[0])
-    np.testing.assert_array_equal(whole[1], cut[1])
+    whole = play(FAMILY, policy, SEEDS, RULES, compact_below=0.0)
+    cut = play(FAMILY, policy, SEEDS, RULES, compact_below=0.9)
+    for field in ("crossed", "gap", "timed_out", "rejected", "wait_s"):
+        np.testing.assert_array_equal(getattr(whole, field), getattr(cut, field))
 
 
 def test_a_policy_is_judged_by_the_gap_it_crossed_through() -> None:
-    crossed, gap = play(FAMILY, expert_policy(160.0), SEEDS)
+    played = play(FAMILY, expert_policy(160.0), SEEDS, (160.0, 170.0))
+    crossed, gap = played.crossed, played.gap
     assert crossed.mean() > 0.95 and (gap[crossed] >= 160).all()
-    assert accuracy(crossed, gap, 160.0) == 1.0
-    assert accuracy(crossed, gap, 170.0) < 1.0  # some crossed through gaps of 160..170 px
+    assert accuracy(played, 160.0) == 1.0
+    assert accuracy(played, 170.0) < 1.0  # some crossed through gaps of 160..170 px
 
 
-def test_the_family_meets_its_bounds_on_a_few_hundred_episodes() -> None:
-    table = calibrate(FAMILY, [80.0, 120.0, 160.0], episodes=300, search_episodes=20)
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_judging_afterwards_is_playing_with_patience(k) -> None:
+    """Each policy is played once without patience and judged under every rule with patience
+    k afterwards: per episode, the same outcome, rejected gaps and wait as playing it under
+    that rule with patience k (``GapRule``'s counts, which the equality tests tie to
+    highway-env)."""
+    policies = {
+        "expert160": (expert_policy(160.0), lambda sim: sim.expert_actions(160.0)),
+        "expert80": (expert_policy(80.0), lambda sim: sim.expert_actions(80.0)),
+    }
+    for name, (factory, act) in policies.items():
+        played = play(FAMILY, factory, SEEDS, RULES)
+        for rule in RULES:
+            scenario = FAMILY.with_gap(rule).with_patience(k)
+            episodes = play_batched(scenario, SEEDS, lambda obs, sim, active, a=act: a(sim))
+            safe, frozen = played.judge(rule, k)
+            outcomes = np.array(episodes.outcomes)
+            np.testing.assert_array_equal(safe, outcomes == "safe", err_msg=f"{name} {rule}")
+            np.testing.assert_array_equal(frozen, outcomes == "frozen", err_msg=f"{name} {rule}")
+            j = RULES.index(rule)
+            np.testing.assert_array_equal(
+                np.minimum(played.rejected[:, j], k), episodes.rejected_gaps
+            )
+    cautious = play(FAMILY, expert_policy(160.0), SEEDS, RULES)
+    assert cautious.judge(80.0, k)[1].mean() > 0.3  # the cautious expert freezes under 80
+
+
+def test_the_patient_family_meets_its_bounds_on_a_few_hundred_episodes() -> None:
+    """The bounds of issue 21 on the v1 scene with patience 1: both directions fail."""
+    table = calibrate(PATIENT, [80.0, 120.0, 160.0], episodes=300, search_episodes=20)
     failed = [c for c in table["checks"] if not c["met"]]
     assert not failed, failed
     rows = table["rows"]
-    # the rules really differ: the source expert degrades as the rule widens
+    # the rules really differ, both ways: a bold expert fails stricter rules, a cautious one
+    # laxer rules
     assert rows["expert80"]["80"] > rows["expert80"]["120"] > rows["expert80"]["160"]
+    assert rows["expert160"]["160"] > rows["expert160"]["120"] > rows["expert160"]["80"]
+    assert rows["expert160"]["80"] <= 0.6
     single = table["single_input"]
-    assert single["paper"]["160"]["accuracy"] <= 0.60
+    assert max(single[m][r]["accuracy"] for m in ("paper", "none") for r in ("80", "160")) <= 0.6
     # the oracle's own flag solves its rule: the leak the paper and none modes remove
     assert single["oracle"]["120"]["accuracy"] >= 0.95
     assert single["oracle"]["120"]["input_name"] == "flag 120 px"
-    assert "| check |" in to_markdown(table)
+    outcomes = table["outcomes"]
+    assert outcomes["expert160"]["80"]["frozen_share"] > 0.3
+    assert outcomes["expert80"]["80"]["median_delay_s"] == 0.0
+    # with patience 1 a crossing that was not frozen went through the first acceptable gap
+    assert outcomes["expert160"]["120"]["median_delay_s"] == 0.0
+    markdown = to_markdown(table)
+    assert "| check |" in markdown and "with patience 1" in markdown
+
+
+def test_without_patience_a_cautious_expert_passes_every_laxer_rule() -> None:
+    """The blindness issue 21 fixes, kept measurable: the v1 family without patience."""
+    seeds = eval_seeds(FAMILY.evaluation.seed_offset, 3, 200)
+    cautious = play(FAMILY, expert_policy(160.0), seeds, RULES)
+    reference = play(FAMILY, expert_policy(80.0), seeds, RULES).wait_s
+    lax = cautious.outcomes(80.0, 0, reference)
+    assert lax["accuracy"] > 0.95 and lax["frozen_share"] == 0.0
+    assert lax["median_delay_s"] > 3.0 and lax["rejected_gaps_mean"] > 1.0
+    assert cautious.outcomes(80.0, 1, reference)["accuracy"] <= 0.6
 
 
 def test_a_rule_no_gap_reaches_is_refused() -> None:

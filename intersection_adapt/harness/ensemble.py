@@ -33,13 +33,24 @@ from intersection_adapt.world.batched import BatchedCrossing
 
 def evaluate_members(q: StackedQ, scenario: Scenario, seeds: list[int]) -> list[EvalResult]:
     """Each member's greedy policy for one episode per seed, all ``K * len(seeds)`` episodes
-    in one ``BatchedCrossing``: member ``k``'s result equals ``evaluate_batched`` of its
-    network alone on ``seeds``."""
+    in one ``BatchedCrossing`` (cut down as episodes end): member ``k``'s result equals
+    ``evaluate_batched`` of its network alone on ``seeds``."""
     k, e = q.k, len(seeds)
 
-    def act(obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray) -> np.ndarray:
+    def act(obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray, rows) -> np.ndarray:
+        member = rows // e  # episodes are member-major
+        if len(rows) == k * e:
+            x = th.from_numpy(obs.reshape(k, e, -1))
+            with th.no_grad():
+                return q(x).argmax(dim=2).numpy().reshape(-1)
+        # the scenes left, padded per member to one (k, b, d) batch
+        counts = np.bincount(member, minlength=k)
+        slot = np.arange(len(rows)) - np.repeat(np.cumsum(counts) - counts, counts)
+        x = np.zeros((k, max(int(counts.max()), 1), obs.shape[1]), np.float32)
+        x[member, slot] = obs
         with th.no_grad():
-            return q(th.from_numpy(obs.reshape(k, e, -1))).argmax(dim=2).numpy().reshape(-1)
+            best = q(th.from_numpy(x)).argmax(dim=2).numpy()
+        return best[member, slot]
 
     episodes = play_batched(scenario, list(seeds) * k, act)  # member-major
     return [tally(episodes[m * e : (m + 1) * e]) for m in range(k)]

@@ -150,31 +150,40 @@ def tally(episodes: Episodes, reference_wait_s: np.ndarray | None = None) -> Eva
     )
 
 
+#: (observations of the simulator's scenes ``(m, d)``, the simulator, the running ones among
+#: them ``(m,)``, each scene's index into the seeds played ``(m,)``) -> actions ``(m,)``.
+SceneAct = Callable[[np.ndarray, BatchedCrossing, np.ndarray, np.ndarray], np.ndarray]
+
+
 def play_batched(
-    scenario: Scenario,
-    seeds: list[int],
-    act: Callable[[np.ndarray, BatchedCrossing, np.ndarray], np.ndarray],
+    scenario: Scenario, seeds: list[int], act: SceneAct, compact_below: float = 0.5
 ) -> Episodes:
     """One episode per seed, all in one ``BatchedCrossing``, stepping the scenes still running
-    together. ``act(obs (n, d), sim, active (n,))`` gives every scene's action ``(n,)`` (those
-    of ended scenes are ignored)."""
+    together. ``act(obs, sim, active, rows)`` gives the actions of the simulator's scenes (those
+    of ended scenes are ignored). Once fewer than ``compact_below`` of its scenes are running,
+    the simulator is cut down to those (``BatchedCrossing.take``, which changes no episode; 0
+    never cuts), so that a few long episodes do not cost the whole batch."""
     n = len(seeds)
     sim = BatchedCrossing(scenario, n)
     for i, s in enumerate(seeds):
         sim.reset_scene(i, s)
-    obs, active = sim.observe(), np.ones(n, bool)
+    obs, active, rows = sim.observe(), np.ones(n, bool), np.arange(n)
     returns, lengths = np.zeros(n), np.zeros(n, np.int64)
-    outcome = np.zeros(n, np.int64)
+    outcome, rejected, waits = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n)
     while active.any():
-        out = sim.step(np.where(active, act(obs, sim, active), 0), active)
-        returns[active] += out["reward"][active]
-        lengths[active] += 1
+        out = sim.step(np.where(active, act(obs, sim, active, rows), 0), active)
+        returns[rows[active]] += out["reward"][active]
+        lengths[rows[active]] += 1
         ended = active & out["terminated"]
-        outcome[ended] = out["outcome"][ended]
+        outcome[rows[ended]] = out["outcome"][ended]
+        rejected[rows[ended]] = out["rejected_gaps"][ended]
+        waits[rows[ended]] = out["wait_s"][ended]
         active &= ~ended
         obs = out["obs"]
-    waits = sim.waited / scenario.scene.policy_hz
-    return Episodes([OUTCOMES[k] for k in outcome], returns, lengths, sim.rejected.copy(), waits)
+        if active.any() and active.mean() < compact_below:
+            keep = np.flatnonzero(active)
+            sim, rows, obs, active = sim.take(keep), rows[keep], obs[keep], active[keep]
+    return Episodes([OUTCOMES[k] for k in outcome], returns, lengths, rejected, waits)
 
 
 def expert_waits(scenario: Scenario, seeds: list[int]) -> np.ndarray:
@@ -190,7 +199,7 @@ def _expert_waits(scenario: Scenario, seeds: tuple[int, ...]) -> np.ndarray:
     under every policy, and the two waits are measured on the same gaps."""
     gap = scenario.rule.gap_px
     return play_batched(
-        scenario, list(seeds), lambda obs, sim, active: sim.expert_actions(gap)
+        scenario, list(seeds), lambda obs, sim, active, rows: sim.expert_actions(gap)
     ).wait_s
 
 
@@ -203,7 +212,7 @@ def evaluate_batched(
     """One episode per seed (``play_batched``): the same episodes as ``evaluate`` on the
     highway-env env with those seeds; the policy sees the running scenes only."""
 
-    def act(obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray) -> np.ndarray:
+    def act(obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray, rows) -> np.ndarray:
         actions = np.zeros(len(obs), np.int64)
         actions[active] = policy(obs[active], sim, active)
         return actions

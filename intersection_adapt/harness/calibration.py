@@ -357,7 +357,10 @@ def checks(rows, single, rules, source_px, rewired_px, bounds: Bounds) -> list[d
     def check(what: str, value: float, limit: float, at_least: bool) -> None:
         ok = value >= limit if at_least else value <= limit
         sign = ">=" if at_least else "<="
-        out.append({"check": what, "value": value, "bound": f"{sign} {limit:g}", "met": bool(ok)})
+        bound = f"{sign} {limit:g}"
+        if any(c["check"] == what and c["bound"] == bound for c in out):
+            return  # one check stated by two bounds (the source expert under the widest rule)
+        out.append({"check": what, "value": value, "bound": bound, "met": bool(ok)})
 
     for rule, acc in rows["expert"].items():
         check(f"expert {rule} under rule {rule}", acc, bounds.expert_min, True)
@@ -400,8 +403,8 @@ def to_markdown(table: dict[str, object]) -> str:
     head += "|---|" + "---:|" * len(rules) + "\n"
     patience = table.get("patience_gaps", 0)
     judged = (
-        f"with patience {patience} (the {patience}-th acceptable gap let pass ends an episode "
-        "frozen)"
+        f"with patience {patience} (an episode ends frozen once its ego has let {patience} "
+        "acceptable gap(s) of the rule pass)"
         if patience
         else "without patience"
     )

@@ -96,7 +96,8 @@ def test_the_patient_family_meets_its_bounds_on_a_few_hundred_episodes() -> None
     # with patience 1 a crossing that was not frozen went through the first acceptable gap
     assert outcomes["expert160"]["120"]["median_delay_s"] == 0.0
     markdown = to_markdown(table)
-    assert "| check |" in markdown and "with patience 1" in markdown
+    assert "| check |" in markdown and "with patience 1 " in markdown
+    assert len({(c["check"], c["bound"]) for c in table["checks"]}) == len(table["checks"])
 
 
 def test_without_patience_a_cautious_expert_passes_every_laxer_rule() -> None:

@@ -1,10 +1,12 @@
 """The adaptation harness: ``python -m intersection_adapt.adapt --base dqn --gap 120``.
 
     python -m intersection_adapt.adapt --base dqn|bc|scratch --gap G [--regime policy+expert]
-        [--steps N] [--seed S] [--base-checkpoint PATH] [--scenario gap120] [--out DIR]
+        [--steps N] [--seed S] [--base-checkpoint PATH] [--source-gap 80] [--scenario gap120]
+        [--out DIR]
         [--video N] [--no-hud] [--force | --resume] [--tensorboard DIR]
 
-``dqn`` and ``bc`` retrain the shipped gap-80 checkpoints (``checkpoints/BASE-gap80.zip``)
+``dqn`` and ``bc`` retrain the shipped checkpoints of the source rule ``--source-gap`` (default
+80: ``checkpoints/BASE-gap80.zip``; a scenario's bases in ``checkpoints/FOLDER/BASE-gapG-FLAGS``)
 unless ``--base-checkpoint`` names another; ``scratch`` starts from a fresh network (the control
 the paper lacks). Outputs go to ``--out`` (default ``runs/adapt-BASE-gapG-seedS``); ``--resume``
 continues an interrupted run exactly. What is retrained and how: ``harness/adapt.py``.
@@ -32,6 +34,12 @@ FLAGS = {
     "--scenario": {"default": "gap120", "help": "scenario name or path (default gap120)"},
     "--out": {"type": Path, "help": "run folder (default runs/adapt-BASE-gapG-seedS)"},
     "--scratch-reference": {"type": Path, "help": "finished scratch run: transfer_ratio"},
+    "--source-gap": {
+        "type": cli.positive_float,
+        "default": 80.0,
+        "help": "the rule the base was trained on [px]: which shipped base, and where "
+        "forgetting is measured (default 80)",
+    },
 }
 
 

@@ -93,6 +93,9 @@ CASES = {
         # the oracle base seen through `none` flags: other spaces
         ["--base", "dqn", "--gap", "120", "--flags", "none", "--base-checkpoint", "{oracle_zip}"],
         ["--base", "dqn", "--gap", "120", "--flags", "none"],  # no shipped oracle base for none
+        ["--base", "dqn", "--gap", "120", "--source-gap", "0"],
+        ["--base", "dqn", "--gap", "120", "--source-gap", "151"],
+        ["--base", "bc", "--gap", "120", "--source-gap", "100"],  # no shipped base of that rule
         *(["--base", "dqn", "--gap", "120", "--scenario", f"{{{n}}}"] for n in BAD_TOML),
     ],
     "train": [
@@ -234,6 +237,13 @@ MESSAGES = {
     "adapt --base dqn --gap 120 --base-checkpoint {missing_zip}": (
         "checkpoint {path} does not exist"
     ),
+    "adapt --base dqn --gap 120 --source-gap 0": (
+        "argument --source-gap: expected a positive number, got 0"
+    ),
+    "adapt --base dqn --gap 120 --source-gap 151": (
+        "the --source-gap of 151 px is wider than any gap scenario 'smoke' spawns"
+    ),
+    "adapt --base bc --gap 120 --source-gap 100": "checkpoint {path} does not exist",
     "adapt --base scratch --gap 120 --base-checkpoint {missing_zip}": (
         "--base scratch takes no --base-checkpoint"
     ),

@@ -24,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from intersection_adapt.agents.checkpoints import check_spaces, load_dqn
 from intersection_adapt.agents.dqn import RegimeDQN, dqn_kwargs, new_dqn, seed_run
-from intersection_adapt.config import Scenario, as_dict, load_scenario
+from intersection_adapt.config import Scenario, as_dict, check_gap, load_scenario
 from intersection_adapt.errors import UsageError, tensorboard_dir, writable_dir
 from intersection_adapt.harness import snapshots
 from intersection_adapt.harness.curves import CurveCallback, from_csv, plot, summarise, to_csv
@@ -67,6 +67,9 @@ class AdaptRun:
         video_dir: where the videos go.
         hud: draw the overlay on the videos.
         tensorboard: SB3's TensorBoard log folder (None: no log).
+        scratch_reference: the scratch run of the same seed (for ``transfer_ratio``).
+        source_gap_px: the rule the base was trained on [px]: where the shipped base is found,
+            and the rule forgetting is measured on.
     """
 
     base: str
@@ -84,6 +87,7 @@ class AdaptRun:
     hud: bool = True
     tensorboard: Path | None = None
     scratch_reference: RunSummary | None = None
+    source_gap_px: float = BASE_GAP_PX
 
 
 @dataclass(frozen=True)
@@ -108,6 +112,7 @@ class AdaptRequest:
     sim: str | None = None
     flags: str | None = None
     scratch_reference: Path | None = None
+    source_gap: float = BASE_GAP_PX
 
 
 def prepare(request: AdaptRequest, command: str) -> AdaptRun:
@@ -118,11 +123,12 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
     """
     r = request
     scenario = load_scenario(r.scenario).with_gap(r.gap).with_sim(r.sim).with_flags(r.flags)
+    check_gap(scenario, r.source_gap, "--source-gap")
     path = r.base_checkpoint
     if r.base == BaseKind.SCRATCH and path is not None:
         raise UsageError("--base scratch takes no --base-checkpoint")
     if path is None and r.base != BaseKind.SCRATCH:
-        path = shipped_checkpoint(r.base, BASE_GAP_PX, scenario)
+        path = shipped_checkpoint(r.base, r.source_gap, scenario)
     if path is not None and not r.resume:
         check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
     if r.video:
@@ -153,6 +159,7 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         hud=not r.no_hud,
         tensorboard=tensorboard,
         scratch_reference=reference,
+        source_gap_px=float(r.source_gap),
     )
 
 
@@ -355,7 +362,7 @@ def _transfer(run: AdaptRun, model: RegimeDQN, points: list) -> tuple[TransferMe
     scenario = run.scenario
     ev = scenario.evaluation
     final = final_evaluation(model, scenario)
-    source = scenario.with_gap(BASE_GAP_PX)
+    source = scenario.with_gap(run.source_gap_px)
     after = final_evaluation(model, source)["accuracy"]
     if run.base == BaseKind.SCRATCH:
         scratch_initial, before = points[0].accuracy, None
@@ -374,7 +381,7 @@ def _transfer(run: AdaptRun, model: RegimeDQN, points: list) -> tuple[TransferMe
         scratch=run.scratch_reference,
         base_steps=base_env_steps(run.base_path),
         safety=model.training_outcomes or {},
-        source={"gap_px": BASE_GAP_PX, "before": before, "after": after},
+        source={"gap_px": run.source_gap_px, "before": before, "after": after},
     )
     if run.base == BaseKind.SCRATCH:
         metrics = replace(metrics, scratch_auc=metrics.auc, transfer_ratio=1.0)

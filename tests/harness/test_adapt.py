@@ -358,3 +358,30 @@ def test_adapt_picks_the_family_base_of_its_mode(mode, gap, tmp_path, capsys) ->
     assert set(summary["transfer"]) >= TRANSFER_KEYS
     base_steps = json.loads(zip_.with_suffix(".json").read_text())["env_steps"]
     assert summary["transfer"]["total_env_steps"] == base_steps + 400
+
+
+def test_the_source_rule_is_where_forgetting_is_measured(tmp_path, capsys) -> None:
+    """``--source-gap G``: the transfer block names G, and the accuracies back on the source
+    are the base's and the adapted model's under G (here 120, with the 80-px paper base)."""
+    from intersection_adapt.agents.checkpoints import load_dqn
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.harness.train import final_evaluation
+
+    family = Path(__file__).resolve().parents[2] / "scenarios" / "family.toml"
+    small = tmp_path / "family_small.toml"
+    small.write_text(
+        f'extends = "{family}"\n[evaluation]\ncurve_episodes = 10\nfinal_episodes = 40\n'
+        "[adapt]\nsteps = 200\nlearning_starts = 100\neval_every_steps = 200\n"
+    )
+    zip_ = FAMILY_BASES / "dqn-gap80-paper.zip"
+    out = tmp_path / "run"
+    argv = ["--base", "dqn", "--gap", "160", "--source-gap", "120", "--flags", "paper"]
+    argv += ["--scenario", str(small), "--base-checkpoint", str(zip_), "--out", str(out)]
+    assert _in_process([*argv, "--no-progress"], capsys) == (0, "")
+    transfer = json.loads((out / "summary.json").read_text())["transfer"]
+    source = load_scenario(small).with_flags("paper").with_gap(120.0)
+    before = final_evaluation(load_dqn(zip_), source)["accuracy"]
+    assert transfer["source_gap_px"] == 120.0
+    assert transfer["source_accuracy_before"] == before
+    assert before != final_evaluation(load_dqn(zip_), source.with_gap(80.0))["accuracy"]
+    assert {"rejected_gaps_mean", "frozen_share", "median_delay_s"} <= set(transfer)

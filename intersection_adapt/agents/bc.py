@@ -7,6 +7,12 @@ with the expert's action. The Q-network of a fresh ``RegimeDQN`` (the same 16-10
 the DQN base) is trained on the labels, with the one-hot MSE of the paper (the Q-values regress
 onto 0/1) or cross-entropy, and its target network is synchronised before saving, so the result
 is an ordinary SB3 DQN checkpoint.
+
+Two options of imitation-learning practice (``[bc]``): ``dagger`` rounds, in which the roll-outs
+after the first follow the network trained so far and the expert relabels every state it
+visits (the states a waiting learner reaches, where the expert would go, are the ones its own
+roll-outs never show); and a ``class_balanced`` loss, in which each label's states weigh as
+much in total as the other's (the expert's roll-outs are mostly "stop").
 """
 
 from __future__ import annotations
@@ -23,9 +29,18 @@ from intersection_adapt.world.expert import GapExpert
 
 
 def collect(
-    env: gym.Env, expert: GapExpert, seeds: list[int], cfg: BCConfig, rng: np.random.Generator
+    env: gym.Env,
+    expert: GapExpert,
+    seeds: list[int],
+    cfg: BCConfig,
+    rng: np.random.Generator,
+    learner: Callable[[np.ndarray], int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Roll out one episode per seed; return states ``(n, obs_dim)`` and expert labels ``(n,)``."""
+    """Roll out one episode per seed; return states ``(n, obs_dim)`` and expert labels ``(n,)``.
+
+    Args:
+        learner: ``obs -> action`` to follow instead of the expert (DAgger); None: the expert.
+    """
     states, labels = [], []
     for s in seeds:
         obs, _ = env.reset(seed=s)
@@ -35,7 +50,7 @@ def collect(
             label = expert.act(env)
             states.append(obs)
             labels.append(label)
-            action = label
+            action = label if learner is None else int(learner(obs))
             if perturbed and rng.random() < cfg.perturb_prob:
                 action = int(rng.integers(env.action_space.n))
             obs, _, terminated, truncated, _ = env.step(action)
@@ -43,14 +58,31 @@ def collect(
     return np.asarray(states, dtype=np.float32), np.asarray(labels, dtype=np.int64)
 
 
-def bc_loss(q: th.Tensor, labels: th.Tensor, target: str) -> th.Tensor:
+def bc_loss(
+    q: th.Tensor, labels: th.Tensor, target: str, weights: th.Tensor | None = None
+) -> th.Tensor:
     """One-hot MSE (Q-values regress onto the one-hot expert action), cross-entropy, or
-    ``q``: MSE onto value targets ``(n, 2)`` (the dose study's Monte-Carlo Q-values)."""
-    if target == "onehot":
-        return F.mse_loss(q, F.one_hot(labels, q.shape[1]).to(q.dtype))
+    ``q``: MSE onto value targets ``(n, 2)`` (the dose study's Monte-Carlo Q-values).
+    ``weights`` ``(n,)``: each state's weight in the mean (one-hot and cross-entropy)."""
     if target == "q":
         return F.mse_loss(q, labels)
-    return F.cross_entropy(q, labels)
+    onehot = F.one_hot(labels, q.shape[1]).to(q.dtype)
+    if weights is None:  # the unweighted losses exactly as they always were
+        return F.mse_loss(q, onehot) if target == "onehot" else F.cross_entropy(q, labels)
+    if target == "onehot":
+        per_state = ((q - onehot) ** 2).mean(dim=1)
+    else:
+        per_state = F.cross_entropy(q, labels, reduction="none")
+    return (per_state * weights).mean()
+
+
+def balanced_weights(labels: np.ndarray, n_actions: int = 2) -> np.ndarray:
+    """``n / (n_actions * n_label)`` per state ``(n,)`` float32: every label present weighs
+    ``n / n_actions`` in total, and the weights average 1 when every label is present."""
+    counts = np.bincount(labels, minlength=n_actions).astype(np.float64)
+    present = int((counts > 0).sum())
+    weights = len(labels) / (present * counts[labels])
+    return weights.astype(np.float32)
 
 
 def fit(
@@ -62,6 +94,7 @@ def fit(
     batch_size: int,
     rng: np.random.Generator,
     epochs: int,
+    weights: np.ndarray | None = None,
 ) -> float:
     """``epochs`` shuffled passes over the data with ``bc_loss(target)``; returns the last
     epoch's mean loss.
@@ -69,8 +102,10 @@ def fit(
     Args:
         states: ``(n, obs_dim)`` float32.
         labels: expert actions ``(n,)`` int64, or value targets ``(n, 2)`` float32 for ``q``.
+        weights: per-state loss weights ``(n,)`` (None: equal).
     """
     x, y = th.from_numpy(states), th.from_numpy(labels)
+    w = None if weights is None else th.from_numpy(weights)
     q_net.train()
     mean = float("nan")
     for _ in range(epochs):
@@ -78,7 +113,7 @@ def fit(
         losses = []
         for start in range(0, len(x), batch_size):
             idx = order[start : start + batch_size]
-            loss = bc_loss(q_net(x[idx]), y[idx], target)
+            loss = bc_loss(q_net(x[idx]), y[idx], target, None if w is None else w[idx])
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -119,8 +154,9 @@ def train_bc(
     states = np.zeros((0, env.observation_space.shape[0]), dtype=np.float32)
     labels = np.zeros(0, dtype=np.int64)
     episodes = 0
-    for part in parts:
-        s, y = collect(env, expert, [int(v) for v in part], cfg, rng)
+    for i, part in enumerate(parts):
+        learner = _greedy(model) if cfg.dagger and i > 0 else None
+        s, y = collect(env, expert, [int(v) for v in part], cfg, rng, learner)
         states, labels = np.concatenate([states, s]), np.concatenate([labels, y])
         episodes += len(part)
         loss = fit(
@@ -132,8 +168,20 @@ def train_bc(
             cfg.batch_size,
             rng,
             cfg.epochs_per_round,
+            balanced_weights(labels) if cfg.class_balanced else None,
         )
         model.q_net_target.load_state_dict(model.q_net.state_dict())
         if after_round is not None:
             after_round(len(states), episodes, loss)
     return len(states)
+
+
+def _greedy(model) -> Callable[[np.ndarray], int]:
+    """The network's greedy action for one observation (DAgger's roll-out policy)."""
+
+    def act(obs: np.ndarray) -> int:
+        with th.no_grad():
+            q = model.q_net(th.as_tensor(obs, dtype=th.float32).unsqueeze(0))
+        return int(q.argmax(dim=1).item())
+
+    return act

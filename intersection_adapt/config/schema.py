@@ -299,6 +299,12 @@ class BCConfig(Checked):
     learning_rate: float = checked(1e-3, positive)
     # "onehot" (MSE on one-hot expert actions, the paper's) or "ce"
     target: str = checked("onehot", one_of("onehot", "ce"))
+    # DAgger (Ross et al., AISTATS 2011): after the first round, the roll-outs follow the
+    # network trained so far (greedy, perturbed as above), every state still labelled by the
+    # expert; false: every round follows the expert
+    dagger: bool = False
+    # weigh each state by n / (2 n_label), so that the rare "go" labels count as much as "stop"
+    class_balanced: bool = False
 
     def check(self) -> None:
         if self.rounds > self.episodes:

@@ -1,7 +1,7 @@
 """The claim-by-claim report: ``python -m intersection_adapt.report``.
 
     python -m intersection_adapt.report [--grid results/grid] [--intersection results/intersection]
-        [--family results/family] [--calibration results/calibration]
+        [--family results/family-v1] [--calibration results/family-v1/calibration]
         [--grid-dose results/grid-dose] [--crossing-dose results/crossing-dose]
         [--out results/REPORT.md]
         [--readme README.md | --no-readme] [--allow-mixed]
@@ -22,8 +22,8 @@ from intersection_adapt.analysis.report import ReportRequest, build_report
 FLAGS = {
     "--grid": {"type": Path, "default": Path("results/grid")},
     "--intersection": {"type": Path, "default": Path("results/intersection")},
-    "--family": {"type": Path, "default": Path("results/family")},
-    "--calibration": {"type": Path, "default": Path("results/calibration")},
+    "--family": {"type": Path, "default": Path("results/family-v1")},
+    "--calibration": {"type": Path, "default": Path("results/family-v1/calibration")},
     "--grid-dose": {"type": Path, "default": Path("results/grid-dose")},
     "--crossing-dose": {"type": Path, "default": Path("results/crossing-dose")},
     "--out": {"type": Path, "default": Path("results/REPORT.md")},

@@ -1,5 +1,6 @@
 """Scenario files: every one loads and builds an env; bad files fail with a clear message."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +95,21 @@ def test_a_parent_beside_the_file_wins_over_a_shipped_one(tmp_path: Path) -> Non
     (tmp_path / "family.toml").write_text("[scene]\nmax_duration_s = 7.0\n")
     (tmp_path / "child.toml").write_text('extends = "family"\n')
     assert load_scenario(tmp_path / "child.toml").scene.max_duration_s == 7.0
+
+
+def test_the_family_is_the_v1_family_with_patience_1() -> None:
+    """``family`` extends ``family-v1`` (today's results' scenario) by patience only, and keeps
+    its bases in their own folder; the dose study stays on v1."""
+    v1, family = load_scenario("family-v1"), load_scenario("family")
+    assert (v1.rule.patience_gaps, family.rule.patience_gaps) == (0, 1)
+    assert family == dataclasses.replace(
+        v1,
+        name="family",
+        description=family.description,
+        rule=v1.rule.__class__(gap_px=80.0, patience_gaps=1),
+        bases_folder="family-v2",
+    )
+    assert v1.bases_folder == "family" and load_scenario("family-dose").rule.patience_gaps == 0
 
 
 def test_spellings_become_enum_members() -> None:

@@ -72,7 +72,7 @@ def bc_loss(
     if target == "onehot":
         per_state = ((q - onehot) ** 2).mean(dim=1)
     else:
-        per_state = F.cross_entropy(q, labels, reduction="none")
+        per_state = -F.log_softmax(q, dim=1).gather(1, labels[:, None]).squeeze(1)
     return (per_state * weights).mean()
 
 

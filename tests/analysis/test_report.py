@@ -131,8 +131,8 @@ def test_the_report_builds_from_the_shipped_results_and_equals_the_shipped_files
         intersection=results / "intersection",
         out=tmp_path / "REPORT.md",
         readme=readme,
-        family=results / "family",
-        calibration=results / "calibration",
+        family=results / "family-v1",
+        calibration=results / "family-v1" / "calibration",
         grid_dose=results / "grid-dose",
         crossing_dose=results / "crossing-dose",
     )

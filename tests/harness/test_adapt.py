@@ -301,7 +301,7 @@ def test_every_run_writes_its_transfer_metrics_and_pairs_with_scratch(tmp_path) 
 def test_a_scratch_reference_of_another_run_is_refused(tmp_path, capsys) -> None:
     other = tmp_path / "other"
     other.mkdir()
-    shipped = ROOT / "results/family/paper/gap120/policy+expert/seed1/scratch/summary.json"
+    shipped = ROOT / "results/family-v1/paper/gap120/policy+expert/seed1/scratch/summary.json"
     record = json.loads(shipped.read_text())
     assert (record["base"], record["seed"]) == ("scratch", 1)
     (other / "summary.json").write_text(json.dumps({**record, "gap_px": 120.0}))
@@ -335,13 +335,13 @@ def test_the_family_paper_dqn_base_still_meets_its_recorded_accuracy() -> None:
 
     record = json.loads((FAMILY_BASES / "dqn-gap80-paper.json").read_text())
     model = load_dqn(FAMILY_BASES / "dqn-gap80-paper.zip")
-    now, recorded = final_evaluation(model, load_scenario("family")), record["final_evaluation"]
+    now, recorded = final_evaluation(model, load_scenario("family-v1")), record["final_evaluation"]
     assert {key: now[key] for key in recorded} == recorded  # the keys it was recorded with
 
 
 @pytest.mark.parametrize(("mode", "gap"), [("paper", "160"), ("none", "140"), ("paper", "100")])
 def test_adapt_picks_the_family_base_of_its_mode(mode, gap, tmp_path, capsys) -> None:
-    family = Path(__file__).resolve().parents[2] / "scenarios" / "family.toml"
+    family = Path(__file__).resolve().parents[2] / "scenarios" / "family-v1.toml"
     small = tmp_path / "family_small.toml"
     small.write_text(
         f'extends = "{family}"\n[evaluation]\ncurve_episodes = 10\nfinal_episodes = 20\n'
@@ -367,7 +367,7 @@ def test_the_source_rule_is_where_forgetting_is_measured(tmp_path, capsys) -> No
     from intersection_adapt.config import load_scenario
     from intersection_adapt.harness.train import final_evaluation
 
-    family = Path(__file__).resolve().parents[2] / "scenarios" / "family.toml"
+    family = Path(__file__).resolve().parents[2] / "scenarios" / "family-v1.toml"
     small = tmp_path / "family_small.toml"
     small.write_text(
         f'extends = "{family}"\n[evaluation]\ncurve_episodes = 10\nfinal_episodes = 40\n'

@@ -17,8 +17,8 @@ from intersection_adapt.harness.calibration import (
 from intersection_adapt.harness.evaluate import play_batched
 from intersection_adapt.seeds import eval_seeds
 
-FAMILY = load_scenario("family")
-PATIENT = FAMILY.with_patience(1)
+FAMILY = load_scenario("family-v1")  # no patience
+PATIENT = load_scenario("family")  # the v1 scene with patience 1
 SEEDS = eval_seeds(FAMILY.evaluation.seed_offset, 7, 60)
 RULES = (80.0, 120.0, 160.0)
 
@@ -61,7 +61,7 @@ def test_judging_afterwards_is_playing_with_patience(k) -> None:
         played = play(FAMILY, factory, SEEDS, RULES)
         for rule in RULES:
             scenario = FAMILY.with_gap(rule).with_patience(k)
-            episodes = play_batched(scenario, SEEDS, lambda obs, sim, active, a=act: a(sim))
+            episodes = play_batched(scenario, SEEDS, lambda obs, sim, active, rows, a=act: a(sim))
             safe, frozen = played.judge(rule, k)
             outcomes = np.array(episodes.outcomes)
             np.testing.assert_array_equal(safe, outcomes == "safe", err_msg=f"{name} {rule}")
@@ -75,7 +75,8 @@ def test_judging_afterwards_is_playing_with_patience(k) -> None:
 
 
 def test_the_patient_family_meets_its_bounds_on_a_few_hundred_episodes() -> None:
-    """The bounds of issue 21 on the v1 scene with patience 1: both directions fail."""
+    """``calibrate --scenario family`` meets the bounds of issue 21 (the v1 scene with patience
+    1): a cautious expert fails a laxer rule as a bold one fails a stricter rule."""
     table = calibrate(PATIENT, [80.0, 120.0, 160.0], episodes=300, search_episodes=20)
     failed = [c for c in table["checks"] if not c["met"]]
     assert not failed, failed

@@ -24,7 +24,7 @@ def test_the_traffic_does_not_react_to_a_waiting_ego() -> None:
     """Two egos on the same seeds, one that never goes and the 80-px expert: every ado car is at
     the same place at every step, before and after the expert's ego went (cars follow only each
     other). So the delay of one policy behind another compares waits on the same gaps."""
-    scenario = load_scenario("family")
+    scenario = load_scenario("family-v1")
     seeds = list(range(12))
     waiting, going = BatchedCrossing(scenario, len(seeds)), BatchedCrossing(scenario, len(seeds))
     for i, s in enumerate(seeds):
@@ -62,7 +62,7 @@ def test_delay_is_the_wait_behind_the_rules_expert_on_crossed_episodes() -> None
 
 
 def test_a_cautious_expert_is_delayed_and_rejects_gaps_and_the_rules_own_is_not() -> None:
-    scenario = load_scenario("family")
+    scenario = load_scenario("family-v1")
     seeds = eval_seeds(scenario.evaluation.seed_offset, 3, 60)
     reference = expert_waits(scenario, seeds)
     own = evaluate_batched(expert_batch(80.0), scenario, seeds, reference)
@@ -73,7 +73,7 @@ def test_a_cautious_expert_is_delayed_and_rejects_gaps_and_the_rules_own_is_not(
 
 
 def test_the_highway_evaluation_tallies_the_same_waits_and_rejections() -> None:
-    scenario = load_scenario("family")
+    scenario = load_scenario("family-v1")
     seeds = eval_seeds(scenario.evaluation.seed_offset, 3, 8)
     reference = expert_waits(scenario, seeds)
     expert = GapExpert(120.0)

@@ -15,7 +15,7 @@ GAMMA = 0.99
 
 @pytest.fixture(scope="module")
 def family():
-    return load_scenario("family")
+    return load_scenario("family-v1")
 
 
 @pytest.fixture(scope="module")

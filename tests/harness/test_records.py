@@ -21,7 +21,7 @@ from intersection_adapt.vocab import BaseKind
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = {
     "reproduction": ROOT / "results/intersection/seed0/adapt-dqn/summary.json",
-    "transfer": ROOT / "results/family/paper/gap120/policy+expert/seed0/dqn/summary.json",
+    "transfer": ROOT / "results/family-v1/paper/gap120/policy+expert/seed0/dqn/summary.json",
     "dose": ROOT / "results/crossing-dose/adapt/bc-q/seed0/n1000/seed0/summary.json",
 }
 

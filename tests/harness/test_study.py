@@ -162,7 +162,7 @@ def test_study_refuses_mixed_provenance(tmp_path, monkeypatch, here, earlier, re
 
 
 def test_the_transfer_plan_runs_scratch_first_and_pairs_every_base_with_it(tmp_path) -> None:
-    first, second = plan(StudyRun([0, 1, 2, 3, 4, 5], tmp_path, "family", design="transfer"))
+    first, second = plan(StudyRun([0, 1, 2, 3, 4, 5], tmp_path, "family-v1", design="transfer"))
     # headline: 2 modes x 2 targets x 6 seeds; scratch first, then dqn and bc
     assert len(first) == 2 * 2 * 6 and {t.base for t in first} == {"scratch"}
     headline = [t for t in second if t.regime == "policy+expert"]
@@ -183,7 +183,7 @@ def test_the_transfer_plan_runs_scratch_first_and_pairs_every_base_with_it(tmp_p
 
 def test_the_transfer_study_refuses_missing_bases_before_any_work(tmp_path) -> None:
     scenario = tmp_path / "fam.toml"
-    family = Path(__file__).resolve().parents[2] / "scenarios" / "family.toml"
+    family = Path(__file__).resolve().parents[2] / "scenarios" / "family-v1.toml"
     scenario.write_text(f'extends = "{family}"\nbases_folder = "nowhere"\n')
     out = tmp_path / "out"
     argv = ["--design", "transfer", "--scenario", str(scenario), "--out", str(out)]

@@ -30,8 +30,8 @@ class ReportRequest:
     readme: Path | None = None
     allow_mixed: bool = False
     config: ReportConfig = field(default_factory=ReportConfig)
-    family: Path = field(default_factory=lambda: Path("results/family"))
-    calibration: Path = field(default_factory=lambda: Path("results/calibration"))
+    family: Path = field(default_factory=lambda: Path("results/family-v1"))
+    calibration: Path = field(default_factory=lambda: Path("results/family-v1/calibration"))
     grid_dose: Path = field(default_factory=lambda: Path("results/grid-dose"))
     crossing_dose: Path = field(default_factory=lambda: Path("results/crossing-dose"))
 

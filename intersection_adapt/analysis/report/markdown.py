@@ -125,7 +125,14 @@ def family_section(inputs: ReportInputs, measured: Measured, cfg, figures: dict,
     f = inputs.family
     if not f.runs:
         return []
-    out = ["## The task family: transfer where the task needs learning\n"]
+    out = [
+        "## The task family, v1: transfer where the task needs learning\n",
+        "**Version 1 of the family (`scenarios/family-v1.toml`), blind to over-caution**: its "
+        "rules never fail an ego for waiting, so a policy that waits for a very wide gap passes "
+        'every rule at once (docs/family.md, "Patience"). The family is now judged with '
+        "patience (`scenarios/family.toml`); its transfer study reruns on it. These runs were "
+        "made when this scenario was named `family`.\n",
+    ]
     if inputs.calibration_md is not None:
         out += [
             "### Calibration (`python -m intersection_adapt.calibrate`)\n",

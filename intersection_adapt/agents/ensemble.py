@@ -36,7 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch as th
-import torch.nn.functional as F
 
 from intersection_adapt.agents.dqn import END_OUTCOMES, RegimeDQN
 from intersection_adapt.config import Scenario
@@ -75,13 +74,16 @@ def member_rngs(stream: str, seed: int) -> tuple[np.random.Generator, np.random.
 class StackedQ:
     """K multilayer perceptrons of one architecture with stacked parameters.
 
-    Layer ``l`` of member ``k`` is ``weights[l][k]`` ``(in, out)`` and ``biases[l][k]``
-    ``(1, out)``: an SB3 ``QNetwork``'s ``Linear`` layers transposed, ReLU between them.
+    Layer ``l`` of member ``k`` is ``weights[l][k]`` ``(out, in)`` and ``biases[l][k]``
+    ``(out, 1)``: an SB3 ``QNetwork``'s ``Linear`` layers in their own layout, ReLU between
+    them. Activations run feature-major, ``(K, features, batch)``: with 2 actions the last
+    layer is then a ``(2, hidden) @ (hidden, batch)`` product per member, about 2.5 times
+    faster on this CPU than ``(batch, hidden) @ (hidden, 2)`` (``docs/crossing.md``).
     """
 
     def __init__(self, weights: list[th.Tensor], biases: list[th.Tensor]):
-        self.weights = [w.detach().clone().requires_grad_(True) for w in weights]
-        self.biases = [b.detach().clone().requires_grad_(True) for b in biases]
+        self.weights = [w.detach().clone().contiguous() for w in weights]
+        self.biases = [b.detach().clone().contiguous() for b in biases]
 
     @property
     def k(self) -> int:
@@ -100,24 +102,42 @@ class StackedQ:
     def of(cls, q_nets: list[th.nn.Module]) -> StackedQ:
         """The stack of ``q_nets`` (SB3 ``QNetwork`` instances of one architecture)."""
         layers = [cls.linears(q) for q in q_nets]
-        weights = [
-            th.stack([m[i].weight.detach().T for m in layers]) for i in range(len(layers[0]))
-        ]
-        biases = [
-            th.stack([m[i].bias.detach()[None] for m in layers]) for i in range(len(layers[0]))
-        ]
+        depth = len(layers[0])
+        weights = [th.stack([m[i].weight.detach() for m in layers]) for i in range(depth)]
+        biases = [th.stack([m[i].bias.detach()[:, None] for m in layers]) for i in range(depth)]
         return cls(weights, biases)
+
+    def activations(self, x: th.Tensor) -> list[th.Tensor]:
+        """Every layer's input and the output, feature-major: ``[x^T, h_1, ..., q^T]``, from
+        observations ``x`` ``(K, B, D)``; ``q^T`` is ``(K, A, B)``. No autograd graph."""
+        out = [x.transpose(1, 2)]
+        last = len(self.weights) - 1
+        with th.no_grad():
+            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+                a = th.baddbmm(b, w, out[-1])
+                out.append(a.relu_() if i < last else a)  # in place: one tensor fewer
+        return out
 
     def forward(self, x: th.Tensor) -> th.Tensor:
         """Q-values ``(K, B, A)`` of observations ``(K, B, D)``, each member on its own rows."""
-        last = len(self.weights) - 1
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = th.baddbmm(b, x, w)
-            if i < last:
-                x = x.relu_()  # in place: one (K, B, hidden) tensor fewer (about 12% faster)
-        return x
+        return self.activations(x)[-1].transpose(1, 2)
 
     __call__ = forward
+
+    def gradients(self, acts: list[th.Tensor], grad_q: th.Tensor) -> None:
+        """Back-propagate ``grad_q`` ``(K, A, B)`` (the loss's gradient in ``q^T``) through the
+        layers whose ``activations`` are ``acts``, into each parameter's ``.grad``: what
+        autograd computes, written out (faster here, ``docs/crossing.md``)."""
+        g = grad_q
+        with th.no_grad():
+            for i in range(len(self.weights) - 1, -1, -1):
+                w, b = self.weights[i], self.biases[i]
+                w.grad = th.bmm(g, acts[i].transpose(1, 2))
+                b.grad = g.sum(dim=2, keepdim=True)
+                if i:
+                    g = th.bmm(w.transpose(1, 2), g)
+                    # ReLU's gradient, in place: zero where the layer's output was zero
+                    th.ops.aten.threshold_backward.grad_input(g, acts[i], 0, grad_input=g)
 
     def copy_from(self, other: StackedQ) -> None:
         """Copy ``other``'s values in place (the target network's hard update)."""
@@ -129,8 +149,8 @@ class StackedQ:
         """Member ``k``'s values into ``q_net`` (an SB3 ``QNetwork`` of the architecture)."""
         with th.no_grad():
             for m, w, b in zip(self.linears(q_net), self.weights, self.biases, strict=True):
-                m.weight.copy_(w[k].T)
-                m.bias.copy_(b[k, 0])
+                m.weight.copy_(w[k])
+                m.bias.copy_(b[k, :, 0])
 
 
 def clip_per_member(params: list[th.Tensor], max_norm: float) -> th.Tensor:
@@ -239,7 +259,7 @@ def _adam_of(models: list[RegimeDQN], params: list[th.Tensor]) -> th.optim.Adam:
 
 def _stack_state(states, j: int, key: str, is_bias: int) -> th.Tensor:
     parts = [s[j][key] for s in states]
-    return th.stack([p[None] for p in parts]) if is_bias else th.stack([p.T for p in parts])
+    return th.stack([p[:, None] for p in parts]) if is_bias else th.stack(parts)
 
 
 def _linear_params(model: RegimeDQN) -> list[th.Tensor]:
@@ -293,7 +313,7 @@ class EnsembleDQN:
         self.total_steps = float("inf")  # the current learn() call's budget (none yet: progress 1)
         self.n_calls = 0
         self.n_updates = np.array([m._n_updates for m in models])
-        self.loss_fn = F.smooth_l1_loss if first.loss == "huber" else F.mse_loss
+        self.huber = first.loss == "huber"  # else the mean squared error
         self.last_loss = float("nan")  # the members' mean loss over the last train() call
 
     # --- acting ---------------------------------------------------------------------------
@@ -334,18 +354,32 @@ class EnsembleDQN:
 
     # --- learning ---------------------------------------------------------------------------
     def update(self, batch: Batch) -> th.Tensor:
-        """One gradient step of every member on its own batch; returns the members' mean loss."""
+        """One gradient step of every member on its own batch; returns the members' mean loss.
+
+        SB3's ``DQN.train`` step per member, with the backward pass written out
+        (``StackedQ.gradients``): the loss is each member's mean over its batch, so member
+        ``k``'s gradient is its own."""
+        b = batch.obs.shape[1]
         with th.no_grad():
-            next_q = self.target(batch.next_obs).max(dim=2, keepdim=True).values
-            target = batch.rewards + (1 - batch.dones) * self.models[0].gamma * next_q
-        current = th.gather(self.q(batch.obs), dim=2, index=batch.actions)
-        # the sum over members of each member's mean loss: member k's gradient is its own
-        loss = self.loss_fn(current, target, reduction="sum") / current.shape[1]
-        self.adam.zero_grad()
-        loss.backward()
+            next_q = self.target.activations(batch.next_obs)[-1].max(dim=1, keepdim=True).values
+            gamma = self.models[0].gamma
+            target = batch.rewards.transpose(1, 2) + (1 - batch.dones.transpose(1, 2)) * (
+                gamma * next_q
+            )  # (K, 1, B)
+            acts = self.q.activations(batch.obs)
+            index = batch.actions.transpose(1, 2)
+            error = acts[-1].gather(1, index) - target
+            if self.huber:  # smooth L1 with beta 1, as F.smooth_l1_loss
+                size = error.abs()
+                losses = th.where(size < 1, 0.5 * error.square(), size - 0.5)
+                slope = error.clamp(-1.0, 1.0)
+            else:
+                losses, slope = error.square(), 2 * error
+            grad_q = th.zeros_like(acts[-1]).scatter_(1, index, slope / b)
+        self.q.gradients(acts, grad_q)
         clip_per_member(self.q.parameters(), self.models[0].max_grad_norm)
         self.adam.step()
-        return loss.detach() / self.k
+        return losses.sum() / (b * self.k)
 
     def train(self, gradient_steps: int) -> None:
         """``gradient_steps`` updates of every member, each on a fresh sample of its buffer."""
@@ -428,8 +462,8 @@ class EnsembleDQN:
                 avg, sq = state["exp_avg"][k], state["exp_avg_sq"][k]
                 opt.state[p] = {
                     "step": state["step"].clone(),
-                    "exp_avg": (avg[0] if is_bias else avg.T).clone(),
-                    "exp_avg_sq": (sq[0] if is_bias else sq.T).clone(),
+                    "exp_avg": (avg[:, 0] if is_bias else avg).clone(),
+                    "exp_avg_sq": (sq[:, 0] if is_bias else sq).clone(),
                 }
             m.num_timesteps = self.num_timesteps
             m._n_updates = int(self.n_updates[k])

@@ -54,7 +54,7 @@ def _stacked(ens: EnsembleDQN, k: int) -> list[np.ndarray]:
     """Member ``k``'s parameters in SB3's layout (weight ``(out, in)``, bias ``(out,)``)."""
     out = []
     for w, b in zip(ens.q.weights, ens.q.biases, strict=True):
-        out += [w[k].detach().numpy().T.copy(), b[k, 0].detach().numpy().copy()]
+        out += [w[k].numpy().copy(), b[k, :, 0].numpy().copy()]
     return out
 
 
@@ -248,7 +248,7 @@ def test_loaded_bases_bring_their_adam_moments_and_close_step_counts_are_accepte
     ens = EnsembleDQN([a, b], SMOKE, [0, 1], "adapt")
     first = ens.q.parameters()[0]
     want = a.policy.optimizer.state[next(iter(a.q_net.parameters()))]["exp_avg"]
-    th.testing.assert_close(ens.adam.state[first]["exp_avg"][0], want.T)
+    th.testing.assert_close(ens.adam.state[first]["exp_avg"][0], want)
     assert float(ens.adam.state[first]["step"]) == 14_750
     with pytest.raises(EnsembleMismatch, match="different numbers of Adam steps"):
         EnsembleDQN([loaded(0), loaded(1, step=2_000)], SMOKE, [0, 1], "adapt")

@@ -5,13 +5,15 @@
         [--target-scenario gap120] [--allow-mixed] [--ensemble K]
     python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
     python -m intersection_adapt.study --design dose --seeds 3 --out results/crossing-dose
+    python -m intersection_adapt.study --design bases --seeds 5 --out results/family-bases
 
 Runs every base training, adaptation and Q-error task (``harness/study/``) on a local process
 pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra);
 ``--design transfer`` runs the task family's transfer study instead (``[transfer_study]`` of
 ``--scenario``, default ``family``), and ``--design dose`` the crossing's dose-response study
-(``[dose_study]``, default ``family-dose``; ``--seeds`` adaptations per base). Runs of one
-configuration train together in ensembles of up to ``--ensemble`` members (default the
+(``[dose_study]``, default ``family-dose``; ``--seeds`` adaptations per base), and
+``--design bases`` the family's bases (``[base_study]``; ``--seeds`` bases per mode, source
+rule and kind, in ``FLAGS/gapG/KIND/seedS``). Runs of one configuration train together in ensembles of up to ``--ensemble`` members (default the
 scenario's ``[sim] ensemble_size``; ``--ensemble 1``: one run per process). It refuses to
 start from a dirty tree, or to add to results made at another commit, unless
 ``--allow-mixed``. ``python -m intersection_adapt.report`` turns the results into the report.

@@ -68,6 +68,9 @@ def test_extends_merges_deeply(tmp_path: Path, gap80) -> None:
         ("[sim]\nbackend = 'gpu'\n", "'sim.backend' must be one of"),
         ("[sim]\nensemble_size = 0\n", "'sim.ensemble_size' must be positive"),
         ("[transfer_study]\nbases = ['dqn', 'ppo']\n", "'transfer_study.bases' must be one of"),
+        ("[base_study]\nkinds = ['dqn', 'scratch']\n", "scratch is no base"),
+        ("[base_study]\nsources_px = []\n", "'base_study.sources_px' must not be empty"),
+        ("[base_study]\nmodes = ['oracle', 'x']\n", "'base_study.modes' must be one of"),
         ("[observation]\nflags = 3\n", "'observation.flags' must be a string"),
         ("[rule]\ngap_px = -1\n", "'rule.gap_px' must be positive"),
         ("[rule]\npatience_gaps = -1\n", "'rule.patience_gaps' must be at least 0"),
@@ -98,8 +101,9 @@ def test_a_parent_beside_the_file_wins_over_a_shipped_one(tmp_path: Path) -> Non
 
 
 def test_the_family_is_the_v1_family_with_patience_1() -> None:
-    """``family`` extends ``family-v1`` (today's results' scenario) by patience only, and keeps
-    its bases in their own folder; the dose study stays on v1."""
+    """``family`` extends ``family-v1`` (today's results' scenario) by patience, and by its
+    bases' training (budget, BC variant, the bases study) only; it keeps its bases in their own
+    folder; the dose study stays on v1."""
     v1, family = load_scenario("family-v1"), load_scenario("family")
     assert (v1.rule.patience_gaps, family.rule.patience_gaps) == (0, 1)
     assert family == dataclasses.replace(
@@ -108,6 +112,9 @@ def test_the_family_is_the_v1_family_with_patience_1() -> None:
         description=family.description,
         rule=v1.rule.__class__(gap_px=80.0, patience_gaps=1),
         bases_folder="family-v2",
+        train=dataclasses.replace(v1.train, steps=1_200_000),
+        bc=dataclasses.replace(v1.bc, episodes=3200, rounds=16, dagger=True, class_balanced=True),
+        base_study=family.base_study,
     )
     assert v1.bases_folder == "family" and load_scenario("family-dose").rule.patience_gaps == 0
 

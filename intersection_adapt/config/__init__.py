@@ -8,6 +8,7 @@ from intersection_adapt.config.loader import deep_merge
 from intersection_adapt.config.schema import (
     SCENARIO_DIR,
     AdaptConfig,
+    BaseStudyConfig,
     BCConfig,
     DoseStudyConfig,
     DQNConfig,
@@ -34,6 +35,7 @@ __all__ = [
     "SCENARIO_DIR",
     "AdaptConfig",
     "BCConfig",
+    "BaseStudyConfig",
     "DQNConfig",
     "DoseStudyConfig",
     "EvalConfig",

@@ -361,6 +361,23 @@ class TransferStudyConfig(Checked):
 
 
 @dataclass(frozen=True)
+class BaseStudyConfig(Checked):
+    """The family's bases (``harness/study``, ``--design bases``): for every mode of
+    ``modes``, source rule of ``sources_px`` and kind of ``kinds``, one base per study seed,
+    trained on the source rule as ``train`` trains a base (DQN: ``[train]``, members of one
+    cell in ensembles; BC: ``[bc]``). A base below ``evaluation.target_accuracy`` stays in
+    the study; its record says it."""
+
+    modes: tuple[FlagMode, ...] = checked((FlagMode.PAPER, FlagMode.NONE), non_empty)
+    sources_px: tuple[float, ...] = checked((80.0, 160.0), non_empty, each(valid_gap))
+    kinds: tuple[BaseKind, ...] = checked((BaseKind.DQN, BaseKind.BC), non_empty)
+
+    def check(self) -> None:
+        if BaseKind.SCRATCH in self.kinds:
+            raise ValueError("base_study.kinds: scratch is no base (it starts from nothing)")
+
+
+@dataclass(frozen=True)
 class DoseStudyConfig(Checked):
     """The crossing's dose-response study (``harness/study``, ``--design dose``;
     docs/dose.md): bases of three kinds, their Q error against a Monte-Carlo ground truth, and
@@ -428,6 +445,7 @@ class Scenario(Checked):
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
     study: StudyConfig = field(default_factory=StudyConfig)
     transfer_study: TransferStudyConfig = field(default_factory=TransferStudyConfig)
+    base_study: BaseStudyConfig = field(default_factory=BaseStudyConfig)
     dose_study: DoseStudyConfig = field(default_factory=DoseStudyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)

@@ -181,6 +181,50 @@ def test_the_transfer_plan_runs_scratch_first_and_pairs_every_base_with_it(tmp_p
     assert "none/gap160/policy+expert/seed3/bc" in names
 
 
+def test_the_bases_plan_trains_every_mode_source_and_kind_per_seed(tmp_path) -> None:
+    """The patience family's ``[base_study]``: 2 modes x 2 sources x 2 kinds x 2 seeds, DQN
+    first, the 80 rule's cells before the 160 rule's; each task's scenario is the family's on
+    its own source rule and mode, patience kept; the DQN seeds of one cell form one ensemble,
+    BC bases run alone."""
+    (tasks,) = plan(StudyRun([0, 1], tmp_path, "family", design="bases"))
+    assert len(tasks) == 2 * 2 * 2 * 2 and len({t.name for t in tasks}) == len(tasks)
+    assert [t.base for t in tasks] == ["dqn"] * 8 + ["bc"] * 8
+    assert [t.gap for t in tasks[:8]] == [80.0] * 4 + [160.0] * 4
+    assert "none/gap160/bc/seed1" in {t.name for t in tasks}
+    for t in tasks:
+        run = t.train_run()
+        assert run.scenario.rule.gap_px == t.gap and run.scenario.rule.patience_gaps == 1
+        assert run.scenario.observation.flags == t.flags and run.seed == t.seed
+        assert run.base == t.base and Path(t.out) == tmp_path / t.name
+    units = [[t.name for t in u] for u in groups(tasks, 8)]
+    assert ["paper/gap160/dqn/seed0", "paper/gap160/dqn/seed1"] in units
+    assert sum(len(u) == 2 for u in units) == 4 and sum(len(u) == 1 for u in units) == 8
+
+
+def test_a_bases_study_trains_each_source_rule_and_refuses_an_unreachable_one(tmp_path) -> None:
+    """Two DQN seeds per source rule, each cell one ensemble; the records carry the source
+    rule and the mode. A source wider than the scene spawns fails in one line, before work."""
+    from intersection_adapt.cli import run_cli
+
+    smoke = Path(__file__).resolve().parents[2] / "scenarios" / "smoke.toml"
+    scenario = tmp_path / "bases.toml"
+    table = '[base_study]\nmodes = ["paper"]\nkinds = ["dqn"]\nsources_px = [80.0, 120.0]\n'
+    scenario.write_text(f'extends = "{smoke}"\n{table}')
+    out = tmp_path / "out"
+    argv = ["--design", "bases", "--scenario", str(scenario), "--seeds", "2", "--allow-mixed"]
+    assert main([*argv, "--out", str(out)]) == 0
+    for gap in (80, 120):
+        for seed in (0, 1):
+            record = json.loads((out / f"paper/gap{gap}/dqn/seed{seed}/summary.json").read_text())
+            assert record["gap_px"] == gap and record["settings"]["observation"]["flags"] == "paper"
+            assert record["ensemble"] == {"members": 2, "index": seed, "seeds": [0, 1]}
+    wide = tmp_path / "wide.toml"
+    wide.write_text(f'extends = "{smoke}"\n[base_study]\nsources_px = [80.0, 100000.0]\n')
+    again = tmp_path / "again"
+    assert run_cli(main, ["--design", "bases", "--scenario", str(wide), "--out", str(again)]) == 2
+    assert not again.exists() or not any(again.iterdir())
+
+
 def test_the_transfer_study_refuses_missing_bases_before_any_work(tmp_path) -> None:
     scenario = tmp_path / "fam.toml"
     family = Path(__file__).resolve().parents[2] / "scenarios" / "family-v1.toml"

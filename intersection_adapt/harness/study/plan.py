@@ -3,7 +3,8 @@
 ``reproduction``: per seed, train the DQN and BC bases on the original rule and estimate the
 expert's Monte-Carlo Q; then adapt each base and a fresh network (``scratch``) to the target
 rule and measure each base's Q error. ``transfer``: the task family's ``[transfer_study]``.
-``dose``: the crossing's ``[dose_study]``. A phase starts once the one before it has ended.
+``dose``: the crossing's ``[dose_study]``. ``bases``: the family's ``[base_study]``. A phase
+starts once the one before it has ended.
 Adding a design means one plan function here and, if it runs something new, one task kind
 (``tasks.py``).
 """
@@ -22,6 +23,7 @@ from intersection_adapt.harness import dose
 from intersection_adapt.harness.adapt import BASE_GAP_PX
 from intersection_adapt.harness.study.tasks import (
     AdaptTask,
+    BaseTask,
     DoseBcqTask,
     DoseLadderTask,
     DoseQErrorTask,
@@ -46,6 +48,7 @@ class Design(StrEnum):
     REPRODUCTION = "reproduction"
     TRANSFER = "transfer"
     DOSE = "dose"
+    BASES = "bases"
 
 
 class Executor(StrEnum):
@@ -58,6 +61,7 @@ DEFAULT_SCENARIOS = {
     Design.REPRODUCTION: "gap80",
     Design.TRANSFER: "family",
     Design.DOSE: "family-dose",
+    Design.BASES: "family",
 }
 
 
@@ -193,10 +197,42 @@ def dose_plan(study: StudyRun) -> Phases:
     return [first, second, [DoseQErrorTask(**at("q-errors"), **c)]]
 
 
+def base_label(flags: str, gap: float, base: str, seed: int) -> str:
+    """A family base's name and folder: ``FLAGS/gapG/BASE/seedS``."""
+    return f"{flags}/gap{gap:g}/{base}/seed{seed}"
+
+
+def bases_plan(study: StudyRun) -> Phases:
+    """The family's bases (``[base_study]``): one phase, the DQN cells first (an ensemble
+    each, the long runs; the first source rule's cells before the next), then BC (minutes
+    each, one at a time), so that an interrupted study loses a short unit."""
+    cfg = load_scenario(study.scenario).base_study
+    c = study.common()
+    kinds = sorted(cfg.kinds, key=lambda k: k != BaseKind.DQN)
+    tasks: list[Task] = []
+    for base in kinds:
+        for gap in cfg.sources_px:
+            for flags in cfg.modes:
+                for s in study.seeds:
+                    label = base_label(flags, gap, base, s)
+                    tasks.append(
+                        BaseTask(
+                            str(study.out / label),
+                            **{**c, "flags": flags},
+                            label=label,
+                            seed=s,
+                            base=base,
+                            gap=gap,
+                        )
+                    )
+    return [tasks]
+
+
 PLANS: dict[Design, Callable[[StudyRun], Phases]] = {
     Design.REPRODUCTION: reproduction_plan,
     Design.TRANSFER: transfer_plan,
     Design.DOSE: dose_plan,
+    Design.BASES: bases_plan,
 }
 
 
@@ -256,8 +292,20 @@ def _check_dose(study: StudyRun) -> None:
             )
 
 
+def _check_bases(study: StudyRun) -> None:
+    """Every source rule of ``[base_study]`` can be met in the scenario.
+
+    Raises:
+        ScenarioError: a source no gap of the ado stream reaches.
+    """
+    scenario = load_scenario(study.scenario)
+    for gap in scenario.base_study.sources_px:
+        check_gap(scenario, gap, "base_study source")
+
+
 #: What each design checks before any work, beyond seeds, scenarios and the output folder.
 CHECKS: dict[Design, Callable[[StudyRun], None]] = {
     Design.TRANSFER: _check_transfer_bases,
     Design.DOSE: _check_dose,
+    Design.BASES: _check_bases,
 }

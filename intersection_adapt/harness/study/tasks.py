@@ -42,6 +42,7 @@ class TaskKind(StrEnum):
     DOSE_BCQ = "dose-bcq"  # the dose study's Q-regressed bases of one seed
     DOSE_GT = "dose-gt"  # the dose study's Monte-Carlo ground truth
     DOSE_QERROR = "dose-qerror"  # every dose base's Q error against the ground truth
+    BASE = "base"  # a family base of one mode, source rule, kind and seed (``--design bases``)
 
 
 TASKS: dict[TaskKind, type[Task]] = {}
@@ -213,6 +214,36 @@ class TransferTask(LabelledTask):
     @classmethod
     def run_together(cls, tasks: list[Task]) -> None:
         adapt_together([t.adapt_run() for t in tasks])
+
+
+@registered
+@dataclass(frozen=True)
+class BaseTask(LabelledTask):
+    """A family base: ``base`` trained on the rule ``gap`` (its source) with seed ``seed``, in
+    the study's mode, as ``train`` trains one (never shipped: its folder is its record)."""
+
+    kind: ClassVar[TaskKind] = TaskKind.BASE
+    seed: int = 0
+    base: BaseKind = BaseKind.DQN
+    gap: float = 0.0
+
+    def train_run(self) -> TrainRun:
+        """The resolved run (its folder emptied of any unfinished attempt)."""
+        scenario, run = self.resolved().with_gap(self.gap), self.run_dir()
+        steps = scenario.train.steps
+        return TrainRun(self.base, scenario, self.seed, steps, run, self.record_command())
+
+    def run(self) -> None:
+        train_base(self.train_run())
+
+    def ensemble_key(self) -> tuple | None:
+        if self.base != BaseKind.DQN:  # BC bases are a short supervised loop, one at a time
+            return None
+        return (self.kind, self.scenario, self.sim, self.flags, self.base, self.gap)
+
+    @classmethod
+    def run_together(cls, tasks: list[Task]) -> None:
+        train_together([t.train_run() for t in tasks])
 
 
 @registered

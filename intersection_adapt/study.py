@@ -13,10 +13,11 @@ pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` ext
 ``--scenario``, default ``family``), and ``--design dose`` the crossing's dose-response study
 (``[dose_study]``, default ``family-dose``; ``--seeds`` adaptations per base), and
 ``--design bases`` the family's bases (``[base_study]``; ``--seeds`` bases per mode, source
-rule and kind, in ``FLAGS/gapG/KIND/seedS``). Runs of one configuration train together in ensembles of up to ``--ensemble`` members (default the
-scenario's ``[sim] ensemble_size``; ``--ensemble 1``: one run per process). It refuses to
-start from a dirty tree, or to add to results made at another commit, unless
-``--allow-mixed``. ``python -m intersection_adapt.report`` turns the results into the report.
+rule and kind, in ``FLAGS/gapG/KIND/seedS``). Runs of one configuration train together in
+ensembles of up to ``--ensemble`` members (default the scenario's ``[sim] ensemble_size``;
+``--ensemble 1``: one run per process). It refuses to start from a dirty tree, or to add to
+results made at another commit, unless ``--allow-mixed``. ``python -m
+intersection_adapt.report`` turns the results into the report.
 """
 
 from __future__ import annotations

@@ -16,8 +16,7 @@ pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` ext
 rule and kind, in ``FLAGS/gapG/KIND/seedS``). Runs of one configuration train together in
 ensembles of up to ``--ensemble`` members (default the scenario's ``[sim] ensemble_size``;
 ``--ensemble 1``: one run per process). It refuses to start from a dirty tree, or to add to
-results made at another commit, unless ``--allow-mixed``. ``python -m
-intersection_adapt.report`` turns the results into the report.
+results made at another commit, unless ``--allow-mixed``. ``report`` turns them into the report.
 """
 
 from __future__ import annotations

@@ -83,8 +83,10 @@ def _target_rank(module: str) -> int | None:
 def test_every_module_has_a_layer_and_the_commands_are_found() -> None:
     for path in _modules():
         assert _is_command(path) or _room(path) in LAYERS, f"{path.name} has no layer"
-    assert {"adapt", "train", "evaluate", "study", "report", "calibrate", "dose"} <= set(COMMANDS)
-    assert len(COMMANDS) == 10
+    assert {"adapt", "train", "evaluate", "study", "report", "calibrate", "dose", "ship"} <= set(
+        COMMANDS
+    )
+    assert len(COMMANDS) == 11
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))

@@ -1,0 +1,73 @@
+"""Censored times: Kaplan-Meier by hand, medians beyond the data, the log-rank test, and the
+two-level bootstrap's unit (the base, not the run)."""
+
+import numpy as np
+import pytest
+
+from intersection_adapt.analysis.survival import (
+    Times,
+    kaplan_meier,
+    logrank_p,
+    two_level_bootstrap,
+)
+
+
+def test_a_run_that_never_got_there_is_censored_at_its_budget() -> None:
+    t = Times.of([10_000, None, 30_000], [50_000, 60_000, 50_000])
+    np.testing.assert_array_equal(t.steps, [10_000, 60_000, 30_000])
+    np.testing.assert_array_equal(t.observed, [True, False, True])
+    with pytest.raises(ValueError, match="one budget per run"):
+        Times.of([1, 2], [5])
+
+
+def test_kaplan_meier_by_hand_censored_runs_leave_the_risk_set() -> None:
+    """Events at 10 and 50, censored at 20, 30, 40: S = 4/5 after 10, then 0 after 50 (one run
+    at risk), so the median is 50. Dropping the censored runs would give 10, counting them as
+    events 30."""
+    km = kaplan_meier(Times.of([10, None, None, None, 50], [60, 20, 30, 40, 60]))
+    np.testing.assert_array_equal(km.steps, [10, 20, 30, 40, 50])
+    np.testing.assert_allclose(km.survival, [0.8, 0.8, 0.8, 0.8, 0.0], atol=1e-12)
+    assert km.median == 50 and (km.runs, km.events) == (5, 2)
+
+
+def test_the_median_ci_brackets_the_median_and_widens_with_the_level() -> None:
+    rng = np.random.default_rng(0)
+    events = rng.exponential(100.0, 40)
+    budget = 150.0
+    t = Times.of([e if e < budget else None for e in events], [budget] * 40)
+    km95, km99 = kaplan_meier(t, 0.95), kaplan_meier(t, 0.99)
+    assert km95.median_low <= km95.median <= km95.median_high
+    assert km99.median_low <= km95.median_low and km95.median_high <= km99.median_high
+    assert np.all(km95.low <= km95.survival + 1e-12) and np.all(km95.survival <= km95.high + 1e-12)
+
+
+def test_a_median_beyond_the_data_is_none_not_a_number() -> None:
+    """3 of 10 runs settle: the curve ends at 0.7, so the median (and its upper bound) lie
+    beyond the budget; with no event at all the curve stays at 1."""
+    t = Times.of([100, 200, 300] + [None] * 7, [1000] * 10)
+    km = kaplan_meier(t)
+    assert km.median is None and km.median_high is None
+    assert km.survival.min() == pytest.approx(0.7)
+    never = kaplan_meier(Times.of([None] * 4, [1000] * 4))
+    assert never.median is None and never.events == 0 and never.survival.tolist() == [1.0]
+
+
+def test_the_logrank_test_sees_separated_kinds_and_censoring() -> None:
+    early = Times.of(list(range(1, 11)), [200] * 10)
+    late = Times.of(list(range(100, 110)), [200] * 10)
+    assert logrank_p(early, late) < 0.001
+    assert logrank_p(early, early) == pytest.approx(1.0)
+    censored_late = Times.of([None] * 10, [5] * 10)  # all censored at 5, before most events
+    assert logrank_p(early, censored_late) > logrank_p(early, late)
+    assert logrank_p(Times.of([None], [5]), Times.of([None], [9])) == 1.0
+
+
+def test_the_two_level_bootstrap_resamples_bases_first() -> None:
+    """Two bases, each three identical retraining runs (0s and 10s): a quarter of the draws
+    pick base 0 twice, a quarter base 1 twice, so the 95% CI of the mean is [0, 10]. A
+    bootstrap over the six runs alone would give about [1.7, 8.3]."""
+    rng = np.random.default_rng(1)
+    mean, low, high = two_level_bootstrap([np.zeros(3), np.full(3, 10.0)], np.mean, rng)
+    assert (mean, low, high) == (5.0, 0.0, 10.0)
+    with pytest.raises(ValueError, match="at least one run"):
+        two_level_bootstrap([np.zeros(3), np.zeros(0)], np.mean, rng)

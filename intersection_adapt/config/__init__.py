@@ -15,6 +15,7 @@ from intersection_adapt.config.schema import (
     EvalConfig,
     ExpertConfig,
     ObservationConfig,
+    PowerStudyConfig,
     RenderConfig,
     RewardConfig,
     RuleConfig,
@@ -26,6 +27,7 @@ from intersection_adapt.config.schema import (
     TransferStudyConfig,
     as_dict,
     check_gap,
+    direction,
     load_scenario,
     scenario_path,
 )
@@ -41,6 +43,7 @@ __all__ = [
     "EvalConfig",
     "ExpertConfig",
     "ObservationConfig",
+    "PowerStudyConfig",
     "RenderConfig",
     "RewardConfig",
     "RuleConfig",
@@ -54,6 +57,7 @@ __all__ = [
     "as_dict",
     "check_gap",
     "deep_merge",
+    "direction",
     "load_scenario",
     "scenario_path",
 ]

@@ -377,6 +377,71 @@ class BaseStudyConfig(Checked):
             raise ValueError("base_study.kinds: scratch is no base (it starts from nothing)")
 
 
+def direction(text: str) -> tuple[float, float]:
+    """``"80-160"``: the source and the target rule of a transfer direction [px].
+
+    Raises:
+        ValueError: not two positive numbers joined by ``-``.
+    """
+    parts = str(text).split("-")
+    try:
+        source, target = (float(p) for p in parts)
+    except ValueError:
+        raise ValueError(
+            f"a direction is 'SOURCE-TARGET' in px, like '80-160', not {text!r}"
+        ) from None
+    if not all(math.isfinite(g) and g > 0 for g in (source, target)) or source == target:
+        raise ValueError(f"a direction joins two different positive rules, not {text!r}")
+    return source, target
+
+
+def valid_directions(name: str, value: Any) -> None:
+    for text in value:
+        try:
+            direction(text)
+        except ValueError as err:
+            raise ValueError(f"'{name}': {err}") from None
+
+
+@dataclass(frozen=True)
+class PowerStudyConfig(Checked):
+    """The family's transfer study at power (issue 22; ``--design pilot``, ``--design power``,
+    docs/family.md).
+
+    Pilot: ``pilot_seeds`` scratch runs of ``pilot_steps`` per target of ``directions`` and
+    mode; the budget is the step at which ``settle_share`` of a cell's pilot has settled.
+    Headline: per direction, mode and base kind of ``kinds``, every base of ``bases_dir`` (a
+    bases study's ``--out``: seeds ``base_seeds``) retrained ``seeds_per_base`` times with
+    ``regime``; scratch gets as many seeds. ``middle`` directions the same with
+    ``middle_seeds_per_base``. Ablation: ``ablation_kinds`` in ``ablation_mode`` under every
+    regime of ``ablation_regimes``, ``ablation_seeds_per_base`` each. Every retraining's budget
+    is ``[adapt] steps``.
+    """
+
+    bases_dir: str = "results/family-bases"
+    directions: tuple[str, ...] = checked(("80-160", "160-80"), non_empty, valid_directions)
+    middle: tuple[str, ...] = checked(("80-120",), valid_directions)
+    modes: tuple[FlagMode, ...] = checked((FlagMode.PAPER, FlagMode.NONE), non_empty)
+    kinds: tuple[BaseKind, ...] = (BaseKind.DQN, BaseKind.BC, BaseKind.SCRATCH)
+    base_seeds: tuple[int, ...] = checked((0, 1, 2, 3, 4), non_empty, each(valid_seed))
+    seeds_per_base: int = checked(4, positive)
+    middle_seeds_per_base: int = checked(2, positive)
+    regime: str = checked("policy+expert", valid_regime)
+    ablation_kinds: tuple[BaseKind, ...] = (BaseKind.DQN, BaseKind.BC)
+    ablation_mode: FlagMode = FlagMode.PAPER
+    ablation_regimes: tuple[str, ...] = checked(
+        ("policy", "policy+expert", "random+expert"), each(valid_regime)
+    )
+    ablation_seeds_per_base: int = checked(2, positive)
+    pilot_steps: int = checked(1_000_000, positive)
+    pilot_seeds: int = checked(5, positive)
+    settle_share: float = checked(0.8, fraction)
+
+    def check(self) -> None:
+        if BaseKind.SCRATCH in self.ablation_kinds:
+            raise ValueError("power_study.ablation_kinds: scratch has no base to ablate")
+
+
 @dataclass(frozen=True)
 class DoseStudyConfig(Checked):
     """The crossing's dose-response study (``harness/study``, ``--design dose``;
@@ -446,6 +511,7 @@ class Scenario(Checked):
     study: StudyConfig = field(default_factory=StudyConfig)
     transfer_study: TransferStudyConfig = field(default_factory=TransferStudyConfig)
     base_study: BaseStudyConfig = field(default_factory=BaseStudyConfig)
+    power_study: PowerStudyConfig = field(default_factory=PowerStudyConfig)
     dose_study: DoseStudyConfig = field(default_factory=DoseStudyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)

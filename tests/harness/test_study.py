@@ -225,6 +225,85 @@ def test_a_bases_study_trains_each_source_rule_and_refuses_an_unreachable_one(tm
     assert not again.exists() or not any(again.iterdir())
 
 
+def test_the_power_plan_is_the_issues_design(tmp_path) -> None:
+    """``[power_study]`` of the family: 240 headline runs (2 directions x 2 modes x 3 kinds x 20),
+    60 in the middle direction (x 10) and 80 ablation runs (2 new regimes x 2 directions x 2
+    kinds x 5 bases x 2 seeds); scratch first; every base run is paired with the scratch run
+    of its seed, cell and target, and retrains its own base of the bases study."""
+    scratch, rest = plan(StudyRun([0], tmp_path, "family", design="power"))
+    headline = [t for t in rest if t.regime == "policy+expert" and t.gap != 120]
+    middle = [t for t in rest + scratch if (t.source_gap, t.gap) == (80.0, 120.0)]
+    ablation = [t for t in rest if t.regime != "policy+expert"]
+    assert len(scratch) == 2 * 2 * 20 + 2 * 10 and {t.base for t in scratch} == {"scratch"}
+    assert len(headline) + sum(t.gap != 120 for t in scratch) == 240
+    assert len(middle) == 2 * 3 * 10 and len(ablation) == 80
+    assert {t.regime for t in ablation} == {"policy", "random+expert"}
+    assert {t.flags for t in ablation} == {"paper"} and {t.base for t in ablation} == {"dqn", "bc"}
+    by_dir = {t.out: t for t in scratch}
+    bases_dir = Path(__file__).resolve().parents[2] / "results" / "family-bases"
+    for t in rest:
+        if t.regime == "policy+expert":
+            ref = by_dir[t.scratch]
+            assert (ref.seed, ref.flags, ref.gap, ref.source_gap) == (
+                t.seed,
+                t.flags,
+                t.gap,
+                t.source_gap,
+            )
+        b = int(t.name.split("/base")[1].split("/")[0])
+        want = bases_dir / t.flags / f"gap{t.source_gap:g}" / t.base / f"seed{b}" / "model.zip"
+        assert Path(t.checkpoint) == want
+    cell = [t for t in rest if t.name.startswith("none/160-80/policy+expert/bc/")]
+    assert sorted(t.seed for t in cell) == list(range(20))  # one retraining seed per run
+    assert len({t.checkpoint for t in cell}) == 5 and len({t.ensemble_key() for t in cell}) == 1
+    names = [t.name for t in scratch + rest]
+    assert len(set(names)) == len(names) and "paper/160-80/policy/dqn/base4/seed9" in names
+
+
+def test_the_pilot_plan_runs_scratch_long_on_every_target(tmp_path) -> None:
+    (tasks,) = plan(StudyRun([0], tmp_path, "family", design="pilot"))
+    assert len(tasks) == 2 * 2 * 5 and {t.base for t in tasks} == {"scratch"}
+    assert {(t.source_gap, t.gap) for t in tasks} == {(80.0, 160.0), (160.0, 80.0)}
+    assert {t.steps for t in tasks} == {1_000_000} and {t.seed for t in tasks} == set(range(5))
+    assert tasks[0].adapt_run().steps == 1_000_000  # the pilot's budget, not [adapt] steps
+
+
+def test_a_mismatched_ensemble_runs_as_one_ensemble_per_base(tmp_path, monkeypatch) -> None:
+    """BC bases of different data sizes differ in Adam steps: the cell's 20 runs then train as
+    5 ensembles of the 4 runs of each base."""
+    from intersection_adapt.agents.ensemble import EnsembleMismatch
+    from intersection_adapt.harness.study import executors
+    from intersection_adapt.harness.study.tasks import TransferTask
+
+    _, rest = plan(StudyRun([0], tmp_path, "family", design="power"))
+    cell = [t for t in rest if t.name.startswith("paper/80-160/policy+expert/bc/")]
+    together = []
+
+    def run_together(cls, members):
+        if len({m.checkpoint for m in members}) > 1:
+            raise EnsembleMismatch("members have taken different numbers of Adam steps")
+        together.append([m.seed for m in members])
+
+    monkeypatch.setattr(TransferTask, "run_together", classmethod(run_together))
+    results = executors.run_group(cell)
+    assert together == [[4 * i + r for r in range(4)] for i in range(5)]
+    assert [r["ensemble"] for r in results] == [4] * 20 and {r["status"] for r in results} == {
+        "done"
+    }
+
+
+def test_the_power_study_refuses_missing_bases_before_any_work(tmp_path) -> None:
+    from intersection_adapt.cli import run_cli
+
+    scenario = tmp_path / "power.toml"
+    family = Path(__file__).resolve().parents[2] / "scenarios" / "family.toml"
+    scenario.write_text(f'extends = "{family}"\n[power_study]\nbases_dir = "{tmp_path}/none"\n')
+    out = tmp_path / "out"
+    argv = ["--design", "power", "--scenario", str(scenario), "--out", str(out), "--allow-mixed"]
+    assert run_cli(main, argv) == 2
+    assert not out.exists() or not any(out.iterdir())
+
+
 def test_the_transfer_study_refuses_missing_bases_before_any_work(tmp_path) -> None:
     scenario = tmp_path / "fam.toml"
     family = Path(__file__).resolve().parents[2] / "scenarios" / "family-v1.toml"

@@ -26,7 +26,7 @@ from pathlib import Path
 from intersection_adapt import provenance
 from intersection_adapt.atomic import write_atomic
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.study.plan import Executor, StudyRun, plan
+from intersection_adapt.harness.study.plan import Design, Executor, StudyRun, plan
 from intersection_adapt.harness.study.tasks import Task
 
 RAY_TASK_RETRIES = 3  # a task whose worker or node dies is run again, up to this many times
@@ -78,7 +78,8 @@ def groups(tasks: list[Task], size: int) -> list[list[Task]]:
 def run_group(group: list[Task]) -> list[dict[str, object]]:
     """Run one unit in this process: a task alone (``run_task``), or its tasks as one ensemble
     (the members' statuses; never raises). Tasks the ensemble refuses to hold together
-    (``EnsembleMismatch``: e.g. bases whose Adam step counts differ) run one after another."""
+    (``EnsembleMismatch``: e.g. bases whose Adam step counts differ) run as one ensemble per
+    base checkpoint, or one after another when they share one."""
     if len(group) == 1:
         return [run_task(group[0])]
     import torch
@@ -92,8 +93,10 @@ def run_group(group: list[Task]) -> list[dict[str, object]]:
         type(group[0]).run_together(group)
         status = "done"
     except EnsembleMismatch as err:
-        results = [run_task(t) for t in group]
-        return [r | {"alone": str(err)} for r in results]
+        parts = _by_checkpoint(group)
+        if len(parts) == 1:  # one base for all: nothing to split, so one at a time
+            return [r | {"alone": str(err)} for r in (run_task(t) for t in group)]
+        return [r for part in parts for r in run_group(part)]
     except BaseException as err:  # a failed ensemble fails its members, the others go on
         status = f"failed ({type(err).__name__}: {err})"
         for task in group:
@@ -110,6 +113,16 @@ def run_group(group: list[Task]) -> list[dict[str, object]]:
         }
         for t in group
     ]
+
+
+def _by_checkpoint(group: list[Task]) -> list[list[Task]]:
+    """``group`` split by base checkpoint, in order: bases whose Adam step counts differ (BC
+    bases of different data sizes) cannot share one ensemble, but each base's retraining
+    seeds can."""
+    parts: dict[object, list[Task]] = {}
+    for task in group:
+        parts.setdefault(getattr(task, "checkpoint", None), []).append(task)
+    return list(parts.values())
 
 
 def run_task(task: Task) -> dict[str, object]:
@@ -239,4 +252,20 @@ def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) ->
         "tasks": sorted(results, key=lambda r: r["task"]),
     }
     write_atomic(study.out / "study.json", json.dumps(record, indent=2) + "\n")
+    AFTER.get(study.design, lambda s: None)(study)
     return record
+
+
+def write_pilot_budgets(study: StudyRun) -> None:
+    """After a pilot: its budgets table (``pilot.PILOT_TABLE``), if any run finished."""
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.harness.study import pilot
+
+    scenario = load_scenario(study.scenario)
+    cells = pilot.load_pilot(study.out, scenario)
+    if cells:
+        write_atomic(study.out / pilot.PILOT_TABLE, pilot.to_markdown(cells, scenario))
+
+
+#: What a design writes once its tasks are done, beyond ``study.json``.
+AFTER: dict[Design, Callable[[StudyRun], None]] = {Design.PILOT: write_pilot_budgets}

@@ -3,8 +3,9 @@
 ``reproduction``: per seed, train the DQN and BC bases on the original rule and estimate the
 expert's Monte-Carlo Q; then adapt each base and a fresh network (``scratch``) to the target
 rule and measure each base's Q error. ``transfer``: the task family's ``[transfer_study]``.
-``dose``: the crossing's ``[dose_study]``. ``bases``: the family's ``[base_study]``. A phase
-starts once the one before it has ended.
+``dose``: the crossing's ``[dose_study]``. ``bases``: the family's ``[base_study]``.
+``pilot`` and ``power``: the budget pilot and the transfer study at power (``[power_study]``).
+A phase starts once the one before it has ended.
 Adding a design means one plan function here and, if it runs something new, one task kind
 (``tasks.py``).
 """
@@ -17,10 +18,11 @@ from enum import StrEnum
 from pathlib import Path
 
 from intersection_adapt.agents.checkpoints import check_spaces
-from intersection_adapt.config import check_gap, load_scenario
+from intersection_adapt.config import check_gap, direction, load_scenario
 from intersection_adapt.errors import UsageError, require_module, writable_dir
 from intersection_adapt.harness import dose
 from intersection_adapt.harness.adapt import BASE_GAP_PX
+from intersection_adapt.harness.records import relative_path
 from intersection_adapt.harness.study.tasks import (
     AdaptTask,
     BaseTask,
@@ -38,6 +40,7 @@ from intersection_adapt.harness.study.tasks import (
 )
 from intersection_adapt.harness.train import shipped_checkpoint
 from intersection_adapt.harness.vecenv import BatchedVecEnv
+from intersection_adapt.provenance import ROOT
 from intersection_adapt.seeds import MAX_SEED
 from intersection_adapt.vocab import Backend, BaseKind, FlagMode
 
@@ -49,6 +52,8 @@ class Design(StrEnum):
     TRANSFER = "transfer"
     DOSE = "dose"
     BASES = "bases"
+    PILOT = "pilot"
+    POWER = "power"
 
 
 class Executor(StrEnum):
@@ -62,6 +67,8 @@ DEFAULT_SCENARIOS = {
     Design.TRANSFER: "family",
     Design.DOSE: "family-dose",
     Design.BASES: "family",
+    Design.PILOT: "family",
+    Design.POWER: "family",
 }
 
 
@@ -228,11 +235,137 @@ def bases_plan(study: StudyRun) -> Phases:
     return [tasks]
 
 
+def power_label(flags: str, source: float, target: float, regime: str, kind: str) -> str:
+    """A power-study cell's folder: ``FLAGS/SOURCE-TARGET/REGIME/KIND``."""
+    return f"{flags}/{source:g}-{target:g}/{regime}/{kind}"
+
+
+def pilot_plan(study: StudyRun) -> Phases:
+    """The budget pilot (``[power_study]``): scratch for ``pilot_steps`` on every direction's
+    target, per mode, ``pilot_seeds`` seeds (``pilot/FLAGS/SOURCE-TARGET/...``). ``--seeds``
+    is not used: the design is data."""
+    cfg = load_scenario(study.scenario).power_study
+    tasks: list[Task] = []
+    for text in cfg.directions:
+        source, target = direction(text)
+        for flags in cfg.modes:
+            for s in range(cfg.pilot_seeds):
+                label = (
+                    f"{power_label(flags, source, target, cfg.regime, BaseKind.SCRATCH)}/seed{s}"
+                )
+                tasks.append(
+                    TransferTask(
+                        str(study.out / label),
+                        **{**study.common(), "flags": flags},
+                        label=label,
+                        seed=s,
+                        base=BaseKind.SCRATCH,
+                        gap=target,
+                        regime=cfg.regime,
+                        source_gap=source,
+                        steps=cfg.pilot_steps,
+                    )
+                )
+    return [tasks]
+
+
+def power_bases(study: StudyRun) -> dict[tuple, Path]:
+    """Every base checkpoint the power plan retrains: (kind, flags, source, base seed) ->
+    ``bases_dir/FLAGS/gapG/KIND/seedS/model.zip`` (``bases_dir`` relative to the repository
+    root unless absolute)."""
+    cfg = load_scenario(study.scenario).power_study
+    root = Path(cfg.bases_dir)
+    root = root if root.is_absolute() else ROOT / root
+    out = {}
+    for text in (*cfg.directions, *cfg.middle):
+        source, _ = direction(text)
+        for kind in {*cfg.kinds, *cfg.ablation_kinds} - {BaseKind.SCRATCH}:
+            for flags in cfg.modes:
+                for b in cfg.base_seeds:
+                    path = root / base_label(flags, source, kind, b) / "model.zip"
+                    out[(kind, flags, source, b)] = path
+    return out
+
+
+def power_plan(study: StudyRun) -> Phases:
+    """The transfer study at power (``[power_study]``): per direction (headline and middle),
+    mode and kind, every base retrained ``seeds_per_base`` times (run seed ``i * n + r`` for
+    the i-th base), scratch with as many seeds; scratch first (each base run is paired with
+    the scratch run of its seed), then the bases and the regime ablation. ``--seeds`` is not
+    used: the design is data."""
+    cfg = load_scenario(study.scenario).power_study
+    bases = power_bases(study)
+    scratch_first: list[Task] = []
+    rest: list[Task] = []
+
+    def cell(text: str, flags, regime: str, kinds, per_base: int, paired: bool) -> None:
+        source, target = direction(text)
+        n = len(cfg.base_seeds) * per_base
+        scratch_dir = study.out / power_label(flags, source, target, cfg.regime, BaseKind.SCRATCH)
+        common = {**study.common(), "flags": flags}
+        extra = {"gap": target, "regime": regime, "source_gap": source}
+        for kind in kinds:
+            if kind == BaseKind.SCRATCH:
+                for s in range(n):
+                    label = f"{power_label(flags, source, target, regime, kind)}/seed{s}"
+                    scratch_first.append(
+                        TransferTask(
+                            str(study.out / label),
+                            **common,
+                            label=label,
+                            seed=s,
+                            base=kind,
+                            **extra,
+                        )
+                    )
+                continue
+            for i, b in enumerate(cfg.base_seeds):
+                for r in range(per_base):
+                    s = i * per_base + r
+                    label = f"{power_label(flags, source, target, regime, kind)}/base{b}/seed{s}"
+                    reference = str(scratch_dir / f"seed{s}") if paired else None
+                    rest.append(
+                        TransferTask(
+                            str(study.out / label),
+                            **common,
+                            label=label,
+                            seed=s,
+                            base=kind,
+                            checkpoint=str(bases[(kind, flags, source, b)]),
+                            scratch=reference,
+                            **extra,
+                        )
+                    )
+
+    has_scratch = BaseKind.SCRATCH in cfg.kinds
+    for text in cfg.directions:
+        for flags in cfg.modes:
+            cell(text, flags, cfg.regime, cfg.kinds, cfg.seeds_per_base, has_scratch)
+    for text in cfg.middle:
+        for flags in cfg.modes:
+            cell(text, flags, cfg.regime, cfg.kinds, cfg.middle_seeds_per_base, has_scratch)
+    for text in cfg.directions:
+        for regime in cfg.ablation_regimes:
+            if regime == cfg.regime:
+                continue  # the headline's own runs serve (their first seeds)
+            cell(
+                text,
+                cfg.ablation_mode,
+                regime,
+                cfg.ablation_kinds,
+                cfg.ablation_seeds_per_base,
+                has_scratch,
+            )
+    return [scratch_first, rest]
+
+
 PLANS: dict[Design, Callable[[StudyRun], Phases]] = {
     Design.REPRODUCTION: reproduction_plan,
     Design.TRANSFER: transfer_plan,
     Design.DOSE: dose_plan,
     Design.BASES: bases_plan,
+    Design.PILOT: pilot_plan,
+    Design.POWER: power_plan,
 }
 
 
@@ -303,9 +436,44 @@ def _check_bases(study: StudyRun) -> None:
         check_gap(scenario, gap, "base_study source")
 
 
+def _check_directions(study: StudyRun) -> None:
+    """Every rule of ``[power_study]``'s directions can be met in the scenario.
+
+    Raises:
+        ScenarioError: a rule no gap of the ado stream reaches.
+    """
+    scenario = load_scenario(study.scenario)
+    cfg = scenario.power_study
+    for text in (*cfg.directions, *cfg.middle):
+        for gap in direction(text):
+            check_gap(scenario, gap, f"power_study direction {text}")
+
+
+def _check_power(study: StudyRun) -> None:
+    """The directions can be met, and every base the power plan retrains exists and fits.
+
+    Raises:
+        UsageError, ScenarioError: a rule no gap reaches, or missing or unfit bases.
+    """
+    _check_directions(study)
+    base = load_scenario(study.scenario)
+    paths = power_bases(study)
+    missing = [p for p in paths.values() if not p.is_file()]
+    if missing:
+        raise UsageError(
+            f"{len(missing)} of the {len(paths)} bases the power study retrains are missing, "
+            f"first {relative_path(missing[0])} (train them with --design bases, or set "
+            "power_study.bases_dir)"
+        )
+    for (_, flags, source, _), path in paths.items():
+        check_spaces(path, *BatchedVecEnv.spaces_of(base.with_flags(flags).with_gap(source)))
+
+
 #: What each design checks before any work, beyond seeds, scenarios and the output folder.
 CHECKS: dict[Design, Callable[[StudyRun], None]] = {
     Design.TRANSFER: _check_transfer_bases,
     Design.DOSE: _check_dose,
     Design.BASES: _check_bases,
+    Design.PILOT: _check_directions,
+    Design.POWER: _check_power,
 }

@@ -19,7 +19,13 @@ from intersection_adapt.agents.checkpoints import load_dqn
 from intersection_adapt.atomic import atomic_path
 from intersection_adapt.config import Scenario, load_scenario
 from intersection_adapt.harness import dose
-from intersection_adapt.harness.adapt import AdaptRequest, AdaptRun, prepare, run_adaptation
+from intersection_adapt.harness.adapt import (
+    BASE_GAP_PX,
+    AdaptRequest,
+    AdaptRun,
+    prepare,
+    run_adaptation,
+)
 from intersection_adapt.harness.ensemble import adapt_together, train_together
 from intersection_adapt.harness.qvalues import QTable, estimate, q_errors
 from intersection_adapt.harness.records import relative_path
@@ -188,7 +194,8 @@ class AdaptTask(SeededTask):
 @dataclass(frozen=True)
 class TransferTask(LabelledTask):
     """An adaptation with its own target ``gap``, ``regime`` and base ``checkpoint`` (None:
-    the shipped base of its mode), paired with the ``scratch`` run of its seed (its folder)."""
+    the shipped base of its mode and ``source_gap``), paired with the ``scratch`` run of its
+    seed (its folder); ``steps`` None: the scenario's ``[adapt] steps``."""
 
     kind: ClassVar[TaskKind] = TaskKind.TRANSFER
     seed: int = 0
@@ -197,19 +204,30 @@ class TransferTask(LabelledTask):
     regime: str | None = None
     scratch: str | None = None
     checkpoint: str | None = None
+    source_gap: float = BASE_GAP_PX
+    steps: int | None = None
 
     def adapt_run(self) -> AdaptRun:
         """The resolved run (``harness.adapt.prepare``)."""
         checkpoint = Path(self.checkpoint) if self.checkpoint else None
         reference = None if self.scratch is None else Path(self.scratch)
-        return _adapt_run(self, self.scenario, self.gap, self.regime, checkpoint, reference)
+        return _adapt_run(
+            self,
+            self.scenario,
+            self.gap,
+            self.regime,
+            checkpoint,
+            reference,
+            source_gap=self.source_gap,
+            steps=self.steps,
+        )
 
     def run(self) -> None:
         run_adaptation(self.adapt_run())
 
     def ensemble_key(self) -> tuple | None:
         key = (self.scenario, self.sim, self.flags, self.base, self.gap, self.regime)
-        return (self.kind, *key)
+        return (self.kind, *key, self.source_gap, self.steps)
 
     @classmethod
     def run_together(cls, tasks: list[Task]) -> None:
@@ -364,6 +382,8 @@ def _adapt_run(
     regime: str | None,
     checkpoint: Path | None,
     reference: Path | None,
+    source_gap: float = BASE_GAP_PX,
+    steps: int | None = None,
 ) -> AdaptRun:
     request = AdaptRequest(
         base=task.base,
@@ -378,5 +398,7 @@ def _adapt_run(
         sim=task.sim,
         flags=task.flags,
         scratch_reference=reference,
+        source_gap=source_gap,
+        steps=steps,
     )
     return prepare(request, task.record_command())

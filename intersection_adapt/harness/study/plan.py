@@ -304,36 +304,35 @@ def power_plan(study: StudyRun) -> Phases:
         scratch_dir = study.out / power_label(flags, source, target, cfg.regime, BaseKind.SCRATCH)
         common = {**study.common(), "flags": flags}
         extra = {"gap": target, "regime": regime, "source_gap": source}
+
+        def task(label: str, seed: int, kind: BaseKind, **more) -> TransferTask:
+            return TransferTask(
+                str(study.out / label),
+                **common,
+                label=label,
+                seed=seed,
+                base=kind,
+                **extra,
+                **more,
+            )
+
         for kind in kinds:
+            folder = power_label(flags, source, target, regime, kind)
             if kind == BaseKind.SCRATCH:
-                for s in range(n):
-                    label = f"{power_label(flags, source, target, regime, kind)}/seed{s}"
-                    scratch_first.append(
-                        TransferTask(
-                            str(study.out / label),
-                            **common,
-                            label=label,
-                            seed=s,
-                            base=kind,
-                            **extra,
-                        )
-                    )
+                scratch_first.extend(task(f"{folder}/seed{s}", s, kind) for s in range(n))
                 continue
             for i, b in enumerate(cfg.base_seeds):
                 for r in range(per_base):
                     s = i * per_base + r
-                    label = f"{power_label(flags, source, target, regime, kind)}/base{b}/seed{s}"
                     reference = str(scratch_dir / f"seed{s}") if paired else None
+                    checkpoint = str(bases[(kind, flags, source, b)])
                     rest.append(
-                        TransferTask(
-                            str(study.out / label),
-                            **common,
-                            label=label,
-                            seed=s,
-                            base=kind,
-                            checkpoint=str(bases[(kind, flags, source, b)]),
+                        task(
+                            f"{folder}/base{b}/seed{s}",
+                            s,
+                            kind,
+                            checkpoint=checkpoint,
                             scratch=reference,
-                            **extra,
                         )
                     )
 

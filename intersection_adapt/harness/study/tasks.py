@@ -236,32 +236,25 @@ class TransferTask(LabelledTask):
 
 @registered
 @dataclass(frozen=True)
-class BaseTask(LabelledTask):
-    """A family base: ``base`` trained on the rule ``gap`` (its source) with seed ``seed``, in
-    the study's mode, as ``train`` trains one (never shipped: its folder is its record)."""
+class BaseTask(TrainTask):
+    """A family base: a ``TrainTask`` on the rule ``gap`` (its source), in the folder its plan
+    names (``label``); never shipped: its folder is its record."""
 
     kind: ClassVar[TaskKind] = TaskKind.BASE
-    seed: int = 0
-    base: BaseKind = BaseKind.DQN
+    label: str = ""
     gap: float = 0.0
 
-    def train_run(self) -> TrainRun:
-        """The resolved run (its folder emptied of any unfinished attempt)."""
-        scenario, run = self.resolved().with_gap(self.gap), self.run_dir()
-        steps = scenario.train.steps
-        return TrainRun(self.base, scenario, self.seed, steps, run, self.record_command())
+    @property
+    def name(self) -> str:
+        return self.label
 
-    def run(self) -> None:
-        train_base(self.train_run())
+    def resolved(self) -> Scenario:
+        """The study's scenario, mode and simulator, on this base's source rule."""
+        return super().resolved().with_gap(self.gap)
 
     def ensemble_key(self) -> tuple | None:
-        if self.base != BaseKind.DQN:  # BC bases are a short supervised loop, one at a time
-            return None
-        return (self.kind, self.scenario, self.sim, self.flags, self.base, self.gap)
-
-    @classmethod
-    def run_together(cls, tasks: list[Task]) -> None:
-        train_together([t.train_run() for t in tasks])
+        key = super().ensemble_key()
+        return None if key is None else (*key, self.gap)
 
 
 @registered

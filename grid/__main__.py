@@ -45,6 +45,7 @@ OUTPUTS = (
     "run.json",
 )
 QUICK = {"seeds": 3, "episodes": 2000}
+RUN_KEYS = ("base", "regime", "retrain_seed", "epi", "epi_censored", "final_accuracy", "auc")
 
 
 def _positive(text: str) -> int:
@@ -110,6 +111,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--dose",
         action="store_true",
         help="the dose-response study instead (grid/dose.py; default out results/grid-dose)",
+    )
+    p.add_argument(
+        "--interventions",
+        action="store_true",
+        help="the Q-error interventions instead (grid/interventions.py; default out "
+        "results/grid-interventions)",
     )
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -260,43 +267,86 @@ def write_outputs(result: StudyResult, out: Path, command: list[str], wall: floa
     _write(out / "run.json", json.dumps(record, indent=2) + "\n")
 
 
-def write_dose_outputs(result: dict, cfg, out: Path, command: str, wall: float) -> None:
-    """The dose-response study's ``bases.csv``, ``runs.csv`` and ``run.json``."""
-    lines = ["base,kind,seed,episodes,mse_star,mse_q"]
-    lines += [
-        f"{b.index},{b.kind},{b.seed},{b.episodes},{b.mse_star:.6g},{b.mse_q:.6g}"
-        for b in result["bases"]
-    ]
-    _write(out / "bases.csv", "\n".join(lines) + "\n")
-    keys = ("base", "regime", "retrain_seed", "epi", "epi_censored", "final_accuracy", "auc")
-    rows = [",".join(keys)]
-    rows += [",".join("" if r[k] is None else f"{r[k]}" for k in keys) for r in result["runs"]]
-    _write(out / "runs.csv", "\n".join(rows) + "\n")
+def _csv(keys: tuple[str, ...], rows: list[dict[str, object]]) -> str:
+    """Rows as CSV text: ``keys`` as the header, None as an empty field."""
+    lines = [",".join(keys)]
+    lines += [",".join("" if r[k] is None else f"{r[k]}" for k in keys) for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write_tables(
+    tables: dict[str, tuple[tuple[str, ...], list[dict[str, object]]]],
+    cfg,
+    out: Path,
+    command: str,
+    wall: float,
+    wall_parts: dict[str, float],
+) -> None:
+    """A study's CSV tables (file name -> (columns, rows)) and its ``run.json`` record."""
+    for name, (keys, rows) in tables.items():
+        _write(out / name, _csv(keys, rows))
     record = {
         "command": command,
         "settings": dataclasses.asdict(cfg),
-        "bases": len(result["bases"]),
-        "runs": len(result["runs"]),
+        **{name.removesuffix(".csv"): len(rows) for name, (_, rows) in tables.items()},
         "versions": _versions(),
-        "wall_seconds": {"total": wall, **result["wall_seconds"]},
+        "wall_seconds": {"total": wall, **wall_parts},
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
         **_provenance(),
     }
     _write(out / "run.json", json.dumps(record, indent=2) + "\n")
 
 
+def write_dose_outputs(result: dict, cfg, out: Path, command: str, wall: float) -> None:
+    """The dose-response study's ``bases.csv``, ``runs.csv`` and ``run.json``."""
+    bases = [
+        {"base": b.index, "kind": b.kind, "seed": b.seed, "episodes": b.episodes}
+        | {"mse_star": f"{b.mse_star:.6g}", "mse_q": f"{b.mse_q:.6g}"}
+        for b in result["bases"]
+    ]
+    tables = {
+        "bases.csv": (("base", "kind", "seed", "episodes", "mse_star", "mse_q"), bases),
+        "runs.csv": (RUN_KEYS, result["runs"]),
+    }
+    write_tables(tables, cfg, out, command, wall, result["wall_seconds"])
+
+
+def write_intervention_outputs(result: dict, cfg, out: Path, command: str, wall: float) -> None:
+    """The intervention study's ``variants.csv``, ``runs.csv`` and ``run.json``."""
+    variants = result["variants"]
+    tables = {
+        "variants.csv": (tuple(variants[0]), variants),
+        "runs.csv": (("variant", *RUN_KEYS[1:]), result["runs"]),
+    }
+    write_tables(tables, cfg, out, command, wall, result["wall_seconds"])
+
+
+def _side_study(args: argparse.Namespace, learner: LearnerConfig):
+    """The dose or intervention study's name, config, runner and writer (None: Tables 1-2)."""
+    if args.dose and args.interventions:
+        raise ValueError("give --dose or --interventions, not both")
+    if args.dose:
+        from grid.dose import DoseConfig, run_dose
+
+        cfg = DoseConfig(retrain_seeds=args.seeds or 10, learner=learner)
+        return "dose", cfg, run_dose, write_dose_outputs
+    if args.interventions:
+        from grid.interventions import InterventionConfig, run_interventions
+
+        cfg = InterventionConfig(retrain_seeds=args.seeds or 20, learner=learner)
+        return "interventions", cfg, run_interventions, write_intervention_outputs
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         cfg = config_from_args(args)
-        if args.dose:
-            from grid.dose import DoseConfig
-
-            dose_cfg = DoseConfig(retrain_seeds=args.seeds or 10, learner=cfg.learner)
+        side = _side_study(args, cfg.learner)
     except ValueError as err:
         print(f"python -m grid: error: {err}", file=sys.stderr)
         return 2
-    default = "results/grid-dose" if args.dose else "results/grid"
+    default = f"results/grid-{side[0]}" if side else "results/grid"
     out = args.out or Path("results/grid-quick" if args.quick else default)
     if out.exists() and not out.is_dir():
         print(f"python -m grid: error: --out {out} exists and is not a folder", file=sys.stderr)
@@ -319,17 +369,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     command = shlex.join(["python", "-m", "grid", *(argv if argv is not None else sys.argv[1:])])
     start = time.perf_counter()
-    if args.dose:
-        from grid.dose import run_dose
-
-        result = run_dose(dose_cfg)
+    if side:
+        name, side_cfg, run, write = side
+        result = run(side_cfg)
         wall = time.perf_counter() - start
-        write_dose_outputs(result, dose_cfg, out, command, wall)
-        n_bases, n_runs = len(result["bases"]), len(result["runs"])
-        print(
-            f"grid dose study: {n_bases} bases, {n_runs} retraining runs in {wall:.1f} s; "
-            f"outputs in {out}/"
-        )
+        write(result, side_cfg, out, command, wall)
+        counts = ", ".join(f"{len(v)} {k}" for k, v in result.items() if isinstance(v, list))
+        print(f"grid {name} study: {counts} in {wall:.1f} s; outputs in {out}/")
         return 0
     from tqdm import tqdm
 

@@ -25,7 +25,7 @@ from grid.dp import true_q
 from grid.learning import LearnerConfig, draw_streams, network_seed
 from grid.metrics import exact_accuracy, mse_q, mse_star, settling
 from grid.network import N_PARAMS, init_rows, q_table
-from grid.regimes import BY_NAME, REGIMES
+from grid.regimes import BY_NAME, REGIMES, Regime
 from grid.world import ORIGINAL, SWAPPED, cell_features
 
 PHASE_BASE, PHASE_RETRAIN = 4, 5
@@ -90,29 +90,30 @@ def train_bases(cfg: DoseConfig) -> tuple[list[Base], np.ndarray]:
     return bases, params
 
 
-def retrain(cfg: DoseConfig, bases: list[Base], params: np.ndarray) -> list[dict[str, object]]:
-    """Every base under every retraining regime and seed, on the swapped task: one row each."""
-    lc, world = cfg.learner, SWAPPED
-    jobs = [
-        (b, BY_NAME[name], t)
-        for b in bases
-        for name in cfg.retrain_regimes
-        for t in range(cfg.retrain_seeds)
-    ]
-    net_seeds = [network_seed(b.seed, PHASE_RETRAIN, b.index, r.number, t) for b, r, t in jobs]
+def retrain_rows(
+    rows: np.ndarray, regimes: list[Regime], net_seeds: list[int], lc: LearnerConfig
+) -> list[dict[str, object]]:
+    """Retrain networks on the swapped task, one batched call; each run's cost and curve.
+
+    Args:
+        rows: start parameters, shape ``(n, N_PARAMS)``.
+        regimes: the retraining regime of each network.
+        net_seeds: each network's stream seed.
+        lc: the learner's settings.
+
+    Returns:
+        Per network: ``epi`` (episodes to settle at 100%, None if never), ``epi_censored``
+        (the budget if never), ``final_accuracy`` and ``auc`` (the mean of its curve).
+    """
+    world = SWAPPED
     streams = [draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds]
-    rows = np.stack([params[b.index] for b, _, _ in jobs])
-    _, success = train_batch(rows, [r for _, r, _ in jobs], world, lc, streams)
-    acc = exact_accuracy(success)
+    _, success = train_batch(rows, regimes, world, lc, streams)
     window = max(1, round(0.1 * lc.n_evals))
     out = []
-    for (b, r, t), curve in zip(jobs, acc, strict=True):
+    for curve in exact_accuracy(success):
         settled = settling(curve, lc.eval_every, window)
         out.append(
             {
-                "base": b.index,
-                "regime": r.name,
-                "retrain_seed": t,
                 "epi": settled.episodes,
                 "epi_censored": lc.episodes if settled.episodes is None else settled.episodes,
                 "final_accuracy": float(curve[-1]),
@@ -120,6 +121,23 @@ def retrain(cfg: DoseConfig, bases: list[Base], params: np.ndarray) -> list[dict
             }
         )
     return out
+
+
+def retrain(cfg: DoseConfig, bases: list[Base], params: np.ndarray) -> list[dict[str, object]]:
+    """Every base under every retraining regime and seed, on the swapped task: one row each."""
+    jobs = [
+        (b, BY_NAME[name], t)
+        for b in bases
+        for name in cfg.retrain_regimes
+        for t in range(cfg.retrain_seeds)
+    ]
+    net_seeds = [network_seed(b.seed, PHASE_RETRAIN, b.index, r.number, t) for b, r, t in jobs]
+    rows = np.stack([params[b.index] for b, _, _ in jobs])
+    runs = retrain_rows(rows, [r for _, r, _ in jobs], net_seeds, cfg.learner)
+    return [
+        {"base": b.index, "regime": r.name, "retrain_seed": t, **run}
+        for (b, r, t), run in zip(jobs, runs, strict=True)
+    ]
 
 
 def run_dose(cfg: DoseConfig) -> dict[str, object]:

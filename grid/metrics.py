@@ -57,6 +57,37 @@ def mse_q(q_hat: np.ndarray, q_true: np.ndarray) -> np.ndarray:
     return ((q_hat[:, mask] - q_true[mask]) ** 2).mean(axis=1)
 
 
+def decompose(q_hat: np.ndarray, q_true: np.ndarray) -> dict[str, np.ndarray]:
+    """The Q error split into its value and advantage parts (docs/dose.md, issue 23).
+
+    With ``V = mean_a Q`` and the centred advantage ``Q - V`` per cell, over the non-terminal
+    cells: ``value`` is the mean of ``(V - V*)^2``, ``advantage`` the mean over cells and
+    actions of the squared centred-advantage error, and ``value + advantage`` equals
+    ``mse_q`` exactly. ``agreement`` is the share of cells with a unique best true action
+    where the greedy action (first on ties, as the learners act) is that action.
+
+    Args:
+        q_hat: learned Q, shape ``(n, 9, 4)``.
+        q_true: exact Q, shape ``(9, 4)`` with NaN rows at terminal cells.
+
+    Returns:
+        ``value``, ``advantage``, ``agreement``, each of shape ``(n,)``.
+    """
+    rows = ~np.isnan(q_true).all(axis=1)
+    qh, qt = np.asarray(q_hat, dtype=np.float64)[:, rows], q_true[rows]
+    vh, vt = qh.mean(axis=2), qt.mean(axis=1)
+    centred = (qh - vh[..., None]) - (qt - vt[:, None])
+    best = optimal_mask(q_true)[rows]
+    clear = best.sum(axis=1) == 1
+    greedy = np.argmax(qh, axis=2)
+    hits = np.take_along_axis(np.broadcast_to(best, qh.shape), greedy[..., None], axis=2)[..., 0]
+    return {
+        "value": ((vh - vt) ** 2).mean(axis=1),
+        "advantage": (centred**2).mean(axis=(1, 2)),
+        "agreement": hits[:, clear].mean(axis=1),
+    }
+
+
 @dataclass(frozen=True)
 class Settling:
     """How an accuracy curve ends.

@@ -46,6 +46,26 @@ class Behaviour(StrEnum):
     EXPERT = "expert"  # the rule's true-state expert
 
 
+class Ladder(StrEnum):
+    """An intervention on a base's Q error (issue 23; ``grid/interventions.py``)."""
+
+    BASE = "base"  # the untouched base, every ladder's first level
+    VALUE = "value"  # a constant added to every output: the value error moves
+    ADVANTAGE = "advantage"  # a zero-mean-over-actions last-layer direction: the advantage error
+    HEAD = "head"  # the last layer re-initialised
+    SHRINK = "shrink"  # shrink-and-perturb
+
+
+class Cause(StrEnum):
+    """What the interventions say of "closer to the true Q-values adapts faster" (docs/dose.md)."""
+
+    HOLDS = "holds"
+    ACTION_GAP = "holds only for the action-gap part"
+    VALUE = "holds only for the value part"
+    FAILS = "does not hold"
+    INCONCLUSIVE = "inconclusive"
+
+
 class Verdict(StrEnum):
     """A claim's verdict, one vocabulary for every claim and study."""
 

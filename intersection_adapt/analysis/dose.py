@@ -25,6 +25,7 @@ holds in every one of them; it does not hold if it fails in any.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -384,3 +385,11 @@ def to_markdown(results: dict[str, dict[str, DoseResult]], source: str) -> str:
             )
     lines += ["", f"Experiment verdict (every cell must hold): **{experiment_verdict(results)}**"]
     return "\n".join(lines) + "\n"
+
+
+def summarise(folder, resamples: int, crossing: bool = False) -> tuple[dict, str]:
+    """A dose study folder's record block (``results``, ``verdict``) and its ``dose.md`` text."""
+    results = (crossing_study if crossing else grid_study)(folder, resamples)
+    data = {r: {m: dataclasses.asdict(x) for m, x in by.items()} for r, by in results.items()}
+    block = {"results": data, "verdict": experiment_verdict(results)}
+    return block, to_markdown(results, str(folder))

@@ -1,0 +1,362 @@
+"""Interventions on the Q error: dose-response slopes, their CIs and the pre-stated verdicts.
+
+The rules are docs/dose.md's "Interventions on the Q error" (written before the runs). A
+*ladder* is one intervention at several levels on each base, its first level the untouched
+base. For the runs of one ladder in one cell (retraining regime or direction):
+
+- ``fixed_effect_slope``: the least-squares slope of cost on dose with one intercept per base,
+  computed from the (base, level) cells' mean costs (every cell has the same seeds);
+- the *effect* is that slope times the ladder's dose range, as a share of the budget;
+- ``effect_ci``: its 95% BCa CI, resampling runs within each (base, level) cell
+  (``scipy.stats.bootstrap``, one sample per cell);
+- ``within_base_permutation``: the levels shuffled among each base's runs, one-sided;
+- ``ladder_verdict``: holds / does not hold / inconclusive with the margin ``MARGIN``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from intersection_adapt.vocab import Cause, Ladder, Verdict
+
+#: The smallest cost change over a whole ladder that counts, as a share of the budget.
+MARGIN = 0.05
+#: The direction each ladder's prediction takes: +1 cost rises with the dose, -1 it falls.
+DIRECTION = {Ladder.VALUE: 1, Ladder.ADVANTAGE: 1, Ladder.SHRINK: -1}
+
+
+def _cells(base: np.ndarray, dose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (base, dose) cells: each run's cell index, each cell's base and dose."""
+    keys = list(dict.fromkeys(zip(base.tolist(), dose.tolist(), strict=True)))
+    index = {k: i for i, k in enumerate(keys)}
+    run_cell = np.array([index[k] for k in zip(base.tolist(), dose.tolist(), strict=True)])
+    return run_cell, np.array([k[0] for k in keys]), np.array([k[1] for k in keys], dtype=float)
+
+
+def fixed_effect_slope(cell_cost: np.ndarray, cell_base: np.ndarray, cell_dose: np.ndarray):
+    """Slope of cost on dose with one intercept per base.
+
+    Args:
+        cell_cost: mean cost per cell, shape ``(..., n_cells)`` (leading axes: resamples).
+        cell_base: each cell's base, shape ``(n_cells,)``.
+        cell_dose: each cell's dose, shape ``(n_cells,)``.
+
+    Returns:
+        the slope, shape ``(...)``; NaN when the doses do not vary within any base.
+    """
+    d = cell_dose.astype(float).copy()
+    c = np.asarray(cell_cost, dtype=float)
+    centred_c = np.empty_like(c)
+    for b in np.unique(cell_base):
+        m = cell_base == b
+        d[m] -= d[m].mean()
+        centred_c[..., m] = c[..., m] - c[..., m].mean(axis=-1, keepdims=True)
+    denom = (d**2).sum()
+    if denom == 0:
+        return np.full(c.shape[:-1], np.nan)
+    return (centred_c * d).sum(axis=-1) / denom
+
+
+def _cell_means(cost: np.ndarray, run_cell: np.ndarray, n_cells: int) -> np.ndarray:
+    return np.array([cost[run_cell == k].mean() for k in range(n_cells)])
+
+
+def effect_ci(
+    dose, cost, base, budget: float, seed: int = 0, resamples: int = 2000
+) -> tuple[float, float, float]:
+    """(effect, low, high): the ladder's effect as a share of the budget, with its BCa CI.
+
+    Args:
+        dose, cost, base: one entry per run: its variant's dose, its cost, its base.
+        budget: the cost that is the whole budget (the grid's episodes; 1 for ``1 - AUC``).
+    """
+    dose, cost, base = np.asarray(dose, float), np.asarray(cost, float), np.asarray(base)
+    run_cell, cell_base, cell_dose = _cells(base, dose)
+    span = (cell_dose.max() - cell_dose.min()) / budget
+    value = float(
+        fixed_effect_slope(_cell_means(cost, run_cell, len(cell_base)), cell_base, cell_dose) * span
+    )
+    samples = tuple(cost[run_cell == k] for k in range(len(cell_base)))
+    if all(np.ptp(s) == 0 for s in samples):
+        return value, value, value  # no run-to-run spread: the resampled effect is constant
+
+    def statistic(*xs, axis=-1):
+        means = np.stack([np.mean(x, axis=axis) for x in xs], axis=-1)
+        return fixed_effect_slope(means, cell_base, cell_dose) * span
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        res = stats.bootstrap(
+            samples,
+            statistic,
+            paired=False,
+            vectorized=True,
+            n_resamples=resamples,
+            method="BCa",
+            rng=np.random.default_rng(seed),
+        )
+    return value, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def within_base_permutation(
+    dose, cost, base, direction: int, seed: int = 0, resamples: int = 9999
+) -> float:
+    """One-sided p of the fixed-effect slope, costs shuffled among each base's runs.
+
+    ``direction`` +1 tests a rising cost, -1 a falling one; p = (1 + #{as extreme}) /
+    (1 + resamples), scipy's Monte-Carlo formula.
+    """
+    dose, cost, base = np.asarray(dose, float), np.asarray(cost, float), np.asarray(base)
+    run_cell, cell_base, cell_dose = _cells(base, dose)
+    n_cells, rng = len(cell_base), np.random.default_rng(seed)
+    observed = direction * fixed_effect_slope(
+        _cell_means(cost, run_cell, n_cells), cell_base, cell_dose
+    )
+    shuffled = np.broadcast_to(cost, (resamples, cost.size)).copy()
+    for b in np.unique(base):
+        idx = np.flatnonzero(base == b)
+        perm = np.argsort(rng.random((resamples, idx.size)), axis=1)
+        shuffled[:, idx] = cost[idx][perm]
+    counts = np.bincount(run_cell, minlength=n_cells)
+    sums = np.stack([shuffled[:, run_cell == k].sum(axis=1) for k in range(n_cells)], axis=-1)
+    slopes = direction * fixed_effect_slope(sums / counts, cell_base, cell_dose)
+    return float((1 + np.sum(slopes >= observed - 1e-12)) / (1 + resamples))
+
+
+def ladder_verdict(
+    effect: tuple[float, float, float], p: float, direction: int, base_censored: float = 0.0
+) -> Verdict:
+    """docs/dose.md: holds when the CI lies beyond 0 in the predicted direction with p < 0.05;
+    does not hold when the CI excludes an effect of ``MARGIN`` in that direction, unless a rise
+    was predicted and more than half of the untouched base's runs never settled (a cost at the
+    budget cannot rise): then inconclusive."""
+    _, low, high = (direction * x for x in effect)
+    low, high = min(low, high), max(low, high)
+    if not (np.isfinite(low) and np.isfinite(high)):
+        return Verdict.INCONCLUSIVE
+    if low > 0 and p < 0.05:
+        return Verdict.HOLDS
+    if high < MARGIN and not (direction > 0 and base_censored > 0.5):
+        return Verdict.FAILS
+    return Verdict.INCONCLUSIVE
+
+
+@dataclass(frozen=True)
+class LadderResult:
+    """One ladder in one cell: per-level means, the effect and its verdict."""
+
+    ladder: str
+    cell: str
+    levels: list[float]
+    mean_dose: list[float]
+    mean_cost: list[float]  # share of the budget
+    base_censored: float  # share of the untouched base's runs that never settled
+    effect: tuple[float, float, float]  # share of the budget over the ladder, with its CI
+    permutation_p: float
+    verdict: Verdict
+    n_bases: int
+    runs_per_level: int
+
+
+def analyse_ladder(
+    ladder: str, cell: str, level, dose, cost, base, censored, budget: float, seed=0, resamples=2000
+) -> LadderResult:
+    """Every statistic of one ladder in one cell (one entry per run in each array; ``censored``
+    says the run never settled, its cost being the budget)."""
+    level, dose, cost = np.asarray(level, float), np.asarray(dose, float), np.asarray(cost, float)
+    at_base = level == BASE_LEVEL[Ladder(ladder)]
+    base_censored = float(np.asarray(censored, bool)[at_base].mean())
+    direction = DIRECTION[Ladder(ladder)]
+    effect = effect_ci(dose, cost, base, budget, seed, resamples)
+    p = within_base_permutation(dose, cost, base, direction, seed, max(resamples, 999) * 5)
+    levels = sorted(set(level.tolist()))
+    return LadderResult(
+        ladder,
+        cell,
+        levels,
+        [float(dose[level == v].mean()) for v in levels],
+        [float(cost[level == v].mean() / budget) for v in levels],
+        base_censored,
+        effect,
+        p,
+        ladder_verdict(effect, p, direction, base_censored),
+        len(set(np.asarray(base).tolist())),
+        int(at_base.sum()) // len(set(np.asarray(base).tolist())),
+    )
+
+
+def contrast_ci(cost_a, cost_b, base_a, base_b, budget: float, seed=0, resamples=2000):
+    """(mean of per-base differences a - b, low, high) as a share of the budget, BCa over runs
+    within each (base, arm) cell."""
+    cost_a, cost_b = np.asarray(cost_a, float), np.asarray(cost_b, float)
+    base_a, base_b = np.asarray(base_a), np.asarray(base_b)
+    bases = sorted(set(base_a.tolist()))
+    samples = [cost_a[base_a == b] for b in bases] + [cost_b[base_b == b] for b in bases]
+    k = len(bases)
+
+    def statistic(*xs, axis=-1):
+        means = np.stack([np.mean(x, axis=axis) for x in xs], axis=-1)
+        return (means[..., :k] - means[..., k:]).mean(axis=-1) / budget
+
+    value = float(statistic(*samples))
+    if all(np.ptp(s) == 0 for s in samples):
+        return value, value, value
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        res = stats.bootstrap(
+            tuple(samples),
+            statistic,
+            paired=False,
+            vectorized=True,
+            n_resamples=resamples,
+            method="BCa",
+            rng=np.random.default_rng(seed),
+        )
+    return value, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def ladder_over_cells(verdicts: list[Verdict]) -> Verdict:
+    """A ladder over an experiment's cells: the verdict every cell agrees on, else inconclusive."""
+    if verdicts and all(v == verdicts[0] for v in verdicts):
+        return Verdict(verdicts[0])
+    return Verdict.INCONCLUSIVE
+
+
+def causal_verdict(value: Verdict, advantage: Verdict) -> Cause:
+    """docs/dose.md: the value shift's and the advantage perturbation's verdicts, combined."""
+    table = {
+        (Verdict.HOLDS, Verdict.HOLDS): Cause.HOLDS,
+        (Verdict.FAILS, Verdict.HOLDS): Cause.ACTION_GAP,
+        (Verdict.HOLDS, Verdict.FAILS): Cause.VALUE,
+        (Verdict.FAILS, Verdict.FAILS): Cause.FAILS,
+    }
+    return table.get((value, advantage), Cause.INCONCLUSIVE)
+
+
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+#: The untouched base's level on each ladder (no shift, no perturbation, no shrinking).
+BASE_LEVEL = {Ladder.VALUE: 0.0, Ladder.ADVANTAGE: 0.0, Ladder.SHRINK: 1.0}
+DOSE_OF = {
+    Ladder.VALUE: lambda v: np.sqrt(float(v["original_value"])),
+    Ladder.ADVANTAGE: lambda v: np.sqrt(float(v["original_advantage"])),
+    Ladder.SHRINK: lambda v: 1.0 - float(v["level"]) if v["ladder"] == Ladder.SHRINK else 0.0,
+}
+
+
+@dataclass(frozen=True)
+class InterventionResults:
+    """An experiment's ladders per cell, its head-reset contrasts and its causal verdict."""
+
+    ladders: list[LadderResult]
+    head_reset: dict[str, tuple[float, float, float]]
+    verdict: Cause
+
+
+def grid_interventions(folder, resamples: int = 2000) -> InterventionResults:
+    """``python -m grid --interventions``'s folder, judged by the rules of docs/dose.md."""
+    folder = Path(folder)
+    variants = {v["variant"]: v for v in _read_csv(folder / "variants.csv")}
+    runs = _read_csv(folder / "runs.csv")
+    budget = float(json.loads((folder / "run.json").read_text())["settings"]["learner"]["episodes"])
+    cells = list(dict.fromkeys(r["regime"] for r in runs))
+    ladders, heads = [], {}
+    for cell in cells:
+        mine = [
+            (variants[r["variant"]], float(r["epi_censored"]), r["epi"] == "")
+            for r in runs
+            if r["regime"] == cell
+        ]
+        for ladder, dose_of in DOSE_OF.items():
+            rows = [(v, c, u) for v, c, u in mine if v["ladder"] in (Ladder.BASE, ladder)]
+            ladders.append(
+                analyse_ladder(
+                    ladder,
+                    cell,
+                    [
+                        BASE_LEVEL[ladder] if v["ladder"] == Ladder.BASE else float(v["level"])
+                        for v, _, _ in rows
+                    ],
+                    [dose_of(v) for v, _, _ in rows],
+                    [c for _, c, _ in rows],
+                    [v["base"] for v, _, _ in rows],
+                    [u for _, _, u in rows],
+                    budget,
+                    resamples=resamples,
+                )
+            )
+        head = [(v["base"], c) for v, c, _ in mine if v["ladder"] == Ladder.HEAD]
+        base = [(v["base"], c) for v, c, _ in mine if v["ladder"] == Ladder.BASE]
+        heads[cell] = contrast_ci(
+            [c for _, c in head],
+            [c for _, c in base],
+            [b for b, _ in head],
+            [b for b, _ in base],
+            budget,
+            resamples=resamples,
+        )
+    by = {
+        lad: ladder_over_cells([r.verdict for r in ladders if r.ladder == lad])
+        for lad in (Ladder.VALUE, Ladder.ADVANTAGE)
+    }
+    return InterventionResults(
+        ladders, heads, causal_verdict(by[Ladder.VALUE], by[Ladder.ADVANTAGE])
+    )
+
+
+def _num(x: float) -> str:
+    return f"{x:.3g}"
+
+
+def to_markdown(results: InterventionResults, source: str) -> str:
+    """The ladders' table, the head-reset contrasts and the experiment's verdict."""
+    lines = [
+        f'Interventions on the Q error of `{source}` (rules: docs/dose.md, "Interventions").',
+        "",
+        "| cell | ladder | levels | mean dose per level | mean cost per level (share of the "
+        "budget) | effect over the ladder [95% BCa] | permutation p | verdict |",
+        "|---|---|---|---|---|---|---:|---|",
+    ]
+    for r in results.ladders:
+        effect = f"{r.effect[0]:+.3f} [{r.effect[1]:+.3f}, {r.effect[2]:+.3f}]"
+        lines.append(
+            f"| {r.cell} | {r.ladder} | {' / '.join(_num(v) for v in r.levels)} | "
+            f"{' / '.join(_num(v) for v in r.mean_dose)} | "
+            f"{' / '.join(f'{v:.3f}' for v in r.mean_cost)} | {effect} | "
+            f"{r.permutation_p:.4f} | **{r.verdict}** |"
+        )
+    lines += ["", "| cell | head reset minus base (share of the budget) [95% BCa] |", "|---|---|"]
+    lines += [
+        f"| {cell} | {v:+.3f} [{lo:+.3f}, {hi:+.3f}] |"
+        for cell, (v, lo, hi) in results.head_reset.items()
+    ]
+    n = results.ladders[0] if results.ladders else None
+    if n is not None:
+        lines += [
+            "",
+            f"{n.n_bases} bases, {n.runs_per_level} retraining seeds per base and level per cell; "
+            "the untouched bases' runs that never settled: "
+            + ", ".join(
+                f"{r.cell} {r.base_censored:.2f}" for r in results.ladders if r.ladder == n.ladder
+            )
+            + ".",
+        ]
+    lines += ["", f"**What the interventions say of the central claim: {results.verdict}.**", ""]
+    return "\n".join(lines)
+
+
+def summarise(folder, resamples: int) -> tuple[dict, str]:
+    """A grid intervention folder's record block (``results``) and its ``interventions.md``."""
+    res = grid_interventions(folder, resamples)
+    return {"results": dataclasses.asdict(res)}, to_markdown(res, str(folder))

@@ -1,0 +1,157 @@
+"""The intervention statistics (analysis/interventions.py): planted effects and their absence."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from intersection_adapt.analysis import interventions as iv
+from intersection_adapt.vocab import Cause, Ladder, Verdict
+
+BUDGET = 1000.0
+
+
+def _ladder(effect_share: float, noise: float, seed: int = 0, bases: int = 5, seeds: int = 20):
+    """Runs of one ladder: levels 0..4 (dose = level), base intercepts, a planted effect of
+    ``effect_share`` of the budget over the whole ladder."""
+    rng = np.random.default_rng(seed)
+    level = np.tile(np.repeat(np.arange(5.0), seeds), bases)
+    base = np.repeat(np.arange(bases), 5 * seeds)
+    intercept = rng.uniform(200, 500, bases)[base]
+    cost = intercept + effect_share * BUDGET * level / 4 + rng.normal(0, noise, level.size)
+    return level, level.copy(), cost, base
+
+
+def test_the_fixed_effect_slope_is_least_squares_with_one_intercept_per_base() -> None:
+    rng = np.random.default_rng(3)
+    base = np.repeat(np.arange(4), 6)
+    dose, cost = rng.normal(size=24), rng.normal(size=24)
+    design = np.column_stack([dose, (base[:, None] == np.arange(4)).astype(float)])
+    expected = np.linalg.lstsq(design, cost, rcond=None)[0][0]
+    assert iv.fixed_effect_slope(cost, base, dose) == pytest.approx(expected)
+    # a slope shared by every base, whatever the intercepts
+    assert iv.fixed_effect_slope(3.0 * dose + 10 * base, base, dose) == pytest.approx(3.0)
+
+
+def test_a_planted_rise_holds_and_its_effect_is_recovered() -> None:
+    level, dose, cost, base = _ladder(0.20, noise=40.0)
+    res = iv.analyse_ladder(
+        Ladder.VALUE, "c", level, dose, cost, base, [False] * cost.size, BUDGET, resamples=500
+    )
+    assert res.verdict == Verdict.HOLDS
+    assert res.effect[1] < 0.20 < res.effect[2]
+    assert res.permutation_p < 0.01
+
+
+def test_no_effect_does_not_hold_and_a_noisy_null_is_not_holds() -> None:
+    level, dose, cost, base = _ladder(0.0, noise=10.0)
+    none = np.zeros(cost.size, bool)
+    tight = iv.analyse_ladder(
+        Ladder.ADVANTAGE, "c", level, dose, cost, base, none, BUDGET, resamples=500
+    )
+    assert tight.verdict == Verdict.FAILS
+    assert tight.permutation_p > 0.05
+    level, dose, cost, base = _ladder(0.0, noise=400.0, seed=1)
+    noisy = iv.analyse_ladder(
+        Ladder.ADVANTAGE, "c", level, dose, cost, base, none, BUDGET, resamples=500
+    )
+    assert noisy.verdict == Verdict.INCONCLUSIVE
+
+
+def test_a_falling_cost_does_not_hold_for_a_rise_and_holds_for_shrinking() -> None:
+    level, dose, cost, base = _ladder(-0.20, noise=40.0)
+    none = np.zeros(cost.size, bool)
+    rise = iv.analyse_ladder(
+        Ladder.VALUE, "c", level, dose, cost, base, none, BUDGET, resamples=500
+    )
+    assert rise.verdict == Verdict.FAILS
+    shrink = iv.analyse_ladder(
+        Ladder.SHRINK, "c", 1.0 - level / 5, dose, cost, base, none, BUDGET, resamples=500
+    )
+    assert shrink.verdict == Verdict.HOLDS
+    assert shrink.permutation_p < 0.01
+
+
+def test_a_censored_base_cannot_fail_a_rise() -> None:
+    level, dose, cost, base = _ladder(0.0, noise=10.0)
+    censored = level == 0
+    res = iv.analyse_ladder(
+        Ladder.VALUE, "c", level, dose, cost, base, censored, BUDGET, resamples=500
+    )
+    assert res.base_censored == 1.0
+    assert res.verdict == Verdict.INCONCLUSIVE
+
+
+def test_the_contrast_recovers_a_planted_difference() -> None:
+    rng = np.random.default_rng(5)
+    base = np.repeat(np.arange(5), 20)
+    a = 300 + 50 * base + rng.normal(0, 20, base.size)
+    b = a - 100 + rng.normal(0, 20, base.size)
+    v, lo, hi = iv.contrast_ci(a, b, base, base, BUDGET, resamples=500)
+    assert lo < 0.1 < hi and v == pytest.approx(0.1, abs=0.02)
+
+
+@pytest.mark.parametrize(
+    ("value", "advantage", "cause"),
+    [
+        (Verdict.HOLDS, Verdict.HOLDS, Cause.HOLDS),
+        (Verdict.FAILS, Verdict.HOLDS, Cause.ACTION_GAP),
+        (Verdict.HOLDS, Verdict.FAILS, Cause.VALUE),
+        (Verdict.FAILS, Verdict.FAILS, Cause.FAILS),
+        (Verdict.INCONCLUSIVE, Verdict.HOLDS, Cause.INCONCLUSIVE),
+        (Verdict.FAILS, Verdict.INCONCLUSIVE, Cause.INCONCLUSIVE),
+    ],
+)
+def test_the_causal_verdict_table(value, advantage, cause) -> None:
+    assert iv.causal_verdict(value, advantage) == cause
+
+
+def test_a_ladder_over_cells_needs_every_cell_to_agree() -> None:
+    assert iv.ladder_over_cells([Verdict.HOLDS, Verdict.HOLDS]) == Verdict.HOLDS
+    assert iv.ladder_over_cells([Verdict.FAILS, Verdict.FAILS]) == Verdict.FAILS
+    assert iv.ladder_over_cells([Verdict.HOLDS, Verdict.FAILS]) == Verdict.INCONCLUSIVE
+    assert iv.ladder_over_cells([]) == Verdict.INCONCLUSIVE
+
+
+def _write_study(folder, advantage_effect: float) -> None:
+    """A study folder whose advantage ladder has a planted effect and whose value ladder none."""
+    rng = np.random.default_rng(11)
+    variants, runs = [], []
+    ladders = [
+        ("base", 0.0),
+        *(("value", c) for c in (10, 20, 40)),
+        *(("advantage", e) for e in (10, 20, 40)),
+        ("head", 0.0),
+        *(("shrink", lam) for lam in (0.8, 0.5)),
+    ]
+    for b in range(4):
+        for ladder, level in ladders:
+            i = len(variants)
+            value = level**2 if ladder == "value" else 0.0
+            adv = level**2 if ladder == "advantage" else 0.0
+            variants.append(f"{i},{b},{ladder},{level},{value},{adv}")
+            for t in range(12):
+                cost = 300 + 40 * b + rng.normal(0, 10)
+                if ladder == "advantage":
+                    cost += advantage_effect * BUDGET * level / 40
+                runs.append(f"{i},policy+expert,{t},{cost:.0f},{cost:.0f},1.0,0.5")
+    (folder / "variants.csv").write_text(
+        "variant,base,ladder,level,original_value,original_advantage\n" + "\n".join(variants)
+    )
+    (folder / "runs.csv").write_text(
+        "variant,regime,retrain_seed,epi,epi_censored,final_accuracy,auc\n" + "\n".join(runs)
+    )
+    (folder / "run.json").write_text(json.dumps({"settings": {"learner": {"episodes": BUDGET}}}))
+
+
+@pytest.mark.parametrize(("effect", "cause"), [(0.3, Cause.ACTION_GAP), (0.0, Cause.FAILS)])
+def test_a_study_folder_is_judged_by_its_ladders(tmp_path, effect, cause) -> None:
+    _write_study(tmp_path, effect)
+    res = iv.grid_interventions(tmp_path, resamples=300)
+    by = {r.ladder: r for r in res.ladders}
+    assert by[Ladder.VALUE].mean_dose == pytest.approx([0, 10, 20, 40])
+    assert by[Ladder.SHRINK].levels == [0.5, 0.8, 1.0]
+    assert res.verdict == cause
+    assert iv.to_markdown(res, "x").rstrip().endswith(f"central claim: {cause}.**")

@@ -105,17 +105,19 @@ def test_a_parent_beside_the_file_wins_over_a_shipped_one(tmp_path: Path) -> Non
     assert load_scenario(tmp_path / "child.toml").scene.max_duration_s == 7.0
 
 
-def test_the_family_is_the_v1_family_with_patience_1() -> None:
-    """``family`` extends ``family-v1`` (today's results' scenario) by patience, and by its
-    bases' training (budget, BC variant, the bases study) only; it keeps its bases in their own
-    folder; the dose study stays on v1."""
+def test_the_family_is_the_v1_family_with_patience_2_and_fewer_wide_gaps() -> None:
+    """``family`` extends ``family-v1`` (today's results' scenario) by patience and a smaller
+    mean excess of the free headways, and by its bases' training (budget, BC variant, the bases
+    study) only; it keeps its bases in their own folder; the dose study stays on v1."""
     v1, family = load_scenario("family-v1"), load_scenario("family")
-    assert (v1.rule.patience_gaps, family.rule.patience_gaps) == (0, 1)
+    assert (v1.rule.patience_gaps, family.rule.patience_gaps) == (0, 2)
+    assert (v1.scene.long_headway_mean_m, family.scene.long_headway_mean_m) == (14.0, 12.0)
     assert family == dataclasses.replace(
         v1,
         name="family",
         description=family.description,
-        rule=v1.rule.__class__(gap_px=80.0, patience_gaps=1),
+        rule=v1.rule.__class__(gap_px=80.0, patience_gaps=2),
+        scene=dataclasses.replace(v1.scene, long_headway_mean_m=12.0),
         bases_folder="family-v2",
         train=dataclasses.replace(v1.train, steps=1_200_000),
         bc=dataclasses.replace(v1.bc, episodes=3200, rounds=16, dagger=True, class_balanced=True),
@@ -146,12 +148,13 @@ def test_share_zero_draws_headways_exactly_as_the_shipped_scenarios_did() -> Non
     assert scene.largest_gap_px == 150.0
 
 
-def test_the_family_mixes_bunched_and_free_headways() -> None:
-    scene = load_scenario("family").scene
+@pytest.mark.parametrize(("name", "mean_m"), [("family-v1", 14.0), ("family", 12.0)])
+def test_the_family_mixes_bunched_and_free_headways(name, mean_m) -> None:
+    scene = load_scenario(name).scene
     rng = np.random.default_rng(0)
     h = np.array([scene.draw_headway(rng) for _ in range(20000)])
     free = h > scene.headway_max_m
     assert h.min() >= 10.0 and h.max() <= 50.0 and scene.largest_gap_px == 250.0
-    # P(free draw) = 0.33, of which P(excess > 2 m) = exp(-2 / 14): the free cars above 18 m
-    assert free.mean() == pytest.approx(0.33 * np.exp(-2 / 14), abs=0.015)
-    assert (h == 50.0).mean() == pytest.approx(0.33 * np.exp(-34 / 14), abs=0.01)  # the cap
+    # P(free draw) = 0.33, of which P(excess > 2 m) = exp(-2 / mean): the free cars above 18 m
+    assert free.mean() == pytest.approx(0.33 * np.exp(-2 / mean_m), abs=0.015)
+    assert (h == 50.0).mean() == pytest.approx(0.33 * np.exp(-34 / mean_m), abs=0.01)  # the cap

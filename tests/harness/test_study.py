@@ -193,7 +193,7 @@ def test_the_bases_plan_trains_every_mode_source_and_kind_per_seed(tmp_path) -> 
     assert "none/gap160/bc/seed1" in {t.name for t in tasks}
     for t in tasks:
         run = t.train_run()
-        assert run.scenario.rule.gap_px == t.gap and run.scenario.rule.patience_gaps == 1
+        assert run.scenario.rule.gap_px == t.gap and run.scenario.rule.patience_gaps == 2
         assert run.scenario.observation.flags == t.flags and run.seed == t.seed
         assert run.base == t.base and Path(t.out) == tmp_path / t.name
     units = [[t.name for t in u] for u in groups(tasks, 8)]

@@ -310,10 +310,37 @@ class GroundTruth:
         }
 
 
+def decompose(q_hat: np.ndarray, q: np.ndarray, se: np.ndarray) -> dict[str, float]:
+    """The Q error's value and advantage parts, and the greedy agreement (docs/dose.md).
+
+    ``value`` is the mean over states of ``(V - V*)^2`` with ``V`` the mean over actions;
+    ``advantage`` the mean over states and actions of the squared error of ``Q - V`` (with two
+    actions, ``(dQ - dQ*)^2 / 4`` for ``dQ = Q(go) - Q(stop)``); the two sum to the MSE over
+    actions. ``agreement`` is the share of argmax matches over the states whose true go-minus-
+    stop exceeds twice its standard error (NaN if there is none). The grid keeps its own copy
+    with an exact truth (``grid.metrics.decompose``).
+
+    Args:
+        q_hat, q, se: the model's values, the truth and its standard errors, ``(n, 2)``.
+    """
+    v_hat, v = q_hat.mean(axis=1), q.mean(axis=1)
+    centred = (q_hat - v_hat[:, None]) - (q - v[:, None])
+    gap, gap_se = q[:, 1] - q[:, 0], np.sqrt(se[:, 0] ** 2 + se[:, 1] ** 2)
+    clear = np.abs(gap) > 2 * gap_se
+    hits = np.argmax(q_hat, axis=1) == np.argmax(q, axis=1)
+    return {
+        "value": float(((v_hat - v) ** 2).mean()),
+        "advantage": float((centred**2).mean()),
+        "agreement": float(hits[clear].mean()) if clear.any() else float("nan"),
+        "clear_states": int(clear.sum()),
+    }
+
+
 def q_errors(model, gt: GroundTruth) -> dict[str, float]:
     """A model's squared Q error against the table, per rule: over both actions
-    (``mse_rG``), on the rule's expert action (``mse_expert_rG``), and per source
-    (``mse_rG_from_SOURCE``)."""
+    (``mse_rG``), on the rule's expert action (``mse_expert_rG``), per source
+    (``mse_rG_from_SOURCE``), and split (``value_rG``, ``advantage_rG``, ``agreement_rG``,
+    ``clear_states_rG``: ``decompose``)."""
     import torch as th
 
     with th.no_grad():
@@ -326,4 +353,5 @@ def q_errors(model, gt: GroundTruth) -> dict[str, float]:
         out[f"mse_expert_{tag}"] = float(sq[np.arange(len(sq)), gt.expert_action[j]].mean())
         for source in dict.fromkeys(gt.source.tolist()):
             out[f"mse_{tag}_from_{source}"] = float(sq[gt.source == source].mean())
+        out |= {f"{k}_{tag}": v for k, v in decompose(q_hat, gt.q[j], gt.se[j]).items()}
     return out

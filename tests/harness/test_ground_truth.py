@@ -225,7 +225,21 @@ def test_q_errors_of_a_model_by_hand() -> None:
         "mse_expert_r120": pytest.approx((1 + 1 + 9) / 3),
         "mse_r120_from_expert": pytest.approx(7 / 4),
         "mse_r120_from_random": pytest.approx(10 / 2),
+        # value: V = mean of the two actions; the advantage part: the centred values' error;
+        # value + advantage = the MSE over actions
+        "value_r80": pytest.approx(1.25 / 3),
+        "advantage_r80": pytest.approx(2.5 / 6),
+        # every true go-minus-stop (1, 2, 1) beyond twice its SE (0.45, 0.63, 0.82); the model's
+        # argmax (1, 0 on the tie, 0) matches the truth's (1, 1, 1) once
+        "agreement_r80": pytest.approx(1 / 3),
+        "clear_states_r80": 3,
+        "value_r120": pytest.approx(1.75),
+        "advantage_r120": pytest.approx(6.5 / 6),
+        # the second state's true gap is 0: not clear; of the other two the first matches
+        "agreement_r120": pytest.approx(1 / 2),
+        "clear_states_r120": 2,
     }
+    assert errors["value_r80"] + errors["advantage_r80"] == pytest.approx(errors["mse_r80"])
 
 
 def test_the_behaviour_policies(family) -> None:

@@ -3,7 +3,7 @@
     python -m intersection_adapt.report [--grid results/grid] [--intersection results/intersection]
         [--family results/family-v1] [--calibration results/family-v1/calibration]
         [--grid-dose results/grid-dose] [--crossing-dose results/crossing-dose]
-        [--out results/REPORT.md]
+        [--grid-interventions results/grid-interventions] [--out results/REPORT.md]
         [--readme README.md | --no-readme] [--allow-mixed]
 
 Measures each claim of the paper from saved results only (``analysis/claims.py``), writes
@@ -26,6 +26,7 @@ FLAGS = {
     "--calibration": {"type": Path, "default": Path("results/family-v1/calibration")},
     "--grid-dose": {"type": Path, "default": Path("results/grid-dose")},
     "--crossing-dose": {"type": Path, "default": Path("results/crossing-dose")},
+    "--grid-interventions": {"type": Path, "default": Path("results/grid-interventions")},
     "--out": {"type": Path, "default": Path("results/REPORT.md")},
     "--readme": {"type": Path, "default": Path("README.md"), "help": "README to update"},
     "--no-readme": {"action": "store_true", "help": "leave the README alone"},
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         calibration=args.calibration,
         grid_dose=args.grid_dose,
         crossing_dose=args.crossing_dose,
+        grid_interventions=args.grid_interventions,
     )
     measured = build_report(request)
     print(f"report written to {args.out} ({len(measured)} claims)")

@@ -108,11 +108,18 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
         doses=doses,
         dose_md={"grid-dose": (grid_dose / "dose.md").read_text()},
         ground_truths={"grid-dose": None, "crossing-dose": None},
+        interventions=None,
     )
     names = figures.dose_figures(request, figdir)
     text = "\n".join(markdown.dose_section(request, inputs, names, figdir))
     assert "| the grid's table |" in text and "Crossing: not analysed" in text
     assert "Central claim, both experiments: inconclusive" in text
+    assert "Interventions on the Q error" not in text
+    inputs.interventions = ("| the interventions' table |\n", "c" * 40)
+    text = "\n".join(markdown.dose_section(request, inputs, names, figdir))
+    assert "| the interventions' table |" in text and f"From commit `{'c' * 40}`" in text
+    # they are shown as the grid's and do not decide the central claim yet
+    assert "stays decided by the observational rule" in text
     assert (figdir / "grid-dose_dose_policy+expert.png").read_bytes() == b"png"
 
 
@@ -135,6 +142,7 @@ def test_the_report_builds_from_the_shipped_results_and_equals_the_shipped_files
         calibration=results / "family-v1" / "calibration",
         grid_dose=results / "grid-dose",
         crossing_dose=results / "crossing-dose",
+        grid_interventions=results / "grid-interventions",
     )
     measured = build_report(request)
     assert len(measured) == 16

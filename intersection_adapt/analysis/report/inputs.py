@@ -34,6 +34,8 @@ class ReportRequest:
     calibration: Path = field(default_factory=lambda: Path("results/family-v1/calibration"))
     grid_dose: Path = field(default_factory=lambda: Path("results/grid-dose"))
     crossing_dose: Path = field(default_factory=lambda: Path("results/crossing-dose"))
+    # its own commit until the round's last issue regenerates everything (docs/dose.md)
+    grid_interventions: Path = field(default_factory=lambda: Path("results/grid-interventions"))
 
 
 @dataclass(frozen=True)
@@ -82,6 +84,8 @@ class ReportInputs:
     ground_truths: dict[str, dict | None]
     dose_md: dict[str, str]
     labels: Labels
+    #: the grid interventions' ``interventions.md`` and its records' commit, if analysed
+    interventions: tuple[str, str] | None
     readme: str | None
 
 
@@ -147,6 +151,14 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         truth = folder / "ground-truth" / "summary.json"
         truths[folder.name] = json.loads(truth.read_text()) if truth.is_file() else None
     calibration = request.calibration / "calibration.md"
+    iv_md = request.grid_interventions / "interventions.md"
+    interventions = None
+    if iv_md.is_file():
+        labels = {
+            provenance.of_file(request.grid_interventions / n)
+            for n in ("run.json", "interventions.json")
+        }
+        interventions = (iv_md.read_text(), " and ".join(sorted(labels)))
     return ReportInputs(
         origin=origin,
         grid=load_grid(request.grid),
@@ -157,5 +169,6 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         ground_truths=truths,
         dose_md=dose_md,
         labels=Labels.of(crossing, request.config),
+        interventions=interventions,
         readme=readme,
     )

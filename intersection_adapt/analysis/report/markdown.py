@@ -97,7 +97,24 @@ def dose_section(request: ReportRequest, inputs: ReportInputs, figures: dict, re
         out += [f"![{alt}]({rel}/{png})\n" for alt, png in figures[folder.name]]
     verdicts = [s["verdict"] if s else Verdict.INCONCLUSIVE for s in (d.grid, d.crossing)]
     out.append(f"**Central claim, both experiments: {combined_verdict(verdicts)}.**\n")
-    return out
+    return out + interventions_section(request, inputs)
+
+
+def interventions_section(request: ReportRequest, inputs: ReportInputs) -> list[str]:
+    """The grid's interventions on the Q error (``interventions.md``), with their own commit;
+    they do not decide the central claim until the crossing's have run (docs/dose.md)."""
+    if inputs.interventions is None:
+        return []
+    markdown, commit = inputs.interventions
+    return [
+        f"### Interventions on the Q error: grid (`{request.grid_interventions}`)\n",
+        f"From commit `{commit}` (its own run records, not the commit above: the round's last "
+        "issue regenerates every result from one commit). The rules and predictions were fixed "
+        'before the runs (docs/dose.md, "Interventions on the Q error"). The crossing\'s '
+        "interventions have not run, so the central claim above stays decided by the "
+        "observational rule, as docs/dose.md states.\n",
+        markdown,
+    ]
 
 
 def ground_truth_text(g: dict) -> str:

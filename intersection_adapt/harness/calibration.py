@@ -24,12 +24,14 @@ rejected gaps and the median delay behind the rule's own expert on the same traf
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from intersection_adapt.config import Scenario, ScenarioError, check_gap
+from intersection_adapt.harness.evaluate import step_batched
 from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.vocab import FlagMode
 from intersection_adapt.world.batched import BatchedCrossing
@@ -131,33 +133,32 @@ def play(
         policy: ``rows -> SimPolicy`` for the scenes ``rows`` (indices into ``seeds``).
     """
     n, rules_px = len(seeds), tuple(float(r) for r in rules_px)
-    sim = BatchedCrossing(scenario.with_patience(0), n)
-    for i, s in enumerate(seeds):
-        sim.reset_scene(i, int(s))
-    rows = np.arange(n)  # the original index of each scene of ``sim``
-    act = policy(rows)
-    obs, active = sim.observe(), np.ones(n, bool)
     crossed, gap = np.zeros(n, bool), np.full(n, np.nan)
     timed_out, wait = np.zeros(n, bool), np.zeros(n)
     rejected = np.zeros((n, len(rules_px)), np.int64)
-    step = 0
-    while active.any():
-        actions = np.where(active, act(obs, sim, step), 0)
-        windows = _windows(sim, rules_px)
-        out = sim.step(actions, active)
-        closed = windows & ~_windows(sim, rules_px) & sim.waiting()[:, None]
+    acts: dict[int, tuple[np.ndarray, SimPolicy]] = {}  # the policy of the current scenes
+    steps = [0]
+
+    def act(
+        obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray, rows: np.ndarray
+    ) -> np.ndarray:
+        if id(rows) not in acts:
+            acts.clear()
+            acts[id(rows)] = (rows, policy(rows))
+        actions = acts[id(rows)][1](obs, sim, steps[0])
+        steps[0] += 1
+        return actions
+
+    windows = functools.partial(_windows, rules_px=rules_px)
+    scenes = step_batched(scenario.with_patience(0), seeds, act, compact_below, probe=windows)
+    for st in scenes:
+        rows, active, ended, out, sim = st.rows, st.active, st.ended, st.out, st.sim
+        closed = st.before & ~windows(sim) & sim.waiting()[:, None]
         rejected[rows] += closed & active[:, None]
-        ended = active & out["terminated"]
         crossed[rows[ended]] = (out["crossed"] & ~out["crashed"])[ended]
         gap[rows[ended]] = out["gap_px"][ended]
         timed_out[rows[ended]] = out["frozen"][ended]
         wait[rows[ended]] = out["wait_s"][ended]
-        active &= ~ended
-        obs, step = out["obs"], step + 1
-        if active.any() and active.mean() < compact_below:
-            keep = np.flatnonzero(active)
-            sim, rows, obs, active = sim.take(keep), rows[keep], obs[keep], active[keep]
-            act = policy(rows)
     return Played(rules_px, crossed, np.where(crossed, gap, np.nan), timed_out, rejected, wait)
 
 

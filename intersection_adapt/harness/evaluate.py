@@ -155,34 +155,65 @@ def tally(episodes: Episodes, reference_wait_s: np.ndarray | None = None) -> Eva
 SceneAct = Callable[[np.ndarray, BatchedCrossing, np.ndarray, np.ndarray], np.ndarray]
 
 
-def play_batched(
-    scenario: Scenario, seeds: list[int], act: SceneAct, compact_below: float = 0.5
-) -> Episodes:
-    """One episode per seed, all in one ``BatchedCrossing``, stepping the scenes still running
-    together. ``act(obs, sim, active, rows)`` gives the actions of the simulator's scenes (those
-    of ended scenes are ignored). Once fewer than ``compact_below`` of its scenes are running,
-    the simulator is cut down to those (``BatchedCrossing.take``, which changes no episode; 0
-    never cuts), so that a few long episodes do not cost the whole batch."""
+@dataclass
+class SceneStep:
+    """One step of ``step_batched``: the simulator after it (before any cut-down), the original
+    index of each of its scenes, which were running into the step and which ended in it, the
+    step's output, and ``probe(sim)`` taken just before it."""
+
+    sim: BatchedCrossing
+    rows: np.ndarray
+    active: np.ndarray
+    ended: np.ndarray
+    out: dict[str, np.ndarray]
+    before: object
+
+
+def step_batched(
+    scenario: Scenario,
+    seeds: list[int],
+    act: SceneAct,
+    compact_below: float = 0.5,
+    probe: Callable[[BatchedCrossing], object] | None = None,
+):
+    """Play one episode per seed, all in one ``BatchedCrossing``, stepping the scenes still
+    running together, and yield a ``SceneStep`` after every step. ``act(obs, sim, active,
+    rows)`` gives the actions of the simulator's scenes (those of ended scenes are ignored).
+    Once fewer than ``compact_below`` of its scenes are running, the simulator is cut down to
+    those (``BatchedCrossing.take``, which changes no episode; 0 never cuts), so that a few long
+    episodes do not cost the whole batch."""
     n = len(seeds)
     sim = BatchedCrossing(scenario, n)
     for i, s in enumerate(seeds):
-        sim.reset_scene(i, s)
+        sim.reset_scene(i, int(s))
     obs, active, rows = sim.observe(), np.ones(n, bool), np.arange(n)
-    returns, lengths = np.zeros(n), np.zeros(n, np.int64)
-    outcome, rejected, waits = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n)
     while active.any():
+        before = probe(sim) if probe is not None else None
         out = sim.step(np.where(active, act(obs, sim, active, rows), 0), active)
-        returns[rows[active]] += out["reward"][active]
-        lengths[rows[active]] += 1
         ended = active & out["terminated"]
-        outcome[rows[ended]] = out["outcome"][ended]
-        rejected[rows[ended]] = out["rejected_gaps"][ended]
-        waits[rows[ended]] = out["wait_s"][ended]
+        yield SceneStep(sim, rows, active.copy(), ended, out, before)
         active &= ~ended
         obs = out["obs"]
         if active.any() and active.mean() < compact_below:
             keep = np.flatnonzero(active)
             sim, rows, obs, active = sim.take(keep), rows[keep], obs[keep], active[keep]
+
+
+def play_batched(
+    scenario: Scenario, seeds: list[int], act: SceneAct, compact_below: float = 0.5
+) -> Episodes:
+    """One episode per seed (``step_batched``): each one's outcome, return, length, rejected
+    gaps and wait."""
+    n = len(seeds)
+    returns, lengths = np.zeros(n), np.zeros(n, np.int64)
+    outcome, rejected, waits = np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n)
+    for st in step_batched(scenario, seeds, act, compact_below):
+        rows, active, ended, out = st.rows, st.active, st.ended, st.out
+        returns[rows[active]] += out["reward"][active]
+        lengths[rows[active]] += 1
+        outcome[rows[ended]] = out["outcome"][ended]
+        rejected[rows[ended]] = out["rejected_gaps"][ended]
+        waits[rows[ended]] = out["wait_s"][ended]
     return Episodes([OUTCOMES[k] for k in outcome], returns, lengths, rejected, waits)
 
 

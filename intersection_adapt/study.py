@@ -5,7 +5,7 @@
         [--target-scenario gap120] [--allow-mixed] [--ensemble K]
     python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
     python -m intersection_adapt.study --design dose --seeds 3 --out results/crossing-dose
-    python -m intersection_adapt.study --design bases --seeds 5 --out results/family-bases
+    python -m intersection_adapt.study --design bases --seeds 5 --out runs/family-bases
 
 Runs every base training, adaptation and Q-error task (``harness/study/``) on a local process
 pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra);

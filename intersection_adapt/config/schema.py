@@ -418,7 +418,7 @@ class PowerStudyConfig(Checked):
     is ``[adapt] steps``.
     """
 
-    bases_dir: str = "results/family-bases"
+    bases_dir: str = "checkpoints/family-v2/bases"
     directions: tuple[str, ...] = checked(("80-160", "160-80"), non_empty, valid_directions)
     middle: tuple[str, ...] = checked(("80-120",), valid_directions)
     modes: tuple[FlagMode, ...] = checked((FlagMode.PAPER, FlagMode.NONE), non_empty)

@@ -4,7 +4,10 @@ Per kind, mode and source rule of the scenario's ``[base_study]``, the lowest se
 has learnt its rule (final accuracy >= ``evaluation.target_accuracy``) is copied to
 ``shipped_checkpoint`` (its record beside it, ``shipped_to`` set); the rule takes no best seed,
 so nothing is selected on the outcome (``docs/family.md``). Every base of the study, learnt or
-not, is listed in ``bases.csv`` of the study folder: the flag a later table carries.
+not, is listed in ``bases.csv`` of the study folder: the flag a later table carries. Every base
+is also kept, as the study wrote it (``model.zip`` and ``summary.json``), under
+``shipped_bases_dir`` with its own ``bases.csv``: the committed folder the power study
+retrains from a fresh clone (``[power_study] bases_dir``).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from intersection_adapt.config import Scenario
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.records import BaseRecord, relative_path
 from intersection_adapt.harness.study.plan import base_label
-from intersection_adapt.harness.train import shipped_checkpoint
+from intersection_adapt.harness.train import shipped_bases_dir, shipped_checkpoint
 from intersection_adapt.vocab import BaseKind, FlagMode
 
 BASES_TABLE = "bases.csv"  # in the study folder: every base, learnt or not
@@ -145,10 +148,16 @@ def ship_bases(
         for key, b in chosen.items()
         if b is not None
     }
-    existing = [t for t in targets.values() if t.exists()]
+    kept = shipped_bases_dir(scenario)
+    copies = {
+        b.folder / name: kept / base_label(b.flags, b.gap_px, b.base, b.seed) / name
+        for b in bases
+        for name in ("model.zip", "summary.json")
+    }
+    existing = [t for t in [*targets.values(), *copies.values()] if t.exists()]
     if existing and not force:
         raise UsageError(
-            f"{relative_path(existing[0])} exists ({len(existing)} shipped bases would be "
+            f"{relative_path(existing[0])} exists ({len(existing)} shipped files would be "
             "replaced); pass --force to replace them"
         )
     for key, target in targets.items():
@@ -157,5 +166,10 @@ def ship_bases(
         copy_atomic(b.folder / "model.zip", target)
         record = dataclasses.replace(b.record, shipped_to=relative_path(target))
         write_atomic(target.with_suffix(".json"), record.to_json())
-    write_atomic(study_dir / BASES_TABLE, table(bases, threshold, chosen))
+    for source, target in copies.items():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        copy_atomic(source, target)
+    text = table(bases, threshold, chosen)
+    write_atomic(study_dir / BASES_TABLE, text)
+    write_atomic(kept / BASES_TABLE, text)
     return {key: targets.get(key) for key in chosen}

@@ -80,6 +80,14 @@ def shipped_checkpoint(base: str, gap_px: float, scenario: Scenario | None = Non
     return folder / f"{base}-gap{gap_px:g}{suffix}.zip"
 
 
+def shipped_bases_dir(scenario: Scenario) -> Path:
+    """Where ``ship`` keeps every base of a bases study, learnt or not, as the study wrote it
+    (``BASES_DIR/FLAGS/gapG/KIND/seedS/model.zip`` and ``summary.json``, and ``bases.csv``):
+    ``checkpoints/BASES_FOLDER/bases``, the folder a fresh clone's power study retrains."""
+    folder = CHECKPOINT_DIR / scenario.bases_folder if scenario.bases_folder else CHECKPOINT_DIR
+    return folder / "bases"
+
+
 def final_evaluation(model, scenario: Scenario) -> dict[str, object]:
     """The greedy policy on evaluation block 0 (``evaluation.final_episodes`` episodes), on the
     scenario's simulator, with its delay behind the rule's expert."""

@@ -57,10 +57,25 @@ def test_every_cell_ships_its_lowest_learnt_seed_with_its_record(study, monkeypa
         ("120", "1", "False"),
     ]
     assert {r["learnt"] for r in rows} == {"True"}
+    kept = tmp_path / "checkpoints" / "shipped" / "bases"  # every base, learnt or not
+    assert (kept / "bases.csv").read_text() == (study / "bases.csv").read_text()
+    for gap in (80, 120):
+        for seed in (0, 1):
+            for name in ("model.zip", "summary.json"):
+                label = f"paper/gap{gap}/dqn/seed{seed}/{name}"
+                assert (kept / label).read_bytes() == (study / label).read_bytes(), label
+    assert sorted(p.name for p in kept.glob("paper/gap80/dqn/seed0/*")) == [
+        "model.zip",
+        "summary.json",
+    ]
     before = zip_.read_bytes()
     assert run_cli(ship_main, [str(study), "--scenario", str(scenario)]) == 2  # no --force
     assert zip_.read_bytes() == before
+    zip_.unlink()  # a kept base alone also refuses
+    assert run_cli(ship_main, [str(study), "--scenario", str(scenario)]) == 2
+    assert not zip_.exists()
     assert ship_main([str(study), "--scenario", str(scenario), "--force"]) == 0
+    assert zip_.read_bytes() == before
 
 
 def test_the_choice_is_the_lowest_learnt_seed_not_the_best(study) -> None:

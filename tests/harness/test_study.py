@@ -240,7 +240,7 @@ def test_the_power_plan_is_the_issues_design(tmp_path) -> None:
     assert {t.regime for t in ablation} == {"policy", "random+expert"}
     assert {t.flags for t in ablation} == {"paper"} and {t.base for t in ablation} == {"dqn", "bc"}
     by_dir = {t.out: t for t in scratch}
-    bases_dir = Path(__file__).resolve().parents[2] / "results" / "family-bases"
+    bases_dir = Path(__file__).resolve().parents[2] / "checkpoints" / "family-v2" / "bases"
     for t in rest:
         if t.regime == "policy+expert":
             ref = by_dir[t.scratch]

@@ -1,13 +1,12 @@
 """Dose or kind, and the interventions, for the dose studies: ``python -m intersection_adapt.dose``.
 
     python -m intersection_adapt.dose [--grid results/grid-dose] [--crossing results/crossing-dose]
-        [--grid-interventions results/grid-interventions] [--resamples 2000]
+        [--grid-interventions results/grid-interventions] [--crossing-interventions DIR]
 
-Reads ``python -m grid --dose``'s folder, ``study --design dose``'s folder and ``python -m grid
---interventions``'s folder (any of them), applies the within-kind statistics and verdict rule of
-``analysis/dose.py`` per cell, or the intervention rules of ``analysis/interventions.py``
-(docs/dose.md), and writes ``dose.json`` and ``dose.md`` (``interventions.*``) and the figures
-into each folder.
+Reads ``python -m grid --dose``'s, ``study --design dose``'s, ``python -m grid --interventions``'s
+and ``study --design interventions``' folders (any of them; ``--resamples 2000``), applies
+``analysis/dose.py``'s within-kind rule per cell, or ``analysis/interventions.py``'s (docs/
+dose.md), and writes ``dose.json`` and ``dose.md`` (``interventions.*``) and figures into each.
 """
 
 from __future__ import annotations
@@ -36,6 +35,12 @@ STUDIES = {
         "interventions",
         interventions.summarise,
     ),
+    "crossing_interventions": (
+        ("ground-truth/summary.json",),
+        "study --design interventions",
+        "interventions",
+        functools.partial(interventions.summarise, crossing=True),
+    ),
 }
 
 
@@ -44,11 +49,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--grid", type=Path, help="a `python -m grid --dose` folder")
     p.add_argument("--crossing", type=Path, help="a `study --design dose` folder")
     p.add_argument("--grid-interventions", type=Path, help="a `python -m grid --interventions` one")
+    p.add_argument("--crossing-interventions", type=Path, help="a `study --design interventions`")
     p.add_argument("--resamples", type=cli.positive_int, default=2000)
     args = p.parse_args(argv)
     folders = {k: getattr(args, k) for k in STUDIES if getattr(args, k) is not None}
     if not folders:
-        raise cli.UsageError("give --grid, --crossing, --grid-interventions or several")
+        raise cli.UsageError("give --grid, --crossing or an --*-interventions folder, or several")
     for kind, folder in folders.items():
         needs, run_with, _, _ = STUDIES[kind]
         missing = [n for n in needs if not (folder / n).is_file()]

@@ -32,7 +32,7 @@ MAX_SEED = 2**20  # run seeds (and evaluation blocks) are 0 <= seed < MAX_SEED
 STREAM_BITS = 48  # each stream owns [k * 2**48, (k + 1) * 2**48)
 INDEX_BITS = 24  # episodes (or roll-outs) per run seed and stream
 SEEDS_PER_BLOCK = 10_000  # evaluation episodes per block
-STREAMS = {"dqn_train": 1, "adapt": 2, "bc_rollout": 3, "monte_carlo": 4}
+STREAMS = {"dqn_train": 1, "adapt": 2, "bc_rollout": 3, "monte_carlo": 4, "intervention": 5}
 
 
 def check_seed(seed: int, what: str = "seed") -> int:

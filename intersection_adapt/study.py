@@ -6,17 +6,17 @@
     python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
     python -m intersection_adapt.study --design dose --seeds 3 --out results/crossing-dose
     python -m intersection_adapt.study --design bases --seeds 5 --out runs/family-bases
+    python -m intersection_adapt.study --design interventions --out runs/family-interventions
 
 Runs every base training, adaptation and Q-error task (``harness/study/``) on a local process
-pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra);
-``--design transfer`` runs the task family's transfer study instead (``[transfer_study]`` of
-``--scenario``, default ``family``), and ``--design dose`` the crossing's dose-response study
-(``[dose_study]``, default ``family-dose``; ``--seeds`` adaptations per base), and
-``--design bases`` the family's bases (``[base_study]``; ``--seeds`` bases per mode, source
-rule and kind, in ``FLAGS/gapG/KIND/seedS``). Runs of one configuration train together in
-ensembles of up to ``--ensemble`` members (default the scenario's ``[sim] ensemble_size``;
-``--ensemble 1``: one run per process). It refuses to start from a dirty tree, or to add to
-results made at another commit, unless ``--allow-mixed``. ``report`` turns them into the report.
+pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra). The
+designs other than the reproduction read their scenario's study table (``--scenario``, default
+``DEFAULT_SCENARIOS``): ``transfer`` ``[transfer_study]``, ``dose`` ``[dose_study]`` (``--seeds``
+adaptations per base), ``bases`` ``[base_study]`` (``--seeds`` bases per mode, source rule and
+kind), ``pilot`` and ``power`` ``[power_study]``, ``interventions`` ``[intervention_study]``.
+Runs of one configuration train together in ensembles of up to ``--ensemble`` members (default
+the scenario's ``[sim] ensemble_size``; ``--ensemble 1``: one run per process). It refuses a
+dirty tree, or results made at another commit, unless ``--allow-mixed``. ``report`` reports.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ FLAGS = {
         "help": "tasks at once",
     },
     "--design": {"choices": choices(Design), "default": Design.REPRODUCTION},
-    "--scenario": {"help": "the original task (gap80; transfer: family; dose: family-dose)"},
+    "--scenario": {"help": "the original task (gap80; dose: family-dose; else family...)"},
     "--target-scenario": {"default": "gap120", "help": "the adapted task (default gap120)"},
     "--allow-mixed": {"action": "store_true", "help": "mix commits or run from a dirty tree"},
     "--sim": {"choices": choices(Backend), "help": "simulator (default: the scenario's)"},

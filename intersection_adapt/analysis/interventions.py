@@ -248,11 +248,37 @@ def _read_csv(path: Path) -> list[dict[str, str]]:
 
 #: The untouched base's level on each ladder (no shift, no perturbation, no shrinking).
 BASE_LEVEL = {Ladder.VALUE: 0.0, Ladder.ADVANTAGE: 0.0, Ladder.SHRINK: 1.0}
-DOSE_OF = {
-    Ladder.VALUE: lambda v: np.sqrt(float(v["original_value"])),
-    Ladder.ADVANTAGE: lambda v: np.sqrt(float(v["original_advantage"])),
-    Ladder.SHRINK: lambda v: 1.0 - float(v["level"]) if v["ladder"] == Ladder.SHRINK else 0.0,
-}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One retraining of one variant, as the judges read it.
+
+    Attributes:
+        cell: its cell (a retraining regime, or a direction ``SOURCE-TARGET``).
+        base: the base its variant came from.
+        ladder, level: its variant (``Ladder``; the untouched base at level 0).
+        value_rms, advantage_rms: the variant's RMS value and advantage errors on the truth.
+        cost: its adaptation cost (budget units).
+        censored: it never settled.
+    """
+
+    cell: str
+    base: str
+    ladder: str
+    level: float
+    value_rms: float
+    advantage_rms: float
+    cost: float
+    censored: bool
+
+    def dose(self, ladder: Ladder) -> float:
+        """The error part ``ladder`` moves: RMS value, RMS advantage, or ``1 - lam``."""
+        if ladder is Ladder.VALUE:
+            return self.value_rms
+        if ladder is Ladder.ADVANTAGE:
+            return self.advantage_rms
+        return 1.0 - self.level if self.ladder == Ladder.SHRINK else 0.0
 
 
 @dataclass(frozen=True)
@@ -264,45 +290,34 @@ class InterventionResults:
     verdict: Cause
 
 
-def grid_interventions(folder, resamples: int = 2000) -> InterventionResults:
-    """``python -m grid --interventions``'s folder, judged by the rules of docs/dose.md."""
-    folder = Path(folder)
-    variants = {v["variant"]: v for v in _read_csv(folder / "variants.csv")}
-    runs = _read_csv(folder / "runs.csv")
-    budget = float(json.loads((folder / "run.json").read_text())["settings"]["learner"]["episodes"])
-    cells = list(dict.fromkeys(r["regime"] for r in runs))
+def judge(runs: list[Run], budget: float, resamples: int = 2000) -> InterventionResults:
+    """Every ladder of every cell (cells in the order of ``runs``), the head-reset contrasts
+    and the experiment's causal verdict, by the rules of docs/dose.md."""
     ladders, heads = [], {}
-    for cell in cells:
-        mine = [
-            (variants[r["variant"]], float(r["epi_censored"]), r["epi"] == "")
-            for r in runs
-            if r["regime"] == cell
-        ]
-        for ladder, dose_of in DOSE_OF.items():
-            rows = [(v, c, u) for v, c, u in mine if v["ladder"] in (Ladder.BASE, ladder)]
+    for cell in dict.fromkeys(r.cell for r in runs):
+        mine = [r for r in runs if r.cell == cell]
+        for ladder in (Ladder.VALUE, Ladder.ADVANTAGE, Ladder.SHRINK):
+            rows = [r for r in mine if r.ladder in (Ladder.BASE, ladder)]
             ladders.append(
                 analyse_ladder(
                     ladder,
                     cell,
-                    [
-                        BASE_LEVEL[ladder] if v["ladder"] == Ladder.BASE else float(v["level"])
-                        for v, _, _ in rows
-                    ],
-                    [dose_of(v) for v, _, _ in rows],
-                    [c for _, c, _ in rows],
-                    [v["base"] for v, _, _ in rows],
-                    [u for _, _, u in rows],
+                    [BASE_LEVEL[ladder] if r.ladder == Ladder.BASE else r.level for r in rows],
+                    [r.dose(ladder) for r in rows],
+                    [r.cost for r in rows],
+                    [r.base for r in rows],
+                    [r.censored for r in rows],
                     budget,
                     resamples=resamples,
                 )
             )
-        head = [(v["base"], c) for v, c, _ in mine if v["ladder"] == Ladder.HEAD]
-        base = [(v["base"], c) for v, c, _ in mine if v["ladder"] == Ladder.BASE]
+        head = [r for r in mine if r.ladder == Ladder.HEAD]
+        base = [r for r in mine if r.ladder == Ladder.BASE]
         heads[cell] = contrast_ci(
-            [c for _, c in head],
-            [c for _, c in base],
-            [b for b, _ in head],
-            [b for b, _ in base],
+            [r.cost for r in head],
+            [r.cost for r in base],
+            [r.base for r in head],
+            [r.base for r in base],
             budget,
             resamples=resamples,
         )
@@ -313,6 +328,72 @@ def grid_interventions(folder, resamples: int = 2000) -> InterventionResults:
     return InterventionResults(
         ladders, heads, causal_verdict(by[Ladder.VALUE], by[Ladder.ADVANTAGE])
     )
+
+
+def grid_interventions(folder, resamples: int = 2000) -> InterventionResults:
+    """``python -m grid --interventions``'s folder, judged by the rules of docs/dose.md."""
+    folder = Path(folder)
+    variants = {v["variant"]: v for v in _read_csv(folder / "variants.csv")}
+    budget = float(json.loads((folder / "run.json").read_text())["settings"]["learner"]["episodes"])
+    runs = []
+    for r in _read_csv(folder / "runs.csv"):
+        v = variants[r["variant"]]
+        runs.append(
+            Run(
+                r["regime"],
+                v["base"],
+                v["ladder"],
+                float(v["level"]),
+                float(np.sqrt(float(v["original_value"]))),
+                float(np.sqrt(float(v["original_advantage"]))),
+                float(r["epi_censored"]),
+                r["epi"] == "",
+            )
+        )
+    return judge(runs, budget, resamples)
+
+
+def crossing_interventions(folder, resamples: int = 2000) -> InterventionResults:
+    """``study --design interventions``'s folder, judged by the rules of docs/dose.md: per
+    direction ``SOURCE-TARGET``, each run's cost is ``1 - AUC`` (budget 1), it is censored when
+    it never settled, and its variant's doses are its RMS value and advantage errors under the
+    source rule (``variants/.../summary.json``, ``harness/ground_truth.q_errors``).
+
+    Raises:
+        ValueError: no finished run in ``folder``.
+    """
+    folder = Path(folder)
+    runs = []
+    for path in sorted(folder.glob("*/*-*/base*/*/seed*/summary.json"), key=_run_order):
+        mode, cell, base, variant, _ = path.relative_to(folder).parts[:5]
+        v = json.loads(
+            (folder / "variants" / mode / cell / base / variant / "summary.json").read_text()
+        )
+        source = cell.split("-")[0]
+        t = json.loads(path.read_text())["transfer"]
+        runs.append(
+            Run(
+                cell,
+                base,
+                v["settings"]["ladder"],
+                float(v["settings"]["level"]),
+                float(np.sqrt(v["q_errors"][f"value_r{source}"])),
+                float(np.sqrt(v["q_errors"][f"advantage_r{source}"])),
+                1.0 - float(t["auc"]),
+                t["steps_to_settle"] is None,
+            )
+        )
+    if not runs:
+        raise ValueError(f"{folder}: no finished run of an intervention study")
+    return judge(runs, 1.0, resamples)
+
+
+def _run_order(path: Path) -> tuple:
+    """Directions in the order the plan runs them (80-160 before 160-80), then bases, variants
+    and seeds by number."""
+    mode, cell, base, variant, seed = path.parts[-6:-1]
+    source, target = (float(g) for g in cell.split("-"))
+    return (mode, source > target, source, int(base[4:]), variant, int(seed[4:]))
 
 
 def _num(x: float) -> str:
@@ -356,7 +437,8 @@ def to_markdown(results: InterventionResults, source: str) -> str:
     return "\n".join(lines)
 
 
-def summarise(folder, resamples: int) -> tuple[dict, str]:
-    """A grid intervention folder's record block (``results``) and its ``interventions.md``."""
-    res = grid_interventions(folder, resamples)
+def summarise(folder, resamples: int, crossing: bool = False) -> tuple[dict, str]:
+    """An intervention folder's record block (``results``) and its ``interventions.md``: the
+    grid's (``python -m grid --interventions``), or the crossing's if ``crossing``."""
+    res = (crossing_interventions if crossing else grid_interventions)(folder, resamples)
     return {"results": dataclasses.asdict(res)}, to_markdown(res, str(folder))

@@ -33,7 +33,7 @@ from intersection_adapt.config.loader import (
     run_checks,
 )
 from intersection_adapt.errors import ScenarioError
-from intersection_adapt.vocab import Backend, BaseKind, FlagMode, parse_regime
+from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Ladder, parse_regime
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent.parent / "scenarios"
 
@@ -442,6 +442,50 @@ class PowerStudyConfig(Checked):
             raise ValueError("power_study.ablation_kinds: scratch has no base to ablate")
 
 
+def shrink_factor(name: str, value: Any) -> None:
+    finite(name, value)
+    if not 0.0 < value < 1.0:
+        raise ValueError(f"'{name}' must lie strictly between 0 and 1, not {value!r}")
+
+
+@dataclass(frozen=True)
+class InterventionStudyConfig(Checked):
+    """The crossing's interventions on the Q error (issue 23; ``--design interventions``,
+    docs/dose.md).
+
+    Per direction ``SOURCE-TARGET`` of ``directions``, every base of ``bases_dir`` (a bases
+    study's bases as ``ship`` keeps them: ``FLAGS/gapSOURCE/dqn/seedB``, seeds ``base_seeds``)
+    in observation mode ``mode`` becomes one variant per level: value shifts of
+    ``value_levels`` and advantage perturbations of RMS ``advantage_levels`` (scaled-reward
+    units, RMS over the ground truth's states), a head reset if ``head_reset``, and
+    shrink-and-perturb at ``shrink_levels`` (``lam``) with weight ``shrink_noise``; the
+    untouched base is one more. Each variant is retrained on the target with ``regime``
+    ``seeds`` times, run seeds ``i * seeds + r`` for the i-th base (shared by its variants),
+    for ``[adapt] steps``. The dose error is measured on the scenario's ``[dose_study]``
+    ground truth, whose two rules must be the directions' two.
+    """
+
+    bases_dir: str = "checkpoints/family-v2/bases"
+    directions: tuple[str, ...] = checked(("80-160", "160-80"), non_empty, valid_directions)
+    mode: FlagMode = FlagMode.PAPER
+    base_seeds: tuple[int, ...] = checked((0, 1, 2, 3, 4), non_empty, each(valid_seed))
+    seeds: int = checked(10, positive)
+    regime: str = checked("policy+expert", valid_regime)
+    value_levels: tuple[float, ...] = checked((1.0, 2.0, 4.0), each(positive))
+    advantage_levels: tuple[float, ...] = checked((1.0, 2.0, 4.0), each(positive))
+    head_reset: bool = True
+    shrink_levels: tuple[float, ...] = checked((0.8, 0.4), each(shrink_factor))
+    shrink_noise: float = checked(0.1, positive)
+
+    def variants(self) -> list[tuple[Ladder, float]]:
+        """Every (ladder, level) of one base, the untouched base first (level 0)."""
+        out = [(Ladder.BASE, 0.0)]
+        out += [(Ladder.VALUE, float(c)) for c in self.value_levels]
+        out += [(Ladder.ADVANTAGE, float(e)) for e in self.advantage_levels]
+        out += [(Ladder.HEAD, 0.0)] if self.head_reset else []
+        return out + [(Ladder.SHRINK, float(lam)) for lam in self.shrink_levels]
+
+
 @dataclass(frozen=True)
 class DoseStudyConfig(Checked):
     """The crossing's dose-response study (``harness/study``, ``--design dose``;
@@ -512,6 +556,7 @@ class Scenario(Checked):
     transfer_study: TransferStudyConfig = field(default_factory=TransferStudyConfig)
     base_study: BaseStudyConfig = field(default_factory=BaseStudyConfig)
     power_study: PowerStudyConfig = field(default_factory=PowerStudyConfig)
+    intervention_study: InterventionStudyConfig = field(default_factory=InterventionStudyConfig)
     dose_study: DoseStudyConfig = field(default_factory=DoseStudyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)

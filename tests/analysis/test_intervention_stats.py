@@ -155,3 +155,91 @@ def test_a_study_folder_is_judged_by_its_ladders(tmp_path, effect, cause) -> Non
     assert by[Ladder.SHRINK].levels == [0.5, 0.8, 1.0]
     assert res.verdict == cause
     assert iv.to_markdown(res, "x").rstrip().endswith(f"central claim: {cause}.**")
+
+
+def _write_crossing_study(folder, value_effect: float, never_settle: bool = False) -> None:
+    """A ``study --design interventions`` folder, by hand: 2 directions x 3 bases x 6 variants
+    x 8 seeds, the value ladder's cost planted, every other ladder flat."""
+    rng = np.random.default_rng(5)
+    ladders = [
+        ("base", 0.0, "base"),
+        *(("value", c, f"value-{c:g}") for c in (1.0, 2.0, 4.0)),
+        ("advantage", 2.0, "advantage-2"),
+        ("head", 0.0, "head"),
+    ]
+    for cell, source in (("80-160", "80"), ("160-80", "160")):
+        for b in range(3):
+            for ladder, level, name in ladders:
+                variant = folder / "variants" / "paper" / cell / f"base{b}" / name
+                variant.mkdir(parents=True)
+                value = (0.5 + level) ** 2 if ladder == "value" else 0.25  # RMS 0.5 + c
+                adv = (0.1 + level) ** 2 if ladder == "advantage" else 0.01  # RMS 0.1 + e
+                errors = {f"value_r{source}": value, f"advantage_r{source}": adv}
+                errors[f"value_r{'160' if source == '80' else '80'}"] = 99.0  # the other rule
+                record = {"settings": {"ladder": ladder, "level": level}, "q_errors": errors}
+                (variant / "summary.json").write_text(json.dumps(record))
+                for s in range(8):
+                    run = folder / "paper" / cell / f"base{b}" / name / f"seed{s}"
+                    run.mkdir(parents=True)
+                    cost = 0.4 + 0.05 * b + rng.normal(0, 0.01)
+                    if ladder == "value":
+                        cost += value_effect * level / 4
+                    settle = None if never_settle else 20000
+                    transfer = {"auc": 1.0 - cost, "steps_to_settle": settle}
+                    (run / "summary.json").write_text(json.dumps({"transfer": transfer}))
+
+
+def test_a_crossing_study_folder_is_read_by_direction_with_source_rule_doses(tmp_path) -> None:
+    _write_crossing_study(tmp_path, 0.2)
+    res = iv.crossing_interventions(tmp_path, resamples=300)
+    assert [(r.cell, r.ladder) for r in res.ladders] == [
+        ("80-160", "value"),
+        ("80-160", "advantage"),
+        ("80-160", "shrink"),
+        ("160-80", "value"),
+        ("160-80", "advantage"),
+        ("160-80", "shrink"),
+    ]
+    value = res.ladders[0]
+    assert value.levels == [0.0, 1.0, 2.0, 4.0]
+    assert value.mean_dose == pytest.approx([0.5, 1.5, 2.5, 4.5])  # RMS under the source rule
+    assert value.mean_cost[0] == pytest.approx(0.45, abs=0.01)  # 1 - AUC, bases 0-2
+    assert value.effect[0] == pytest.approx(0.2, abs=0.02)
+    assert value.verdict == Verdict.HOLDS and res.ladders[1].verdict == Verdict.FAILS
+    assert res.verdict == Cause.VALUE
+    assert set(res.head_reset) == {"80-160", "160-80"}
+    assert abs(res.head_reset["80-160"][0]) < 0.02
+
+
+def test_a_flat_crossing_ladder_fails_unless_its_base_runs_never_settle(tmp_path) -> None:
+    settled, censored = tmp_path / "settled", tmp_path / "censored"
+    _write_crossing_study(settled, 0.0)
+    _write_crossing_study(censored, 0.0, never_settle=True)
+    res = iv.crossing_interventions(settled, resamples=300)
+    assert res.ladders[0].verdict == Verdict.FAILS and res.verdict == Cause.FAILS
+    res = iv.crossing_interventions(censored, resamples=300)
+    assert res.ladders[0].base_censored == 1.0
+    assert res.ladders[0].verdict == Verdict.INCONCLUSIVE and res.verdict == Cause.INCONCLUSIVE
+    with pytest.raises(ValueError, match="no finished run"):
+        iv.crossing_interventions(tmp_path / "variants", resamples=300)
+
+
+def test_the_dose_command_judges_a_crossing_intervention_folder(tmp_path, capsys) -> None:
+    from intersection_adapt import dose as dose_cli
+    from intersection_adapt.cli import run_cli
+
+    _write_crossing_study(tmp_path, 0.2)
+    argv = ["--crossing-interventions", str(tmp_path), "--resamples", "200"]
+    assert run_cli(dose_cli.main, argv) == 2  # no ground truth: not a study folder
+    assert "no ground-truth/summary.json (run study --design interventions)" in (
+        capsys.readouterr().err
+    )
+    (tmp_path / "ground-truth").mkdir()
+    (tmp_path / "ground-truth" / "summary.json").write_text("{}")
+    assert run_cli(dose_cli.main, argv) == 0
+    table = (tmp_path / "interventions.md").read_text()
+    assert "| 160-80 | value |" in table and table.rstrip().endswith(
+        f"central claim: {Cause.VALUE}.**"
+    )
+    record = json.loads((tmp_path / "interventions.json").read_text())
+    assert record["results"]["verdict"] == Cause.VALUE

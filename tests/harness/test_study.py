@@ -345,3 +345,145 @@ def test_a_failed_ensemble_fails_its_members_and_a_mismatch_runs_them_alone(
     results = executors.run_group(group)
     assert ran == [t.name for t in group]  # one after another, on the single path
     assert [r["alone"] for r in results] == ["members differ in gamma"] * 2
+
+
+def _interventions_plan(tmp_path):
+    from intersection_adapt.harness.study import Design
+
+    return plan(StudyRun([0], tmp_path, "family-interventions", design=Design.INTERVENTIONS))
+
+
+def test_the_intervention_plan_retrains_every_variant_of_every_base_with_shared_seeds(
+    tmp_path,
+) -> None:
+    (truth,), variants, runs = _interventions_plan(tmp_path)
+    assert truth.name == "ground-truth" and truth.flags == "paper"
+    assert len(variants) == 2 * 5 * 10 and len(runs) == 2 * 5 * 10 * 10
+    names = [t.name for t in [truth, *variants, *runs]]
+    assert len(set(names)) == len(names)
+    kinds = {(t.ladder, t.level) for t in variants}
+    assert kinds == {
+        ("base", 0.0),
+        ("value", 1.0),
+        ("value", 2.0),
+        ("value", 4.0),
+        ("advantage", 1.0),
+        ("advantage", 2.0),
+        ("advantage", 4.0),
+        ("head", 0.0),
+        ("shrink", 0.8),
+        ("shrink", 0.4),
+    }
+    root = Path(__file__).resolve().parents[2] / "checkpoints" / "family-v2" / "bases"
+    v = {t.name: t for t in variants}
+    assert v["variants/paper/160-80/base3/value-2"].checkpoint == str(
+        root / "paper" / "gap160" / "dqn" / "seed3" / "model.zip"
+    )
+    assert v["variants/paper/80-160/base0/shrink-0.4"].noise == 0.1
+    assert {t.table for t in variants} == {str(tmp_path / "ground-truth" / "ground_truth.npz")}
+    seeds: dict[tuple, set] = {}
+    for t in runs:
+        mode, cell, base, variant, _ = t.name.split("/")
+        source, target = (float(g) for g in cell.split("-"))
+        assert (mode, t.gap, t.source_gap, t.base, t.regime) == (
+            "paper",
+            target,
+            source,
+            "dqn",
+            "policy+expert",
+        )
+        folder = tmp_path / "variants" / mode / cell / base / variant
+        assert t.checkpoint == str(folder / "model.zip")
+        seeds.setdefault((cell, base), set()).add((variant, t.seed))
+    for (_cell, base), pairs in seeds.items():
+        i = int(base.removeprefix("base"))
+        by_variant: dict[str, set] = {}
+        for variant, s in pairs:
+            by_variant.setdefault(variant, set()).add(s)
+        assert len(by_variant) == 10
+        assert all(s == set(range(10 * i, 10 * i + 10)) for s in by_variant.values()), base
+
+
+def test_the_intervention_study_refuses_missing_bases_and_foreign_rules(tmp_path, capsys) -> None:
+    from intersection_adapt.cli import run_cli
+
+    family = Path(__file__).resolve().parents[2] / "scenarios" / "family-interventions.toml"
+    out = tmp_path / "out"
+    argv = ["--design", "interventions", "--out", str(out), "--allow-mixed", "--scenario"]
+    missing = tmp_path / "missing.toml"
+    missing.write_text(f'extends = "{family}"\n[intervention_study]\nbases_dir = "{tmp_path}/no"\n')
+    assert run_cli(main, [*argv, str(missing)]) == 2
+    assert "of the 10 bases the intervention study changes are missing" in capsys.readouterr().err
+    foreign = tmp_path / "foreign.toml"
+    foreign.write_text(f'extends = "{family}"\n[intervention_study]\ndirections = ["80-120"]\n')
+    assert run_cli(main, [*argv, str(foreign)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "direction 80-120: the ground truth's rules are 80 and 160 px" in err
+    assert len(err.splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_an_intervention_task_saves_its_variant_with_both_q_errors(tmp_path) -> None:
+    import numpy as np
+    import torch
+    from stable_baselines3 import DQN
+
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.harness.ground_truth import GroundTruth
+    from intersection_adapt.harness.study.tasks import InterveneTask
+    from intersection_adapt.world.env import make_env
+
+    env = make_env(load_scenario("smoke"))
+    base = tmp_path / "base"
+    base.mkdir()
+    DQN("MlpPolicy", env, seed=3, policy_kwargs={"net_arch": [32]}).save(base / "model.zip")
+    (base / "summary.json").write_text(json.dumps({"env_steps": 1234}))
+    rng = np.random.default_rng(0)
+    n = 40
+    obs = rng.uniform(-1, 1, (n, env.observation_space.shape[0])).astype(np.float32)
+    q = rng.normal(0, 1, (2, n, 2))
+    truth = GroundTruth(
+        obs=obs,
+        source=np.array(["expert"] * n),
+        rules_px=np.array([80.0, 160.0]),
+        q=q,
+        se=np.full((2, n, 2), 0.01),
+        rollouts=np.full((2, n, 2), 32),
+        expert_action=np.zeros((2, n), np.int64),
+        spread=np.ones(2),
+    )
+    truth.save(tmp_path / "gt.npz")
+
+    def run(ladder: str, level: float) -> dict:
+        task = InterveneTask(
+            str(tmp_path / f"{ladder}-{level:g}"),
+            "smoke",
+            label=f"{ladder}-{level:g}",
+            checkpoint=str(base / "model.zip"),
+            table=str(tmp_path / "gt.npz"),
+            ladder=ladder,
+            level=level,
+            base_seed=2,
+        )
+        task.run()
+        return json.loads((Path(task.out) / "summary.json").read_text())
+
+    untouched, shifted = run("base", 0.0), run("value", 3.0)
+    assert untouched["q_errors"] == untouched["base_q_errors"] == shifted["base_q_errors"]
+    assert untouched["env_steps"] == shifted["env_steps"] == 1234
+    assert shifted["settings"]["ladder"] == "value" and shifted["base_seed"] == 2
+    model = DQN.load(tmp_path / "value-3" / "model.zip")
+    original = DQN.load(base / "model.zip")
+    with torch.no_grad():
+        x = torch.as_tensor(obs)
+        diff = model.q_net(x).numpy() - original.q_net(x).numpy()
+    np.testing.assert_allclose(diff, 3.0, atol=1e-5)  # the shift, and nothing else
+    for rule in ("80", "160"):
+        before, after = shifted["base_q_errors"], shifted["q_errors"]
+        assert after[f"advantage_r{rule}"] == pytest.approx(before[f"advantage_r{rule}"])
+        assert after[f"value_r{rule}"] != pytest.approx(before[f"value_r{rule}"])
+    perturbed = run("advantage", 1.0)
+    for rule in ("80", "160"):
+        before, after = perturbed["base_q_errors"], perturbed["q_errors"]
+        assert after[f"value_r{rule}"] == pytest.approx(before[f"value_r{rule}"], rel=1e-5)
+        assert after[f"advantage_r{rule}"] != pytest.approx(before[f"advantage_r{rule}"])

@@ -5,6 +5,7 @@ expert's Monte-Carlo Q; then adapt each base and a fresh network (``scratch``) t
 rule and measure each base's Q error. ``transfer``: the task family's ``[transfer_study]``.
 ``dose``: the crossing's ``[dose_study]``. ``bases``: the family's ``[base_study]``.
 ``pilot`` and ``power``: the budget pilot and the transfer study at power (``[power_study]``).
+``interventions``: the crossing's interventions on the Q error (``[intervention_study]``).
 A phase starts once the one before it has ended.
 Adding a design means one plan function here and, if it runs something new, one task kind
 (``tasks.py``).
@@ -31,6 +32,7 @@ from intersection_adapt.harness.study.tasks import (
     DoseQErrorTask,
     DoseRegimeTask,
     GroundTruthTask,
+    InterveneTask,
     McqTask,
     QErrorTask,
     SeededTask,
@@ -42,7 +44,7 @@ from intersection_adapt.harness.train import shipped_checkpoint
 from intersection_adapt.harness.vecenv import BatchedVecEnv
 from intersection_adapt.provenance import ROOT
 from intersection_adapt.seeds import MAX_SEED
-from intersection_adapt.vocab import Backend, BaseKind, FlagMode
+from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Ladder
 
 Phases = list[list[Task]]
 
@@ -54,6 +56,7 @@ class Design(StrEnum):
     BASES = "bases"
     PILOT = "pilot"
     POWER = "power"
+    INTERVENTIONS = "interventions"
 
 
 class Executor(StrEnum):
@@ -69,6 +72,7 @@ DEFAULT_SCENARIOS = {
     Design.BASES: "family",
     Design.PILOT: "family",
     Design.POWER: "family",
+    Design.INTERVENTIONS: "family-interventions",
 }
 
 
@@ -358,6 +362,75 @@ def power_plan(study: StudyRun) -> Phases:
     return [scratch_first, rest]
 
 
+def variant_label(ladder: str, level: float) -> str:
+    """A variant's folder name: ``base``, ``head``, or ``LADDER-LEVEL`` (``value-2``)."""
+    return str(ladder) if ladder in (Ladder.BASE, Ladder.HEAD) else f"{ladder}-{level:g}"
+
+
+def intervention_bases(study: StudyRun) -> dict[tuple[float, int], Path]:
+    """Every base the intervention plan changes: (source, base seed) ->
+    ``bases_dir/MODE/gapSOURCE/dqn/seedB/model.zip`` (relative to the repository root unless
+    absolute)."""
+    cfg = load_scenario(study.scenario).intervention_study
+    root = Path(cfg.bases_dir)
+    root = root if root.is_absolute() else ROOT / root
+    out = {}
+    for text in cfg.directions:
+        source, _ = direction(text)
+        for b in cfg.base_seeds:
+            out[(source, b)] = root / base_label(cfg.mode, source, BaseKind.DQN, b) / "model.zip"
+    return out
+
+
+def interventions_plan(study: StudyRun) -> Phases:
+    """The crossing's interventions (``[intervention_study]``): the ground truth of both rules
+    (``[dose_study]``'s sources), then every base's variants (``variants/...``), then every
+    variant retrained ``seeds`` times (``MODE/SOURCE-TARGET/baseB/VARIANT/seedS``; the i-th
+    base's variants share run seeds ``i * seeds + r``). ``--seeds`` is not used."""
+    cfg = load_scenario(study.scenario).intervention_study
+    c = {**study.common(), "flags": cfg.mode}
+    truth = f"{study.out / 'ground-truth'}/ground_truth.npz"
+    phases: Phases = [[GroundTruthTask(str(study.out / "ground-truth"), **c, label="ground-truth")]]
+    variants: list[Task] = []
+    runs: list[Task] = []
+    bases = intervention_bases(study)
+    for text in cfg.directions:
+        source, target = direction(text)
+        for i, b in enumerate(cfg.base_seeds):
+            for ladder, level in cfg.variants():
+                cell = f"{cfg.mode}/{source:g}-{target:g}/base{b}/{variant_label(ladder, level)}"
+                folder = study.out / "variants" / cell
+                variants.append(
+                    InterveneTask(
+                        str(folder),
+                        **c,
+                        label=f"variants/{cell}",
+                        checkpoint=str(bases[(source, b)]),
+                        table=truth,
+                        ladder=ladder,
+                        level=level,
+                        base_seed=b,
+                        noise=cfg.shrink_noise,
+                    )
+                )
+                for r in range(cfg.seeds):
+                    s = i * cfg.seeds + r
+                    runs.append(
+                        TransferTask(
+                            str(study.out / cell / f"seed{s}"),
+                            **c,
+                            label=f"{cell}/seed{s}",
+                            seed=s,
+                            base=BaseKind.DQN,
+                            gap=target,
+                            regime=cfg.regime,
+                            checkpoint=str(folder / "model.zip"),
+                            source_gap=source,
+                        )
+                    )
+    return [*phases, variants, runs]
+
+
 PLANS: dict[Design, Callable[[StudyRun], Phases]] = {
     Design.REPRODUCTION: reproduction_plan,
     Design.TRANSFER: transfer_plan,
@@ -365,6 +438,7 @@ PLANS: dict[Design, Callable[[StudyRun], Phases]] = {
     Design.BASES: bases_plan,
     Design.PILOT: pilot_plan,
     Design.POWER: power_plan,
+    Design.INTERVENTIONS: interventions_plan,
 }
 
 
@@ -468,6 +542,37 @@ def _check_power(study: StudyRun) -> None:
         check_spaces(path, *BatchedVecEnv.spaces_of(base.with_flags(flags).with_gap(source)))
 
 
+def _check_interventions(study: StudyRun) -> None:
+    """The directions can be met, the ground truth's two rules are theirs, and every base the
+    plan changes exists and fits.
+
+    Raises:
+        UsageError, ScenarioError: a rule no gap reaches, other rules, or missing or unfit bases.
+    """
+    scenario = load_scenario(study.scenario)
+    cfg = scenario.intervention_study
+    rules = {scenario.rule.gap_px, scenario.dose_study.target_px}
+    for text in cfg.directions:
+        if set(direction(text)) != rules:
+            raise UsageError(
+                f"intervention_study direction {text}: the ground truth's rules are "
+                f"{' and '.join(f'{g:g}' for g in sorted(rules))} px ([rule] gap_px and "
+                "[dose_study] target_px)"
+            )
+        for gap in direction(text):
+            check_gap(scenario, gap, f"intervention_study direction {text}")
+    paths = intervention_bases(study)
+    missing = [p for p in paths.values() if not p.is_file()]
+    if missing:
+        raise UsageError(
+            f"{len(missing)} of the {len(paths)} bases the intervention study changes are "
+            f"missing, first {relative_path(missing[0])} (train them with --design bases and "
+            "ship them, or set intervention_study.bases_dir)"
+        )
+    for (source, _), path in paths.items():
+        check_spaces(path, *BatchedVecEnv.spaces_of(scenario.with_flags(cfg.mode).with_gap(source)))
+
+
 #: What each design checks before any work, beyond seeds, scenarios and the output folder.
 CHECKS: dict[Design, Callable[[StudyRun], None]] = {
     Design.TRANSFER: _check_transfer_bases,
@@ -475,4 +580,5 @@ CHECKS: dict[Design, Callable[[StudyRun], None]] = {
     Design.BASES: _check_bases,
     Design.PILOT: _check_directions,
     Design.POWER: _check_power,
+    Design.INTERVENTIONS: _check_interventions,
 }

@@ -10,15 +10,18 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 from dataclasses import asdict, dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import ClassVar
 
 from intersection_adapt.agents.checkpoints import load_dqn
+from intersection_adapt.agents.interventions import intervene
 from intersection_adapt.atomic import atomic_path
 from intersection_adapt.config import Scenario, load_scenario
 from intersection_adapt.harness import dose
+from intersection_adapt.harness import ground_truth as gt
 from intersection_adapt.harness.adapt import (
     BASE_GAP_PX,
     AdaptRequest,
@@ -29,11 +32,11 @@ from intersection_adapt.harness.adapt import (
 from intersection_adapt.harness.ensemble import adapt_together, train_together
 from intersection_adapt.harness.qvalues import QTable, estimate, q_errors
 from intersection_adapt.harness.records import relative_path
-from intersection_adapt.harness.runs import RunDir
+from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.train import TrainRun, train_base
 from intersection_adapt.provenance import run_record
-from intersection_adapt.seeds import eval_seeds
-from intersection_adapt.vocab import Backend, BaseKind, FlagMode
+from intersection_adapt.seeds import eval_seeds, stream_seed
+from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Ladder
 from intersection_adapt.world.env import make_env
 
 
@@ -49,6 +52,7 @@ class TaskKind(StrEnum):
     DOSE_GT = "dose-gt"  # the dose study's Monte-Carlo ground truth
     DOSE_QERROR = "dose-qerror"  # every dose base's Q error against the ground truth
     BASE = "base"  # a family base of one mode, source rule, kind and seed (``--design bases``)
+    INTERVENE = "intervene"  # one variant of a base's Q error (``--design interventions``)
 
 
 TASKS: dict[TaskKind, type[Task]] = {}
@@ -361,6 +365,49 @@ class DoseQErrorTask(DoseTask):
         run.write("q_errors.csv", text.getvalue())
         settings = {"ground_truth": relative_path(table)}
         run.write("summary.json", run_record(self.record_command(), settings, bases=len(rows)))
+
+
+@registered
+@dataclass(frozen=True)
+class InterveneTask(LabelledTask):
+    """One variant of the intervention study: the base ``checkpoint`` changed by ``ladder``
+    at ``level`` (``agents/interventions.py``; its random parts drawn from ``base_seed``
+    alone, so a base's variants share them), saved as ``model.zip``. Its record holds the
+    base's and the variant's Q errors against the ground truth ``table`` (``q_errors``, the
+    value and advantage parts among them) and the base's ``env_steps``."""
+
+    kind: ClassVar[TaskKind] = TaskKind.INTERVENE
+    checkpoint: str = ""
+    table: str = ""
+    ladder: Ladder = Ladder.BASE
+    level: float = 0.0
+    base_seed: int = 0
+    noise: float = 0.1
+
+    def run(self) -> None:
+        checkpoint, run = Path(self.checkpoint), self.run_dir()
+        truth = gt.GroundTruth.load(Path(self.table))
+        model = load_dqn(checkpoint)
+        before = gt.q_errors(model, truth)
+        seed = stream_seed("intervention", self.base_seed)
+        intervene(model, self.ladder, self.level, truth.obs, seed, self.noise)
+        save_model(model, run.file("model.zip"))
+        base_record = json.loads((checkpoint.parent / "summary.json").read_text())
+        settings = {
+            "base_checkpoint": relative_path(checkpoint),
+            "ground_truth": relative_path(Path(self.table)),
+            "ladder": self.ladder,
+            "level": self.level,
+            "noise": self.noise,
+            "intervention_seed": seed,
+        }
+        extra = {
+            "base_seed": self.base_seed,
+            "env_steps": base_record.get("env_steps"),
+            "base_q_errors": before,
+            "q_errors": gt.q_errors(model, truth),
+        }
+        run.write("summary.json", run_record(self.record_command(), settings, **extra))
 
 
 def base_checkpoint(task: SeededTask) -> Path:

@@ -385,3 +385,41 @@ def test_the_source_rule_is_where_forgetting_is_measured(tmp_path, capsys) -> No
     assert transfer["source_accuracy_before"] == before
     assert before != final_evaluation(load_dqn(zip_), source.with_gap(80.0))["accuracy"]
     assert {"rejected_gaps_mean", "frozen_share", "median_delay_s"} <= set(transfer)
+
+
+PATIENT_BASES = CHECKPOINT_DIR / "family-v2"
+
+
+def test_the_patient_family_keeps_every_base_and_ships_only_learnt_ones() -> None:
+    import csv
+
+    rows = list(csv.DictReader((PATIENT_BASES / "bases" / "bases.csv").open()))
+
+    def key(r: dict) -> tuple:
+        return r["base"], r["flags"], r["source_gap_px"]
+
+    assert len(rows) == 2 * 2 * 2 * 5  # modes x sources x kinds x seeds
+    for r in rows:
+        folder = PATIENT_BASES / "bases" / r["flags"] / f"gap{r['source_gap_px']}" / r["base"]
+        record = json.loads((folder / f"seed{r['seed']}" / "summary.json").read_text())
+        assert record["final_evaluation"]["accuracy"] == float(r["accuracy"])
+        assert (r["learnt"] == "True") == (float(r["accuracy"]) >= 0.9)
+        shipped = PATIENT_BASES / f"{r['base']}-gap{r['source_gap_px']}-{r['flags']}.zip"
+        if r["shipped"] == "True":
+            kept = (folder / f"seed{r['seed']}" / "model.zip").read_bytes()
+            assert shipped.read_bytes() == kept and r["learnt"] == "True"
+        cell = [o for o in rows if (o["base"], o["flags"], o["source_gap_px"]) == key(r)]
+        assert shipped.exists() == any(o["learnt"] == "True" for o in cell)
+
+
+def test_the_patient_paper_bc_base_still_meets_its_recorded_accuracy() -> None:
+    from intersection_adapt.agents.checkpoints import load_dqn
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.harness.train import final_evaluation
+
+    record = json.loads((PATIENT_BASES / "bc-gap80-paper.json").read_text())
+    model = load_dqn(PATIENT_BASES / "bc-gap80-paper.zip")
+    scenario = load_scenario("family").with_flags("paper")
+    now, recorded = final_evaluation(model, scenario), record["final_evaluation"]
+    assert {key: now[key] for key in recorded} == recorded
+    assert recorded["accuracy"] >= 0.9 and scenario.rule.patience_gaps == 2

@@ -162,9 +162,12 @@ def test_our_train_is_sb3s_update_and_fused_adam_the_same_update() -> None:
 
     model = _tiny("random+expert", learning_starts=50)
     model.learn(400)
+    for group in model.policy.optimizer.param_groups:  # SB3's own Adam: learn left it fused
+        group["fused"], group["foreach"] = None, None
     before = [p.detach().numpy().copy() for p in model.q_net.parameters()]
     sb3 = _weights_after(model, lambda g, b: DQN.train(model, g, b))
     assert any(not np.array_equal(a, b) for a, b in zip(before, sb3, strict=True))  # it trained
+    assert model.policy.optimizer.param_groups[0]["fused"] is None
     model.fused_adam = False
     ours = _weights_after(model, model.train)
     for a, b in zip(sb3, ours, strict=True):

@@ -85,17 +85,24 @@ def effect_ci(
         fixed_effect_slope(_cell_means(cost, run_cell, len(cell_base)), cell_base, cell_dose) * span
     )
     samples = tuple(cost[run_cell == k] for k in range(len(cell_base)))
-    if all(np.ptp(s) == 0 for s in samples):
-        return value, value, value  # no run-to-run spread: the resampled effect is constant
 
     def statistic(*xs, axis=-1):
         means = np.stack([np.mean(x, axis=axis) for x in xs], axis=-1)
         return fixed_effect_slope(means, cell_base, cell_dose) * span
 
+    return _bca(value, samples, statistic, seed, resamples)
+
+
+def _bca(value: float, samples, statistic, seed: int, resamples: int) -> tuple[float, float, float]:
+    """(value, low, high): ``statistic``'s 95% BCa CI over runs resampled within each of
+    ``samples`` (one sample per cell); ``value`` itself when no cell has run-to-run spread
+    (every resample would give it)."""
+    if all(np.ptp(s) == 0 for s in samples):
+        return value, value, value
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", stats.DegenerateDataWarning)
         res = stats.bootstrap(
-            samples,
+            tuple(samples),
             statistic,
             paired=False,
             vectorized=True,
@@ -206,21 +213,7 @@ def contrast_ci(cost_a, cost_b, base_a, base_b, budget: float, seed=0, resamples
         means = np.stack([np.mean(x, axis=axis) for x in xs], axis=-1)
         return (means[..., :k] - means[..., k:]).mean(axis=-1) / budget
 
-    value = float(statistic(*samples))
-    if all(np.ptp(s) == 0 for s in samples):
-        return value, value, value
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        res = stats.bootstrap(
-            tuple(samples),
-            statistic,
-            paired=False,
-            vectorized=True,
-            n_resamples=resamples,
-            method="BCa",
-            rng=np.random.default_rng(seed),
-        )
-    return value, float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return _bca(float(statistic(*samples)), samples, statistic, seed, resamples)
 
 
 def ladder_over_cells(verdicts: list[Verdict]) -> Verdict:
@@ -363,12 +356,13 @@ def crossing_interventions(folder, resamples: int = 2000) -> InterventionResults
         ValueError: no finished run in ``folder``.
     """
     folder = Path(folder)
-    runs = []
+    runs, records = [], {}  # records: each variant's, read once for all its runs
     for path in sorted(folder.glob("*/*-*/base*/*/seed*/summary.json"), key=_run_order):
         mode, cell, base, variant, _ = path.relative_to(folder).parts[:5]
-        v = json.loads(
-            (folder / "variants" / mode / cell / base / variant / "summary.json").read_text()
-        )
+        record = folder / "variants" / mode / cell / base / variant / "summary.json"
+        if record not in records:
+            records[record] = json.loads(record.read_text())
+        v = records[record]
         source = cell.split("-")[0]
         t = json.loads(path.read_text())["transfer"]
         runs.append(

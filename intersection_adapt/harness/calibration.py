@@ -136,18 +136,15 @@ def play(
     crossed, gap = np.zeros(n, bool), np.full(n, np.nan)
     timed_out, wait = np.zeros(n, bool), np.zeros(n)
     rejected = np.zeros((n, len(rules_px)), np.int64)
-    acts: dict[int, tuple[np.ndarray, SimPolicy]] = {}  # the policy of the current scenes
-    steps = [0]
+    current = {"rows": None, "policy": None, "step": 0}  # the scenes' policy, the step index
 
     def act(
         obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray, rows: np.ndarray
     ) -> np.ndarray:
-        if id(rows) not in acts:
-            acts.clear()
-            acts[id(rows)] = (rows, policy(rows))
-        actions = acts[id(rows)][1](obs, sim, steps[0])
-        steps[0] += 1
-        return actions
+        if rows is not current["rows"]:  # the first step, or the simulator was cut down
+            current["rows"], current["policy"] = rows, policy(rows)
+        step, current["step"] = current["step"], current["step"] + 1
+        return current["policy"](obs, sim, step)
 
     windows = functools.partial(_windows, rules_px=rules_px)
     scenes = step_batched(scenario.with_patience(0), seeds, act, compact_below, probe=windows)

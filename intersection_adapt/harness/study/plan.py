@@ -273,13 +273,18 @@ def pilot_plan(study: StudyRun) -> Phases:
     return [tasks]
 
 
+def _in_repository(folder: str) -> Path:
+    """``folder`` relative to the repository root unless absolute."""
+    path = Path(folder)
+    return path if path.is_absolute() else ROOT / path
+
+
 def power_bases(study: StudyRun) -> dict[tuple, Path]:
     """Every base checkpoint the power plan retrains: (kind, flags, source, base seed) ->
     ``bases_dir/FLAGS/gapG/KIND/seedS/model.zip`` (``bases_dir`` relative to the repository
     root unless absolute)."""
     cfg = load_scenario(study.scenario).power_study
-    root = Path(cfg.bases_dir)
-    root = root if root.is_absolute() else ROOT / root
+    root = _in_repository(cfg.bases_dir)
     out = {}
     for text in (*cfg.directions, *cfg.middle):
         source, _ = direction(text)
@@ -372,8 +377,7 @@ def intervention_bases(study: StudyRun) -> dict[tuple[float, int], Path]:
     ``bases_dir/MODE/gapSOURCE/dqn/seedB/model.zip`` (relative to the repository root unless
     absolute)."""
     cfg = load_scenario(study.scenario).intervention_study
-    root = Path(cfg.bases_dir)
-    root = root if root.is_absolute() else ROOT / root
+    root = _in_repository(cfg.bases_dir)
     out = {}
     for text in cfg.directions:
         source, _ = direction(text)
@@ -522,6 +526,21 @@ def _check_directions(study: StudyRun) -> None:
             check_gap(scenario, gap, f"power_study direction {text}")
 
 
+def _require_bases(paths: dict[tuple, Path], what: str, hint: str) -> None:
+    """Raise ``UsageError`` naming the first missing base checkpoint of ``paths``.
+
+    Args:
+        what: what the study does with them ("the power study retrains").
+        hint: how to get them: "train them with HINT.bases_dir".
+    """
+    missing = [p for p in paths.values() if not p.is_file()]
+    if missing:
+        raise UsageError(
+            f"{len(missing)} of the {len(paths)} bases {what} are missing, first "
+            f"{relative_path(missing[0])} (train them with {hint}.bases_dir)"
+        )
+
+
 def _check_power(study: StudyRun) -> None:
     """The directions can be met, and every base the power plan retrains exists and fits.
 
@@ -531,13 +550,7 @@ def _check_power(study: StudyRun) -> None:
     _check_directions(study)
     base = load_scenario(study.scenario)
     paths = power_bases(study)
-    missing = [p for p in paths.values() if not p.is_file()]
-    if missing:
-        raise UsageError(
-            f"{len(missing)} of the {len(paths)} bases the power study retrains are missing, "
-            f"first {relative_path(missing[0])} (train them with --design bases, or set "
-            "power_study.bases_dir)"
-        )
+    _require_bases(paths, "the power study retrains", "--design bases, or set power_study")
     for (_, flags, source, _), path in paths.items():
         check_spaces(path, *BatchedVecEnv.spaces_of(base.with_flags(flags).with_gap(source)))
 
@@ -562,13 +575,8 @@ def _check_interventions(study: StudyRun) -> None:
         for gap in direction(text):
             check_gap(scenario, gap, f"intervention_study direction {text}")
     paths = intervention_bases(study)
-    missing = [p for p in paths.values() if not p.is_file()]
-    if missing:
-        raise UsageError(
-            f"{len(missing)} of the {len(paths)} bases the intervention study changes are "
-            f"missing, first {relative_path(missing[0])} (train them with --design bases and "
-            "ship them, or set intervention_study.bases_dir)"
-        )
+    hint = "--design bases and ship them, or set intervention_study"
+    _require_bases(paths, "the intervention study changes", hint)
     for (source, _), path in paths.items():
         check_spaces(path, *BatchedVecEnv.spaces_of(scenario.with_flags(cfg.mode).with_gap(source)))
 

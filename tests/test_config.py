@@ -107,8 +107,9 @@ def test_a_parent_beside_the_file_wins_over_a_shipped_one(tmp_path: Path) -> Non
 
 def test_the_family_is_the_v1_family_with_patience_2_and_fewer_wide_gaps() -> None:
     """``family`` extends ``family-v1`` (today's results' scenario) by patience and a smaller
-    mean excess of the free headways, and by its bases' training (budget, BC variant, the bases
-    study) only; it keeps its bases in their own folder; the dose study stays on v1."""
+    mean excess of the free headways, by its bases' training (budget, regime, BC variant, the
+    bases study) and by the power study's adaptation budget only; it keeps its bases in their
+    own folder; the dose study stays on v1."""
     v1, family = load_scenario("family-v1"), load_scenario("family")
     assert (v1.rule.patience_gaps, family.rule.patience_gaps) == (0, 2)
     assert (v1.scene.long_headway_mean_m, family.scene.long_headway_mean_m) == (14.0, 12.0)
@@ -119,7 +120,8 @@ def test_the_family_is_the_v1_family_with_patience_2_and_fewer_wide_gaps() -> No
         rule=v1.rule.__class__(gap_px=80.0, patience_gaps=2),
         scene=dataclasses.replace(v1.scene, long_headway_mean_m=12.0),
         bases_folder="family-v2",
-        train=dataclasses.replace(v1.train, steps=1_200_000),
+        train=dataclasses.replace(v1.train, steps=1_200_000, regime="policy+expert"),
+        adapt=dataclasses.replace(v1.adapt, steps=1_000_000),
         bc=dataclasses.replace(v1.bc, episodes=3200, rounds=16, dagger=True, class_balanced=True),
         base_study=family.base_study,
     )

@@ -3,7 +3,8 @@
     python -m intersection_adapt.report [--grid results/grid] [--intersection results/intersection]
         [--family results/family-v1] [--calibration results/family-v1/calibration]
         [--grid-dose results/grid-dose] [--crossing-dose results/crossing-dose]
-        [--grid-interventions results/grid-interventions] [--out results/REPORT.md]
+        [--grid-interventions results/grid-interventions] [--power results/family]
+        [--power-bases checkpoints/family-v2/bases] [--out results/REPORT.md]
         [--readme README.md | --no-readme] [--allow-mixed]
 
 Measures each claim of the paper from saved results only (``analysis/claims.py``), writes
@@ -27,6 +28,8 @@ FLAGS = {
     "--grid-dose": {"type": Path, "default": Path("results/grid-dose")},
     "--crossing-dose": {"type": Path, "default": Path("results/crossing-dose")},
     "--grid-interventions": {"type": Path, "default": Path("results/grid-interventions")},
+    "--power": {"type": Path, "default": Path("results/family")},
+    "--power-bases": {"type": Path, "default": Path("checkpoints/family-v2/bases")},
     "--out": {"type": Path, "default": Path("results/REPORT.md")},
     "--readme": {"type": Path, "default": Path("README.md"), "help": "README to update"},
     "--no-readme": {"action": "store_true", "help": "leave the README alone"},
@@ -51,6 +54,8 @@ def main(argv: list[str] | None = None) -> int:
         grid_dose=args.grid_dose,
         crossing_dose=args.crossing_dose,
         grid_interventions=args.grid_interventions,
+        power=args.power,
+        power_bases=args.power_bases,
     )
     measured = build_report(request)
     print(f"report written to {args.out} ({len(measured)} claims)")

@@ -97,10 +97,14 @@ def kaplan_meier(times: Times, level: float = 0.95) -> KaplanMeier:
 
 
 def logrank_p(a: Times, b: Times) -> float:
-    """Two-sided log-rank p-value of ``a`` against ``b`` (1.0 when neither has an event)."""
+    """Two-sided log-rank p-value of ``a`` against ``b`` (1.0 when neither has an event, or
+    when every event of both falls at one step: no variance, no evidence)."""
     if not a.observed.any() and not b.observed.any():
         return 1.0
-    return float(stats.logrank(x=a.censored_data(), y=b.censored_data()).pvalue)
+    with warnings.catch_warnings():  # the statistic is 0 / 0 without variance
+        warnings.simplefilter("ignore", RuntimeWarning)
+        p = float(stats.logrank(x=a.censored_data(), y=b.censored_data()).pvalue)
+    return 1.0 if np.isnan(p) else p
 
 
 def two_level_bootstrap(

@@ -143,6 +143,7 @@ def test_the_report_builds_from_the_shipped_results_and_equals_the_shipped_files
         grid_dose=results / "grid-dose",
         crossing_dose=results / "crossing-dose",
         grid_interventions=results / "grid-interventions",
+        power=results / "family",
     )
     measured = build_report(request)
     assert len(measured) == 16
@@ -152,3 +153,25 @@ def test_the_report_builds_from_the_shipped_results_and_equals_the_shipped_files
     assert made.replace(str(root) + "/", "") == shipped
     assert readme.read_text() == (root / "README.md").read_text()
     assert (tmp_path / "report_figures" / "fig_adaptation.png").is_file()
+
+
+def test_the_power_section_shows_each_claim_and_cell_once_the_study_has_run() -> None:
+    """On the pilot's scratch runs and the kept bases: claim 1 per mode and source rule, the
+    pilot's four cells' tables, and nothing for claims that need base runs; nothing at all
+    without runs."""
+    from intersection_adapt.analysis import power
+    from intersection_adapt.analysis.report import markdown
+    from intersection_adapt.analysis.report.inputs import ReportRequest
+
+    request = ReportRequest(power=Path("results/family-pilot"))
+    inputs = SimpleNamespace(
+        power_runs=tuple(power.load_power(request.power)),
+        power_bases=tuple(power.load_bases(request.power_bases)),
+    )
+    text = "\n".join(markdown.power_section(request, inputs))
+    assert text.startswith("## The patient family at power (`results/family-pilot`)")
+    assert text.count(power.FAST) == 4 and power.SETTLES not in text
+    for where in ("paper, 80 px (bases)", "none, 160 px (bases)"):
+        assert f"| {where} |" in text
+    assert text.count("#### ") == 4 and "#### paper, 160 -> 80 px" in text
+    assert markdown.power_section(request, SimpleNamespace(power_runs=())) == []

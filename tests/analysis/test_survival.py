@@ -60,6 +60,8 @@ def test_the_logrank_test_sees_separated_kinds_and_censoring() -> None:
     censored_late = Times.of([None] * 10, [5] * 10)  # all censored at 5, before most events
     assert logrank_p(early, censored_late) > logrank_p(early, late)
     assert logrank_p(Times.of([None], [5]), Times.of([None], [9])) == 1.0
+    same = Times.of([40] * 4, [100] * 4)  # every event at one step: no variance
+    assert logrank_p(same, same) == 1.0
 
 
 def test_the_two_level_bootstrap_resamples_bases_first() -> None:

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from intersection_adapt import provenance
-from intersection_adapt.analysis import family
+from intersection_adapt.analysis import family, power
 from intersection_adapt.analysis.claims import (
     CrossingResults,
     DoseResults,
@@ -36,6 +36,9 @@ class ReportRequest:
     crossing_dose: Path = field(default_factory=lambda: Path("results/crossing-dose"))
     # its own commit until the round's last issue regenerates everything (docs/dose.md)
     grid_interventions: Path = field(default_factory=lambda: Path("results/grid-interventions"))
+    # the patient family's transfer study at power (issue 22) and the bases it retrains
+    power: Path = field(default_factory=lambda: Path("results/family"))
+    power_bases: Path = field(default_factory=lambda: Path("checkpoints/family-v2/bases"))
 
 
 @dataclass(frozen=True)
@@ -87,6 +90,9 @@ class ReportInputs:
     #: the grid interventions' ``interventions.md`` and its records' commit, if analysed
     interventions: tuple[str, str] | None
     readme: str | None
+    #: the power study's runs and its bases' training times (empty: not run yet)
+    power_runs: tuple[power.PowerRun, ...] = ()
+    power_bases: tuple[power.BaseTimes, ...] = ()
 
 
 def provenance_line(grid: Path, intersection: Path, allow_mixed: bool, *more: Path) -> str:
@@ -134,6 +140,7 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         request.calibration,
         request.grid_dose,
         request.crossing_dose,
+        request.power,
     )
     if request.out.is_dir():
         raise UsageError(f"--out {request.out} is a folder; name the report file")
@@ -159,6 +166,8 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
             for n in ("run.json", "interventions.json")
         }
         interventions = (iv_md.read_text(), " and ".join(sorted(labels)))
+    power_runs = power.load_power(request.power) if request.power.is_dir() else []
+    bases = power.load_bases(request.power_bases) if power_runs else []
     return ReportInputs(
         origin=origin,
         grid=load_grid(request.grid),
@@ -171,4 +180,6 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         labels=Labels.of(crossing, request.config),
         interventions=interventions,
         readme=readme,
+        power_runs=tuple(power_runs),
+        power_bases=tuple(bases),
     )

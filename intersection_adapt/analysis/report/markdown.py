@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from intersection_adapt.analysis import family
+from intersection_adapt.analysis import family, power
 from intersection_adapt.analysis.claims import ADAPT_BASES, Claim, Measurement, ci_text
 from intersection_adapt.analysis.dose import combined_verdict
 from intersection_adapt.analysis.report.inputs import ReportInputs, ReportRequest
@@ -208,8 +208,26 @@ def render(
         "The grid's tables and figures are in `results/grid/` (see docs/grid.md).\n",
         *dose_section(request, inputs, figures["dose"], rel),
         *family_section(inputs, measured, request.config, figures, rel),
+        *power_section(request, inputs),
     ]
     return "\n".join(text)
+
+
+def power_section(request: ReportRequest, inputs: ReportInputs) -> list[str]:
+    """The patient family's transfer study at power (nothing until it has run): each claim's
+    verdict by the rules of docs/family.md, then every cell's times and bootstrap tables."""
+    if not inputs.power_runs:
+        return []
+    return [
+        f"## The patient family at power (`{request.power}`)\n",
+        "Issue 22's claims, each by its rule in docs/family.md (\"The transfer study at "
+        'power"), written before the runs. Times to reach and to settle at 90% are '
+        "Kaplan-Meier medians with 95% CIs (events / runs; a run that never got there is "
+        'censored at its budget; "beyond": past the data); the tables\' CIs are two-level '
+        "bootstrap CIs (bases, then retraining seeds within each base). Claim 1 reads the "
+        f"bases study's records (`{request.power_bases}`).\n",
+        power.to_markdown(list(inputs.power_runs), list(inputs.power_bases), request.config),
+    ]
 
 
 def replace_between(text: str, start: str, end: str, body: str) -> str:

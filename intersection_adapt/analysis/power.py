@@ -1,0 +1,482 @@
+"""The transfer study at power (``study --design power``), from its run folders.
+
+Per cell (direction x observation mode, the headline regime) it gives the Kaplan-Meier times
+to reach and to settle at the threshold per kind, the log-rank tests, the two-level bootstrap
+tables (bases resampled, then retraining seeds within each base; a scratch run is a group of
+its own) and the verdicts of issue 22's claims by the rules written in ``docs/family.md``
+before the runs (``PowerRules``). Claim 1 (BC learns the original task far faster) reads the
+bases study's records instead (``load_bases``). A run's cell and its base come from its
+record, never from its folder's name: the base is its checkpoint's SHA-256.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from intersection_adapt import provenance
+from intersection_adapt.analysis.claims import ReportConfig, fmt, relapses
+from intersection_adapt.analysis.survival import KaplanMeier, Times, kaplan_meier, logrank_p
+from intersection_adapt.errors import UsageError
+from intersection_adapt.harness.curves import CurvePoint, from_csv
+from intersection_adapt.harness.records import BaseRecord, RunKey, relative_path
+from intersection_adapt.vocab import BaseKind, Verdict
+
+HEADLINE_REGIME = "policy+expert"
+KINDS = (BaseKind.DQN, BaseKind.BC, BaseKind.SCRATCH)
+#: the safety cost while learning: training outcome -> its row's words
+OUTCOMES = {"collision": "collisions", "unsafe": "unsafe crossings", "frozen": "freezes"}
+
+
+@dataclass(frozen=True)
+class PowerRules:
+    """The numbers of the pre-stated verdict rules (docs/family.md, issue 22)."""
+
+    alpha: float = 0.05  # a log-rank p below this is a difference
+    far: float = 10.0  # "far faster": BC's median below DQN's divided by this
+    min_reached: int = 5  # claim 3 needs this many runs per kind that reached the threshold
+
+
+@dataclass(frozen=True)
+class PowerRun:
+    """One retraining of the power study (or of its pilot).
+
+    Attributes:
+        flags, source_px, target_px, regime, kind, seed: its cell, from its record.
+        base: its base's checkpoint SHA-256 (None: scratch, each run its own group).
+        budget: its adaptation's env steps.
+        transfer: ``summary.json["transfer"]``; points: its curve.
+    """
+
+    flags: str
+    source_px: float
+    target_px: float
+    regime: str
+    kind: BaseKind
+    seed: int
+    base: str | None
+    budget: int
+    transfer: dict
+    points: tuple[CurvePoint, ...]
+    provenance: str
+
+    def event(self, key: str) -> int | None:
+        """``transfer[key]`` (``steps_to_reach`` or ``steps_to_settle``; None: never)."""
+        return self.transfer[key]
+
+
+def load_power(root: Path) -> list[PowerRun]:
+    """Every finished adaptation under ``root`` (any depth), in path order.
+
+    Raises:
+        UsageError: a ``summary.json`` that is not an adaptation record.
+    """
+    runs = []
+    for summary in sorted(Path(root).rglob("summary.json")):
+        data = json.loads(summary.read_text())
+        try:
+            key = RunKey.of(data)
+            transfer = data["transfer"]
+        except (KeyError, ValueError) as err:
+            raise UsageError(
+                f"{relative_path(summary)}: not an adaptation record ({err})"
+            ) from None
+        runs.append(
+            PowerRun(
+                flags=key.flags,
+                source_px=float(transfer["source_gap_px"]),
+                target_px=key.gap_px,
+                regime=key.regime,
+                kind=key.base,
+                seed=key.seed,
+                base=None if key.base == BaseKind.SCRATCH else data["base_sha256"],
+                budget=int(transfer["adapt_env_steps"]),
+                transfer=transfer,
+                points=tuple(from_csv((summary.parent / "curve.csv").read_text())),
+                provenance=provenance.of_file(summary),
+            )
+        )
+    return runs
+
+
+def cells(runs: list[PowerRun], regime: str = HEADLINE_REGIME) -> list[tuple[str, float, float]]:
+    """The (mode, source, target) cells run under ``regime``: modes, then sources, sorted."""
+    return sorted({(r.flags, r.source_px, r.target_px) for r in runs if r.regime == regime})
+
+
+def cell_runs(runs: list[PowerRun], cell: tuple, kind: str, regime: str = HEADLINE_REGIME):
+    """The runs of one kind in ``cell`` under ``regime``, by base then seed."""
+    got = [r for r in runs if (r.flags, r.source_px, r.target_px) == cell]
+    got = [r for r in got if r.kind == kind and r.regime == regime]
+    return sorted(got, key=lambda r: (r.base or "", r.seed))
+
+
+def groups(runs: list[PowerRun], value: Callable[[PowerRun], float]) -> list[np.ndarray]:
+    """``value`` of each run, one array per base (a scratch run: a group of its own)."""
+    by: dict[object, list[float]] = {}
+    for i, r in enumerate(runs):
+        by.setdefault(r.base if r.base is not None else (BaseKind.SCRATCH, i), []).append(value(r))
+    return [np.asarray(v, dtype=float) for v in by.values()]
+
+
+def two_level_means(
+    groups_: list[np.ndarray], rng: np.random.Generator, resamples: int
+) -> np.ndarray:
+    """``(resamples,)`` bootstrap means of the pooled runs: the groups (bases) drawn with
+    replacement, then the runs (retraining seeds) within each drawn group."""
+    if not groups_ or any(len(g) == 0 for g in groups_):
+        raise ValueError("every group needs at least one run")
+    sizes = np.array([len(g) for g in groups_])
+    padded = np.zeros((len(groups_), sizes.max()))
+    for i, g in enumerate(groups_):
+        padded[i, : len(g)] = g
+    drawn = rng.integers(0, len(groups_), (resamples, len(groups_)))  # (R, G) groups
+    n = sizes[drawn]  # (R, G) runs in each drawn group
+    within = (rng.random((resamples, len(groups_), sizes.max())) * n[..., None]).astype(int)
+    values = padded[drawn[..., None], within]  # (R, G, n_max), the first n used
+    used = np.arange(sizes.max()) < n[..., None]
+    return (values * used).sum(axis=(1, 2)) / n.sum(axis=1)
+
+
+def mean_ci(groups_: list[np.ndarray], cfg: ReportConfig) -> tuple[float, float, float]:
+    """(pooled mean, low, high): the two-level bootstrap's 95% percentile CI."""
+    boots = two_level_means(groups_, np.random.default_rng(cfg.rng_seed), cfg.resamples)
+    return float(np.concatenate(groups_).mean()), *_quantiles(boots)
+
+
+def contrast_ci(a: list[np.ndarray], b: list[np.ndarray], cfg: ReportConfig):
+    """(mean of a - mean of b, low, high), the two kinds resampled independently."""
+    rng = np.random.default_rng(cfg.rng_seed)
+    boots = two_level_means(a, rng, cfg.resamples) - two_level_means(b, rng, cfg.resamples)
+    value = float(np.concatenate(a).mean() - np.concatenate(b).mean())
+    return value, *_quantiles(boots)
+
+
+def _quantiles(boots: np.ndarray) -> tuple[float, float]:
+    return float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975))
+
+
+def times(runs: list[PowerRun], key: str) -> Times:
+    """Steps to ``key``'s event, each run censored at its budget when it never happened."""
+    return Times.of([r.event(key) for r in runs], [r.budget for r in runs])
+
+
+def ci_verdict(ci: tuple[float, float, float]) -> Verdict:
+    """A CI above 0 holds, below 0 does not hold, otherwise (NaN too) inconclusive."""
+    if ci[1] > 0:
+        return Verdict.HOLDS
+    if ci[2] < 0:
+        return Verdict.FAILS
+    return Verdict.INCONCLUSIVE
+
+
+def sooner(a: Times, b: Times) -> int:
+    """+1 when ``a``'s event comes sooner than ``b``'s, -1 when later, 0 when neither tells:
+    by the Kaplan-Meier medians when both lie within the data, else by the share of runs with
+    the event by the budget."""
+    ma, mb = kaplan_meier(a).median, kaplan_meier(b).median
+    if ma is not None and mb is not None:
+        return int(np.sign(mb - ma))
+    return int(np.sign(a.observed.mean() - b.observed.mean()))
+
+
+def _reached(r: PowerRun) -> float:
+    return float(r.event("steps_to_reach") is not None)
+
+
+def _settled(r: PowerRun) -> float:
+    return float(r.event("steps_to_settle") is not None)
+
+
+def _auc(r: PowerRun) -> float:
+    return float(r.transfer["auc"])
+
+
+@dataclass(frozen=True)
+class Judged:
+    """One claim in one cell: what was measured, and the verdict by its rule."""
+
+    claim: str
+    where: str
+    measured: str
+    verdict: Verdict
+
+
+SETTLES = "Adapting from DQN settles above 90% sooner than from BC"
+STABLE = "BC is less stable than DQN (relapses after first reaching 90%)"
+BEATS = "A DQN base beats scratch (normalised AUC; our control)"
+FAST = "BC learns the original task far faster than Q-learning (episodes to 90%)"
+
+
+def where(cell: tuple) -> str:
+    flags, source, target = cell
+    return f"{flags}, {source:g} -> {target:g} px"
+
+
+def km_text(km: KaplanMeier, scale: float = 1000.0, unit: str = "k") -> str:
+    """``median [low, high] (events/runs)``; a median beyond the data is "> budget"."""
+
+    def t(x: float | None) -> str:
+        return "beyond" if x is None else f"{x / scale:,.0f}{unit}"
+
+    return f"{t(km.median)} [{t(km.median_low)}, {t(km.median_high)}] ({km.events}/{km.runs})"
+
+
+def ci_text(ci: tuple[float, float, float], digits: int = 2) -> str:
+    return f"{fmt(ci[0], digits)} [{fmt(ci[1], digits)}, {fmt(ci[2], digits)}]"
+
+
+def settles_sooner(
+    runs: list[PowerRun], cell: tuple, cfg: ReportConfig, rules: PowerRules
+) -> Judged | None:
+    """Claim 2. Holds: log-rank p < alpha with DQN sooner and the settled share's CI
+    (dqn - bc) above 0; does not hold: both say BC sooner; else inconclusive."""
+    dqn, bc = cell_runs(runs, cell, BaseKind.DQN), cell_runs(runs, cell, BaseKind.BC)
+    if not dqn or not bc:
+        return None
+    td, tb = times(dqn, "steps_to_settle"), times(bc, "steps_to_settle")
+    p, way = logrank_p(td, tb), sooner(td, tb)
+    share = contrast_ci(groups(dqn, _settled), groups(bc, _settled), cfg)
+    if p < rules.alpha and way > 0 and share[1] > 0:
+        verdict = Verdict.HOLDS
+    elif p < rules.alpha and way < 0 and share[2] < 0:
+        verdict = Verdict.FAILS
+    else:
+        verdict = Verdict.INCONCLUSIVE
+    text = (
+        f"median steps to settle: dqn {km_text(kaplan_meier(td))}, bc "
+        f"{km_text(kaplan_meier(tb))}; log-rank p = {p:.3g}; share settled dqn - bc "
+        f"{ci_text(share)}"
+    )
+    return Judged(SETTLES, where(cell), text, verdict)
+
+
+def less_stable(
+    runs: list[PowerRun], cell: tuple, cfg: ReportConfig, rules: PowerRules
+) -> Judged | None:
+    """Claim 3. Relapses per run that reached the threshold, bc - dqn: CI above 0 holds,
+    below 0 does not hold; otherwise, or fewer than ``min_reached`` runs of a kind reached,
+    inconclusive."""
+    both = {k: cell_runs(runs, cell, k) for k in (BaseKind.BC, BaseKind.DQN)}
+    if not all(both.values()):
+        return None
+    per_kind = {k: [r for r in v if _reached(r)] for k, v in both.items()}
+    counts = {k: len(v) for k, v in per_kind.items()}
+    if min(counts.values()) < rules.min_reached:
+        text = f"runs that reached 90%: bc {counts[BaseKind.BC]}, dqn {counts[BaseKind.DQN]}"
+        return Judged(STABLE, where(cell), text + " (too few)", Verdict.INCONCLUSIVE)
+    threshold = cfg.target_accuracy
+
+    def relapsed(r: PowerRun) -> float:
+        return float(relapses(list(r.points), threshold))
+
+    ci = contrast_ci(
+        groups(per_kind[BaseKind.BC], relapsed), groups(per_kind[BaseKind.DQN], relapsed), cfg
+    )
+    bc, dqn = ([relapsed(r) for r in per_kind[k]] for k in (BaseKind.BC, BaseKind.DQN))
+    text = (
+        f"relapses per run that reached 90%: bc {np.mean(bc):.2f} ({len(bc)} runs), dqn "
+        f"{np.mean(dqn):.2f} ({len(dqn)}); bc - dqn {ci_text(ci)}"
+    )
+    return Judged(STABLE, where(cell), text, ci_verdict(ci))
+
+
+def beats_scratch(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> Judged | None:
+    """Claim 4. Normalised AUC, dqn - scratch: CI above 0 holds, below 0 does not hold,
+    otherwise inconclusive; the log-rank p of steps to settle against scratch beside it."""
+    dqn, bc = cell_runs(runs, cell, BaseKind.DQN), cell_runs(runs, cell, BaseKind.BC)
+    scratch = cell_runs(runs, cell, BaseKind.SCRATCH)
+    if not dqn or not scratch:
+        return None
+    ci = contrast_ci(groups(dqn, _auc), groups(scratch, _auc), cfg)
+    ts = times(scratch, "steps_to_settle")
+    text = (
+        f"AUC dqn - scratch {ci_text(ci)}; log-rank p of steps to settle: dqn vs scratch "
+        f"{logrank_p(times(dqn, 'steps_to_settle'), ts):.3g}"
+    )
+    if bc:
+        text += f", bc vs scratch {logrank_p(times(bc, 'steps_to_settle'), ts):.3g}"
+    return Judged(BEATS, where(cell), text, ci_verdict(ci))
+
+
+@dataclass(frozen=True)
+class BaseTimes:
+    """A base's training: its cell, and its episodes to reach the threshold on its own rule
+    (None: never, censored at ``episodes``)."""
+
+    kind: BaseKind
+    flags: str
+    source_px: float
+    seed: int
+    episodes_to_reach: int | None
+    episodes: int
+
+
+def load_bases(root: Path) -> list[BaseTimes]:
+    """Every base record ``root/FLAGS/gapG/KIND/seedS/summary.json`` (the bases study as
+    ``ship`` keeps it); the cell comes from the record.
+
+    Raises:
+        UsageError: a record that does not read.
+    """
+    out = []
+    for path in sorted(Path(root).glob("*/gap*/*/seed*/summary.json")):
+        try:
+            record = BaseRecord.from_json(path.read_text())
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise UsageError(f"{relative_path(path)}: not a base record ({err})") from None
+        flags = record.settings["observation"]["flags"]
+        out.append(
+            BaseTimes(
+                BaseKind(record.base),
+                flags,
+                float(record.gap_px),
+                record.seed,
+                record.curve.get("episodes_to_reach"),
+                record.episodes,
+            )
+        )
+    return out
+
+
+def learns_far_faster(
+    bases: list[BaseTimes], flags: str, source: float, rules: PowerRules
+) -> Judged | None:
+    """Claim 1, per source rule and mode. Holds: BC's Kaplan-Meier median episodes below a
+    ``far``-th of DQN's (a DQN median beyond the data counts as infinite) and the log-rank
+    p < alpha; does not hold: BC's median not below DQN's, or p < alpha with DQN sooner;
+    otherwise (both medians beyond the data) inconclusive."""
+    of = {
+        k: [b for b in bases if (b.kind, b.flags, b.source_px) == (k, flags, source)]
+        for k in (BaseKind.BC, BaseKind.DQN)
+    }
+    if not of[BaseKind.BC] or not of[BaseKind.DQN]:
+        return None
+    t = {
+        k: Times.of([b.episodes_to_reach for b in v], [b.episodes for b in v])
+        for k, v in of.items()
+    }
+    km = {k: kaplan_meier(v) for k, v in t.items()}
+    p = logrank_p(t[BaseKind.BC], t[BaseKind.DQN])
+    inf = float("inf")
+    m_bc = inf if km[BaseKind.BC].median is None else km[BaseKind.BC].median
+    m_dqn = inf if km[BaseKind.DQN].median is None else km[BaseKind.DQN].median
+    if m_bc == inf and m_dqn == inf:
+        verdict = Verdict.INCONCLUSIVE
+    elif m_bc >= m_dqn or (p < rules.alpha and sooner(t[BaseKind.DQN], t[BaseKind.BC]) > 0):
+        verdict = Verdict.FAILS
+    elif m_bc < m_dqn / rules.far and p < rules.alpha:
+        verdict = Verdict.HOLDS
+    else:
+        verdict = Verdict.INCONCLUSIVE
+    text = (
+        f"median episodes to 90%: bc {km_text(km[BaseKind.BC], 1, '')}, dqn "
+        f"{km_text(km[BaseKind.DQN], 1, '')}; log-rank p = {p:.3g}"
+    )
+    return Judged(FAST, f"{flags}, {source:g} px (bases)", text, verdict)
+
+
+def judge(
+    runs: list[PowerRun], bases: list[BaseTimes], cfg: ReportConfig, rules: PowerRules
+) -> list[Judged]:
+    """Every claim that its data allow: claim 1 per mode and source rule of ``bases``, then
+    claims 2-4 per headline cell of ``runs``."""
+    out = []
+    for flags, source in sorted({(b.flags, b.source_px) for b in bases}):
+        out.append(learns_far_faster(bases, flags, source, rules))
+    for cell in cells(runs):
+        out += [
+            settles_sooner(runs, cell, cfg, rules),
+            less_stable(runs, cell, cfg, rules),
+            beats_scratch(runs, cell, cfg),
+        ]
+    return [j for j in out if j is not None]
+
+
+def _forgetting(r: PowerRun) -> float:
+    f = r.transfer.get("forgetting")
+    return np.nan if f is None else float(f)
+
+
+def _per_kilostep(outcome: str) -> Callable[[PowerRun], float]:
+    def rate(r: PowerRun) -> float:
+        return 1000.0 * r.transfer["training_outcomes"].get(outcome, 0) / r.budget
+
+    return rate
+
+
+#: the two-level bootstrap table's rows: (label, value of a run, digits)
+METRICS: tuple[tuple[str, Callable[[PowerRun], float], int], ...] = (
+    ("jumpstart", lambda r: float(r.transfer["jumpstart"]), 3),
+    ("normalised AUC", _auc, 3),
+    (
+        "transfer ratio",
+        lambda r: (
+            np.nan if r.transfer["transfer_ratio"] is None else float(r.transfer["transfer_ratio"])
+        ),
+        2,
+    ),
+    ("final accuracy", lambda r: float(r.transfer["final_accuracy"]), 3),
+    ("share reached 90%", _reached, 2),
+    ("share settled", _settled, 2),
+    ("source-rule accuracy after", lambda r: float(r.transfer["source_accuracy_after"]), 3),
+    ("forgetting (source rule)", _forgetting, 3),
+    *((f"{w} per 1,000 training steps", _per_kilostep(o), 2) for o, w in OUTCOMES.items()),
+)
+
+
+def cell_table(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> str:
+    """One cell's Markdown: Kaplan-Meier medians, log-rank p-values and the two-level
+    bootstrap table per kind (mean [95% CI]); a metric undefined for every run of a kind
+    (scratch's forgetting) reads "–"."""
+    kinds = [k for k in KINDS if cell_runs(runs, cell, k)]
+    by = {k: cell_runs(runs, cell, k) for k in kinds}
+    lines = [
+        f"#### {where(cell)}\n",
+        "| kind | runs (bases) | median steps to reach 90% | median steps to settle |",
+        "|---|---:|---|---|",
+    ]
+    for k in kinds:
+        n_bases = len({r.base for r in by[k]}) if k != BaseKind.SCRATCH else len(by[k])
+        reach = km_text(kaplan_meier(times(by[k], "steps_to_reach")))
+        settle = km_text(kaplan_meier(times(by[k], "steps_to_settle")))
+        lines.append(f"| {k} | {len(by[k])} ({n_bases}) | {reach} | {settle} |")
+    pairs = list(itertools.combinations(kinds, 2))
+    if pairs:
+        lines += ["", "| log-rank p (steps to settle) | p |", "|---|---:|"]
+    for a, b in pairs:
+        p = logrank_p(times(by[a], "steps_to_settle"), times(by[b], "steps_to_settle"))
+        lines.append(f"| {a} vs {b} | {p:.3g} |")
+    lines += [
+        "",
+        "| metric | " + " | ".join(str(k) for k in kinds) + " |",
+        "|---|" + "---|" * len(kinds),
+    ]
+    for label, value, digits in METRICS:
+        row = []
+        for k in kinds:
+            values = groups(by[k], value)
+            kept = [g[~np.isnan(g)] for g in values]
+            kept = [g for g in kept if len(g)]
+            row.append(ci_text(mean_ci(kept, cfg), digits) if kept else "–")
+        lines.append(f"| {label} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def to_markdown(
+    runs: list[PowerRun],
+    bases: list[BaseTimes],
+    cfg: ReportConfig,
+    rules: PowerRules | None = None,
+) -> str:
+    """The power study's report section: the verdicts, then every headline cell's tables."""
+    judged = judge(runs, bases, cfg, rules or PowerRules())
+    lines = ["| claim | where | measured | verdict |", "|---|---|---|---|"]
+    lines += [f"| {j.claim} | {j.where} | {j.measured} | **{j.verdict}** |" for j in judged]
+    body = "\n".join(lines) + "\n\n" + "\n".join(cell_table(runs, c, cfg) for c in cells(runs))
+    return body

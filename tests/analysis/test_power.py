@@ -1,0 +1,291 @@
+"""The power study's analysis (``analysis/power.py``) on run folders written here, each
+expected verdict and value written out by hand."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from intersection_adapt.analysis import power
+from intersection_adapt.analysis.claims import ReportConfig
+from intersection_adapt.errors import UsageError
+from intersection_adapt.harness.curves import CurvePoint, to_csv
+from intersection_adapt.vocab import BaseKind, Verdict
+
+CFG = ReportConfig(resamples=400)
+RULES = power.PowerRules()
+CELL = ("paper", 80.0, 160.0)
+BUDGET = 100_000
+
+
+def _points(accuracies: list[float]) -> list[CurvePoint]:
+    step = BUDGET // (len(accuracies) - 1)
+    return [
+        CurvePoint(i * step, i * 10, 0.0, a, 0.0, 0.0, 0.0, 0.0) for i, a in enumerate(accuracies)
+    ]
+
+
+def _run(
+    root: Path,
+    folder: str,
+    kind: str,
+    seed: int,
+    base: str | None = None,
+    reach: int | None = None,
+    settle: int | None = None,
+    auc: float = 0.5,
+    accuracies: tuple[float, ...] = (0.3, 0.5, 0.7),
+    cell: tuple = CELL,
+    collisions: int = 0,
+    forgetting: float | None = None,
+) -> None:
+    flags, source, target = cell
+    out = root / folder
+    out.mkdir(parents=True)
+    transfer = {
+        "source_gap_px": source,
+        "adapt_env_steps": BUDGET,
+        "steps_to_reach": reach,
+        "steps_to_settle": settle,
+        "auc": auc,
+        "jumpstart": 0.0,
+        "transfer_ratio": None if kind == "scratch" else 1.0,
+        "final_accuracy": accuracies[-1],
+        "source_accuracy_after": 0.5,
+        "forgetting": forgetting,
+        "training_outcomes": {"safe": 10, "collision": collisions},
+    }
+    record = {
+        "settings": {"observation": {"flags": flags}},
+        "gap_px": target,
+        "regime": "policy+expert",
+        "seed": seed,
+        "base": kind,
+        "base_sha256": base,
+        "transfer": transfer,
+        "commit": "abc",
+        "dirty": False,
+        "schema": 2,
+    }
+    (out / "summary.json").write_text(json.dumps(record))
+    (out / "curve.csv").write_text(to_csv(_points(list(accuracies))))
+
+
+def _cell(root: Path, dqn: dict, bc: dict, scratch: dict, bases: int = 5, seeds: int = 4) -> None:
+    """``bases`` x ``seeds`` runs of dqn and bc and as many scratch runs, each kind's runs
+    alike (``dqn``, ``bc``, ``scratch``: the keyword arguments of its runs)."""
+    for i in range(bases):
+        for r in range(seeds):
+            s = i * seeds + r
+            _run(root, f"a/dqn/base{i}/seed{s}", "dqn", s, base=f"d{i}", **dqn)
+            _run(root, f"a/bc/base{i}/seed{s}", "bc", s, base=f"b{i}", **bc)
+            _run(root, f"a/scratch/seed{s}", "scratch", s, **scratch)
+
+
+def test_a_run_is_read_from_its_record_and_its_base_is_its_checkpoint(tmp_path: Path) -> None:
+    _run(tmp_path, "misleading/none/120-80/bc/seed9", "dqn", 3, base="sha-x", reach=5000)
+    _run(tmp_path, "x/scratch/seed1", "scratch", 1)
+    runs = {r.kind: r for r in power.load_power(tmp_path)}
+    dqn = runs[BaseKind.DQN]
+    assert (dqn.flags, dqn.source_px, dqn.target_px, dqn.seed, dqn.base) == (
+        "paper",
+        80.0,
+        160.0,
+        3,
+        "sha-x",
+    )
+    assert dqn.budget == BUDGET and dqn.event("steps_to_reach") == 5000
+    assert runs[BaseKind.SCRATCH].base is None and len(dqn.points) == 3
+
+
+def test_a_summary_that_is_not_an_adaptation_names_its_file(tmp_path: Path) -> None:
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "summary.json").write_text(json.dumps({"base": "dqn"}))
+    with pytest.raises(UsageError, match=r"x/summary.json: not an adaptation record"):
+        power.load_power(tmp_path)
+
+
+def test_groups_are_bases_and_every_scratch_run_is_its_own() -> None:
+    runs = [
+        power.PowerRun("paper", 80.0, 160.0, "p", BaseKind.DQN, s, b, 1, {"auc": a}, (), "c")
+        for s, (b, a) in enumerate([("x", 1.0), ("y", 2.0), ("x", 3.0)])
+    ]
+    got = power.groups(runs, lambda r: r.transfer["auc"])
+    assert [g.tolist() for g in got] == [[1.0, 3.0], [2.0]]
+    scratch = [dataclass_replace(r, kind=BaseKind.SCRATCH, base=None) for r in runs]
+    assert [g.tolist() for g in power.groups(scratch, lambda r: r.transfer["auc"])] == [
+        [1.0],
+        [2.0],
+        [3.0],
+    ]
+
+
+def dataclass_replace(r, **kw):
+    import dataclasses
+
+    return dataclasses.replace(r, **kw)
+
+
+def test_the_two_level_mean_pools_runs_not_group_means() -> None:
+    """Groups [0] and [10, 10, 10]: drawing both gives the pooled 30 / 4 = 7.5 (averaging
+    group means would give 5); drawing one twice gives 0 or 10."""
+    boots = power.two_level_means([np.zeros(1), np.full(3, 10.0)], np.random.default_rng(0), 800)
+    assert set(np.round(boots, 9)) == {0.0, 7.5, 10.0}
+    assert np.mean(boots == 7.5) == pytest.approx(0.5, abs=0.06)
+
+
+def test_the_two_level_mean_resamples_runs_within_a_base() -> None:
+    """One base of runs 0 and 10: its resampled means are 0, 5 and 10 at 1/4, 1/2, 1/4."""
+    boots = power.two_level_means([np.array([0.0, 10.0])], np.random.default_rng(1), 4000)
+    shares = [np.mean(boots == v) for v in (0.0, 5.0, 10.0)]
+    assert shares == pytest.approx([0.25, 0.5, 0.25], abs=0.03)
+    with pytest.raises(ValueError, match="at least one run"):
+        power.two_level_means([np.zeros(2), np.zeros(0)], np.random.default_rng(0), 10)
+
+
+def test_the_contrast_is_a_minus_b() -> None:
+    a, b = [np.full(3, 0.8), np.full(3, 0.9)], [np.full(2, 0.5)] * 3
+    value, low, high = power.contrast_ci(a, b, CFG)
+    assert value == pytest.approx(0.35) and 0.3 - 1e-9 <= low <= value <= high <= 0.4 + 1e-9
+
+
+@pytest.mark.parametrize(
+    ("dqn", "bc", "expected"),
+    [
+        ({"settle": 40_000, "reach": 30_000}, {}, Verdict.HOLDS),
+        ({}, {"settle": 40_000, "reach": 30_000}, Verdict.FAILS),
+        ({"settle": 40_000}, {"settle": 40_000}, Verdict.INCONCLUSIVE),
+        ({}, {}, Verdict.INCONCLUSIVE),
+    ],
+)
+def test_dqn_settles_sooner_than_bc(tmp_path: Path, dqn: dict, bc: dict, expected) -> None:
+    _cell(tmp_path, dqn, bc, {})
+    got = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES)
+    assert got.verdict == expected and got.where == "paper, 80 -> 160 px"
+
+
+def test_settling_sooner_needs_the_share_too(tmp_path: Path) -> None:
+    """Both kinds settle in every run, DQN at 20k and BC at 60k: the log-rank says DQN
+    sooner but the shares settled by the budget are equal, so not "holds"."""
+    _cell(tmp_path, {"settle": 20_000}, {"settle": 60_000}, {})
+    got = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES)
+    assert got.verdict == Verdict.INCONCLUSIVE and "log-rank p = " in got.measured
+
+
+def test_the_direction_is_by_medians_or_by_the_share_beyond_them() -> None:
+    early = power.Times.of([10, 20, 30], [100] * 3)
+    late = power.Times.of([40, 50, 60], [100] * 3)
+    few = power.Times.of([10, None, None], [100] * 3)
+    assert power.sooner(early, late) == 1 and power.sooner(late, early) == -1
+    assert power.sooner(few, power.Times.of([None] * 3, [100] * 3)) == 1
+    assert power.sooner(few, few) == 0
+
+
+@pytest.mark.parametrize(
+    ("bc_curve", "dqn_curve", "expected"),
+    [
+        ((0.95, 0.5, 0.95, 0.5, 0.95), (0.95, 0.95, 0.95, 0.95, 0.95), Verdict.HOLDS),
+        ((0.95, 0.95, 0.95, 0.95, 0.95), (0.95, 0.5, 0.95, 0.5, 0.95), Verdict.FAILS),
+        ((0.95, 0.5, 0.95, 0.95, 0.95), (0.95, 0.5, 0.95, 0.95, 0.95), Verdict.INCONCLUSIVE),
+    ],
+)
+def test_bc_is_less_stable(tmp_path: Path, bc_curve, dqn_curve, expected) -> None:
+    _cell(
+        tmp_path,
+        {"reach": 0, "accuracies": dqn_curve},
+        {"reach": 0, "accuracies": bc_curve},
+        {},
+    )
+    assert power.less_stable(power.load_power(tmp_path), CELL, CFG, RULES).verdict == expected
+
+
+def test_stability_with_too_few_runs_that_reached_is_inconclusive(tmp_path: Path) -> None:
+    """4 BC runs reached (one base), the rule needs 5 per kind."""
+    _cell(tmp_path, {"reach": 0, "accuracies": (0.95, 0.95)}, {}, {})
+    _cell(tmp_path / "more", {}, {"reach": 0, "accuracies": (0.95, 0.5)}, {}, bases=1)
+    got = power.less_stable(power.load_power(tmp_path), CELL, CFG, RULES)
+    assert got.verdict == Verdict.INCONCLUSIVE and got.measured.startswith(
+        "runs that reached 90%: bc 4, dqn 20"
+    )
+
+
+@pytest.mark.parametrize(
+    ("dqn_auc", "expected"),
+    [(0.7, Verdict.HOLDS), (0.3, Verdict.FAILS), (0.5, Verdict.INCONCLUSIVE)],
+)
+def test_a_dqn_base_beats_scratch(tmp_path: Path, dqn_auc: float, expected) -> None:
+    _cell(tmp_path, {"auc": dqn_auc}, {}, {"auc": 0.5})
+    got = power.beats_scratch(power.load_power(tmp_path), CELL, CFG)
+    assert got.verdict == expected
+    assert got.measured.startswith(f"AUC dqn - scratch {dqn_auc - 0.5:.2f}")
+
+
+def _bases(bc: list, dqn: list, episodes: tuple[int, int] = (3200, 90_000)):
+    return [
+        power.BaseTimes(BaseKind(kind), "paper", 80.0, s, e, budget)
+        for kind, values, budget in (("bc", bc, episodes[0]), ("dqn", dqn, episodes[1]))
+        for s, e in enumerate(values)
+    ]
+
+
+@pytest.mark.parametrize(
+    ("bc", "dqn", "expected"),
+    [
+        ([2400] * 5, [40_000, 41_000, 42_000, 43_000, 44_000], Verdict.HOLDS),
+        ([2400] * 5, [None] * 5, Verdict.HOLDS),
+        ([6000] * 5, [40_000, 41_000, 42_000, 43_000, 44_000], Verdict.INCONCLUSIVE),
+        ([None] * 5, [40_000] * 5, Verdict.FAILS),
+        ([None] * 5, [None] * 5, Verdict.INCONCLUSIVE),
+        ([2400, 2400, None, None, None], [40_000] * 5, Verdict.FAILS),
+    ],
+)
+def test_bc_learns_the_original_task_far_faster(bc, dqn, expected) -> None:
+    got = power.learns_far_faster(_bases(bc, dqn, (90_000, 90_000)), "paper", 80.0, RULES)
+    assert got.verdict == expected and got.where == "paper, 80 px (bases)"
+
+
+def test_the_kept_bases_read_as_censored_times() -> None:
+    bases = power.load_bases(Path("checkpoints/family-v2/bases"))
+    assert len(bases) == 40
+    cells = {(b.kind, b.flags, b.source_px) for b in bases}
+    assert len(cells) == 8 and {b.seed for b in bases} == set(range(5))
+    assert all(b.episodes > 0 for b in bases)
+    assert all(b.episodes_to_reach is None or 0 <= b.episodes_to_reach <= b.episodes for b in bases)
+
+
+def test_a_cell_table_gives_the_medians_log_ranks_and_bootstrap_rows(tmp_path: Path) -> None:
+    _cell(
+        tmp_path,
+        {"settle": 40_000, "reach": 30_000, "collisions": 50, "forgetting": 0.25},
+        {"reach": 50_000},
+        {},
+        bases=2,
+        seeds=2,
+    )
+    text = power.cell_table(power.load_power(tmp_path), CELL, CFG)
+    assert "#### paper, 80 -> 160 px" in text
+    # every run at one step: the survival's CI is undefined past it, so the median's upper
+    # bound is "beyond" (survival.kaplan_meier bounds an undefined CI by [0, 1])
+    assert "| dqn | 4 (2) | 30k [30k, beyond] (4/4) | 40k [40k, beyond] (4/4) |" in text
+    assert "| bc | 4 (2) | 50k [50k, beyond] (4/4) | beyond [beyond, beyond] (0/4) |" in text
+    assert "| scratch | 4 (4) | beyond [beyond, beyond] (0/4) |" in text
+    assert "| collisions per 1,000 training steps | 0.50 [0.50, 0.50] | 0.00 [0.00, 0.00] |" in text
+    assert "| forgetting (source rule) | 0.250 [0.250, 0.250] | – | – |" in text
+    assert "| dqn vs scratch |" in text and "| dqn vs bc |" in text
+
+
+def test_the_pilot_reads_as_twenty_scratch_runs_in_four_cells() -> None:
+    runs = power.load_power(Path("results/family-pilot"))
+    assert len(runs) == 20 and {r.kind for r in runs} == {BaseKind.SCRATCH}
+    assert power.cells(runs) == [
+        ("none", 80.0, 160.0),
+        ("none", 160.0, 80.0),
+        ("paper", 80.0, 160.0),
+        ("paper", 160.0, 80.0),
+    ]
+    assert all(r.budget == 1_000_000 for r in runs)
+    text = power.to_markdown(runs, [], CFG)
+    assert text.count("#### ") == 4 and "| scratch | 5 (5) |" in text

@@ -3,7 +3,8 @@
     python -m intersection_adapt.report [--grid results/grid] [--intersection results/intersection]
         [--family results/family-v1] [--calibration results/family-v1/calibration]
         [--grid-dose results/grid-dose] [--crossing-dose results/crossing-dose]
-        [--grid-interventions results/grid-interventions] [--power results/family]
+        [--grid-interventions results/grid-interventions]
+        [--crossing-interventions results/crossing-interventions] [--power results/family]
         [--power-bases checkpoints/family-v2/bases] [--out results/REPORT.md]
         [--readme README.md | --no-readme] [--allow-mixed]
 
@@ -28,6 +29,7 @@ FLAGS = {
     "--grid-dose": {"type": Path, "default": Path("results/grid-dose")},
     "--crossing-dose": {"type": Path, "default": Path("results/crossing-dose")},
     "--grid-interventions": {"type": Path, "default": Path("results/grid-interventions")},
+    "--crossing-interventions": {"type": Path, "default": Path("results/crossing-interventions")},
     "--power": {"type": Path, "default": Path("results/family")},
     "--power-bases": {"type": Path, "default": Path("checkpoints/family-v2/bases")},
     "--out": {"type": Path, "default": Path("results/REPORT.md")},
@@ -54,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         grid_dose=args.grid_dose,
         crossing_dose=args.crossing_dose,
         grid_interventions=args.grid_interventions,
+        crossing_interventions=args.crossing_interventions,
         power=args.power,
         power_bases=args.power_bases,
     )

@@ -27,7 +27,7 @@ from intersection_adapt.analysis.stats import (
 )
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, from_csv
-from intersection_adapt.vocab import BaseKind, Verdict
+from intersection_adapt.vocab import BaseKind, Cause, Verdict
 
 HOLDS, PARTLY, FAILS = Verdict.HOLDS, Verdict.PARTLY, Verdict.FAILS
 INCONCLUSIVE = Verdict.INCONCLUSIVE
@@ -457,25 +457,66 @@ def crossing_pooled_q_error(c: CrossingResults, cfg: ReportConfig) -> Measuremen
 @dataclass(frozen=True)
 class DoseResults:
     """The dose-response studies' ``dose.json`` (``python -m intersection_adapt.dose``) of
-    the grid and of the crossing; None where a study has not been analysed."""
+    the grid and of the crossing, and the verdicts of their interventions on the Q error
+    (``interventions.json``'s ``results.verdict``); None where not analysed."""
 
     grid: dict | None = None
     crossing: dict | None = None
+    grid_interventions: str | None = None
+    crossing_interventions: str | None = None
 
     @classmethod
-    def load(cls, grid: Path, crossing: Path) -> DoseResults:
-        def read(folder: Path) -> dict | None:
-            path = folder / "dose.json"
+    def load(
+        cls, grid: Path, crossing: Path, interventions: tuple[Path, Path] | None = None
+    ) -> DoseResults:
+        """From the two dose folders and, if given, the (grid, crossing) intervention ones."""
+
+        def read(path: Path) -> dict | None:
             return json.loads(path.read_text()) if path.is_file() else None
 
-        return cls(read(grid), read(crossing))
+        verdicts = []
+        for folder in interventions or ():
+            record = read(folder / "interventions.json")
+            verdicts.append(None if record is None else record["results"]["verdict"])
+        return cls(read(grid / "dose.json"), read(crossing / "dose.json"), *verdicts)
+
+
+#: an interventional verdict (``vocab.Cause``) as a claim's verdict
+CAUSE_VERDICT = {
+    Cause.HOLDS: Verdict.HOLDS,
+    Cause.ACTION_GAP: Verdict.PARTLY,
+    Cause.VALUE: Verdict.PARTLY,
+    Cause.FAILS: Verdict.FAILS,
+    Cause.INCONCLUSIVE: Verdict.INCONCLUSIVE,
+}
 
 
 def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
-    """Rule (docs/dose.md, fixed before the crossing's numbers): in each experiment every cell
-    (retraining regime x Q-error measure) must have its within-kind Spearman's 95% BCa CI above
-    0; the claim holds only if it holds in both experiments, does not hold if any cell's CI
-    lies below 0, and is inconclusive otherwise (or if a study is missing)."""
+    """Rule (docs/dose.md, fixed before the crossing's numbers). Once both experiments'
+    interventions have run, they decide: the interventional verdict the grid and the crossing
+    agree on (a part only: partly), inconclusive when they differ; the within-kind test is
+    shown beside it and never overrides it. Until then the observational rule decides: in each
+    experiment every cell (retraining regime x Q-error measure) must have its within-kind
+    Spearman's 95% BCa CI above 0; the claim holds only if it holds in both experiments, does
+    not hold if any cell's CI lies below 0, and is inconclusive otherwise (or if a study is
+    missing)."""
+    observed = _observational(d)
+    if d.grid_interventions is None or d.crossing_interventions is None:
+        return observed
+    grid, crossing = Cause(d.grid_interventions), Cause(d.crossing_interventions)
+    cause = grid if grid == crossing else Cause.INCONCLUSIVE
+    verdict = CAUSE_VERDICT[cause]
+    agree = "agrees" if observed.verdict == verdict else "disagrees"
+    text = (
+        f"interventions on the Q error: grid {grid}, crossing {crossing} -> {cause} (the two "
+        f"must agree); the within-kind test {agree} ({observed.verdict}): {observed.text}"
+    )
+    return Measurement(text, verdict)
+
+
+def _observational(d: DoseResults) -> Measurement:
+    """The within-kind test over both dose studies (the rule of ``closer_q_adapts_faster``
+    before the interventions)."""
     parts, verdicts = [], []
     for name, study in (("grid", d.grid), ("crossing", d.crossing)):
         if study is None:

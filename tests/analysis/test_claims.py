@@ -601,3 +601,60 @@ def test_both_dose_results_are_read_and_the_config_reaches_every_claim(tmp_path)
         for c, m in zip(C.CLAIMS, original, strict=True):
             object.__setattr__(c, "measure", m)
     assert seen == {id(CFG)}
+
+
+@pytest.mark.parametrize(
+    ("grid_iv", "crossing_iv", "verdict", "cause"),
+    [
+        ("holds", "holds", C.HOLDS, "holds"),
+        ("holds", "does not hold", C.INCONCLUSIVE, "inconclusive"),
+        ("does not hold", "does not hold", C.FAILS, "does not hold"),
+        (
+            "holds only for the value part",
+            "holds only for the value part",
+            C.PARTLY,
+            "holds only for the value part",
+        ),
+        (
+            "holds only for the value part",
+            "holds only for the action-gap part",
+            C.INCONCLUSIVE,
+            "inconclusive",
+        ),
+    ],
+)
+def test_both_experiments_interventions_decide_the_central_claim(
+    grid_iv, crossing_iv, verdict, cause
+) -> None:
+    """The within-kind test says "holds" in both experiments; the interventions override it
+    once both have run, and the text says whether the two agree."""
+    observed = (_dose_study(["holds"], "holds"), _dose_study(["holds"], "holds"))
+    m = C.closer_q_adapts_faster(C.DoseResults(*observed, grid_iv, crossing_iv), CFG)
+    assert m.verdict == verdict
+    assert m.text.startswith(
+        f"interventions on the Q error: grid {grid_iv}, crossing {crossing_iv} -> {cause} "
+        "(the two must agree); the within-kind test "
+        + ("agrees" if verdict == C.HOLDS else "disagrees")
+        + " (holds): within-kind rho per cell, grid (6 bases)"
+    )
+
+
+def test_one_experiments_interventions_leave_the_observational_rule_deciding() -> None:
+    observed = (_dose_study(["holds"], "holds"), _dose_study(["holds"], "holds"))
+    for grid_iv, crossing_iv in (("does not hold", None), (None, "does not hold")):
+        m = C.closer_q_adapts_faster(C.DoseResults(*observed, grid_iv, crossing_iv), CFG)
+        assert m.verdict == C.HOLDS and m.text.startswith("within-kind rho per cell")
+
+
+def test_the_intervention_verdicts_are_read_with_the_dose_studies(tmp_path) -> None:
+    import json
+
+    for name in ("grid-iv", "crossing-iv"):
+        (tmp_path / name).mkdir()
+    record = {"results": {"verdict": "holds only for the value part"}}
+    (tmp_path / "crossing-iv" / "interventions.json").write_text(json.dumps(record))
+    d = C.DoseResults.load(
+        tmp_path / "g", tmp_path / "c", (tmp_path / "grid-iv", tmp_path / "crossing-iv")
+    )
+    assert d == C.DoseResults(None, None, None, "holds only for the value part")
+    assert C.DoseResults.load(tmp_path / "g", tmp_path / "c") == C.DoseResults()

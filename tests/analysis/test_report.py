@@ -120,6 +120,12 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
     assert "| the interventions' table |" in text and f"From commit `{'c' * 40}`" in text
     # they are shown as the grid's and do not decide the central claim yet
     assert "stays decided by the observational rule" in text
+    assert "The crossing's interventions have not run" in text
+    inputs.crossing_interventions = ("| the crossing's table |\n", "d" * 40)
+    text = "\n".join(markdown.dose_section(request, inputs, names, figdir))
+    assert "### Interventions on the Q error: crossing (`results/crossing-interventions`)" in text
+    assert "| the crossing's table |" in text and f"From commit `{'d' * 40}`" in text
+    assert "stays decided" not in text and text.count("so they decide the central claim") == 2
     assert (figdir / "grid-dose_dose_policy+expert.png").read_bytes() == b"png"
 
 

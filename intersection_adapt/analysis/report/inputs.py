@@ -36,6 +36,9 @@ class ReportRequest:
     crossing_dose: Path = field(default_factory=lambda: Path("results/crossing-dose"))
     # its own commit until the round's last issue regenerates everything (docs/dose.md)
     grid_interventions: Path = field(default_factory=lambda: Path("results/grid-interventions"))
+    crossing_interventions: Path = field(
+        default_factory=lambda: Path("results/crossing-interventions")
+    )
     # the patient family's transfer study at power (issue 22) and the bases it retrains
     power: Path = field(default_factory=lambda: Path("results/family"))
     power_bases: Path = field(default_factory=lambda: Path("checkpoints/family-v2/bases"))
@@ -90,6 +93,8 @@ class ReportInputs:
     #: the grid interventions' ``interventions.md`` and its records' commit, if analysed
     interventions: tuple[str, str] | None
     readme: str | None
+    #: the crossing interventions' ``interventions.md`` and commit, if analysed
+    crossing_interventions: tuple[str, str] | None = None
     #: the power study's runs and its bases' training times (empty: not run yet)
     power_runs: tuple[power.PowerRun, ...] = ()
     power_bases: tuple[power.BaseTimes, ...] = ()
@@ -150,7 +155,11 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
             raise UsageError(f"--readme {request.readme} does not exist")
         readme = request.readme.read_text()
     crossing = load_crossing(request.intersection)
-    doses = DoseResults.load(request.grid_dose, request.crossing_dose)
+    doses = DoseResults.load(
+        request.grid_dose,
+        request.crossing_dose,
+        (request.grid_interventions, request.crossing_interventions),
+    )
     dose_md, truths = {}, {}
     for folder in (request.grid_dose, request.crossing_dose):
         if (folder / "dose.md").is_file():
@@ -158,14 +167,7 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         truth = folder / "ground-truth" / "summary.json"
         truths[folder.name] = json.loads(truth.read_text()) if truth.is_file() else None
     calibration = request.calibration / "calibration.md"
-    iv_md = request.grid_interventions / "interventions.md"
-    interventions = None
-    if iv_md.is_file():
-        labels = {
-            provenance.of_file(request.grid_interventions / n)
-            for n in ("run.json", "interventions.json")
-        }
-        interventions = (iv_md.read_text(), " and ".join(sorted(labels)))
+    interventions = _interventions(request.grid_interventions)
     power_runs = power.load_power(request.power) if request.power.is_dir() else []
     bases = power.load_bases(request.power_bases) if power_runs else []
     return ReportInputs(
@@ -180,6 +182,18 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         labels=Labels.of(crossing, request.config),
         interventions=interventions,
         readme=readme,
+        crossing_interventions=_interventions(request.crossing_interventions),
         power_runs=tuple(power_runs),
         power_bases=tuple(bases),
     )
+
+
+def _interventions(folder: Path) -> tuple[str, str] | None:
+    """An intervention study's ``interventions.md`` and the commit(s) of its records (None:
+    not analysed)."""
+    md = folder / "interventions.md"
+    if not md.is_file():
+        return None
+    names = [n for n in ("run.json", "study.json", "interventions.json") if (folder / n).is_file()]
+    labels = {provenance.of_file(folder / n) for n in names}
+    return md.read_text(), " and ".join(sorted(labels))

@@ -96,25 +96,50 @@ def dose_section(request: ReportRequest, inputs: ReportInputs, figures: dict, re
             out.append(ground_truth_text(truth))
         out += [f"![{alt}]({rel}/{png})\n" for alt, png in figures[folder.name]]
     verdicts = [s["verdict"] if s else Verdict.INCONCLUSIVE for s in (d.grid, d.crossing)]
-    out.append(f"**Central claim, both experiments: {combined_verdict(verdicts)}.**\n")
+    if d.grid_interventions is None or d.crossing_interventions is None:
+        out.append(f"**Central claim, both experiments: {combined_verdict(verdicts)}.**\n")
+    else:
+        out.append(
+            "**The within-kind test over both experiments (corroboration; the interventions "
+            f"decide the central claim): {combined_verdict(verdicts)}.**\n"
+        )
     return out + interventions_section(request, inputs)
 
 
 def interventions_section(request: ReportRequest, inputs: ReportInputs) -> list[str]:
-    """The grid's interventions on the Q error (``interventions.md``), with their own commit;
-    they do not decide the central claim until the crossing's have run (docs/dose.md)."""
-    if inputs.interventions is None:
-        return []
-    markdown, commit = inputs.interventions
-    return [
-        f"### Interventions on the Q error: grid (`{request.grid_interventions}`)\n",
-        f"From commit `{commit}` (its own run records, not the commit above: the round's last "
-        "issue regenerates every result from one commit). The rules and predictions were fixed "
-        'before the runs (docs/dose.md, "Interventions on the Q error"). The crossing\'s '
-        "interventions have not run, so the central claim above stays decided by the "
-        "observational rule, as docs/dose.md states.\n",
-        markdown,
-    ]
+    """Each experiment's interventions on the Q error (``interventions.md``), with their own
+    commit; they decide the central claim once both have run (docs/dose.md), and until then
+    the observational rule does."""
+    got = {
+        "grid": (request.grid_interventions, inputs.interventions),
+        "crossing": (
+            request.crossing_interventions,
+            getattr(inputs, "crossing_interventions", None),
+        ),
+    }
+    both = all(v is not None for _, v in got.values())
+    out = []
+    for name, (folder, found) in got.items():
+        if found is None:
+            continue
+        markdown, commit = found
+        other = next(n for n in got if n != name)
+        decides = (
+            "Both experiments' interventions have run, so they decide the central claim (the "
+            "claims table's row), as docs/dose.md states."
+            if both
+            else f"The {other}'s interventions have not run, so the central claim above stays "
+            "decided by the observational rule, as docs/dose.md states."
+        )
+        out += [
+            f"### Interventions on the Q error: {name} (`{folder}`)\n",
+            f"From commit `{commit}` (its own run records, not the commit above: the round's "
+            "last issue regenerates every result from one commit). The rules and predictions "
+            'were fixed before the runs (docs/dose.md, "Interventions on the Q error"). '
+            f"{decides}\n",
+            markdown,
+        ]
+    return out
 
 
 def ground_truth_text(g: dict) -> str:

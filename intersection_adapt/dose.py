@@ -23,8 +23,8 @@ from intersection_adapt.atomic import write_atomic
 #: Per flag: the files it needs, the command that makes them, the output stem, the analysis.
 STUDIES = {
     "grid": (("bases.csv", "runs.csv"), "python -m grid --dose", "dose", dose.summarise),
-    "crossing": (
-        ("ground-truth/summary.json", "q-errors/q_errors.csv"),
+    "crossing": (  # one study, or one per direction: its reader checks them (crossing_folders)
+        (),
         "study --design dose",
         "dose",
         functools.partial(dose.summarise, crossing=True),
@@ -61,16 +61,17 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             flag = kind.replace("_", "-")
             raise cli.UsageError(f"--{flag} {folder}: no {missing[0]} (run {run_with})")
-    command = cli.command_line("intersection_adapt.dose", argv)
-    for kind, folder in folders.items():
-        _, _, stem, summarise = STUDIES[kind]
+    command, done = cli.command_line("intersection_adapt.dose", argv), {}
+    for kind, folder in folders.items():  # every analysis before anything is written
         try:
-            block, markdown = summarise(folder, args.resamples)
+            done[kind] = STUDIES[kind][3](folder, args.resamples)
         except (ValueError, KeyError, OSError) as err:
             raise cli.UsageError(f"--{kind.replace('_', '-')} {folder}: {err}") from None
+    for kind, (block, markdown) in done.items():
         record = json.loads(cli.run_record(command, {"resamples": args.resamples})) | block
-        write_atomic(folder / f"{stem}.json", json.dumps(record, indent=2) + "\n")
-        write_atomic(folder / f"{stem}.md", markdown)
+        stem = folders[kind] / STUDIES[kind][2]
+        write_atomic(stem.with_suffix(".json"), json.dumps(record, indent=2) + "\n")
+        write_atomic(stem.with_suffix(".md"), markdown)
         print(markdown, end="")
     return 0
 

@@ -26,6 +26,7 @@ holds in every one of them; it does not hold if it fails in any.
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -254,6 +255,14 @@ def load_grid_dose(folder) -> dict[str, dict[str, np.ndarray]]:
 #: The crossing's Q-error measures (``harness/ground_truth.q_errors`` under the source rule):
 #: over both actions (like the grid's MSEq) and on the source expert's action (like MSE*).
 CROSSING_MEASURES = {"mse_q": "mse_r{src}", "mse_expert": "mse_expert_r{src}"}
+#: The split of the Q error (issue 23; ``ground_truth.decompose``), cells of every study whose
+#: ``q_errors.csv`` has it: the value part, the advantage part and the greedy disagreement
+#: (1 - agreement on the states with a clear true action gap), each an error (more: worse).
+DECOMPOSED_MEASURES = {
+    "value": "value_r{src}",
+    "advantage": "advantage_r{src}",
+    "disagreement": "agreement_r{src}",
+}
 
 
 def _or(value, default):
@@ -278,7 +287,8 @@ def load_crossing_dose(folder) -> dict[str, np.ndarray]:
     src, target = (f"{g:g}" for g in gt["rules_px"])
     with open(folder / "q-errors" / "q_errors.csv") as f:
         rows = list(csv.DictReader(f))
-    out: dict[str, list] = {k: [] for k in ("base", "kind", *CROSSING_MEASURES, "mse_target")}
+    measures = crossing_measures(rows[0] if rows else {}, src)
+    out: dict[str, list] = {k: [] for k in ("base", "kind", *measures, "mse_target")}
     out |= {"cost": [], "auc_sd": [], "reach": [], "seeds": []}
     for r in rows:
         runs = sorted((folder / "adapt" / r["base"]).glob("seed*/summary.json"))
@@ -289,8 +299,9 @@ def load_crossing_dose(folder) -> dict[str, np.ndarray]:
         reach = [_or(t["steps_to_reach"], t["adapt_env_steps"]) for t in transfer]
         out["base"].append(r["base"])
         out["kind"].append(r["kind"])
-        for name, column in CROSSING_MEASURES.items():
-            out[name].append(float(r[column.format(src=src)]))
+        for name, column in measures.items():
+            value = float(r[column])
+            out[name].append(1.0 - value if name == "disagreement" else value)
         out["mse_target"].append(float(r[f"mse_r{target}"]))
         out["cost"].append(1.0 - float(auc.mean()))
         out["auc_sd"].append(float(auc.std(ddof=1)) if len(auc) > 1 else float("nan"))
@@ -320,9 +331,18 @@ def figure(q, cost, kinds, path, title: str, xlabel: str, ylabel: str) -> None:
 
 
 def experiment_verdict(results: dict[str, dict[str, DoseResult]]) -> Verdict:
-    """One experiment's verdict over its cells (retraining regime x Q-error measure): holds
-    only if every cell holds, does not hold if any cell does not (``combined_verdict``)."""
-    return combined_verdict([r.verdict for by in results.values() for r in by.values()])
+    """One experiment's verdict over its cells (retraining regime or direction x Q-error
+    measure): holds only if every cell holds, does not hold if any cell does not
+    (``combined_verdict``). The split's cells (``DECOMPOSED_MEASURES``) are reported and do
+    not decide (docs/dose.md, "The observational test at power")."""
+    return combined_verdict(
+        [
+            r.verdict
+            for by in results.values()
+            for m, r in by.items()
+            if m not in DECOMPOSED_MEASURES
+        ]
+    )
 
 
 def grid_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
@@ -345,20 +365,58 @@ def grid_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
     return results
 
 
+def crossing_measures(row: dict[str, str], src: str) -> dict[str, str]:
+    """The measures of a ``q_errors.csv`` row -> their columns: ``CROSSING_MEASURES``, and
+    ``DECOMPOSED_MEASURES`` when the table has the split (studies before issue 23 do not)."""
+    out = {m: c.format(src=src) for m, c in CROSSING_MEASURES.items()}
+    split = {m: c.format(src=src) for m, c in DECOMPOSED_MEASURES.items()}
+    return out | split if all(c in row for c in split.values()) else out
+
+
+def crossing_folders(folder) -> list[Path]:
+    """The dose studies of ``folder``: itself, or else each subfolder that is one (one per
+    direction: ``80-160/``, ``160-80/``), sorted.
+
+    Raises:
+        ValueError: neither holds a dose study's ground truth.
+    """
+    folder = Path(folder)
+    marker = Path("ground-truth") / "summary.json"
+    if (folder / marker).is_file():
+        return [folder]
+    found = sorted(p for p in folder.iterdir() if (p / marker).is_file()) if folder.is_dir() else []
+    if not found:
+        raise ValueError("no ground-truth/summary.json (run study --design dose)")
+    return found
+
+
 def crossing_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
-    """The crossing's cells (``CROSSING_MEASURES`` against 1 - AUC), with its figure."""
-    d = load_crossing_dose(folder)
-    cells = {m: analyse(d[m], d["cost"], d["kind"], resamples=resamples) for m in CROSSING_MEASURES}
-    figure(
-        d["mse_q"],
-        d["cost"],
-        d["kind"],
-        Path(folder) / "dose_crossing.png",
-        "crossing: adapted from 80 to 120 px (policy+expert)",
-        "log10 base Q MSE (both actions, source rule, Monte-Carlo truth)",
-        "adaptation cost: 1 - normalised AUC",
-    )
-    return {"policy+expert": cells}
+    """The crossing's cells (each measure against 1 - AUC) per direction, with one figure per
+    direction. One study: the cells of ``policy+expert``; a folder of studies (one per
+    direction): ``policy+expert, S -> T px`` each, and figures ``dose_crossing_S-T.png``."""
+    studies = crossing_folders(folder)
+    out = {}
+    for study in studies:
+        if not (study / "q-errors" / "q_errors.csv").is_file():
+            raise ValueError("no q-errors/q_errors.csv (run study --design dose)")
+    for study in studies:
+        d = load_crossing_dose(study)
+        gt = json.loads((study / "ground-truth" / "summary.json").read_text())
+        src, target = (f"{g:g}" for g in gt["rules_px"])
+        measures = [m for m in (*CROSSING_MEASURES, *DECOMPOSED_MEASURES) if m in d]
+        cells = {m: analyse(d[m], d["cost"], d["kind"], resamples=resamples) for m in measures}
+        one = len(studies) == 1 and study == Path(folder)
+        figure(
+            d["mse_q"],
+            d["cost"],
+            d["kind"],
+            Path(folder) / ("dose_crossing.png" if one else f"dose_crossing_{src}-{target}.png"),
+            f"crossing: adapted from {src} to {target} px (policy+expert)",
+            "log10 base Q MSE (both actions, source rule, Monte-Carlo truth)",
+            "adaptation cost: 1 - normalised AUC",
+        )
+        out["policy+expert" if one else f"policy+expert, {src} -> {target} px"] = cells
+    return out
 
 
 def to_markdown(results: dict[str, dict[str, DoseResult]], source: str) -> str:
@@ -383,7 +441,14 @@ def to_markdown(results: dict[str, dict[str, DoseResult]], source: str) -> str:
                 f"| {regime} | {measure} | {kinds} | {r.pooled_spearman:.2f} | "
                 f"{' | '.join(cells)} | {r.permutation_p:.4f} | **{r.verdict}** |"
             )
-    lines += ["", f"Experiment verdict (every cell must hold): **{experiment_verdict(results)}**"]
+    split = any(m in DECOMPOSED_MEASURES for by in results.values() for m in by)
+    rule = (
+        "every Q-error cell must hold; the value, advantage and disagreement cells are "
+        "reported and do not decide"
+        if split
+        else "every cell must hold"
+    )
+    lines += ["", f"Experiment verdict ({rule}): **{experiment_verdict(results)}**"]
     return "\n".join(lines) + "\n"
 
 

@@ -7,6 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from intersection_adapt.analysis import dose
+from intersection_adapt.vocab import Verdict
 
 
 def _kinds(n: int, k: int) -> np.ndarray:
@@ -309,3 +310,77 @@ def test_the_crossing_study_writes_its_cell_per_measure_and_its_figure(tmp_path)
     assert table[-1] == (
         f"Experiment verdict (every cell must hold): **{dose.combined_verdict(verdicts)}**"
     )
+
+
+def _split_study(root, rules: tuple[float, float], bases: int = 6) -> None:
+    """A dose study with the split Q error: base i has value error i, advantage error 2 i
+    and agreement 1 - i / 10 under the source rule, and cost rising with i in each kind."""
+    import json
+
+    src, tgt = (f"{g:g}" for g in rules)
+    (root / "ground-truth").mkdir(parents=True)
+    (root / "ground-truth" / "summary.json").write_text(json.dumps({"rules_px": list(rules)}))
+    (root / "q-errors").mkdir()
+    names = [f"mse_r{src}", f"mse_expert_r{src}", f"value_r{src}", f"advantage_r{src}"]
+    names += [f"agreement_r{src}", f"mse_r{tgt}"]
+    rows = ["base,kind," + ",".join(names)]
+    for kind in ("dqn", "bc"):
+        for i in range(bases):
+            rows.append(f"{kind}/{i},{kind},{3 * i + 1},{i + 1},{i},{2 * i},{1 - i / 10},0")
+            run = root / "adapt" / f"{kind}/{i}" / "seed0"
+            run.mkdir(parents=True)
+            transfer = {"auc": 0.9 - 0.1 * i, "steps_to_reach": 1, "adapt_env_steps": 2}
+            (run / "summary.json").write_text(json.dumps({"transfer": transfer}))
+    (root / "q-errors" / "q_errors.csv").write_text("\n".join(rows) + "\n")
+
+
+def test_a_folder_of_directions_gives_the_split_cells_per_direction(tmp_path) -> None:
+    _split_study(tmp_path / "80-160", (80.0, 160.0))
+    _split_study(tmp_path / "160-80", (160.0, 80.0))
+    (tmp_path / "notes").mkdir()  # a folder that is not a study is not one of them
+    assert dose.crossing_folders(tmp_path) == [tmp_path / "160-80", tmp_path / "80-160"]
+    d = dose.load_crossing_dose(tmp_path / "80-160")
+    assert d["value"].tolist()[:3] == [0.0, 1.0, 2.0]
+    assert d["advantage"].tolist()[:3] == [0.0, 2.0, 4.0]
+    assert d["disagreement"].tolist()[:3] == pytest.approx([0.0, 0.1, 0.2])
+    results = dose.crossing_study(tmp_path, resamples=50)
+    assert list(results) == ["policy+expert, 160 -> 80 px", "policy+expert, 80 -> 160 px"]
+    for cells in results.values():
+        assert list(cells) == ["mse_q", "mse_expert", "value", "advantage", "disagreement"]
+        # cost rises with every measure within each kind: rho 1 in every cell
+        assert all(r.spearman[0] == pytest.approx(1.0) for r in cells.values())
+    assert (tmp_path / "dose_crossing_80-160.png").is_file()
+    assert (tmp_path / "dose_crossing_160-80.png").is_file()
+    assert not (tmp_path / "dose_crossing.png").exists()
+
+
+def test_a_folder_without_a_dose_study_names_what_is_missing(tmp_path) -> None:
+    with pytest.raises(ValueError, match=r"no ground-truth/summary.json \(run study --design"):
+        dose.crossing_study(tmp_path, resamples=10)
+    _split_study(tmp_path / "80-160", (80.0, 160.0))
+    (tmp_path / "80-160" / "q-errors" / "q_errors.csv").unlink()
+    with pytest.raises(ValueError, match=r"no q-errors/q_errors.csv \(run study --design dose\)"):
+        dose.crossing_study(tmp_path, resamples=10)
+
+
+def test_the_splits_cells_are_reported_and_do_not_decide() -> None:
+    def cell(verdict: str) -> dose.DoseResult:
+        nan3 = (np.nan, np.nan, np.nan)
+        return dose.DoseResult({"dqn": 3}, 0.0, nan3, nan3, nan3, 1.0, {}, Verdict(verdict))
+
+    results = {
+        "policy+expert, 80 -> 160 px": {
+            "mse_q": cell("holds"),
+            "mse_expert": cell("holds"),
+            "value": cell("does not hold"),
+            "advantage": cell("inconclusive"),
+            "disagreement": cell("does not hold"),
+        }
+    }
+    assert dose.experiment_verdict(results) == Verdict.HOLDS
+    assert dose.to_markdown(results, "x").splitlines()[-1] == (
+        "Experiment verdict (every Q-error cell must hold; the value, advantage and "
+        "disagreement cells are reported and do not decide): **holds**"
+    )
+    results["policy+expert, 80 -> 160 px"]["mse_expert"] = cell("does not hold")
+    assert dose.experiment_verdict(results) == Verdict.FAILS

@@ -284,6 +284,9 @@ class TrainConfig(Checked):
     regime: str = checked("random+expert", valid_regime)
     steps: int = checked(60_000, positive)
     eval_every_steps: int = checked(5_000, positive)
+    # the base is the network of the curve point with the highest accuracy (the latest among
+    # ties), not the last one: the curve block chooses, the final evaluation's block judges
+    keep_best: bool = False
 
 
 @dataclass(frozen=True)

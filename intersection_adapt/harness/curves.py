@@ -46,6 +46,33 @@ class CurvePoint:
         )
 
 
+class BestNetwork:
+    """The online and target networks of the curve point with the highest accuracy so far,
+    the latest among ties (``[train] keep_best``), as state dicts.
+
+    Attributes:
+        steps: that point's env steps (None: nothing offered yet).
+    """
+
+    def __init__(self) -> None:
+        self.accuracy, self.steps = -1.0, None
+        self.q: dict | None = None
+        self.target: dict | None = None
+
+    def offer(self, point: CurvePoint, q_net, q_net_target) -> None:
+        """Keep copies of ``q_net`` and ``q_net_target`` (modules) if ``point`` is the best."""
+        if point.accuracy >= self.accuracy:
+            self.accuracy, self.steps = point.accuracy, point.steps
+            self.q = {k: v.detach().clone() for k, v in q_net.state_dict().items()}
+            self.target = {k: v.detach().clone() for k, v in q_net_target.state_dict().items()}
+
+    def restore(self, model) -> None:
+        """Load the kept networks into ``model`` (an SB3 DQN); its optimizer state, counters
+        and replay buffer stay those of the end of training."""
+        model.q_net.load_state_dict(self.q)
+        model.q_net_target.load_state_dict(self.target)
+
+
 class CurveCallback(BaseCallback):
     """Evaluate the greedy policy at the start and every ``every_steps`` env steps.
 
@@ -56,6 +83,7 @@ class CurveCallback(BaseCallback):
             at or after each multiple).
         points: curve points so far (continued on resume).
         wall_offset_s: wall time already spent before this ``learn`` call (resume).
+        best: offered the model's networks at every point (``[train] keep_best``).
     """
 
     def __init__(
@@ -64,12 +92,14 @@ class CurveCallback(BaseCallback):
         every_steps: int,
         points: list[CurvePoint] | None = None,
         wall_offset_s: float = 0.0,
+        best: BestNetwork | None = None,
     ):
         super().__init__()
         self.evaluator = evaluator
         self.every_steps = every_steps
         self.points = list(points or [])
         self.wall_offset_s = wall_offset_s
+        self.best = best
         self._start = time.perf_counter()
 
     def evaluate_now(self) -> CurvePoint:
@@ -78,6 +108,8 @@ class CurveCallback(BaseCallback):
         wall = self.wall_offset_s + time.perf_counter() - self._start
         point = CurvePoint.of(self.model.num_timesteps, episodes, wall, result)
         self.points.append(point)
+        if self.best is not None:
+            self.best.offer(point, self.model.q_net, self.model.q_net_target)
         return point
 
     def _on_training_start(self) -> None:

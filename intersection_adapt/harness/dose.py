@@ -119,7 +119,7 @@ def train_ladder(scenario: Scenario, seed: int, root: Path, command: str) -> dic
 
     rungs = _Rungs(cfg.ladder_steps, path_of)
     start = time.perf_counter()
-    _, points = run_dqn(scenario, seed, max(cfg.ladder_steps), False, [rungs])
+    _, points, _ = run_dqn(scenario, seed, max(cfg.ladder_steps), False, [rungs])
     wall = time.perf_counter() - start
     for mark, steps in rungs.saved:
         folder = root / budget_label(seed, mark)
@@ -138,7 +138,7 @@ def train_regime(scenario: Scenario, regime: str, seed: int, root: Path, command
     RunDir(folder).prepare(force=True)
     scenario = replace(scenario, train=replace(scenario.train, regime=regime))
     start = time.perf_counter()
-    model, points = run_dqn(scenario, seed, cfg.regime_steps, False)
+    model, points, _ = run_dqn(scenario, seed, cfg.regime_steps, False)
     wall = time.perf_counter() - start
     save_model(model, folder / "model.zip")
     RunDir(folder).write("curve.csv", to_csv(points))

@@ -22,7 +22,7 @@ from intersection_adapt.agents.dqn import new_dqn
 from intersection_adapt.agents.ensemble import EnsembleDQN, StackedQ
 from intersection_adapt.config import Scenario, as_dict
 from intersection_adapt.harness.adapt import AdaptRun, finish_adaptation, load_base
-from intersection_adapt.harness.curves import CurvePoint
+from intersection_adapt.harness.curves import BestNetwork, CurvePoint
 from intersection_adapt.harness.evaluate import EvalResult, play_batched, tally
 from intersection_adapt.harness.records import BaseRecord, RunSummary
 from intersection_adapt.harness.train import TrainRun, curve_seeds, finish_base
@@ -64,10 +64,11 @@ class EnsembleCurve:
         points: per member, its curve points.
     """
 
-    def __init__(self, scenario: Scenario, every_steps: int, k: int):
+    def __init__(self, scenario: Scenario, every_steps: int, k: int, keep_best: bool = False):
         self.scenario, self.every_steps = scenario, every_steps
         self.seeds = curve_seeds(scenario)
         self.points: list[list[CurvePoint]] = [[] for _ in range(k)]
+        self.best = [BestNetwork() for _ in range(k)] if keep_best else None
         self.start = time.perf_counter()
 
     def evaluate_now(self, ens: EnsembleDQN) -> None:
@@ -75,7 +76,22 @@ class EnsembleCurve:
         wall = time.perf_counter() - self.start
         for k, r in enumerate(results):
             episodes = int(ens.episodes[k].sum())
-            self.points[k].append(CurvePoint.of(ens.num_timesteps, episodes, wall, r))
+            point = CurvePoint.of(ens.num_timesteps, episodes, wall, r)
+            self.points[k].append(point)
+            if self.best is not None and point.accuracy >= self.best[k].accuracy:
+                m = ens.models[k]  # member k's networks now, written into its own modules
+                ens.q.write(k, m.q_net)
+                ens.target.write(k, m.q_net_target)
+                self.best[k].offer(point, m.q_net, m.q_net_target)
+
+    def finish(self, models: list) -> list[int]:
+        """After ``ens.sync()``: each member's networks restored to its best point if kept;
+        the steps of the point each model's networks come from."""
+        if self.best is None:
+            return [p[-1].steps for p in self.points]
+        for m, best in zip(models, self.best, strict=True):
+            best.restore(m)
+        return [b.steps for b in self.best]
 
     def __call__(self, ens: EnsembleDQN) -> bool:
         if ens.num_timesteps - self.points[0][-1].steps >= self.every_steps:
@@ -118,11 +134,14 @@ def train_together(runs: list[TrainRun]) -> list[BaseRecord]:
         models.append(model)
         r.out.write_json("scenario.json", as_dict(scenario))
     ens = EnsembleDQN(models, scenario, seeds, "dqn_train")
-    curve = EnsembleCurve(scenario, scenario.train.eval_every_steps, len(runs))
+    every, keep = scenario.train.eval_every_steps, scenario.train.keep_best
+    curve = EnsembleCurve(scenario, every, len(runs), keep)
     wall = curve.learn(ens, runs[0].steps)
+    synced = ens.sync()
+    selected = curve.finish(synced)
     return [
-        finish_base(r, m, curve.points[k], wall, _membership(k, seeds))
-        for k, (r, m) in enumerate(zip(runs, ens.sync(), strict=True))
+        finish_base(r, m, curve.points[k], wall, _membership(k, seeds), selected[k])
+        for k, (r, m) in enumerate(zip(runs, synced, strict=True))
     ]
 
 

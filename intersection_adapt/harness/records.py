@@ -216,6 +216,8 @@ class BaseRecord(Header):
         final_evaluation, curve: as for an adaptation.
         shipped_to: the checkpoint it was copied to, relative to the repository root.
         ensemble: as for an adaptation (None: trained alone).
+        selected_steps: a DQN's curve point whose networks the base has (the last one, or the
+            best with ``[train] keep_best``; None: a BC base, or a record from before it).
     """
 
     base: BaseKind
@@ -230,6 +232,7 @@ class BaseRecord(Header):
     curve: dict[str, Any]
     shipped_to: str | None = None
     ensemble: dict[str, Any] | None = None
+    selected_steps: int | None = None
     schema: int = SCHEMA
 
     def to_json(self) -> str:
@@ -245,7 +248,7 @@ class BaseRecord(Header):
         data = migrate(json.loads(text))
         data["shipped_to"] = relative_path(data.get("shipped_to"))
         names = {f.name for f in dataclasses.fields(cls)}
-        missing = names - set(data) - {"shipped_to", "ensemble", "schema"}
+        missing = names - set(data) - {"shipped_to", "ensemble", "selected_steps", "schema"}
         if missing:
             raise ValueError(f"not a base record: no {', '.join(sorted(missing))}")
         kwargs = {k: v for k, v in data.items() if k in names}

@@ -20,6 +20,7 @@ from intersection_adapt.agents.dqn import new_dqn
 from intersection_adapt.atomic import copy_atomic
 from intersection_adapt.config import Scenario, as_dict
 from intersection_adapt.harness.curves import (
+    BestNetwork,
     CurveCallback,
     CurvePoint,
     plot,
@@ -102,10 +103,13 @@ def curve_seeds(scenario: Scenario) -> list[int]:
     return eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
 
 
-def curve_callback(scenario: Scenario, every_steps: int, points=None, wall_offset_s: float = 0.0):
+def curve_callback(
+    scenario: Scenario, every_steps: int, points=None, wall_offset_s: float = 0.0, best=None
+):
     """Test-while-train on the curve block's fixed episodes (``curve_seeds``)."""
     seeds = curve_seeds(scenario)
-    return CurveCallback(model_evaluator(scenario, seeds), every_steps, points, wall_offset_s)
+    evaluator = model_evaluator(scenario, seeds)
+    return CurveCallback(evaluator, every_steps, points, wall_offset_s, best)
 
 
 def run_dqn(
@@ -116,15 +120,21 @@ def run_dqn(
     callbacks: list[BaseCallback] | None = None,
     tensorboard: Path | None = None,
 ):
-    """Q-learning with the scenario's ``[train]`` regime; returns (model, curve points)."""
+    """Q-learning with the scenario's ``[train]`` regime; returns (model, curve points, the
+    steps of the point whose networks the model has: the last, or with ``keep_best`` the
+    best, restored)."""
     model = new_dqn(make_vec_env(scenario), scenario, seed, stream="dqn_train")
     model.tensorboard_log = None if tensorboard is None else str(tensorboard)
     model.set_regime(scenario.train.regime, scenario.rule.gap_px, scenario)
-    cb = curve_callback(scenario, scenario.train.eval_every_steps)
+    best = BestNetwork() if scenario.train.keep_best else None
+    cb = curve_callback(scenario, scenario.train.eval_every_steps, best=best)
     model.learn(steps, callback=[cb, *(callbacks or [])], progress_bar=progress)
     if cb.points[-1].steps < model.num_timesteps:
         cb.evaluate_now()
-    return model, cb.points
+    if best is None:
+        return model, cb.points, cb.points[-1].steps
+    best.restore(model)
+    return model, cb.points, best.steps
 
 
 def run_bc(scenario: Scenario, seed: int):
@@ -157,19 +167,27 @@ def train_base(run: TrainRun) -> BaseRecord:
     out.write_json("scenario.json", as_dict(scenario))
     start = time.perf_counter()
     if run.base == BaseKind.DQN:
-        model, points = run_dqn(scenario, run.seed, run.steps, run.progress, None, run.tensorboard)
+        model, points, selected = run_dqn(
+            scenario, run.seed, run.steps, run.progress, None, run.tensorboard
+        )
     else:
-        model, points = run_bc(scenario, run.seed)
+        (model, points), selected = run_bc(scenario, run.seed), None
     wall = time.perf_counter() - start
-    return finish_base(run, model, points, wall)
+    return finish_base(run, model, points, wall, selected_steps=selected)
 
 
 def finish_base(
-    run: TrainRun, model, points: list[CurvePoint], wall: float, ensemble: dict | None = None
+    run: TrainRun,
+    model,
+    points: list[CurvePoint],
+    wall: float,
+    ensemble: dict | None = None,
+    selected_steps: int | None = None,
 ) -> BaseRecord:
     """Everything after training, for a single run or one ensemble member: the model, its
     curve and figure, the final evaluation and the record (with ``ensemble``, the member's
-    place in its ensemble), and the shipped copy. Returns the record."""
+    place in its ensemble, and ``selected_steps``, the curve point whose networks the model
+    has), and the shipped copy. Returns the record."""
     scenario, out = run.scenario, run.out
     gap = scenario.rule.gap_px
     save_model(model, out.file("model.zip"))
@@ -195,6 +213,7 @@ def finish_base(
         curve=summarise(points, threshold),
         shipped_to=relative_path(shipped_checkpoint(run.base, gap, scenario)) if run.ship else None,
         ensemble=ensemble,
+        selected_steps=selected_steps,
     )
     out.write("summary.json", summary.to_json())
     if run.ship:

@@ -122,3 +122,43 @@ def test_runs_that_differ_in_what_an_ensemble_shares_are_refused(bases, tmp_path
         train_together([runs[0], other])
     with pytest.raises(ValueError, match="DQN bases"):
         train_together([TrainRun("bc", SMOKE, 0, 400, runs[0].out)])
+
+
+def _keep_best() -> object:
+    import dataclasses
+
+    train = dataclasses.replace(SMOKE.train, keep_best=True, eval_every_steps=200)
+    return dataclasses.replace(SMOKE, train=train)
+
+
+def _latest_best(points) -> int:
+    best = max(p.accuracy for p in points)
+    return [p.steps for p in points if p.accuracy == best][-1]
+
+
+def test_kept_best_members_are_their_best_curve_points_networks(tmp_path) -> None:
+    """With ``keep_best`` each member's saved model re-scores, on the curve's episodes, the
+    point it was selected at (the latest of the highest accuracy), and its record says which;
+    at least one member's best is not its last point, so a model left at the end fails."""
+    from intersection_adapt.harness.curves import from_csv
+
+    scenario = _keep_best()
+    runs = []
+    for seed in (0, 1, 2):
+        out = RunDir(tmp_path / f"seed{seed}")
+        out.prepare()
+        runs.append(TrainRun("dqn", scenario, seed, 800, out))
+    records = train_together(runs)
+    ev = scenario.evaluation
+    seeds = eval_seeds(ev.seed_offset, ev.curve_block, ev.curve_episodes)
+    not_last = 0
+    for run, record in zip(runs, records, strict=True):
+        points = from_csv(run.out.file("curve.csv").read_text())
+        assert record.selected_steps == _latest_best(points)
+        chosen = next(p for p in points if p.steps == record.selected_steps)
+        model = load_dqn(run.out.file("model.zip"), make_vec_env(scenario), cls=RegimeDQN)
+        got = evaluate_batched(greedy_batch(model), scenario, seeds)
+        assert (got.accuracy, got.mean_return) == (chosen.accuracy, chosen.mean_return)
+        assert record.env_steps == 800 and model.num_timesteps == 800
+        not_last += record.selected_steps != points[-1].steps
+    assert not_last >= 1

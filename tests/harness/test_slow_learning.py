@@ -12,7 +12,7 @@ from intersection_adapt.world.env import make_env
 @pytest.mark.slow
 def test_dqn_base_learns_the_gap80_rule_with_the_default_regime() -> None:
     scenario = load_scenario("gap80")
-    model, points = run_dqn(scenario, seed=1, steps=30_000, progress=False)
+    model, points, _ = run_dqn(scenario, seed=1, steps=30_000, progress=False)
     result = evaluate(
         greedy(model), make_env(scenario), eval_seeds(scenario.evaluation.seed_offset, 0, 200)
     )

@@ -120,7 +120,9 @@ def test_the_family_is_the_v1_family_with_patience_2_and_fewer_wide_gaps() -> No
         rule=v1.rule.__class__(gap_px=80.0, patience_gaps=2),
         scene=dataclasses.replace(v1.scene, long_headway_mean_m=12.0),
         bases_folder="family-v2",
-        train=dataclasses.replace(v1.train, steps=1_200_000, regime="policy+expert"),
+        train=dataclasses.replace(
+            v1.train, steps=1_200_000, regime="policy+expert", keep_best=True
+        ),
         adapt=dataclasses.replace(v1.adapt, steps=1_000_000),
         bc=dataclasses.replace(v1.bc, episodes=3200, rounds=16, dagger=True, class_balanced=True),
         base_study=family.base_study,

@@ -228,9 +228,15 @@ def test_a_bases_study_trains_each_source_rule_and_refuses_an_unreachable_one(tm
 def test_the_power_plan_is_the_issues_design(tmp_path) -> None:
     """``[power_study]`` of the family: 240 headline runs (2 directions x 2 modes x 3 kinds x 20),
     60 in the middle direction (x 10) and 80 ablation runs (2 new regimes x 2 directions x 2
-    kinds x 5 bases x 2 seeds); scratch first; every base run is paired with the scratch run
-    of its seed, cell and target, and retrains its own base of the bases study."""
-    scratch, rest = plan(StudyRun([0], tmp_path, "family", design="power"))
+    kinds x 5 bases x 2 seeds); the headline first, its scratch runs before its base runs, then
+    the middle direction's scratch runs, then the rest; every base run is paired with the
+    scratch run of its seed, cell and target, and retrains its own base of the bases study."""
+    phases = plan(StudyRun([0], tmp_path, "family", design="power"))
+    assert [len(p) for p in phases] == [80, 160, 20, 120]
+    assert {t.base for t in phases[0] + phases[2]} == {"scratch"}
+    assert {t.gap for t in phases[2]} == {120.0} and 120.0 not in {t.gap for t in phases[1]}
+    assert {t.regime for t in phases[1]} == {"policy+expert"}
+    scratch, rest = phases[0] + phases[2], phases[1] + phases[3]
     headline = [t for t in rest if t.regime == "policy+expert" and t.gap != 120]
     middle = [t for t in rest + scratch if (t.source_gap, t.gap) == (80.0, 120.0)]
     ablation = [t for t in rest if t.regime != "policy+expert"]

@@ -299,15 +299,17 @@ def power_bases(study: StudyRun) -> dict[tuple, Path]:
 def power_plan(study: StudyRun) -> Phases:
     """The transfer study at power (``[power_study]``): per direction (headline and middle),
     mode and kind, every base retrained ``seeds_per_base`` times (run seed ``i * n + r`` for
-    the i-th base), scratch with as many seeds; scratch first (each base run is paired with
-    the scratch run of its seed), then the bases and the regime ablation. ``--seeds`` is not
-    used: the design is data."""
+    the i-th base), scratch with as many seeds. Four phases, so that an interrupted study has
+    finished the headline first: the headline's scratch runs (each base run is paired with the
+    scratch run of its seed), the headline's base runs, the middle direction's scratch runs,
+    then its base runs and the regime ablation. ``--seeds`` is not used: the design is data."""
     cfg = load_scenario(study.scenario).power_study
     bases = power_bases(study)
-    scratch_first: list[Task] = []
-    rest: list[Task] = []
+    phases: list[list[Task]] = [[], [], [], []]
 
-    def cell(text: str, flags, regime: str, kinds, per_base: int, paired: bool) -> None:
+    def cell(text: str, flags, regime: str, kinds, per_base: int, paired: bool, part: int):
+        """The cell's runs: its scratch runs into phase ``2 * part``, the rest after it."""
+        scratch_first, rest = phases[2 * part], phases[2 * part + 1]
         source, target = direction(text)
         n = len(cfg.base_seeds) * per_base
         scratch_dir = study.out / power_label(flags, source, target, cfg.regime, BaseKind.SCRATCH)
@@ -348,10 +350,10 @@ def power_plan(study: StudyRun) -> Phases:
     has_scratch = BaseKind.SCRATCH in cfg.kinds
     for text in cfg.directions:
         for flags in cfg.modes:
-            cell(text, flags, cfg.regime, cfg.kinds, cfg.seeds_per_base, has_scratch)
+            cell(text, flags, cfg.regime, cfg.kinds, cfg.seeds_per_base, has_scratch, 0)
     for text in cfg.middle:
         for flags in cfg.modes:
-            cell(text, flags, cfg.regime, cfg.kinds, cfg.middle_seeds_per_base, has_scratch)
+            cell(text, flags, cfg.regime, cfg.kinds, cfg.middle_seeds_per_base, has_scratch, 1)
     for text in cfg.directions:
         for regime in cfg.ablation_regimes:
             if regime == cfg.regime:
@@ -363,8 +365,9 @@ def power_plan(study: StudyRun) -> Phases:
                 cfg.ablation_kinds,
                 cfg.ablation_seeds_per_base,
                 has_scratch,
+                1,
             )
-    return [scratch_first, rest]
+    return [phase for phase in phases if phase]
 
 
 def variant_label(ladder: str, level: float) -> str:

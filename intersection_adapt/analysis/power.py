@@ -21,7 +21,14 @@ import numpy as np
 
 from intersection_adapt import provenance
 from intersection_adapt.analysis.claims import ReportConfig, fmt, relapses
-from intersection_adapt.analysis.survival import KaplanMeier, Times, kaplan_meier, logrank_p
+from intersection_adapt.analysis.survival import (
+    KaplanMeier,
+    Times,
+    kaplan_meier,
+    logrank_p,
+    two_level_bootstrap,
+    two_level_means,
+)
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, from_csv
 from intersection_adapt.harness.records import BaseRecord, RunKey, relative_path
@@ -124,29 +131,9 @@ def groups(runs: list[PowerRun], value: Callable[[PowerRun], float]) -> list[np.
     return [np.asarray(v, dtype=float) for v in by.values()]
 
 
-def two_level_means(
-    groups_: list[np.ndarray], rng: np.random.Generator, resamples: int
-) -> np.ndarray:
-    """``(resamples,)`` bootstrap means of the pooled runs: the groups (bases) drawn with
-    replacement, then the runs (retraining seeds) within each drawn group."""
-    if not groups_ or any(len(g) == 0 for g in groups_):
-        raise ValueError("every group needs at least one run")
-    sizes = np.array([len(g) for g in groups_])
-    padded = np.zeros((len(groups_), sizes.max()))
-    for i, g in enumerate(groups_):
-        padded[i, : len(g)] = g
-    drawn = rng.integers(0, len(groups_), (resamples, len(groups_)))  # (R, G) groups
-    n = sizes[drawn]  # (R, G) runs in each drawn group
-    within = (rng.random((resamples, len(groups_), sizes.max())) * n[..., None]).astype(int)
-    values = padded[drawn[..., None], within]  # (R, G, n_max), the first n used
-    used = np.arange(sizes.max()) < n[..., None]
-    return (values * used).sum(axis=(1, 2)) / n.sum(axis=1)
-
-
 def mean_ci(groups_: list[np.ndarray], cfg: ReportConfig) -> tuple[float, float, float]:
     """(pooled mean, low, high): the two-level bootstrap's 95% percentile CI."""
-    boots = two_level_means(groups_, np.random.default_rng(cfg.rng_seed), cfg.resamples)
-    return float(np.concatenate(groups_).mean()), *_quantiles(boots)
+    return two_level_bootstrap(groups_, np.random.default_rng(cfg.rng_seed), cfg.resamples)
 
 
 def contrast_ci(a: list[np.ndarray], b: list[np.ndarray], cfg: ReportConfig):
@@ -154,11 +141,7 @@ def contrast_ci(a: list[np.ndarray], b: list[np.ndarray], cfg: ReportConfig):
     rng = np.random.default_rng(cfg.rng_seed)
     boots = two_level_means(a, rng, cfg.resamples) - two_level_means(b, rng, cfg.resamples)
     value = float(np.concatenate(a).mean() - np.concatenate(b).mean())
-    return value, *_quantiles(boots)
-
-
-def _quantiles(boots: np.ndarray) -> tuple[float, float]:
-    return float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975))
+    return value, float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975))
 
 
 def times(runs: list[PowerRun], key: str) -> Times:

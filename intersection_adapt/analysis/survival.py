@@ -12,7 +12,7 @@ the unit of "a DQN base helps".
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -107,23 +107,34 @@ def logrank_p(a: Times, b: Times) -> float:
     return 1.0 if np.isnan(p) else p
 
 
+def two_level_means(groups: Sequence[np.ndarray], rng: np.random.Generator, resamples: int):
+    """``(resamples,)`` bootstrap means of the pooled runs: the groups (bases) drawn with
+    replacement, then the runs (retraining seeds) within each drawn group with replacement;
+    a group drawn twice counts twice. ``groups[g]`` holds group g's values ``(n_g,)``."""
+    groups = [np.asarray(g, dtype=float) for g in groups]
+    if not groups or any(len(g) == 0 for g in groups):
+        raise ValueError("every group needs at least one run")
+    sizes = np.array([len(g) for g in groups])
+    padded = np.zeros((len(groups), sizes.max()))
+    for i, g in enumerate(groups):
+        padded[i, : len(g)] = g
+    drawn = rng.integers(0, len(groups), (resamples, len(groups)))  # (R, G) groups
+    n = sizes[drawn]  # (R, G) runs in each drawn group
+    within = (rng.random((resamples, len(groups), sizes.max())) * n[..., None]).astype(int)
+    values = padded[drawn[..., None], within]  # (R, G, n_max), the first n of each used
+    used = np.arange(sizes.max()) < n[..., None]
+    return (values * used).sum(axis=(1, 2)) / n.sum(axis=1)
+
+
 def two_level_bootstrap(
     groups: Sequence[np.ndarray],
-    stat: Callable[[np.ndarray], float],
     rng: np.random.Generator,
     resamples: int = 2000,
     level: float = 0.95,
 ) -> tuple[float, float, float]:
-    """(statistic, low, high) of ``stat`` over the pooled runs, with a percentile CI from
-    resampling the groups (bases) with replacement and then the runs (retraining seeds) within
-    each drawn group with replacement. ``groups[g]`` holds group g's values ``(n_g,)``."""
-    groups = [np.asarray(g, dtype=float) for g in groups]
-    if not groups or any(len(g) == 0 for g in groups):
-        raise ValueError("every group needs at least one run")
-    boots = np.empty(resamples)
-    for r in range(resamples):
-        drawn = (groups[i] for i in rng.integers(0, len(groups), len(groups)))
-        boots[r] = stat(np.concatenate([g[rng.integers(0, len(g), len(g))] for g in drawn]))
+    """(pooled mean, low, high): the mean over every run with a percentile CI from
+    ``two_level_means``."""
+    boots = two_level_means(groups, rng, resamples)
     a = (1 - level) / 2
-    pooled = float(stat(np.concatenate(groups)))
+    pooled = float(np.concatenate([np.asarray(g, dtype=float) for g in groups]).mean())
     return pooled, float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a))

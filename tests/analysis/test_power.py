@@ -129,23 +129,6 @@ def dataclass_replace(r, **kw):
     return dataclasses.replace(r, **kw)
 
 
-def test_the_two_level_mean_pools_runs_not_group_means() -> None:
-    """Groups [0] and [10, 10, 10]: drawing both gives the pooled 30 / 4 = 7.5 (averaging
-    group means would give 5); drawing one twice gives 0 or 10."""
-    boots = power.two_level_means([np.zeros(1), np.full(3, 10.0)], np.random.default_rng(0), 800)
-    assert set(np.round(boots, 9)) == {0.0, 7.5, 10.0}
-    assert np.mean(boots == 7.5) == pytest.approx(0.5, abs=0.06)
-
-
-def test_the_two_level_mean_resamples_runs_within_a_base() -> None:
-    """One base of runs 0 and 10: its resampled means are 0, 5 and 10 at 1/4, 1/2, 1/4."""
-    boots = power.two_level_means([np.array([0.0, 10.0])], np.random.default_rng(1), 4000)
-    shares = [np.mean(boots == v) for v in (0.0, 5.0, 10.0)]
-    assert shares == pytest.approx([0.25, 0.5, 0.25], abs=0.03)
-    with pytest.raises(ValueError, match="at least one run"):
-        power.two_level_means([np.zeros(2), np.zeros(0)], np.random.default_rng(0), 10)
-
-
 def test_the_contrast_is_a_minus_b() -> None:
     a, b = [np.full(3, 0.8), np.full(3, 0.9)], [np.full(2, 0.5)] * 3
     value, low, high = power.contrast_ci(a, b, CFG)

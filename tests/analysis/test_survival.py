@@ -9,6 +9,7 @@ from intersection_adapt.analysis.survival import (
     kaplan_meier,
     logrank_p,
     two_level_bootstrap,
+    two_level_means,
 )
 
 
@@ -69,7 +70,24 @@ def test_the_two_level_bootstrap_resamples_bases_first() -> None:
     pick base 0 twice, a quarter base 1 twice, so the 95% CI of the mean is [0, 10]. A
     bootstrap over the six runs alone would give about [1.7, 8.3]."""
     rng = np.random.default_rng(1)
-    mean, low, high = two_level_bootstrap([np.zeros(3), np.full(3, 10.0)], np.mean, rng)
+    mean, low, high = two_level_bootstrap([np.zeros(3), np.full(3, 10.0)], rng)
     assert (mean, low, high) == (5.0, 0.0, 10.0)
     with pytest.raises(ValueError, match="at least one run"):
-        two_level_bootstrap([np.zeros(3), np.zeros(0)], np.mean, rng)
+        two_level_bootstrap([np.zeros(3), np.zeros(0)], rng)
+
+
+def test_the_two_level_mean_pools_runs_not_group_means() -> None:
+    """Groups [0] and [10, 10, 10]: drawing both gives the pooled 30 / 4 = 7.5 (averaging
+    group means would give 5); drawing one twice gives 0 or 10."""
+    boots = two_level_means([np.zeros(1), np.full(3, 10.0)], np.random.default_rng(0), 800)
+    assert set(np.round(boots, 9)) == {0.0, 7.5, 10.0}
+    assert np.mean(boots == 7.5) == pytest.approx(0.5, abs=0.06)
+
+
+def test_the_two_level_mean_resamples_runs_within_a_base() -> None:
+    """One base of runs 0 and 10: its resampled means are 0, 5 and 10 at 1/4, 1/2, 1/4."""
+    boots = two_level_means([np.array([0.0, 10.0])], np.random.default_rng(1), 4000)
+    shares = [np.mean(boots == v) for v in (0.0, 5.0, 10.0)]
+    assert shares == pytest.approx([0.25, 0.5, 0.25], abs=0.03)
+    with pytest.raises(ValueError, match="at least one run"):
+        two_level_means([np.zeros(2), np.zeros(0)], np.random.default_rng(0), 10)

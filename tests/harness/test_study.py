@@ -281,7 +281,7 @@ def test_a_mismatched_ensemble_runs_as_one_ensemble_per_base(tmp_path, monkeypat
     from intersection_adapt.harness.study import executors
     from intersection_adapt.harness.study.tasks import TransferTask
 
-    _, rest = plan(StudyRun([0], tmp_path, "family", design="power"))
+    rest = plan(StudyRun([0], tmp_path, "family", design="power"))[1]  # the headline's bases
     cell = [t for t in rest if t.name.startswith("paper/80-160/policy+expert/bc/")]
     together = []
 
@@ -370,19 +370,19 @@ def test_the_intervention_plan_retrains_every_variant_of_every_base_with_shared_
     kinds = {(t.ladder, t.level) for t in variants}
     assert kinds == {
         ("base", 0.0),
-        ("value", 1.0),
-        ("value", 2.0),
-        ("value", 4.0),
-        ("advantage", 1.0),
-        ("advantage", 2.0),
-        ("advantage", 4.0),
+        ("value", 1.8),
+        ("value", 3.6),
+        ("value", 7.2),
+        ("advantage", 1.2),
+        ("advantage", 2.4),
+        ("advantage", 4.7),
         ("head", 0.0),
         ("shrink", 0.8),
         ("shrink", 0.4),
     }
     root = Path(__file__).resolve().parents[2] / "checkpoints" / "family-v2" / "bases"
     v = {t.name: t for t in variants}
-    assert v["variants/paper/160-80/base3/value-2"].checkpoint == str(
+    assert v["variants/paper/160-80/base3/value-3.6"].checkpoint == str(
         root / "paper" / "gap160" / "dqn" / "seed3" / "model.zip"
     )
     assert v["variants/paper/80-160/base0/shrink-0.4"].noise == 0.1

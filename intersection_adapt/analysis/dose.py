@@ -204,9 +204,11 @@ def _analyse(q, cost, kinds, seed: int, resamples: int) -> DoseResult:
     )
 
 
-def verdict(spearman: tuple[float, float, float]) -> Verdict:
-    """One experiment: the stratified Spearman's CI above 0 holds, below 0 does not hold."""
-    _, low, high = spearman
+def verdict(ci: tuple[float, float, float]) -> Verdict:
+    """A statistic with its CI (one experiment's stratified Spearman; the power study's
+    contrasts): the CI above 0 holds, below 0 does not hold, otherwise (NaN too)
+    inconclusive."""
+    _, low, high = ci
     if low > 0:
         return HOLDS
     if high < 0:
@@ -280,11 +282,9 @@ def load_crossing_dose(folder) -> dict[str, np.ndarray]:
         ValueError: a base without adaptations, or with a missing summary.
     """
     import csv
-    import json
 
     folder = Path(folder)
-    gt = json.loads((folder / "ground-truth" / "summary.json").read_text())
-    src, target = (f"{g:g}" for g in gt["rules_px"])
+    src, target = _rules(folder)
     with open(folder / "q-errors" / "q_errors.csv") as f:
         rows = list(csv.DictReader(f))
     measures = crossing_measures(rows[0] if rows else {}, src)
@@ -373,6 +373,13 @@ def crossing_measures(row: dict[str, str], src: str) -> dict[str, str]:
     return out | split if all(c in row for c in split.values()) else out
 
 
+def _rules(study: Path) -> tuple[str, str]:
+    """A dose study's (source, target) rules from its ground truth's record, as ``80``."""
+    gt = json.loads((study / "ground-truth" / "summary.json").read_text())
+    src, target = (f"{g:g}" for g in gt["rules_px"])
+    return src, target
+
+
 def crossing_folders(folder) -> list[Path]:
     """The dose studies of ``folder``: itself, or else each subfolder that is one (one per
     direction: ``80-160/``, ``160-80/``), sorted.
@@ -400,12 +407,10 @@ def crossing_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
         if not (study / "q-errors" / "q_errors.csv").is_file():
             raise ValueError("no q-errors/q_errors.csv (run study --design dose)")
     for study in studies:
-        d = load_crossing_dose(study)
-        gt = json.loads((study / "ground-truth" / "summary.json").read_text())
-        src, target = (f"{g:g}" for g in gt["rules_px"])
+        d, (src, target) = load_crossing_dose(study), _rules(study)
         measures = [m for m in (*CROSSING_MEASURES, *DECOMPOSED_MEASURES) if m in d]
         cells = {m: analyse(d[m], d["cost"], d["kind"], resamples=resamples) for m in measures}
-        one = len(studies) == 1 and study == Path(folder)
+        one = study == Path(folder)  # the folder is itself the one study
         figure(
             d["mse_q"],
             d["cost"],

@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from intersection_adapt import provenance
-from intersection_adapt.analysis.claims import ReportConfig, fmt, relapses
+from intersection_adapt.analysis.claims import ReportConfig, ci_text, relapses
+from intersection_adapt.analysis.dose import verdict as ci_verdict
+from intersection_adapt.analysis.family import HEADLINE_REGIME
 from intersection_adapt.analysis.survival import (
     KaplanMeier,
     Times,
@@ -34,7 +35,6 @@ from intersection_adapt.harness.curves import CurvePoint, from_csv
 from intersection_adapt.harness.records import BaseRecord, RunKey, relative_path
 from intersection_adapt.vocab import BaseKind, Verdict
 
-HEADLINE_REGIME = "policy+expert"
 KINDS = (BaseKind.DQN, BaseKind.BC, BaseKind.SCRATCH)
 #: the safety cost while learning: training outcome -> its row's words
 OUTCOMES = {"collision": "collisions", "unsafe": "unsafe crossings", "frozen": "freezes"}
@@ -70,7 +70,6 @@ class PowerRun:
     budget: int
     transfer: dict
     points: tuple[CurvePoint, ...]
-    provenance: str
 
     def event(self, key: str) -> int | None:
         """``transfer[key]`` (``steps_to_reach`` or ``steps_to_settle``; None: never)."""
@@ -105,7 +104,6 @@ def load_power(root: Path) -> list[PowerRun]:
                 budget=int(transfer["adapt_env_steps"]),
                 transfer=transfer,
                 points=tuple(from_csv((summary.parent / "curve.csv").read_text())),
-                provenance=provenance.of_file(summary),
             )
         )
     return runs
@@ -147,15 +145,6 @@ def contrast_ci(a: list[np.ndarray], b: list[np.ndarray], cfg: ReportConfig):
 def times(runs: list[PowerRun], key: str) -> Times:
     """Steps to ``key``'s event, each run censored at its budget when it never happened."""
     return Times.of([r.event(key) for r in runs], [r.budget for r in runs])
-
-
-def ci_verdict(ci: tuple[float, float, float]) -> Verdict:
-    """A CI above 0 holds, below 0 does not hold, otherwise (NaN too) inconclusive."""
-    if ci[1] > 0:
-        return Verdict.HOLDS
-    if ci[2] < 0:
-        return Verdict.FAILS
-    return Verdict.INCONCLUSIVE
 
 
 def sooner(a: Times, b: Times) -> int:
@@ -202,16 +191,12 @@ def where(cell: tuple) -> str:
 
 
 def km_text(km: KaplanMeier, scale: float = 1000.0, unit: str = "k") -> str:
-    """``median [low, high] (events/runs)``; a median beyond the data is "> budget"."""
+    """``median [low, high] (events/runs)``; a bound beyond the data reads "beyond"."""
 
     def t(x: float | None) -> str:
         return "beyond" if x is None else f"{x / scale:,.0f}{unit}"
 
     return f"{t(km.median)} [{t(km.median_low)}, {t(km.median_high)}] ({km.events}/{km.runs})"
-
-
-def ci_text(ci: tuple[float, float, float], digits: int = 2) -> str:
-    return f"{fmt(ci[0], digits)} [{fmt(ci[1], digits)}, {fmt(ci[2], digits)}]"
 
 
 def settles_sooner(
@@ -417,8 +402,8 @@ def cell_table(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> str:
     """One cell's Markdown: Kaplan-Meier medians, log-rank p-values and the two-level
     bootstrap table per kind (mean [95% CI]); a metric undefined for every run of a kind
     (scratch's forgetting) reads "–"."""
-    kinds = [k for k in KINDS if cell_runs(runs, cell, k)]
-    by = {k: cell_runs(runs, cell, k) for k in kinds}
+    by = {k: got for k in KINDS if (got := cell_runs(runs, cell, k))}
+    kinds = list(by)
     lines = [
         f"#### {where(cell)}\n",
         "| kind | runs (bases) | median steps to reach 90% | median steps to settle |",

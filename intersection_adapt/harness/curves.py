@@ -59,9 +59,13 @@ class BestNetwork:
         self.q: dict | None = None
         self.target: dict | None = None
 
+    def is_best(self, point: CurvePoint) -> bool:
+        """Whether ``point`` is the best so far (a tie with the best counts: the latest wins)."""
+        return point.accuracy >= self.accuracy
+
     def offer(self, point: CurvePoint, q_net, q_net_target) -> None:
         """Keep copies of ``q_net`` and ``q_net_target`` (modules) if ``point`` is the best."""
-        if point.accuracy >= self.accuracy:
+        if self.is_best(point):
             self.accuracy, self.steps = point.accuracy, point.steps
             self.q = {k: v.detach().clone() for k, v in q_net.state_dict().items()}
             self.target = {k: v.detach().clone() for k, v in q_net_target.state_dict().items()}

@@ -78,7 +78,7 @@ class EnsembleCurve:
             episodes = int(ens.episodes[k].sum())
             point = CurvePoint.of(ens.num_timesteps, episodes, wall, r)
             self.points[k].append(point)
-            if self.best is not None and point.accuracy >= self.best[k].accuracy:
+            if self.best is not None and self.best[k].is_best(point):
                 m = ens.models[k]  # member k's networks now, written into its own modules
                 ens.q.write(k, m.q_net)
                 ens.target.write(k, m.q_net_target)

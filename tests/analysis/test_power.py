@@ -3,6 +3,7 @@ expected verdict and value written out by hand."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -110,23 +111,17 @@ def test_a_summary_that_is_not_an_adaptation_names_its_file(tmp_path: Path) -> N
 
 def test_groups_are_bases_and_every_scratch_run_is_its_own() -> None:
     runs = [
-        power.PowerRun("paper", 80.0, 160.0, "p", BaseKind.DQN, s, b, 1, {"auc": a}, (), "c")
+        power.PowerRun("paper", 80.0, 160.0, "p", BaseKind.DQN, s, b, 1, {"auc": a}, ())
         for s, (b, a) in enumerate([("x", 1.0), ("y", 2.0), ("x", 3.0)])
     ]
     got = power.groups(runs, lambda r: r.transfer["auc"])
     assert [g.tolist() for g in got] == [[1.0, 3.0], [2.0]]
-    scratch = [dataclass_replace(r, kind=BaseKind.SCRATCH, base=None) for r in runs]
+    scratch = [dataclasses.replace(r, kind=BaseKind.SCRATCH, base=None) for r in runs]
     assert [g.tolist() for g in power.groups(scratch, lambda r: r.transfer["auc"])] == [
         [1.0],
         [2.0],
         [3.0],
     ]
-
-
-def dataclass_replace(r, **kw):
-    import dataclasses
-
-    return dataclasses.replace(r, **kw)
 
 
 def test_the_contrast_is_a_minus_b() -> None:

@@ -109,6 +109,7 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
         dose_md={"grid-dose": (grid_dose / "dose.md").read_text()},
         ground_truths={"grid-dose": None, "crossing-dose": None},
         interventions=None,
+        crossing_interventions=None,
     )
     names = figures.dose_figures(request, figdir)
     text = "\n".join(markdown.dose_section(request, inputs, names, figdir))

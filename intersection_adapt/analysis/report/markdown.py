@@ -112,10 +112,7 @@ def interventions_section(request: ReportRequest, inputs: ReportInputs) -> list[
     the observational rule does."""
     got = {
         "grid": (request.grid_interventions, inputs.interventions),
-        "crossing": (
-            request.crossing_interventions,
-            getattr(inputs, "crossing_interventions", None),
-        ),
+        "crossing": (request.crossing_interventions, inputs.crossing_interventions),
     }
     both = all(v is not None for _, v in got.values())
     out = []

@@ -11,6 +11,9 @@ base. For the runs of one ladder in one cell (retraining regime or direction):
   (``scipy.stats.bootstrap``, one sample per cell);
 - ``within_base_permutation``: the levels shuffled among each base's runs, one-sided;
 - ``ladder_verdict``: holds / does not hold / inconclusive with the margin ``MARGIN``.
+
+``summarise`` also draws each cell's dose-response (``figure``: one panel per ladder, each
+base's mean cost per level against its measured dose, and the level means).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from intersection_adapt.harness.figures import pyplot, save_figure
 from intersection_adapt.vocab import Cause, Ladder, Verdict
 
 #: The smallest cost change over a whole ladder that counts, as a share of the budget.
@@ -323,8 +327,8 @@ def judge(runs: list[Run], budget: float, resamples: int = 2000) -> Intervention
     )
 
 
-def grid_interventions(folder, resamples: int = 2000) -> InterventionResults:
-    """``python -m grid --interventions``'s folder, judged by the rules of docs/dose.md."""
+def grid_runs(folder) -> tuple[list[Run], float]:
+    """``python -m grid --interventions``'s runs and its budget (episodes)."""
     folder = Path(folder)
     variants = {v["variant"]: v for v in _read_csv(folder / "variants.csv")}
     budget = float(json.loads((folder / "run.json").read_text())["settings"]["learner"]["episodes"])
@@ -343,14 +347,20 @@ def grid_interventions(folder, resamples: int = 2000) -> InterventionResults:
                 r["epi"] == "",
             )
         )
+    return runs, budget
+
+
+def grid_interventions(folder, resamples: int = 2000) -> InterventionResults:
+    """``python -m grid --interventions``'s folder, judged by the rules of docs/dose.md."""
+    runs, budget = grid_runs(folder)
     return judge(runs, budget, resamples)
 
 
-def crossing_interventions(folder, resamples: int = 2000) -> InterventionResults:
-    """``study --design interventions``'s folder, judged by the rules of docs/dose.md: per
-    direction ``SOURCE-TARGET``, each run's cost is ``1 - AUC`` (budget 1), it is censored when
-    it never settled, and its variant's doses are its RMS value and advantage errors under the
-    source rule (``variants/.../summary.json``, ``harness/ground_truth.q_errors``).
+def crossing_runs(folder) -> tuple[list[Run], float]:
+    """``study --design interventions``'s runs, per direction ``SOURCE-TARGET``, and its budget
+    (1): each run's cost is ``1 - AUC``, it is censored when it never settled, and its
+    variant's doses are its RMS value and advantage errors under the source rule
+    (``variants/.../summary.json``, ``harness/ground_truth.q_errors``).
 
     Raises:
         ValueError: no finished run in ``folder``.
@@ -379,7 +389,18 @@ def crossing_interventions(folder, resamples: int = 2000) -> InterventionResults
         )
     if not runs:
         raise ValueError(f"{folder}: no finished run of an intervention study")
-    return judge(runs, 1.0, resamples)
+    return runs, 1.0
+
+
+def crossing_interventions(folder, resamples: int = 2000) -> InterventionResults:
+    """``study --design interventions``'s folder (read by ``crossing_runs``), judged by the
+    rules of docs/dose.md.
+
+    Raises:
+        ValueError: no finished run in ``folder``.
+    """
+    runs, budget = crossing_runs(folder)
+    return judge(runs, budget, resamples)
 
 
 def _run_order(path: Path) -> tuple:
@@ -431,8 +452,67 @@ def to_markdown(results: InterventionResults, source: str) -> str:
     return "\n".join(lines)
 
 
+def dose_response(
+    runs: list[Run], cell: str, ladder: Ladder, budget: float
+) -> dict[str, tuple[list[float], list[float]]]:
+    """Per base of ``cell``: its variants on ``ladder`` (the untouched base first), as the mean
+    dose and the mean cost (share of the budget) of each level's runs, in ladder order."""
+    out: dict[str, tuple[list[float], list[float]]] = {}
+    for b in dict.fromkeys(r.base for r in runs if r.cell == cell):
+        mine = [
+            r for r in runs if r.cell == cell and r.base == b and r.ladder in (Ladder.BASE, ladder)
+        ]
+        levels = sorted(
+            {BASE_LEVEL[ladder] if r.ladder == Ladder.BASE else r.level for r in mine},
+            key=lambda v: DIRECTION[ladder] * v,
+        )
+        doses, costs = [], []
+        for lev in levels:
+            at = [
+                r
+                for r in mine
+                if (BASE_LEVEL[ladder] if r.ladder == Ladder.BASE else r.level) == lev
+            ]
+            doses.append(float(np.mean([r.dose(ladder) for r in at])))
+            costs.append(float(np.mean([r.cost for r in at])) / budget)
+        out[b] = (doses, costs)
+    return out
+
+
+#: Each ladder's dose, as the figures' x axes name it.
+DOSE_LABEL = {
+    Ladder.VALUE: "RMS value error (source task)",
+    Ladder.ADVANTAGE: "RMS advantage error (source task)",
+    Ladder.SHRINK: "shrink: 1 - lambda",
+}
+
+
+def figure(results: InterventionResults, runs: list[Run], cell: str, budget: float, path) -> None:
+    """``cell``'s dose-response, one panel per ladder: each base's mean cost per level against
+    its measured dose (thin lines), the level means (black) and the ladder's verdict."""
+    plt = pyplot()
+    mine = [r for r in results.ladders if r.cell == cell]
+    fig, axes = plt.subplots(1, len(mine), figsize=(4.0 * len(mine), 3.6), squeeze=False)
+    for ax, res in zip(axes[0], mine, strict=True):
+        lad = Ladder(res.ladder)
+        for doses, costs in dose_response(runs, cell, lad, budget).values():
+            ax.plot(doses, costs, "-o", lw=0.8, ms=2.5, alpha=0.5)
+        ax.plot(res.mean_dose, res.mean_cost, "-s", color="black", lw=1.8, ms=4, label="mean")
+        ax.set_xlabel(DOSE_LABEL[lad], fontsize=8)
+        ax.set_title(f"{cell}, {lad}: {res.verdict}", fontsize=9)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("adaptation cost (share of the budget)", fontsize=8)
+    axes[0][0].legend(fontsize=7)
+    save_figure(fig, path)
+
+
 def summarise(folder, resamples: int, crossing: bool = False) -> tuple[dict, str]:
     """An intervention folder's record block (``results``) and its ``interventions.md``: the
-    grid's (``python -m grid --interventions``), or the crossing's if ``crossing``."""
-    res = (crossing_interventions if crossing else grid_interventions)(folder, resamples)
+    grid's (``python -m grid --interventions``), or the crossing's if ``crossing``; draws
+    ``interventions_CELL.png`` per cell into ``folder``."""
+    runs, budget = (crossing_runs if crossing else grid_runs)(folder)
+    res = judge(runs, budget, resamples)
+    for cell in dict.fromkeys(r.cell for r in runs):
+        figure(res, runs, cell, budget, Path(folder) / f"interventions_{cell}.png")
     return {"results": dataclasses.asdict(res)}, to_markdown(res, str(folder))

@@ -243,3 +243,24 @@ def test_the_dose_command_judges_a_crossing_intervention_folder(tmp_path, capsys
     )
     record = json.loads((tmp_path / "interventions.json").read_text())
     assert record["results"]["verdict"] == Cause.VALUE
+    for cell in ("80-160", "160-80"):  # one dose-response figure per direction
+        assert (tmp_path / f"interventions_{cell}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_dose_response_gives_each_bases_mean_per_level_by_hand(tmp_path) -> None:
+    _write_crossing_study(tmp_path, 0.2)
+    runs, budget = iv.crossing_runs(tmp_path)
+    curves = iv.dose_response(runs, "160-80", Ladder.VALUE, budget)
+    assert list(curves) == ["base0", "base1", "base2"]
+    doses, costs = curves["base1"]
+    assert doses == pytest.approx([0.5, 1.5, 2.5, 4.5])  # RMS 0.5 + c under the source rule
+    # 0.4 + 0.05 b + 0.2 c / 4 for c = 0, 1, 2, 4, and noise of SD 0.01 / sqrt(8)
+    assert costs == pytest.approx([0.45, 0.50, 0.55, 0.65], abs=0.012)
+    assert iv.dose_response(runs, "160-80", Ladder.SHRINK, budget)["base0"][0] == [0.0]
+    # the bases' curves average to the ladder's level means (every base has the same seeds)
+    res = iv.crossing_interventions(tmp_path, resamples=200)
+    value = next(r for r in res.ladders if r.cell == "160-80" and r.ladder == Ladder.VALUE)
+    assert np.mean([c[1] for c in curves.values()], axis=0) == pytest.approx(value.mean_cost)
+    assert np.mean([c[0] for c in curves.values()], axis=0) == pytest.approx(value.mean_dose)
+    halved = iv.dose_response(runs, "160-80", Ladder.VALUE, 2.0)["base1"][1]
+    assert halved == pytest.approx([c / 2 for c in costs])  # costs are shares of the budget

@@ -40,6 +40,21 @@ def test_report_names_one_clean_commit(tmp_path) -> None:
     assert "a" * 40 in line and "3 run records" in line and "Mixed" not in line
 
 
+def test_an_intervention_section_names_its_run_records_commit_not_its_analysis(tmp_path) -> None:
+    from intersection_adapt.analysis.report.inputs import _interventions
+
+    assert _interventions(tmp_path) is None  # not analysed yet
+    run = tmp_path / "paper" / "80-160" / "base0" / "head" / "seed0"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps(CLEAN))
+    (tmp_path / "interventions.md").write_text("| table |\n")
+    later = {"commit": "e" * 40, "dirty": False}  # dose, run at a later commit
+    (tmp_path / "interventions.json").write_text(json.dumps(later))
+    assert _interventions(tmp_path) == ("| table |\n", "a" * 40)
+    (tmp_path / "study.json").write_text(json.dumps({"commit": "b" * 40, "dirty": False}))
+    assert _interventions(tmp_path)[1] == f"{'a' * 40} and {'b' * 40}"
+
+
 @pytest.mark.parametrize(
     "other",
     [

@@ -189,11 +189,13 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
 
 
 def _interventions(folder: Path) -> tuple[str, str] | None:
-    """An intervention study's ``interventions.md`` and the commit(s) of its records (None:
-    not analysed)."""
+    """An intervention study's ``interventions.md`` and the commit(s) of its run records (the
+    grid's ``run.json``, the crossing's ``summary.json`` files), not of the analysis that wrote
+    the table (``interventions.json``, made by ``dose`` at any later commit). None: not
+    analysed."""
     md = folder / "interventions.md"
     if not md.is_file():
         return None
-    names = [n for n in ("run.json", "study.json", "interventions.json") if (folder / n).is_file()]
-    labels = {provenance.of_file(folder / n) for n in names}
+    records = [folder / "run.json", folder / "study.json", *sorted(folder.rglob("summary.json"))]
+    labels = {provenance.of_file(r) for r in records if r.is_file()}
     return md.read_text(), " and ".join(sorted(labels))

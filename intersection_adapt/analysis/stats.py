@@ -1,6 +1,7 @@
 """Statistics of the multi-seed study (the rliable method, in plain numpy).
 
-Arrays are ``(num_runs,)`` per condition: one score per seed.
+Arrays are ``(num_runs,)`` per condition: one score per seed. The means and bootstraps run in
+float64 whatever the precision of the input (a float32 score gives the float64 answer).
 """
 
 from __future__ import annotations
@@ -17,11 +18,11 @@ def iqm(x: np.ndarray) -> float:
 
 
 def bootstrap_ci(
-    x: np.ndarray, stat, rng: np.random.Generator, resamples: int = 2000, level: float = 0.95
+    x: np.ndarray, stat, rng: np.random.Generator, resamples: int, level: float = 0.95
 ) -> tuple[float, float, float]:
     """(statistic, low, high): percentile bootstrap over runs (stratified: one task per call)."""
     x = np.asarray(x, dtype=float)
-    idx = rng.integers(0, len(x), size=(resamples, len(x)))
+    idx = rng.integers(len(x), size=(resamples, len(x)))
     boots = np.array([stat(x[i]) for i in idx])
     a = (1 - level) / 2
     return float(stat(x)), float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a))
@@ -29,17 +30,17 @@ def bootstrap_ci(
 
 def prob_improvement(x: np.ndarray, y: np.ndarray) -> float:
     """P(X > Y) + 0.5 P(X = Y) over all pairs of runs (X better when larger)."""
-    x, y = np.asarray(x, dtype=float)[:, None], np.asarray(y, dtype=float)[None, :]
+    x, y = np.asarray(x)[:, None], np.asarray(y)[None, :]
     return float(((x > y) + 0.5 * (x == y)).mean())
 
 
 def prob_improvement_ci(
-    x: np.ndarray, y: np.ndarray, rng: np.random.Generator, resamples: int = 2000
+    x: np.ndarray, y: np.ndarray, rng: np.random.Generator, resamples: int
 ) -> tuple[float, float, float]:
     """``prob_improvement`` with a bootstrap CI resampling each condition's runs."""
-    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    x, y = np.asarray(x), np.asarray(y)
     boots = [
-        prob_improvement(x[rng.integers(0, len(x), len(x))], y[rng.integers(0, len(y), len(y))])
+        prob_improvement(x[rng.integers(len(x), size=len(x))], y[rng.integers(len(y), size=len(y))])
         for _ in range(resamples)
     ]
     return (
@@ -51,8 +52,8 @@ def prob_improvement_ci(
 
 def ranks(x: np.ndarray) -> np.ndarray:
     """Ranks from 1, ties sharing their average rank."""
-    x = np.asarray(x, dtype=float)
-    order = np.argsort(x, kind="stable")
+    x = np.asarray(x)
+    order = np.argsort(x)
     r = np.empty(len(x))
     r[order] = np.arange(1, len(x) + 1)
     for v in np.unique(x):
@@ -65,21 +66,21 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
     """Spearman rank correlation (NaN if either side is constant)."""
     rx, ry = ranks(x), ranks(y)
     if rx.std() == 0 or ry.std() == 0:
-        return float("nan")
+        return np.nan
     return float(np.corrcoef(rx, ry)[0, 1])
 
 
 def spearman_ci(
-    x: np.ndarray, y: np.ndarray, rng: np.random.Generator, resamples: int = 2000
+    x: np.ndarray, y: np.ndarray, rng: np.random.Generator, resamples: int
 ) -> tuple[float, float, float]:
     """Spearman's rho with a bootstrap CI over (x, y) pairs."""
-    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    x, y = np.asarray(x), np.asarray(y)
     boots = []
     for _ in range(resamples):
-        i = rng.integers(0, len(x), len(x))
+        i = rng.integers(len(x), size=len(x))
         boots.append(spearman(x[i], y[i]))
     boots = np.array(boots)
     boots = boots[~np.isnan(boots)]
     if boots.size == 0:
-        return spearman(x, y), float("nan"), float("nan")
+        return spearman(x, y), np.nan, np.nan
     return spearman(x, y), float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975))

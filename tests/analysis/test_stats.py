@@ -21,9 +21,9 @@ def test_iqm_trims_a_quarter_each_side() -> None:
 
 def test_bootstrap_ci_brackets_the_statistic() -> None:
     rng = np.random.default_rng(0)
-    mean, lo, hi = bootstrap_ci(np.arange(10.0), np.mean, rng)
+    mean, lo, hi = bootstrap_ci(np.arange(10.0), np.mean, rng, 2000)
     assert lo < mean == 4.5 < hi
-    assert bootstrap_ci(np.ones(4), np.mean, rng) == (1.0, 1.0, 1.0)
+    assert bootstrap_ci(np.ones(4), np.mean, rng, 2000) == (1.0, 1.0, 1.0)
     # the percentile CI of a mean of 100 values is close to mean +- 1.96 sd / sqrt(n)
     x = np.arange(100.0)
     mean, lo, hi = bootstrap_ci(x, np.mean, np.random.default_rng(1), resamples=4000)
@@ -40,7 +40,9 @@ def test_probability_of_improvement(x, y, p) -> None:
 
 
 def test_probability_of_improvement_ci() -> None:
-    p, lo, hi = prob_improvement_ci(np.arange(5.0) + 10, np.arange(5.0), np.random.default_rng(0))
+    p, lo, hi = prob_improvement_ci(
+        np.arange(5.0) + 10, np.arange(5.0), np.random.default_rng(0), 500
+    )
     assert p == lo == hi == 1.0
 
 
@@ -49,8 +51,26 @@ def test_ranks_and_spearman() -> None:
     assert spearman(np.array([1, 2, 3]), np.array([10, 20, 30])) == pytest.approx(1.0)
     assert spearman(np.array([1, 2, 3]), np.array([3, 2, 1])) == pytest.approx(-1.0)
     assert np.isnan(spearman(np.array([1, 1, 1]), np.array([1, 2, 3])))
-    rho, lo, _ = spearman_ci(np.arange(20.0), np.arange(20.0) ** 2, np.random.default_rng(0))
+    rho, lo, _ = spearman_ci(np.arange(20.0), np.arange(20.0) ** 2, np.random.default_rng(0), 500)
     assert rho == pytest.approx(1.0) and lo == pytest.approx(1.0)
+
+
+def test_the_mean_statistics_run_in_float64_whatever_the_input_precision() -> None:
+    # float32 scores (as a torch evaluation gives them): the answer is the float64 one, bit for
+    # bit; a float32 mean rounds differently (checked: the two differ on these values)
+    x32 = np.random.default_rng(2).uniform(0, 1, 101).astype(np.float32)
+    x64 = x32.astype(np.float64)
+    assert float(np.sort(x32)[25:76].mean()) != float(np.sort(x64)[25:76].mean())  # can fail
+    assert iqm(x32) == iqm(x64) == float(np.sort(x64)[25:76].mean())
+    got = bootstrap_ci(x32, np.mean, np.random.default_rng(5), 300)
+    assert got == bootstrap_ci(x64, np.mean, np.random.default_rng(5), 300)
+    idx = np.random.default_rng(5).integers(101, size=(300, 101))  # the same draws, by hand
+    boots = x64[idx].mean(axis=1)
+    assert got == (
+        float(x64.mean()),
+        float(np.quantile(boots, 0.025)),
+        float(np.quantile(boots, 0.975)),
+    )
 
 
 # --- against independent implementations and by hand ------------------------------------------

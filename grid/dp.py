@@ -14,6 +14,34 @@ import numpy as np
 from grid.world import N_ACTIONS, N_CELLS, GridWorld
 
 
+def _move_q(world: GridWorld, arrive: np.ndarray) -> np.ndarray:
+    """The value of one move from each non-terminal cell, shape ``(9, 4)`` (terminal rows NaN).
+
+    Args:
+        arrive: ``(9,)`` the return of landing on each non-terminal cell (its entries at
+            terminal cells are not read: landing there pays the cell's reward and ends).
+    """
+    nxt, rewards, terminal = world.next_cells(), world.cell_rewards(), world.terminal_cells()
+    q = np.full((N_CELLS, N_ACTIONS), np.nan)
+    for s in np.flatnonzero(~terminal):
+        for a in range(N_ACTIONS):
+            s2 = nxt[s, a]
+            if s2 < 0:
+                q[s, a] = world.out_of_bounds_reward
+            elif terminal[s2]:
+                q[s, a] = rewards[s2]
+            else:
+                q[s, a] = arrive[s2]
+    return q
+
+
+def _values(q: np.ndarray, terminal: np.ndarray) -> np.ndarray:
+    """``max_a q`` at the non-terminal cells, shape ``(9,)`` (NaN at terminal cells)."""
+    v = np.full(N_CELLS, np.nan)
+    v[~terminal] = q[~terminal].max(axis=1)
+    return v
+
+
 def time_indexed_q(world: GridWorld, gamma: float = 1.0) -> np.ndarray:
     """Backward induction over the moves of an episode.
 
@@ -21,25 +49,12 @@ def time_indexed_q(world: GridWorld, gamma: float = 1.0) -> np.ndarray:
         Array of shape ``(max_steps, 9, 4)``: ``[t, s, a]`` is the return of taking ``a`` in
         ``s`` after ``t`` moves, then acting optimally. Rows of terminal cells are NaN.
     """
-    nxt = world.next_cells()
-    rewards = world.cell_rewards()
-    terminal = world.terminal_cells()
+    rewards, terminal = world.cell_rewards(), world.terminal_cells()
     q = np.full((world.max_steps, N_CELLS, N_ACTIONS), np.nan)
-    v_next = np.zeros(N_CELLS)  # unused at the last move: every outcome there is terminal
+    arrive = np.full(N_CELLS, world.frozen_reward)  # the last move: a non-terminal landing freezes
     for t in reversed(range(world.max_steps)):
-        last = t + 1 >= world.max_steps
-        for s in np.flatnonzero(~terminal):
-            for a in range(N_ACTIONS):
-                s2 = nxt[s, a]
-                if s2 < 0:
-                    q[t, s, a] = world.out_of_bounds_reward
-                elif terminal[s2]:
-                    q[t, s, a] = rewards[s2]
-                elif last:
-                    q[t, s, a] = world.frozen_reward
-                else:
-                    q[t, s, a] = rewards[s2] + gamma * v_next[s2]
-        v_next = np.where(terminal, 0.0, np.nanmax(np.where(terminal[:, None], 0.0, q[t]), axis=1))
+        q[t] = _move_q(world, arrive)
+        arrive = rewards + gamma * _values(q[t], terminal)
     return q
 
 
@@ -50,29 +65,19 @@ def true_q(world: GridWorld, gamma: float = 1.0) -> np.ndarray:
 
 def stationary_q(world: GridWorld, gamma: float = 1.0, sweeps: int = 100) -> np.ndarray:
     """Freeze-free fixed point of Eq. 1 by value iteration, shape ``(9, 4)`` (terminal rows NaN)."""
-    nxt = world.next_cells()
-    rewards = world.cell_rewards()
-    terminal = world.terminal_cells()
+    rewards, terminal = world.cell_rewards(), world.terminal_cells()
     v = np.zeros(N_CELLS)
     q = np.full((N_CELLS, N_ACTIONS), np.nan)
     for _ in range(sweeps):
-        for s in np.flatnonzero(~terminal):
-            for a in range(N_ACTIONS):
-                s2 = nxt[s, a]
-                if s2 < 0:
-                    q[s, a] = world.out_of_bounds_reward
-                elif terminal[s2]:
-                    q[s, a] = rewards[s2]
-                else:
-                    q[s, a] = rewards[s2] + gamma * v[s2]
-        v = np.where(terminal, 0.0, np.nanmax(np.where(terminal[:, None], 0.0, q), axis=1))
+        q = _move_q(world, rewards + gamma * v)
+        v = _values(q, terminal)
     return q
 
 
 def expert_actions(q: np.ndarray) -> np.ndarray:
     """The expert's action per cell: argmax of the true Q, ties to the first action in
     ``ACTIONS`` order; shape ``(9,)``, ``-1`` on terminal cells."""
-    acts = np.full(N_CELLS, -1, dtype=np.int64)
+    acts = np.full(N_CELLS, -1)
     rows = ~np.isnan(q).all(axis=1)
     acts[rows] = np.argmax(q[rows], axis=1)
     return acts

@@ -63,3 +63,17 @@ def test_expert_actions_and_optimal_mask() -> None:
 def test_shorter_freeze_changes_values() -> None:
     world = GridWorld(max_steps=2)
     assert true_q(world)[cell_index((2, 0)), RIGHT] == -101.0
+
+
+def test_the_discount_reaches_the_first_move_values() -> None:
+    q = true_q(ORIGINAL, gamma=0.5)
+    assert q[cell_index((0, 2)), LEFT] == -1.0 + 0.5 * 20.0  # -1, then +20 one move later
+    assert q[cell_index((0, 1)), LEFT] == 20.0  # straight into green: nothing to discount
+    np.testing.assert_array_equal(q, time_indexed_q(ORIGINAL, 0.5)[0])
+
+
+def test_the_optimal_mask_takes_ties_within_its_tolerance_inclusively() -> None:
+    q = np.array([[1.0, 0.5, 1.0 - 1e-12, -3.0], [np.nan] * 4])
+    assert optimal_mask(q).tolist() == [[True, False, True, False], [False] * 4]
+    # an action exactly atol below the best counts as optimal
+    assert optimal_mask(q, atol=0.5).tolist() == [[True, True, True, False], [False] * 4]

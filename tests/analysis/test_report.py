@@ -118,7 +118,15 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
     assert doses.crossing is None
     figdir = tmp_path / "figs"
     figdir.mkdir()
-    request = ReportRequest(grid_dose=grid_dose, crossing_dose=crossing_dose)
+    grid_iv, crossing_iv = tmp_path / "grid-iv", tmp_path / "crossing-iv"
+    crossing_iv.mkdir()
+    (crossing_iv / "interventions_80-160.png").write_bytes(b"png2")
+    request = ReportRequest(
+        grid_dose=grid_dose,
+        crossing_dose=crossing_dose,
+        grid_interventions=grid_iv,
+        crossing_interventions=crossing_iv,
+    )
     inputs = SimpleNamespace(
         doses=doses,
         dose_md={"grid-dose": (grid_dose / "dose.md").read_text()},
@@ -137,12 +145,15 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
     # they are shown as the grid's and do not decide the central claim yet
     assert "stays decided by the observational rule" in text
     assert "The crossing's interventions have not run" in text
+    assert "interventions_80-160" not in text  # the crossing's section, not shown yet
     inputs.crossing_interventions = ("| the crossing's table |\n", "d" * 40)
     text = "\n".join(markdown.dose_section(request, inputs, names, figdir))
-    assert "### Interventions on the Q error: crossing (`results/crossing-interventions`)" in text
+    assert f"### Interventions on the Q error: crossing (`{crossing_iv}`)" in text
+    assert f"![interventions_80-160]({figdir}/crossing-iv_interventions_80-160.png)" in text
     assert "| the crossing's table |" in text and f"From commit `{'d' * 40}`" in text
     assert "stays decided" not in text and text.count("so they decide the central claim") == 2
     assert (figdir / "grid-dose_dose_policy+expert.png").read_bytes() == b"png"
+    assert (figdir / "crossing-iv_interventions_80-160.png").read_bytes() == b"png2"
 
 
 def test_the_report_builds_from_the_shipped_results_and_equals_the_shipped_files(tmp_path) -> None:

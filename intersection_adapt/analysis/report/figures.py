@@ -35,12 +35,17 @@ def crossing_figures(c: CrossingResults, labels: Labels, figdir: Path) -> list[s
 
 
 def dose_figures(request: ReportRequest, figdir: Path) -> dict[str, list[tuple[str, str]]]:
-    """Copy each dose study's figures next to the report; per study folder, (the figure's own
-    name, the copy's file name)."""
+    """Copy each dose and intervention study's figures (``dose_*.png``, ``interventions_*.png``)
+    next to the report; per study folder, (the figure's own name, the copy's file name)."""
     out: dict[str, list[tuple[str, str]]] = {}
-    for folder in (request.grid_dose, request.crossing_dose):
+    for folder, pattern in (
+        (request.grid_dose, "dose_*.png"),
+        (request.crossing_dose, "dose_*.png"),
+        (request.grid_interventions, "interventions_*.png"),
+        (request.crossing_interventions, "interventions_*.png"),
+    ):
         out[folder.name] = []
-        for png in sorted(folder.glob("dose_*.png")):
+        for png in sorted(folder.glob(pattern)):
             target = figdir / f"{folder.name}_{png.name}"
             shutil.copyfile(png, target)
             out[folder.name].append((png.stem, target.name))

@@ -103,13 +103,15 @@ def dose_section(request: ReportRequest, inputs: ReportInputs, figures: dict, re
             "**The within-kind test over both experiments (corroboration; the interventions "
             f"decide the central claim): {combined_verdict(verdicts)}.**\n"
         )
-    return out + interventions_section(request, inputs)
+    return out + interventions_section(request, inputs, figures, rel)
 
 
-def interventions_section(request: ReportRequest, inputs: ReportInputs) -> list[str]:
-    """Each experiment's interventions on the Q error (``interventions.md``), with their own
-    commit; they decide the central claim once both have run (docs/dose.md), and until then
-    the observational rule does."""
+def interventions_section(
+    request: ReportRequest, inputs: ReportInputs, figures: dict, rel: Path
+) -> list[str]:
+    """Each experiment's interventions on the Q error (``interventions.md``) and its
+    dose-response figures, with their own commit; they decide the central claim once both have
+    run (docs/dose.md), and until then the observational rule does."""
     got = {
         "grid": (request.grid_interventions, inputs.interventions),
         "crossing": (request.crossing_interventions, inputs.crossing_interventions),
@@ -135,6 +137,7 @@ def interventions_section(request: ReportRequest, inputs: ReportInputs) -> list[
             'were fixed before the runs (docs/dose.md, "Interventions on the Q error"). '
             f"{decides}\n",
             markdown,
+            *(f"![{alt}]({rel}/{png})\n" for alt, png in figures.get(folder.name, [])),
         ]
     return out
 

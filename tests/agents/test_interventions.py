@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch as th
@@ -77,3 +80,43 @@ def test_shrink_and_perturb_mixes_each_parameter_with_a_fresh_init() -> None:
     for o, f, n in zip(old[2:], fresh_last, new[2:], strict=True):
         np.testing.assert_allclose(n, 0.5 * o + 0.1 * f, atol=1e-6)
     assert not np.allclose(new[0], 0.5 * old[0])  # the first layer is perturbed too
+
+
+#: The crossing's intervention study as shipped (``study --design interventions``, docs/dose.md).
+SHIPPED = Path("results/crossing-interventions")
+
+
+def _greedy(model, obs: np.ndarray) -> np.ndarray:
+    with th.no_grad():
+        return model.q_net(th.as_tensor(obs)).argmax(dim=1).numpy()
+
+
+def test_the_shipped_value_shifts_keep_every_greedy_action_of_their_base() -> None:
+    """Every value-shift variant of the shipped study, rebuilt from its base checkpoint and its
+    level: its Q errors are its record's (so it is the study's variant), and at every state of
+    the study's ground truth its greedy action is its base's."""
+    from intersection_adapt.agents.checkpoints import load_dqn
+    from intersection_adapt.harness import ground_truth as gt
+
+    truth = gt.GroundTruth.load(SHIPPED / "ground-truth" / "ground_truth.npz")
+    records = sorted(SHIPPED.glob("variants/*/*/*/value-*/summary.json"))
+    assert len(records) == 30 and len(truth.obs) == 900  # 2 directions x 5 bases x 3 levels
+    for path in records:
+        record = json.loads(path.read_text())
+        settings = record["settings"]
+        model = load_dqn(Path(settings["base_checkpoint"]))
+        before = _greedy(model, truth.obs)
+        iv.intervene(model, "value", settings["level"], truth.obs, 0, settings["noise"])
+        assert gt.q_errors(model, truth) == pytest.approx(record["q_errors"], rel=1e-6)
+        np.testing.assert_array_equal(_greedy(model, truth.obs), before, err_msg=str(path))
+
+
+def test_the_shipped_advantage_perturbations_leave_the_value_error_where_it_was() -> None:
+    records = sorted(SHIPPED.glob("variants/*/*/*/advantage-*/summary.json"))
+    assert len(records) == 30
+    for path in records:
+        record = json.loads(path.read_text())
+        for rule in ("80", "160"):
+            before, after = record["base_q_errors"], record["q_errors"]
+            assert after[f"value_r{rule}"] == pytest.approx(before[f"value_r{rule}"], rel=1e-5)
+            assert after[f"advantage_r{rule}"] != pytest.approx(before[f"advantage_r{rule}"])

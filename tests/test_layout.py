@@ -195,3 +195,26 @@ def test_readme_is_short_and_its_claims_table_comes_from_the_report() -> None:
         assert row in report
     for doc in ("grid.md", "crossing.md", "design.md", "reliability.md"):
         assert f"docs/{doc}" in readme and (ROOT / "docs" / doc).is_file()
+
+
+def test_every_results_folder_the_report_reads_is_kept_by_git() -> None:
+    """``.gitignore`` ignores ``results/*`` but the folders it lists: a new study folder left off
+    the list is silently not committed (the shipped report would then not build in CI)."""
+    import subprocess
+    from dataclasses import fields
+
+    from intersection_adapt.analysis.report.inputs import ReportRequest
+
+    request = ReportRequest()
+    folders = [
+        getattr(request, f.name)
+        for f in fields(request)
+        if isinstance(getattr(request, f.name), Path)
+        and getattr(request, f.name).parts[0] == "results"
+        and not getattr(request, f.name).suffix
+    ]
+    assert Path("results/crossing-interventions") in folders and len(folders) >= 9
+    for folder in folders:
+        probe = folder / "summary.json"
+        ignored = subprocess.run(["git", "check-ignore", "-q", str(probe)], cwd=ROOT, check=False)
+        assert ignored.returncode == 1, f"{folder} is ignored by .gitignore"

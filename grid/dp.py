@@ -9,30 +9,33 @@ test checks.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from grid.world import N_ACTIONS, N_CELLS, GridWorld
 
 
-def _move_q(world: GridWorld, arrive: np.ndarray) -> np.ndarray:
-    """The value of one move from each non-terminal cell, shape ``(9, 4)`` (terminal rows NaN).
-
-    Args:
-        arrive: ``(9,)`` the return of landing on each non-terminal cell (its entries at
-            terminal cells are not read: landing there pays the cell's reward and ends).
-    """
+def _backup(world: GridWorld) -> Callable[[np.ndarray], np.ndarray]:
+    """One move's backup on ``world``'s tables (read once): ``arrive`` ``(9,)``, the return of
+    landing on each non-terminal cell (its entries at terminal cells are not read: landing there
+    pays the cell's reward and ends) -> the value of each move, ``(9, 4)``, terminal rows NaN."""
     nxt, rewards, terminal = world.next_cells(), world.cell_rewards(), world.terminal_cells()
-    q = np.full((N_CELLS, N_ACTIONS), np.nan)
-    for s in np.flatnonzero(~terminal):
-        for a in range(N_ACTIONS):
-            s2 = nxt[s, a]
-            if s2 < 0:
-                q[s, a] = world.out_of_bounds_reward
-            elif terminal[s2]:
-                q[s, a] = rewards[s2]
-            else:
-                q[s, a] = arrive[s2]
-    return q
+
+    def move_q(arrive: np.ndarray) -> np.ndarray:
+        q = np.full((N_CELLS, N_ACTIONS), np.nan)
+        for s in np.flatnonzero(~terminal):
+            for a in range(N_ACTIONS):
+                s2 = nxt[s, a]
+                if s2 < 0:
+                    q[s, a] = world.out_of_bounds_reward
+                elif terminal[s2]:
+                    q[s, a] = rewards[s2]
+                else:
+                    q[s, a] = arrive[s2]
+        return q
+
+    return move_q
 
 
 def _values(q: np.ndarray, terminal: np.ndarray) -> np.ndarray:
@@ -51,9 +54,10 @@ def time_indexed_q(world: GridWorld, gamma: float = 1.0) -> np.ndarray:
     """
     rewards, terminal = world.cell_rewards(), world.terminal_cells()
     q = np.full((world.max_steps, N_CELLS, N_ACTIONS), np.nan)
+    move_q = _backup(world)
     arrive = np.full(N_CELLS, world.frozen_reward)  # the last move: a non-terminal landing freezes
     for t in reversed(range(world.max_steps)):
-        q[t] = _move_q(world, arrive)
+        q[t] = move_q(arrive)
         arrive = rewards + gamma * _values(q[t], terminal)
     return q
 
@@ -66,10 +70,11 @@ def true_q(world: GridWorld, gamma: float = 1.0) -> np.ndarray:
 def stationary_q(world: GridWorld, gamma: float = 1.0, sweeps: int = 100) -> np.ndarray:
     """Freeze-free fixed point of Eq. 1 by value iteration, shape ``(9, 4)`` (terminal rows NaN)."""
     rewards, terminal = world.cell_rewards(), world.terminal_cells()
+    move_q = _backup(world)
     v = np.zeros(N_CELLS)
     q = np.full((N_CELLS, N_ACTIONS), np.nan)
     for _ in range(sweeps):
-        q = _move_q(world, rewards + gamma * v)
+        q = move_q(rewards + gamma * v)
         v = _values(q, terminal)
     return q
 

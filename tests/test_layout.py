@@ -206,12 +206,9 @@ def test_every_results_folder_the_report_reads_is_kept_by_git() -> None:
     from intersection_adapt.analysis.report.inputs import ReportRequest
 
     request = ReportRequest()
+    values = [getattr(request, f.name) for f in fields(request)]
     folders = [
-        getattr(request, f.name)
-        for f in fields(request)
-        if isinstance(getattr(request, f.name), Path)
-        and getattr(request, f.name).parts[0] == "results"
-        and not getattr(request, f.name).suffix
+        v for v in values if isinstance(v, Path) and v.parts[0] == "results" and not v.suffix
     ]
     assert Path("results/crossing-interventions") in folders and len(folders) >= 9
     for folder in folders:

@@ -269,6 +269,10 @@ class Run:
     cost: float
     censored: bool
 
+    def level_on(self, ladder: Ladder) -> float:
+        """Its level on ``ladder``'s scale: the untouched base sits at ``BASE_LEVEL``."""
+        return BASE_LEVEL[ladder] if self.ladder == Ladder.BASE else self.level
+
     def dose(self, ladder: Ladder) -> float:
         """The error part ``ladder`` moves: RMS value, RMS advantage, or ``1 - lam``."""
         if ladder is Ladder.VALUE:
@@ -299,7 +303,7 @@ def judge(runs: list[Run], budget: float, resamples: int = 2000) -> Intervention
                 analyse_ladder(
                     ladder,
                     cell,
-                    [BASE_LEVEL[ladder] if r.ladder == Ladder.BASE else r.level for r in rows],
+                    [r.level_on(ladder) for r in rows],
                     [r.dose(ladder) for r in rows],
                     [r.cost for r in rows],
                     [r.base for r in rows],
@@ -457,24 +461,15 @@ def dose_response(
 ) -> dict[str, tuple[list[float], list[float]]]:
     """Per base of ``cell``: its variants on ``ladder`` (the untouched base first), as the mean
     dose and the mean cost (share of the budget) of each level's runs, in ladder order."""
-    out: dict[str, tuple[list[float], list[float]]] = {}
-    for b in dict.fromkeys(r.base for r in runs if r.cell == cell):
-        mine = [
-            r for r in runs if r.cell == cell and r.base == b and r.ladder in (Ladder.BASE, ladder)
-        ]
-        levels = sorted(
-            {BASE_LEVEL[ladder] if r.ladder == Ladder.BASE else r.level for r in mine},
-            key=lambda v: DIRECTION[ladder] * v,
-        )
-        doses, costs = [], []
-        for lev in levels:
-            at = [
-                r
-                for r in mine
-                if (BASE_LEVEL[ladder] if r.ladder == Ladder.BASE else r.level) == lev
-            ]
-            doses.append(float(np.mean([r.dose(ladder) for r in at])))
-            costs.append(float(np.mean([r.cost for r in at])) / budget)
+    groups: dict[str, dict[float, list[Run]]] = {}  # base -> level -> its runs
+    for r in runs:
+        if r.cell == cell and r.ladder in (Ladder.BASE, ladder):
+            groups.setdefault(r.base, {}).setdefault(r.level_on(ladder), []).append(r)
+    out = {}
+    for b, by_level in groups.items():
+        levels = sorted(by_level, key=lambda v: DIRECTION[ladder] * v)
+        doses = [float(np.mean([r.dose(ladder) for r in by_level[v]])) for v in levels]
+        costs = [float(np.mean([r.cost for r in by_level[v]])) / budget for v in levels]
         out[b] = (doses, costs)
     return out
 

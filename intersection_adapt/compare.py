@@ -1,7 +1,9 @@
 """Compare two crossing studies: ``python -m intersection_adapt.compare REFERENCE NEW``.
 
-Prints, per base and metric, the IQM and 95% CI of both studies and whether the new IQM lies
-inside the reference CI (``analysis/compare.py``); ``--out FILE`` also writes the table.
+Prints, per base and metric, the IQM and 95% CI of both studies, whether the new IQM lies
+inside the reference CI, and a two-sample permutation p with Holm's correction
+(``analysis/compare.py``); ``--out FILE`` also writes the table. Either folder may be a
+crossing study or one cell of a family study (``seedS/BASE``).
 """
 
 from __future__ import annotations
@@ -10,8 +12,8 @@ import sys
 from pathlib import Path
 
 from intersection_adapt import cli
-from intersection_adapt.analysis.claims import ReportConfig, load_crossing
-from intersection_adapt.analysis.compare import compare, markdown
+from intersection_adapt.analysis.claims import ReportConfig
+from intersection_adapt.analysis.compare import compare, load_study, markdown
 from intersection_adapt.atomic import write_atomic
 
 
@@ -23,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.out is not None:
         cli.writable_dir(args.out.parent, "--out folder")
-    rows = compare(load_crossing(args.reference), load_crossing(args.new), ReportConfig())
+    rows = compare(load_study(args.reference), load_study(args.new), ReportConfig())
     text = markdown(rows, str(args.reference), str(args.new))
     if args.out is not None:
         write_atomic(args.out, text)

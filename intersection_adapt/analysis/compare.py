@@ -4,16 +4,29 @@ For each base and metric (steps and episodes to first reach 90% and to settle th
 evaluation's accuracy, normalised AUC) it gives the IQM and 95% bootstrap CI over seeds of
 both studies, and whether the new IQM lies inside the reference CI. Used to check that a change
 of simulator or of speed-ups leaves the learning curves where they were.
+
+"Inside the CI" is a loose check: when both studies are samples of one process, a new IQM
+lands in the reference's 95% CI only about 80% of the time at 10 seeds (the difference of
+two estimates has twice one estimate's variance). Each row therefore also carries the
+two-sample permutation test of the difference of means (``scipy.stats.permutation_test``),
+and the table says whether any row is rejected at 5% after Holm's correction over its rows.
+
+Either study may be the crossing study's layout (``seedS/adapt-BASE``) or one cell of the
+family's studies (``seedS/BASE``, e.g. ``results/family-v1/paper/gap160/policy+expert``).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
-from intersection_adapt.analysis.claims import CrossingResults, ReportConfig, ci_text
+from intersection_adapt.analysis.claims import CrossingResults, ReportConfig, ci_text, load_crossing
 from intersection_adapt.analysis.stats import bootstrap_ci, iqm
+from intersection_adapt.errors import UsageError
 from intersection_adapt.vocab import BaseKind
 
 METRICS = {
@@ -28,6 +41,7 @@ class Row:
     metric: str
     reference: tuple[float, float, float]
     new: tuple[float, float, float]
+    p_value: float = 1.0  # two-sample permutation test of the difference of means
 
     @property
     def within(self) -> bool:
@@ -51,6 +65,54 @@ def _values(c: CrossingResults, run: str, metric: str) -> np.ndarray:
     return np.array(out)
 
 
+def load_study(root: Path) -> CrossingResults:
+    """A crossing study (``seedS/adapt-BASE``, ``load_crossing``) or a family cell
+    (``seedS/BASE/summary.json``, its runs named ``adapt-BASE``).
+
+    Raises:
+        UsageError: neither layout under ``root``.
+    """
+    root = Path(root)
+    if any(root.glob("seed*/adapt-*/summary.json")):
+        return load_crossing(root)
+    runs: dict[str, dict[int, dict]] = {}
+    for base in BaseKind:
+        for summary in sorted(root.glob(f"seed*/{base}/summary.json")):
+            seed = int(summary.parent.parent.name[4:])
+            runs.setdefault(f"adapt-{base}", {})[seed] = json.loads(summary.read_text())
+    if not runs:
+        raise UsageError(
+            f"no study results in {root}: expected seedS/adapt-BASE (a crossing study) or "
+            "seedS/BASE (a family cell, e.g. results/family-v1/paper/gap160/policy+expert)"
+        )
+    return CrossingResults(runs, {})
+
+
+def two_sample_p(a: np.ndarray, b: np.ndarray, seed: int, resamples: int = 9999) -> float:
+    """Two-sided permutation p-value of ``mean(a) - mean(b)`` (1.0 when both are constant)."""
+    if np.ptp(np.concatenate([a, b])) == 0:
+        return 1.0
+    res = stats.permutation_test(
+        (a, b),
+        lambda x, y, axis: np.mean(x, axis=axis) - np.mean(y, axis=axis),
+        vectorized=True,
+        n_resamples=resamples,
+        random_state=seed,
+    )
+    return float(res.pvalue)
+
+
+def holm_rejects(p_values: list[float], alpha: float = 0.05) -> list[bool]:
+    """Holm's step-down: which hypotheses are rejected at family-wise level ``alpha``."""
+    order = np.argsort(p_values)
+    out = [False] * len(p_values)
+    for rank, i in enumerate(order):
+        if p_values[i] > alpha / (len(p_values) - rank):
+            break
+        out[i] = True
+    return out
+
+
 def compare(reference: CrossingResults, new: CrossingResults, cfg: ReportConfig) -> list[Row]:
     rows = []
     for kind, metrics in METRICS.items():
@@ -68,6 +130,7 @@ def compare(reference: CrossingResults, new: CrossingResults, cfg: ReportConfig)
                         metric,
                         bootstrap_ci(a, iqm, rng, cfg.resamples),
                         bootstrap_ci(b, iqm, rng, cfg.resamples),
+                        two_sample_p(a, b, cfg.rng_seed),
                     )
                 )
     return rows
@@ -75,16 +138,23 @@ def compare(reference: CrossingResults, new: CrossingResults, cfg: ReportConfig)
 
 def markdown(rows: list[Row], reference: str, new: str) -> str:
     lines = [
-        f"| run | metric | {reference}: IQM [95% CI] | {new}: IQM [95% CI] | within |",
-        "|---|---|---|---|---|",
+        f"| run | metric | {reference}: IQM [95% CI] | {new}: IQM [95% CI] | within | p |",
+        "|---|---|---|---|---|---:|",
     ]
-    for r in rows:
+    rejected = holm_rejects([r.p_value for r in rows])
+    for r, rej in zip(rows, rejected, strict=True):
         digits = 3 if r.metric in ("final_evaluation", "normalised_auc") else 0
         mark = "yes" if r.within else "**no**"
+        p = f"{r.p_value:.3f}" + (" (Holm: differs)" if rej else "")
         lines.append(
             f"| {r.run} | {r.metric} | {ci_text(r.reference, digits)} | "
-            f"{ci_text(r.new, digits)} | {mark} |"
+            f"{ci_text(r.new, digits)} | {mark} | {p} |"
         )
     inside = sum(r.within for r in rows)
     lines.append(f"\n{inside} of {len(rows)} IQMs of `{new}` lie inside the CIs of `{reference}`.")
+    smallest = min((r.p_value for r in rows), default=1.0)
+    lines.append(
+        f"Two-sample permutation tests: the smallest p is {smallest:.3f}; "
+        f"{sum(rejected)} of {len(rows)} rows differ at 5% after Holm's correction."
+    )
     return "\n".join(lines) + "\n"

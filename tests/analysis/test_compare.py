@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import json
+
+import pytest
+
 from intersection_adapt.analysis.claims import ReportConfig
-from intersection_adapt.analysis.compare import compare, markdown
+from intersection_adapt.analysis.compare import compare, holm_rejects, load_study, markdown
+from intersection_adapt.compare import main as compare_main
+from intersection_adapt.errors import UsageError
 from tests.analysis.test_claims import crossing
 
 CFG = ReportConfig(resamples=300)
@@ -27,3 +33,51 @@ def test_a_study_lies_inside_its_own_cis_and_a_shifted_one_does_not() -> None:
     assert moved[("adapt-scratch", "steps_to_settle")] is True  # never settled in both: budget
     text = markdown(shifted, "a", "b")
     assert "**no**" in text and f"of {len(shifted)} IQMs" in text
+
+
+def test_each_row_carries_a_two_sample_p_and_holm_flags_only_a_real_shift() -> None:
+    """Ten seeds a side: a shift of the DQN runs' settle steps is rejected after Holm, the
+    unchanged runs are not, and a study against itself has p = 1 everywhere."""
+    ten = [1000 + 100 * s for s in range(10)]
+    base = {"dqn": ten, "bc": [4000 + 50 * s for s in range(10)], "scratch": [None] * 10}
+    moved = dict(base, dqn=[v + 3000 for v in ten])
+    same = compare(crossing(base), crossing(base), CFG)
+    assert all(r.p_value == 1.0 for r in same)
+    rows = compare(crossing(base), crossing(moved), CFG)
+    p = {(r.run, r.metric): r.p_value for r in rows}
+    assert p[("adapt-dqn", "steps_to_settle")] < 0.001
+    assert p[("adapt-bc", "steps_to_settle")] == 1.0
+    text = markdown(rows, "a", "b")
+    assert text.count("(Holm: differs)") == 2  # dqn's steps to settle and to reach
+    assert "2 of" in text.splitlines()[-1]
+
+
+def test_holm_steps_down_and_stops_at_the_first_p_above_its_threshold() -> None:
+    # sorted 0.01 <= 0.05/3, then 0.03 > 0.05/2: only the first (Bonferroni would agree)
+    assert holm_rejects([0.01, 0.04, 0.03]) == [True, False, False]
+    # 0.001 <= 0.05/3, 0.02 <= 0.05/2, 0.04 <= 0.05: all (Bonferroni would reject only one)
+    assert holm_rejects([0.04, 0.001, 0.02]) == [True, True, True]
+    assert holm_rejects([]) == []
+
+
+def _family_cell(root, shift: int) -> None:
+    """``seedS/BASE/summary.json`` as a family cell writes them (three bases, six seeds)."""
+    for seed in range(6):
+        for i, base in enumerate(("dqn", "bc", "scratch")):
+            run = root / f"seed{seed}" / base
+            run.mkdir(parents=True)
+            curve = {"steps_to_settle": 1000 * (i + 1) + shift + seed, "steps_to_reach": 0}
+            summary = {"env_steps": 9000, "curve": curve, "final_evaluation": {"accuracy": 0.5}}
+            (run / "summary.json").write_text(json.dumps(summary))
+
+
+def test_a_family_cell_loads_as_a_study_and_the_command_compares_two(tmp_path, capsys) -> None:
+    _family_cell(tmp_path / "a", 0)
+    _family_cell(tmp_path / "b", 0)
+    study = load_study(tmp_path / "a")
+    assert sorted(study.runs) == ["adapt-bc", "adapt-dqn", "adapt-scratch"]
+    assert study.runs["adapt-bc"][3]["curve"]["steps_to_settle"] == 2003
+    assert compare_main([str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    assert "9 of 9 IQMs" in capsys.readouterr().out
+    with pytest.raises(UsageError, match="no study results"):
+        load_study(tmp_path)

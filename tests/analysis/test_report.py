@@ -130,7 +130,7 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
     inputs = SimpleNamespace(
         doses=doses,
         dose_md={"grid-dose": (grid_dose / "dose.md").read_text()},
-        ground_truths={"grid-dose": None, "crossing-dose": None},
+        ground_truths={"grid-dose": (), "crossing-dose": ()},
         interventions=None,
         crossing_interventions=None,
     )
@@ -208,3 +208,39 @@ def test_the_power_section_shows_each_claim_and_cell_once_the_study_has_run() ->
         assert f"| {where} |" in text
     assert text.count("#### ") == 4 and "#### paper, 160 -> 80 px" in text
     assert markdown.power_section(request, SimpleNamespace(power_runs=())) == []
+
+
+def test_a_dose_folder_of_two_directions_shows_each_directions_ground_truth(tmp_path) -> None:
+    """The dose study at power is one study per direction (``80-160/``, ``160-80/``): the
+    report reads each one's ground truth and labels it; one study keeps its single paragraph."""
+    from intersection_adapt.analysis.claims import DoseResults
+    from intersection_adapt.analysis.report import figures, markdown
+    from intersection_adapt.analysis.report.inputs import ReportRequest, ground_truths
+
+    shipped = Path(__file__).resolve().parents[2] / "results/crossing-dose/ground-truth"
+    truth = json.loads((shipped / "summary.json").read_text())
+    crossing = tmp_path / "crossing-dose"
+    for direction, states in (("80-160", 900), ("160-80", 901)):
+        (crossing / direction / "ground-truth").mkdir(parents=True)
+        record = dict(truth, states=states)
+        (crossing / direction / "ground-truth" / "summary.json").write_text(json.dumps(record))
+    got = ground_truths(crossing)
+    assert [d for d, _ in got] == ["160-80", "80-160"]
+    assert [g["states"] for _, g in got] == [901, 900]
+    assert ground_truths(crossing / "80-160") == (("", dict(truth, states=900)),)
+    assert ground_truths(tmp_path / "grid-dose") == ()  # no folder, no ground truth
+    cell = {"spearman": [0.6, 0.2, 0.8], "n_per_kind": {"a": 3}, "verdict": "holds"}
+    study = {"results": {"policy+expert": {"mse_q": cell}}, "verdict": "holds"}
+    (crossing / "dose.json").write_text(json.dumps(study))
+    request = ReportRequest(grid_dose=tmp_path / "grid-dose", crossing_dose=crossing)
+    inputs = SimpleNamespace(
+        doses=DoseResults.load(tmp_path / "grid-dose", crossing),
+        dose_md={"crossing-dose": "| the crossing's table |\n"},
+        ground_truths={"crossing-dose": got},
+        interventions=None,
+        crossing_interventions=None,
+    )
+    names = figures.dose_figures(request, tmp_path)
+    text = "\n".join(markdown.dose_section(request, inputs, names, tmp_path))
+    assert "160-80 px. Ground truth: Monte-Carlo Q of the expert on 901 states" in text
+    assert "80-160 px. Ground truth: Monte-Carlo Q of the expert on 900 states" in text

@@ -87,7 +87,7 @@ class ReportInputs:
     doses: DoseResults
     family: family.FamilyResults
     calibration_md: str | None
-    ground_truths: dict[str, dict | None]
+    ground_truths: dict[str, tuple[tuple[str, dict], ...]]  # per dose folder: (direction, record)
     dose_md: dict[str, str]
     labels: Labels
     #: the grid interventions' ``interventions.md`` and its records' commit, if analysed
@@ -164,8 +164,7 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
     for folder in (request.grid_dose, request.crossing_dose):
         if (folder / "dose.md").is_file():
             dose_md[folder.name] = (folder / "dose.md").read_text()
-        truth = folder / "ground-truth" / "summary.json"
-        truths[folder.name] = json.loads(truth.read_text()) if truth.is_file() else None
+        truths[folder.name] = ground_truths(folder)
     calibration = request.calibration / "calibration.md"
     interventions = _interventions(request.grid_interventions)
     power_runs = power.load_power(request.power) if request.power.is_dir() else []
@@ -186,6 +185,17 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         power_runs=tuple(power_runs),
         power_bases=tuple(bases),
     )
+
+
+def ground_truths(folder: Path) -> tuple[tuple[str, dict], ...]:
+    """The Monte-Carlo ground truth records of a dose folder as (direction, record): its own
+    (direction ``""``), or else one per direction subfolder (``80-160/``, ...), sorted; none
+    for the grid."""
+    marker = Path("ground-truth") / "summary.json"
+    if (folder / marker).is_file():
+        return (("", json.loads((folder / marker).read_text())),)
+    subs = sorted(p for p in folder.iterdir() if (p / marker).is_file()) if folder.is_dir() else []
+    return tuple((p.name, json.loads((p / marker).read_text())) for p in subs)
 
 
 def _interventions(folder: Path) -> tuple[str, str] | None:

@@ -91,9 +91,9 @@ def dose_section(request: ReportRequest, inputs: ReportInputs, figures: dict, re
             out.append(f"### {name}: not analysed\n")
             continue
         out += [f"### {name} (`{folder}`)\n", inputs.dose_md[folder.name]]
-        truth = inputs.ground_truths.get(folder.name)
-        if truth is not None:
-            out.append(ground_truth_text(truth))
+        for direction, truth in inputs.ground_truths.get(folder.name, ()):
+            label = f"{direction} px. " if direction else ""
+            out.append(label + ground_truth_text(truth))
         out += [f"![{alt}]({rel}/{png})\n" for alt, png in figures[folder.name]]
     verdicts = [s["verdict"] if s else Verdict.INCONCLUSIVE for s in (d.grid, d.crossing)]
     if d.grid_interventions is None or d.crossing_interventions is None:

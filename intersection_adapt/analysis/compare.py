@@ -17,6 +17,7 @@ family's studies (``seedS/BASE``, e.g. ``results/family-v1/paper/gap160/policy+e
 
 from __future__ import annotations
 
+import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -158,3 +159,61 @@ def markdown(rows: list[Row], reference: str, new: str) -> str:
         f"{sum(rejected)} of {len(rows)} rows differ at 5% after Holm's correction."
     )
     return "\n".join(lines) + "\n"
+
+
+#: Record keys that name when, where and with what a run was made, not what it measured.
+CIRCUMSTANCES = frozenset(
+    {"command", "commit", "dirty", "versions", "settings", "schema", "ensemble"}
+    | {"wall_s", "steps_per_s"}
+)
+
+
+def _measured(a, b):
+    """The values of the keys both records have, but the circumstances (a newer commit adds
+    keys; their values are new, not changed), as a pair to compare."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        keys = sorted((set(a) & set(b)) - CIRCUMSTANCES)
+        pairs = {k: _measured(a[k], b[k]) for k in keys}
+        return {k: p[0] for k, p in pairs.items()}, {k: p[1] for k, p in pairs.items()}
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        pairs = [_measured(x, y) for x, y in zip(a, b, strict=True)]
+        return [p[0] for p in pairs], [p[1] for p in pairs]
+    return a, b
+
+
+def _curve_rows(path: Path) -> list[dict]:
+    """A ``curve.csv``'s rows without the wall-clock column."""
+    with path.open() as f:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+
+
+def identical(reference: Path, new: Path) -> tuple[int, list[str]]:
+    """Does ``new`` repeat ``reference`` number for number? Every ``summary.json`` of the
+    reference (its measured keys, ``_measured``), every ``curve.csv`` (but wall-clock time),
+    every other ``.csv`` table and every ``.npz`` (byte for byte) must have its twin at the
+    same place under ``new``.
+
+    Returns:
+        (files compared, one line per file that is missing or differs).
+    """
+    reference, new = Path(reference), Path(new)
+    compared, problems = 0, []
+    for ref in sorted(
+        [*reference.rglob("summary.json"), *reference.rglob("*.csv"), *reference.rglob("*.npz")]
+    ):
+        rel = ref.relative_to(reference)
+        twin = new / rel
+        compared += 1
+        if not twin.is_file():
+            problems.append(f"{rel}: missing")
+        elif ref.name == "summary.json":
+            a, b = _measured(json.loads(ref.read_text()), json.loads(twin.read_text()))
+            keys = sorted(k for k in a if a[k] != b[k])
+            if keys:
+                problems.append(f"{rel}: {', '.join(keys)} differ")
+        elif ref.name == "curve.csv":
+            if _curve_rows(ref) != _curve_rows(twin):
+                problems.append(f"{rel}: rows differ")
+        elif ref.read_bytes() != twin.read_bytes():
+            problems.append(f"{rel}: bytes differ")
+    return compared, problems

@@ -81,3 +81,47 @@ def test_a_family_cell_loads_as_a_study_and_the_command_compares_two(tmp_path, c
     assert "9 of 9 IQMs" in capsys.readouterr().out
     with pytest.raises(UsageError, match="no study results"):
         load_study(tmp_path)
+
+
+def _record_folder(root, accuracy: float = 0.5, wall: float = 1.0, extra: dict | None = None):
+    """One run folder as a study writes it: a summary, a curve, a table and an array file."""
+    run = root / "seed0" / "adapt-dqn"
+    run.mkdir(parents=True)
+    summary = {"commit": str(wall), "wall_s": wall, "final_evaluation": {"accuracy": accuracy}}
+    (run / "summary.json").write_text(json.dumps(summary | (extra or {})))
+    (run / "curve.csv").write_text(f"steps,wall_s,accuracy\n0,{wall},{accuracy}\n")
+    (root / "table.csv").write_text("a,b\n1,2\n")
+    (root / "q.npz").write_bytes(b"\x00\x01")
+
+
+def test_identical_ignores_time_commit_and_new_keys_and_names_every_changed_file(tmp_path) -> None:
+    from intersection_adapt.analysis.compare import identical
+
+    _record_folder(tmp_path / "a")
+    _record_folder(tmp_path / "b", wall=9.0, extra={"median_wait_s": 1.2})  # later, newer code
+    assert identical(tmp_path / "a", tmp_path / "b") == (4, [])
+    _record_folder(tmp_path / "c", accuracy=0.6)
+    (tmp_path / "c" / "q.npz").write_bytes(b"\x00\x02")
+    (tmp_path / "c" / "table.csv").unlink()
+    compared, problems = identical(tmp_path / "a", tmp_path / "c")
+    assert compared == 4
+    assert problems == [
+        "q.npz: bytes differ",
+        "seed0/adapt-dqn/curve.csv: rows differ",
+        "seed0/adapt-dqn/summary.json: final_evaluation differ",
+        "table.csv: missing",
+    ]
+
+
+def test_the_identical_command_prints_its_count_and_refuses_what_is_not_a_folder(
+    tmp_path, capsys
+) -> None:
+    _record_folder(tmp_path / "a")
+    _record_folder(tmp_path / "b", wall=3.0)
+    assert compare_main(["--identical", str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    assert "4 of 4 files of" in capsys.readouterr().out
+    with pytest.raises(UsageError, match="is not a folder"):
+        compare_main(["--identical", str(tmp_path / "a"), str(tmp_path / "nowhere")])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(UsageError, match="no run records"):
+        compare_main(["--identical", str(tmp_path / "empty"), str(tmp_path / "b")])

@@ -297,3 +297,72 @@ def test_sampling_keeps_each_state_with_its_probability_and_in_episode_order(fam
         family, gt.expert_policy(80.0), seeds, 5, 0.05, np.random.default_rng(0)
     )
     assert sparse.n == 5
+
+
+# Written against the survivors of mutmut run 6 (docs/testing.md).
+
+
+def test_estimate_rolls_out_only_the_pairs_asked_each_future_once(states) -> None:
+    """Two pairs, never converged (``se_share`` 0), so 2 then 2 then 4 roll-outs each: every
+    pair's roll-out indices ``pair * maximum + j`` are ``j = 0..7`` once, none repeated."""
+    seen: list[int] = []
+
+    def seed_of(index: np.ndarray) -> np.ndarray:
+        seen.extend(int(i) for i in index)
+        return 1000 + index
+
+    pairs = np.array([[3, 1], [0, 0]])
+    est = gt.estimate(states, 80.0, GAMMA, seed_of, 2, 8, 0.0, pairs=pairs)
+    assert sorted(seen) == list(range(16))
+    np.testing.assert_array_equal(est.rollouts, [8, 8])
+    one = gt.returns(states, np.repeat([3], 8), np.ones(8, int), 1000 + np.arange(8), 80.0, GAMMA)
+    assert est.q[0] == pytest.approx(one.mean(), rel=1e-12)
+
+
+def test_the_determinism_record_names_its_pairs_and_measures_differences_not_sums(states) -> None:
+    check = gt.determinism_check(states, 80.0, GAMMA, 3)
+    assert check["pairs"] == 6  # three scenes, both actions
+    assert check["max_abs_replay_difference"] == 0.0
+    rows, acts = np.repeat(np.arange(3), 2), np.tile([0, 1], 3)
+    first = gt.returns(states, rows, acts, None, 80.0, GAMMA)
+    reseeded = gt.returns(states, rows, acts, np.arange(6) + 1, 80.0, GAMMA)
+    assert check["max_abs_reseeded_difference"] == float(np.abs(first - reseeded).max())
+
+
+def test_decompose_weighs_both_actions_errors_and_counts_clear_states_strictly() -> None:
+    q = np.array([[0.0, 3.0], [0.0, 2.0], [0.0, 1.0]])
+    se = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.0]])  # gap_se 1, 1, 0.5
+    hat = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    d = gt.decompose(hat, q, se)
+    # |gap| 3 > 2, 2 = 2 is not clear (strict), 1 = 2 * 0.5 is not clear: one clear state
+    assert d["clear_states"] == 1 and d["agreement"] == 1.0
+    assert np.isnan(gt.decompose(hat, q, np.ones_like(q) * 10)["agreement"])  # none clear
+
+
+def test_sampling_moves_through_the_seeds_and_keeps_only_live_scenes(family) -> None:
+    """``batch=1``: each episode in turn, so three short episodes run out with an error that
+    counts them; keep_prob 1 past every termination keeps live scenes only."""
+    seeds = [800, 801, 802]
+    with pytest.raises(ValueError, match="3 episodes gave"):
+        gt.sample_states(
+            family, gt.expert_policy(80.0), seeds, 10_000, 1.0, np.random.default_rng(0), batch=1
+        )
+    every = gt.sample_states(
+        family, gt.expert_policy(80.0), seeds * 10, 200, 1.0, np.random.default_rng(0), batch=2
+    )
+    out = every.take(np.arange(every.n))._outcome(every.ego_x.copy())
+    assert every.n == 200 and not out["terminated"].any()
+    assert all(isinstance(g, np.random.Generator) for g in every.rngs)
+
+
+def test_sampling_draws_one_keep_per_scene_and_batches_64_by_default(family) -> None:
+    seeds = list(range(900, 1000))
+    got = gt.sample_states(family, gt.expert_policy(80.0), seeds, 20, 0.5, np.random.default_rng(0))
+    first = BatchedCrossing(family, 20)
+    for i in range(20):
+        first.reset_scene(i, seeds[i])
+    assert not np.array_equal(got.observe(), first.observe())  # not simply the first 20 scenes
+    same = gt.sample_states(
+        family, gt.expert_policy(80.0), seeds, 20, 0.5, np.random.default_rng(0), batch=64
+    )
+    np.testing.assert_array_equal(got.observe(), same.observe())

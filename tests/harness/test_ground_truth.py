@@ -330,11 +330,11 @@ def test_the_determinism_record_names_its_pairs_and_measures_differences_not_sum
 
 
 def test_decompose_weighs_both_actions_errors_and_counts_clear_states_strictly() -> None:
-    q = np.array([[0.0, 3.0], [0.0, 2.0], [0.0, 1.0]])
-    se = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.0]])  # gap_se 1, 1, 0.5
-    hat = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    q = np.array([[0.0, 3.0], [0.0, 2.0], [0.0, 1.0], [0.0, 1.0]])
+    se = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.0], [0.0, 0.6]])  # gap_se 1, 1, 0.5, 0.6
+    hat = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, 1.0], [1.0, 0.0]])
     d = gt.decompose(hat, q, se)
-    # |gap| 3 > 2, 2 = 2 is not clear (strict), 1 = 2 * 0.5 is not clear: one clear state
+    # |gap| 3 > 2 is clear; 2 = 2 * 1 and 1 = 2 * 0.5 are not (strict); 1 < 2 * 0.6 is not
     assert d["clear_states"] == 1 and d["agreement"] == 1.0
     assert np.isnan(gt.decompose(hat, q, np.ones_like(q) * 10)["agreement"])  # none clear
 
@@ -356,13 +356,35 @@ def test_sampling_moves_through_the_seeds_and_keeps_only_live_scenes(family) -> 
 
 
 def test_sampling_draws_one_keep_per_scene_and_batches_64_by_default(family) -> None:
-    seeds = list(range(900, 1000))
+    """At the first step, the kept scenes are those whose own draw fell below keep_prob (one
+    draw per scene, in row order); past the first 64 episodes, the default batch decides."""
+    seeds = list(range(900, 1100))
     got = gt.sample_states(family, gt.expert_policy(80.0), seeds, 20, 0.5, np.random.default_rng(0))
-    first = BatchedCrossing(family, 20)
-    for i in range(20):
+    first = BatchedCrossing(family, 64)
+    for i in range(64):
         first.reset_scene(i, seeds[i])
-    assert not np.array_equal(got.observe(), first.observe())  # not simply the first 20 scenes
-    same = gt.sample_states(
-        family, gt.expert_policy(80.0), seeds, 20, 0.5, np.random.default_rng(0), batch=64
-    )
-    np.testing.assert_array_equal(got.observe(), same.observe())
+    rows = np.flatnonzero(np.random.default_rng(0).random(64) < 0.5)[:20]
+    np.testing.assert_array_equal(got.observe(), first.observe()[rows])
+    args = (family, gt.expert_policy(80.0), seeds, 60, 0.02)
+    default = gt.sample_states(*args, np.random.default_rng(1))
+    explicit = gt.sample_states(*args, np.random.default_rng(1), batch=64)
+    np.testing.assert_array_equal(default.observe(), explicit.observe())
+
+
+def test_sampling_follows_the_policy_it_is_given_on_its_observations(family) -> None:
+    """Policies that read their observations: one that always waits keeps the ego where it
+    started in every kept state; one that always goes moves it."""
+
+    def wait(sim, obs: np.ndarray) -> np.ndarray:
+        return (obs[:, 0] > 1e9).astype(int)  # reads obs, always 0 (stop)
+
+    def go(sim, obs: np.ndarray) -> np.ndarray:
+        return (obs[:, 0] < 1e9).astype(int)  # reads obs, always 1 (go)
+
+    seeds, rng = list(range(900, 910)), np.random.default_rng(0)
+    start = BatchedCrossing(family, 1)
+    start.reset_scene(0, 900)
+    waited = gt.sample_states(family, wait, seeds, 100, 1.0, rng)
+    np.testing.assert_array_equal(waited.ego_x, np.full(waited.n, start.ego_x[0]))
+    went = gt.sample_states(family, go, seeds, 20, 1.0, rng)
+    assert (went.ego_x != start.ego_x[0]).any()

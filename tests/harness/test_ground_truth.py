@@ -314,9 +314,45 @@ def test_estimate_rolls_out_only_the_pairs_asked_each_future_once(states) -> Non
     pairs = np.array([[3, 1], [0, 0]])
     est = gt.estimate(states, 80.0, GAMMA, seed_of, 2, 8, 0.0, pairs=pairs)
     assert sorted(seen) == list(range(16))
+    assert est.q.shape == est.se.shape == est.rollouts.shape == est.converged.shape == (2,)
     np.testing.assert_array_equal(est.rollouts, [8, 8])
     one = gt.returns(states, np.repeat([3], 8), np.ones(8, int), 1000 + np.arange(8), 80.0, GAMMA)
     assert est.q[0] == pytest.approx(one.mean(), rel=1e-12)
+    assert est.se[0] == pytest.approx(one.std(ddof=1) / np.sqrt(8), rel=1e-9)
+    assert est.spread == pytest.approx(float(est.q.std()), rel=1e-12)
+    np.testing.assert_array_equal(est.converged, [False, False])  # se_share 0: never
+
+
+def test_estimate_is_the_same_in_small_chunks_and_stops_each_pair_when_it_converges(
+    states, monkeypatch
+) -> None:
+    """Roll-outs computed 3 rows at a time give the same values. Of these five pairs only
+    (30, stop) has a random future (its standard error after 4 roll-outs 0.140, after 16
+    0.114; the spread of the values about 5.45): a target of 0.03 x spread (0.16) stops it
+    after the first round, 0.02 (0.11) never does, and it runs to the cap."""
+
+    def seed_of(index: np.ndarray) -> np.ndarray:
+        return 2000 + index
+
+    pairs = np.array([[1, 0], [2, 1], [5, 1], [30, 0], [33, 1]])
+    whole = gt.estimate(states, 120.0, GAMMA, seed_of, 4, 16, 0.0, pairs=pairs)
+    monkeypatch.setattr(gt, "CHUNK_ROWS", 3)
+    chunked = gt.estimate(states, 120.0, GAMMA, seed_of, 4, 16, 0.0, pairs=pairs)
+    np.testing.assert_array_equal(chunked.q, whole.q)
+    np.testing.assert_array_equal(chunked.se, whole.se)
+    stops = gt.estimate(states, 120.0, GAMMA, seed_of, 4, 16, 0.03, pairs=pairs)
+    np.testing.assert_array_equal(stops.rollouts, [4, 4, 4, 4, 4])
+    assert stops.converged.all() and stops.se[3] > 0.1
+    capped = gt.estimate(states, 120.0, GAMMA, seed_of, 4, 16, 0.02, pairs=pairs)
+    np.testing.assert_array_equal(capped.rollouts, [4, 4, 4, 16, 4])
+    np.testing.assert_array_equal(capped.converged, [True, True, True, False, True])
+
+
+def test_the_standard_error_is_the_sample_deviation_over_root_k() -> None:
+    x = np.array([[1.0, 3.0], [2.0, 2.0], [0.0, 5.0]])
+    mean, se = gt._mean_se(x.sum(axis=1), (x**2).sum(axis=1), np.array([2, 2, 2]))
+    np.testing.assert_allclose(mean, x.mean(axis=1))
+    np.testing.assert_allclose(se, x.std(axis=1, ddof=1) / np.sqrt(2))
 
 
 def test_the_determinism_record_names_its_pairs_and_measures_differences_not_sums(states) -> None:

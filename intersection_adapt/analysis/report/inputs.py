@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from intersection_adapt import provenance
-from intersection_adapt.analysis import family, power
+from intersection_adapt.analysis import dose, family, power
 from intersection_adapt.analysis.claims import (
     CrossingResults,
     DoseResults,
@@ -188,14 +188,20 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
 
 
 def ground_truths(folder: Path) -> tuple[tuple[str, dict], ...]:
-    """The Monte-Carlo ground truth records of a dose folder as (direction, record): its own
-    (direction ``""``), or else one per direction subfolder (``80-160/``, ...), sorted; none
-    for the grid."""
-    marker = Path("ground-truth") / "summary.json"
-    if (folder / marker).is_file():
-        return (("", json.loads((folder / marker).read_text())),)
-    subs = sorted(p for p in folder.iterdir() if (p / marker).is_file()) if folder.is_dir() else []
-    return tuple((p.name, json.loads((p / marker).read_text())) for p in subs)
+    """The Monte-Carlo ground truth records of a dose folder's studies (``crossing_folders``)
+    as (direction, record): the folder's own (direction ``""``), or one per direction
+    subfolder (``80-160/``, ...), sorted; none for the grid."""
+    try:
+        studies = dose.crossing_folders(folder)
+    except ValueError:  # no study with a ground truth: the grid's folder
+        return ()
+    return tuple(
+        (
+            "" if study == Path(folder) else study.name,
+            json.loads((study / "ground-truth" / "summary.json").read_text()),
+        )
+        for study in studies
+    )
 
 
 def _interventions(folder: Path) -> tuple[str, str] | None:

@@ -163,22 +163,29 @@ def markdown(rows: list[Row], reference: str, new: str) -> str:
 
 #: Record keys that name when, where and with what a run was made, not what it measured.
 CIRCUMSTANCES = frozenset(
-    {"command", "commit", "dirty", "versions", "settings", "schema", "ensemble"}
-    | {"wall_s", "steps_per_s"}
+    {
+        "command",
+        "commit",
+        "dirty",
+        "versions",
+        "settings",
+        "schema",
+        "ensemble",
+        "wall_s",
+        "steps_per_s",
+    }
 )
 
 
-def _measured(a, b):
-    """The values of the keys both records have, but the circumstances (a newer commit adds
-    keys; their values are new, not changed), as a pair to compare."""
+def _same(a, b) -> bool:
+    """Equal in what both records measured: dicts over the keys both have but the
+    circumstances (a newer commit adds keys; their values are new, not changed), lists of one
+    length item by item, anything else by ``==``."""
     if isinstance(a, dict) and isinstance(b, dict):
-        keys = sorted((set(a) & set(b)) - CIRCUMSTANCES)
-        pairs = {k: _measured(a[k], b[k]) for k in keys}
-        return {k: p[0] for k, p in pairs.items()}, {k: p[1] for k, p in pairs.items()}
+        return all(_same(a[k], b[k]) for k in (set(a) & set(b)) - CIRCUMSTANCES)
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        pairs = [_measured(x, y) for x, y in zip(a, b, strict=True)]
-        return [p[0] for p in pairs], [p[1] for p in pairs]
-    return a, b
+        return all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
 
 
 def _curve_rows(path: Path) -> list[dict]:
@@ -189,7 +196,7 @@ def _curve_rows(path: Path) -> list[dict]:
 
 def identical(reference: Path, new: Path) -> tuple[int, list[str]]:
     """Does ``new`` repeat ``reference`` number for number? Every ``summary.json`` of the
-    reference (its measured keys, ``_measured``), every ``curve.csv`` (but wall-clock time),
+    reference (its measured keys, ``_same``), every ``curve.csv`` (but wall-clock time),
     every other ``.csv`` table and every ``.npz`` (byte for byte) must have its twin at the
     same place under ``new``.
 
@@ -197,18 +204,18 @@ def identical(reference: Path, new: Path) -> tuple[int, list[str]]:
         (files compared, one line per file that is missing or differs).
     """
     reference, new = Path(reference), Path(new)
-    compared, problems = 0, []
-    for ref in sorted(
+    files = sorted(
         [*reference.rglob("summary.json"), *reference.rglob("*.csv"), *reference.rglob("*.npz")]
-    ):
+    )
+    problems = []
+    for ref in files:
         rel = ref.relative_to(reference)
         twin = new / rel
-        compared += 1
         if not twin.is_file():
             problems.append(f"{rel}: missing")
         elif ref.name == "summary.json":
-            a, b = _measured(json.loads(ref.read_text()), json.loads(twin.read_text()))
-            keys = sorted(k for k in a if a[k] != b[k])
+            a, b = json.loads(ref.read_text()), json.loads(twin.read_text())
+            keys = sorted(k for k in (set(a) & set(b)) - CIRCUMSTANCES if not _same(a[k], b[k]))
             if keys:
                 problems.append(f"{rel}: {', '.join(keys)} differ")
         elif ref.name == "curve.csv":
@@ -216,4 +223,4 @@ def identical(reference: Path, new: Path) -> tuple[int, list[str]]:
                 problems.append(f"{rel}: rows differ")
         elif ref.read_bytes() != twin.read_bytes():
             problems.append(f"{rel}: bytes differ")
-    return compared, problems
+    return len(files), problems

@@ -77,6 +77,7 @@ def test_the_permutation_test_shuffles_only_within_kinds() -> None:
     assert dose.within_kind_permutation(q[:11], noise[:11], kinds[:11], resamples=999) > 0.05
 
 
+@pytest.mark.whole  # trains the grid's bases; the tests below read its tables by hand
 def test_the_grid_dose_study_end_to_end(tmp_path, capsys) -> None:
     """A tiny budget through both commands: every base is retrained by every regime and seed,
     and the verdict table names each kind's number of bases."""
@@ -384,3 +385,60 @@ def test_the_splits_cells_are_reported_and_do_not_decide() -> None:
     )
     results["policy+expert, 80 -> 160 px"]["mse_expert"] = cell("does not hold")
     assert dose.experiment_verdict(results) == Verdict.FAILS
+
+
+def _grid_dose_folder(root, bases: int = 6) -> None:
+    """``python -m grid --dose``'s two tables by hand: base i of each kind has MSEq 10 i + 1,
+    MSE* i, and under each regime two retraining seeds whose costs and AUCs are known."""
+    rows = ["base,kind,seed,episodes,mse_star,mse_q"]
+    runs = ["base,regime,retrain_seed,epi,epi_censored,final_accuracy,auc"]
+    for k, kind in enumerate(("policy", "random")):
+        for i in range(bases):
+            b = k * bases + i
+            rows.append(f"{b},{kind},{i},20000,{i},{10 * i + 1}")
+            for regime, shift in (("policy+expert", 0), ("random+expert", 1000)):
+                for s in range(2):
+                    cost = 100 * i + 10 * s + shift + k
+                    epi = cost // 2  # not the column read: the censored one is
+                    runs.append(f"{b},{regime},{s},{epi},{cost},1.0,{0.5 + 0.1 * s}")
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "bases.csv").write_text("\n".join(rows) + "\n")
+    # the runs in another order than the bases: they are matched by base, not by position
+    (root / "runs.csv").write_text("\n".join([runs[0], *reversed(runs[1:])]) + "\n")
+
+
+def test_the_grid_dose_folder_is_read_per_base_by_hand(tmp_path) -> None:
+    _grid_dose_folder(tmp_path, bases=3)
+    d = dose.load_grid_dose(tmp_path)
+    assert list(d) == ["random+expert", "policy+expert"]  # the order of runs.csv
+    p = d["policy+expert"]
+    assert p["kind"].tolist() == ["policy"] * 3 + ["random"] * 3
+    assert p["mse_q"].tolist() == [1.0, 11.0, 21.0] * 2
+    assert p["mse_star"].tolist() == [0.0, 1.0, 2.0] * 2
+    # the mean over the two seeds' censored episodes: 100 i + 5 (+ 1 for the second kind)
+    assert p["cost"].tolist() == [5.0, 105.0, 205.0, 6.0, 106.0, 206.0]
+    assert d["random+expert"]["cost"].tolist() == [1005.0, 1105.0, 1205.0, 1006.0, 1106.0, 1206.0]
+    assert p["auc"] == pytest.approx([0.55] * 6, abs=1e-12)
+
+
+def test_the_grid_study_gives_two_cells_per_regime_and_a_figure_each(tmp_path) -> None:
+    _grid_dose_folder(tmp_path)
+    block, text = dose.summarise(tmp_path, resamples=50)
+    assert list(block["results"]) == ["random+expert", "policy+expert"]
+    for regime in block["results"]:
+        assert list(block["results"][regime]) == ["mse_q", "mse_star"]
+        assert (tmp_path / f"dose_{regime}.png").stat().st_size > 0
+    cell = block["results"]["policy+expert"]["mse_q"]
+    # cost rises with the Q error inside each kind, exactly: every within-kind rank agrees
+    assert cell["spearman"][0] == pytest.approx(1.0)
+    assert cell["n_per_kind"] == {"policy": 6, "random": 6}
+    lines = text.splitlines()
+    assert [row.split(" | ")[:3] for row in lines[4:8]] == [
+        ["| random+expert", "mse_q", "policy 6, random 6"],
+        ["| random+expert", "mse_star", "policy 6, random 6"],
+        ["| policy+expert", "mse_q", "policy 6, random 6"],
+        ["| policy+expert", "mse_star", "policy 6, random 6"],
+    ]
+    verdicts = [c["verdict"] for by in block["results"].values() for c in by.values()]
+    assert block["verdict"] == dose.combined_verdict(verdicts)
+    assert lines[-1] == f"Experiment verdict (every cell must hold): **{block['verdict']}**"

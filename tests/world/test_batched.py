@@ -1,10 +1,11 @@
 """The batched simulator against the highway-env scene: the same seeds and actions give the same
-observations, rewards, terminations and gap, over whole episodes, for every rule and observation
-mode; and the VecEnv around it behaves as SB3's DummyVecEnv of highway-env crossings."""
+observations, rewards, terminations, gap, rejected gaps and waiting time, over whole episodes,
+for every rule and observation mode; and the VecEnv around it behaves as SB3's DummyVecEnv of
+highway-env crossings. The episodes are replayed from a recording of highway-env
+(``highway_episodes.py``, in milliseconds), and a ``whole`` test plays them again on highway-env
+and requires the recording."""
 
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import pytest
@@ -14,142 +15,92 @@ from intersection_adapt.config import load_scenario
 from intersection_adapt.harness.evaluate import evaluate, evaluate_batched, expert_batch
 from intersection_adapt.harness.vecenv import BatchedVecEnv
 from intersection_adapt.seeds import eval_seeds
-from intersection_adapt.vocab import FlagMode
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 from intersection_adapt.world.env import make_env
 from intersection_adapt.world.expert import GapExpert
+from tests.world import highway_episodes
 
 TOL = 1e-9
-SEEDS = list(range(8))
-POLICIES = ("expert", "random", "go", "stop")  # safe crossings, mixed, collisions, frozen
+FROZEN = OUTCOMES.index("frozen")
+CASES = {c.name: c for c in highway_episodes.cases()}
+RECORDED = highway_episodes.load()
 
 
-def _actions(policy: str, sim: BatchedCrossing, gap: float, rng) -> np.ndarray:
-    if policy == "expert":
-        return sim.expert_actions(gap)
-    if policy == "random":
-        return (rng.random(sim.n) < 0.15).astype(np.int64)
-    return np.full(sim.n, 1 if policy == "go" else 0)
-
-
-@pytest.mark.parametrize("flags", list(FlagMode))
-@pytest.mark.parametrize("gap", [80.0, 100.0, 120.0])
-@pytest.mark.parametrize("policy", POLICIES)
-def test_whole_episodes_agree_with_the_highway_env_scene(gap, policy, flags) -> None:
-    scenario = load_scenario("smoke" if policy == "stop" else "gap80").with_gap(gap)
-    scenario = scenario.with_flags(flags)
-    sim = BatchedCrossing(scenario, len(SEEDS))
-    envs = [make_env(scenario) for _ in SEEDS]
-    reference = []
-    for i, seed in enumerate(SEEDS):
+def _replay(case: highway_episodes.Case, rec: dict[str, np.ndarray]) -> None:
+    """Play the recorded actions on ``BatchedCrossing`` and require, at every step of every
+    live scene, what highway-env returned and what its experts would have done (the arrays are
+    padded as ``highway_episodes.record`` pads them and compared whole, once per field)."""
+    sim = BatchedCrossing(case.build(), len(case.seeds))
+    for i, seed in enumerate(case.seeds):
         sim.reset_scene(i, seed)
-        reference.append(envs[i].reset(seed=seed)[0])
-    np.testing.assert_allclose(sim.observe(), np.array(reference), atol=TOL, rtol=0)
-    rng, done, outcomes, steps = np.random.default_rng(7), np.zeros(len(SEEDS), bool), {}, 0
-    while not done.all():
-        actions = _actions(policy, sim, gap, rng)
-        out = sim.step(actions, active=~done)
-        for i in np.flatnonzero(~done):
-            if policy == "expert":
-                assert actions[i] == GapExpert(gap).act(envs[i])
-            obs, _, terminated, _, info = envs[i].step(int(actions[i]))
-            np.testing.assert_allclose(out["obs"][i], obs, atol=TOL, rtol=0)
-            assert out["reward"][i] == info["reward_unscaled"]
-            assert bool(out["terminated"][i]) == terminated
-            assert OUTCOMES[out["outcome"][i]] == info["outcome"]
-            if info["gap_px"] is None:
-                assert np.isnan(out["gap_px"][i])
-            else:
-                assert abs(out["gap_px"][i] - info["gap_px"]) <= TOL or out["gap_px"][i] == np.inf
-            if terminated:
-                done[i] = True
-                outcomes[i] = info["outcome"]
-        steps += 1
-        assert steps < 400
+    pad = highway_episodes.blank(sim.n, len(case.expert_gaps), rec["obs"].shape[2])
+    played = {key: [] for key in pad}
+    first, done = sim.observe(), np.zeros(sim.n, bool)
+    for t in range(rec["actions"].shape[1]):
+        a = ~done
+        experts = np.stack([sim.expert_actions(g) for g in case.expert_gaps], axis=1)
+        out = sim.step(np.where(a, rec["actions"][:, t], 0), active=a)
+        out = {**out, "actions": rec["actions"][:, t], "experts": experts}
+        for key, value in pad.items():
+            live = a.reshape(-1, *([1] * (value.ndim - 1)))
+            played[key].append(np.where(live, out[key], value))
+        done |= out["terminated"]
+    assert done.all()
+    got = {key: np.stack(v, axis=1) for key, v in played.items()}
+    np.testing.assert_allclose(first, rec["obs"][:, 0], atol=TOL, rtol=0)
+    np.testing.assert_allclose(got["obs"], rec["obs"][:, 1:], atol=TOL, rtol=0, err_msg="obs")
+    np.testing.assert_allclose(got["wait_s"], rec["wait_s"], atol=1e-12, rtol=0)
+    for key in ("experts", "reward", "terminated", "outcome", "rejected_gaps"):
+        np.testing.assert_array_equal(got[key], rec[key], err_msg=key)
+    gap, ref = got["gap_px"], rec["gap_px"]
+    entered = ~np.isnan(ref)
+    np.testing.assert_array_equal(np.isnan(gap), ~entered, err_msg="gap logged")
+    gap, ref = gap[entered], ref[entered]
+    assert ((gap == ref) | (np.abs(gap - ref) <= TOL) | (gap == np.inf)).all()
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_whole_episodes_agree_with_the_recorded_highway_env_scene(name) -> None:
+    """Every policy, rule and mode of the original scene; the family's mixed headways (bunched
+    and free cars, drawn alike at the first fill and at every spawn); and patience (both
+    simulators count the same rejected gaps and waiting time, and end the same episodes frozen
+    at the k-th rejection), replayed from ``highway_episodes.npz``."""
+    _replay(CASES[name], RECORDED[name])
+
+
+def _outcomes(rec: dict[str, np.ndarray]) -> set[str]:
+    return {OUTCOMES[o] for o in rec["outcome"][rec["terminated"]]}
+
+
+def test_the_recorded_cases_cover_what_they_stand_for() -> None:
+    """Each policy ends the episodes it is there for: the expert crosses safely, always going
+    collides, always waiting runs out the limit, and patience freezes some episodes at the k-th
+    rejection and lets others cross having rejected fewer."""
+    assert set(RECORDED) == set(CASES)
     expected = {"expert": {"safe"}, "go": {"collision", "safe", "unsafe"}, "stop": {"frozen"}}
-    if policy in expected:
-        assert set(outcomes.values()) <= expected[policy]
-    if policy == "go":
-        assert "collision" in outcomes.values()  # crashes and their impacts are covered
+    for name, case in CASES.items():
+        outcomes = _outcomes(RECORDED[name])
+        if case.policy in expected:
+            assert outcomes <= expected[case.policy], name
+        if case.policy == "go":
+            assert "collision" in outcomes, name  # crashes and their impacts are covered
+        if case.policy == "patience":
+            rec, k = RECORDED[name], case.patience
+            ended = rec["terminated"]
+            rejected, frozen = rec["rejected_gaps"][ended], rec["outcome"][ended] == FROZEN
+            assert frozen.any() and (rejected[frozen] == k).all(), name
+            assert (rejected <= k).all() and (k == 1 or ((rejected > 0) & (rejected < k)).any())
 
 
-@pytest.mark.parametrize("flags", list(FlagMode))
-@pytest.mark.parametrize("gap", [100.0, 160.0])
-def test_the_family_scene_agrees_with_the_highway_env_scene(gap, flags) -> None:
-    """The family's mixed headways (bunched and free cars) are drawn alike in both simulators,
-    at the first fill and at every spawn, over whole expert episodes of up to 120 s."""
-    scenario = load_scenario("family").with_gap(gap).with_flags(flags)
-    seeds = list(range(4))
-    sim = BatchedCrossing(scenario, len(seeds))
-    envs = [make_env(scenario) for _ in seeds]
-    for i, seed in enumerate(seeds):
-        sim.reset_scene(i, seed)
-        envs[i].reset(seed=seed)
-    done = np.zeros(len(seeds), bool)
-    while not done.all():
-        actions = sim.expert_actions(gap)
-        out = sim.step(actions, active=~done)
-        for i in np.flatnonzero(~done):
-            obs, _, terminated, _, info = envs[i].step(int(actions[i]))
-            np.testing.assert_allclose(out["obs"][i], obs, atol=TOL, rtol=0)
-            assert OUTCOMES[out["outcome"][i]] == info["outcome"]
-            done[i] = terminated
-    assert all(envs[i].unwrapped.crossed for i in range(len(seeds)))
-
-
-MODES = list(FlagMode)
-PATIENCE_RULES = (80.0, 120.0, 160.0)
-#: k x rule x mode as a Latin square: every pair of the three appears, in 9 cases.
-PATIENCE_CASES = [
-    (k, rule, MODES[(k + j) % len(MODES)])
-    for k in (1, 2, 3)
-    for j, rule in enumerate(PATIENCE_RULES)
-]
-
-
-def _patience_actions(sim: BatchedCrossing, rule: float) -> np.ndarray:
-    """Scene 0 the 160-px expert (over-cautious under laxer rules), 1 the rule's own expert, 2
-    the 80-px expert, and scene 2 + m (m = 1, 2, 3) the rule's expert once it has let m
-    acceptable gaps pass."""
-    actions = sim.expert_actions(rule)
-    for i, g in enumerate((160.0, rule, 80.0)):
-        actions[i] = sim.expert_actions(g)[i]
-    m = np.arange(sim.n) - 2
-    actions[(m > 0) & (sim.rejected < m)] = 0
-    return actions
-
-
-@pytest.mark.parametrize(("k", "rule", "flags"), PATIENCE_CASES)
-def test_patience_agrees_with_the_highway_env_rule(k, rule, flags) -> None:
-    """``[rule] patience_gaps = k``: both simulators count the same rejected gaps and waiting
-    time at every step, and end the same episodes frozen at the k-th rejection."""
-    base = load_scenario("family").with_gap(rule).with_flags(flags)
-    scenario = dataclasses.replace(base, rule=dataclasses.replace(base.rule, patience_gaps=k))
-    seeds = list(range(6))
-    sim = BatchedCrossing(scenario, len(seeds))
-    envs = [make_env(scenario) for _ in seeds]
-    for i, seed in enumerate(seeds):
-        sim.reset_scene(i, seed)
-        envs[i].reset(seed=seed)
-    done, rejected, impatient = np.zeros(len(seeds), bool), [], 0
-    while not done.all():
-        actions = _patience_actions(sim, rule)
-        out = sim.step(actions, active=~done)
-        for i in np.flatnonzero(~done):
-            obs, _, terminated, _, info = envs[i].step(int(actions[i]))
-            np.testing.assert_allclose(out["obs"][i], obs, atol=TOL, rtol=0)
-            assert out["reward"][i] == info["reward_unscaled"]
-            assert OUTCOMES[out["outcome"][i]] == info["outcome"]
-            assert bool(out["terminated"][i]) == terminated
-            assert out["rejected_gaps"][i] == info["rejected_gaps"] <= k
-            assert out["wait_s"][i] == pytest.approx(info["wait_s"], abs=1e-12)
-            if terminated:
-                done[i] = True
-                rejected.append(info["rejected_gaps"])
-                if info["outcome"] == "frozen":
-                    assert info["rejected_gaps"] == k and envs[i].unwrapped.time < 119.9
-                    impatient += 1
-    assert impatient >= 1 and (k == 1 or any(0 < r < k for r in rejected))
+@pytest.mark.whole
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_recorded_episodes_are_what_highway_env_plays_now(name) -> None:
+    """The recording is the scene's: every case played again on highway-env gives the stored
+    arrays (re-record with ``python -m tests.world.highway_episodes`` after a scene change)."""
+    fresh, stored = highway_episodes.record(CASES[name]), RECORDED[name]
+    assert set(fresh) == set(stored)
+    for key, value in fresh.items():
+        np.testing.assert_allclose(value, stored[key], atol=TOL, rtol=0, err_msg=key)
 
 
 def test_the_vecenv_matches_a_dummy_vecenv_of_highway_envs_across_resets() -> None:

@@ -569,6 +569,9 @@ def test_the_central_claims_text_by_hand() -> None:
         "-0.30 [-0.60, -0.10] -> does not hold (every cell must hold)"
     )
     assert m.verdict == C.FAILS  # a missing study does not stop a failing one from deciding
+    for split in ("value", "advantage", "disagreement"):  # shown in the dose table, not here
+        crossing["results"]["policy+expert"][split] = {"spearman": [0.9, 0.8, 0.99]}
+    assert C.closer_q_adapts_faster(C.DoseResults(None, crossing), CFG).text == m.text
 
 
 def test_the_dqn_base_claim_counts_rows_and_needs_more_than_half() -> None:

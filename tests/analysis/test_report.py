@@ -55,6 +55,29 @@ def test_an_intervention_section_names_its_run_records_commit_not_its_analysis(t
     assert _interventions(tmp_path)[1] == f"{'a' * 40} and {'b' * 40}"
 
 
+def test_an_intervention_section_says_whether_its_commit_is_the_reports() -> None:
+    """Of the report's commit, the section says so; of another, it says it is its own."""
+    from intersection_adapt.analysis.report import markdown
+    from intersection_adapt.analysis.report.inputs import ReportRequest
+
+    request = ReportRequest()
+    for commit, says in (("a" * 40, "the commit above."), ("b" * 40, "not the commit above")):
+        inputs = SimpleNamespace(
+            origin=f"Every result comes from commit `{'a' * 40}` (3 run records).\n",
+            interventions=("| grid |\n", commit),
+            crossing_interventions=("| crossing |\n", commit),
+        )
+        text = "\n".join(markdown.interventions_section(request, inputs, {}, Path("f")))
+        assert text.count(f"From commit `{commit}`") == 2 and text.count(says) == 2
+    mixed = SimpleNamespace(
+        origin="**Mixed provenance** (generated with `--allow-mixed`): ...\n",
+        interventions=("| grid |\n", "a" * 40),
+        crossing_interventions=None,
+    )
+    text = "\n".join(markdown.interventions_section(request, mixed, {}, Path("f")))
+    assert "not the commit above" in text and "crossing's interventions have not run" in text
+
+
 @pytest.mark.parametrize(
     "other",
     [
@@ -133,6 +156,7 @@ def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(
         ground_truths={"grid-dose": (), "crossing-dose": ()},
         interventions=None,
         crossing_interventions=None,
+        origin=provenance_line(*args),
     )
     names = figures.dose_figures(request, figdir)
     text = "\n".join(markdown.dose_section(request, inputs, names, figdir))
@@ -217,7 +241,7 @@ def test_a_dose_folder_of_two_directions_shows_each_directions_ground_truth(tmp_
     from intersection_adapt.analysis.report import figures, markdown
     from intersection_adapt.analysis.report.inputs import ReportRequest, ground_truths
 
-    shipped = Path(__file__).resolve().parents[2] / "results/crossing-dose/ground-truth"
+    shipped = Path(__file__).resolve().parents[2] / "results/crossing-dose/80-160/ground-truth"
     truth = json.loads((shipped / "summary.json").read_text())
     crossing = tmp_path / "crossing-dose"
     for direction, states in (("80-160", 900), ("160-80", 901)):

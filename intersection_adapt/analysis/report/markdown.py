@@ -130,12 +130,17 @@ def interventions_section(
             else f"The {other}'s interventions have not run, so the central claim above stays "
             "decided by the observational rule, as docs/dose.md states."
         )
+        same = inputs.origin.startswith(f"Every result comes from commit `{commit}`")
+        origin = (
+            f"From commit `{commit}`, the commit above."
+            if same
+            else f"From commit `{commit}` (its own run records, not the commit above: the "
+            "round's last issue regenerates every result from one commit)."
+        )
         out += [
             f"### Interventions on the Q error: {name} (`{folder}`)\n",
-            f"From commit `{commit}` (its own run records, not the commit above: the round's "
-            "last issue regenerates every result from one commit). The rules and predictions "
-            'were fixed before the runs (docs/dose.md, "Interventions on the Q error"). '
-            f"{decides}\n",
+            f"{origin} The rules and predictions were fixed before the runs (docs/dose.md, "
+            f'"Interventions on the Q error"). {decides}\n',
             markdown,
             *(f"![{alt}]({rel}/{png})\n" for alt, png in figures.get(folder.name, [])),
         ]

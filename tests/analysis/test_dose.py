@@ -442,3 +442,61 @@ def test_the_grid_study_gives_two_cells_per_regime_and_a_figure_each(tmp_path) -
     verdicts = [c["verdict"] for by in block["results"].values() for c in by.values()]
     assert block["verdict"] == dose.combined_verdict(verdicts)
     assert lines[-1] == f"Experiment verdict (every cell must hold): **{block['verdict']}**"
+
+
+def _cell(verdict: str, rho: float) -> dose.DoseResult:
+    return dose.DoseResult(
+        n_per_kind={"a": 2, "b": 20},
+        pooled_spearman=-0.123,
+        spearman=(rho, rho - 0.25, rho + 0.125),
+        kendall=(0.5, 0.25, 0.75),
+        slope=(0.0123456, -0.5, 12345.0),
+        permutation_p=0.01234,
+        per_kind_spearman={"a": 1.0, "b": 0.5},
+        verdict=verdict,
+    )
+
+
+def test_the_dose_table_is_written_out_by_hand() -> None:
+    results = {"r1": {"mse_q": _cell("holds", 0.5)}, "r2": {"mse_star": _cell("inconclusive", 0.1)}}
+    header = (
+        "| retraining | Q error | bases per kind | pooled rho | within-kind rho [95% BCa] "
+        "| within-kind tau [95% BCa] | slope per unit Q error [95% BCa] | permutation p | verdict |"
+    )
+    assert dose.to_markdown(results, "results/x") == "\n".join(
+        [
+            "Dose-response of `results/x` (verdict rule: docs/dose.md).",
+            "",
+            header,
+            "|---|---|---|---:|---|---|---|---:|---|",
+            "| r1 | mse_q | a 2, b 20 | -0.12 | 0.50 [0.25, 0.62] | 0.50 [0.25, 0.75] "
+            "| 0.0123 [-0.5, 1.23e+04] | 0.0123 | **holds** |",
+            "| r2 | mse_star | a 2, b 20 | -0.12 | 0.10 [-0.15, 0.23] | 0.50 [0.25, 0.75] "
+            "| 0.0123 [-0.5, 1.23e+04] | 0.0123 | **inconclusive** |",
+            "",
+            "Experiment verdict (every cell must hold): **inconclusive**",
+            "",
+        ]
+    )
+    split = {"r1": {"mse_q": _cell("holds", 0.5), "value": _cell("does not hold", -0.5)}}
+    assert dose.to_markdown(split, "x").splitlines()[-1] == (
+        "Experiment verdict (every Q-error cell must hold; the value, advantage and "
+        "disagreement cells are reported and do not decide): **holds**"
+    )
+
+
+def test_the_grid_study_draws_each_regimes_figure_with_its_labels(tmp_path, monkeypatch) -> None:
+    _grid_dose_folder(tmp_path, bases=3)
+    drawn = []
+    monkeypatch.setattr(dose, "figure", lambda *args: drawn.append(args))
+    dose.grid_study(tmp_path, resamples=20)
+    assert [a[3] for a in drawn] == [
+        tmp_path / "dose_random+expert.png",
+        tmp_path / "dose_policy+expert.png",
+    ]
+    q, cost, kinds, _, title, xlabel, ylabel = drawn[1]
+    assert q.tolist() == [1.0, 11.0, 21.0] * 2 and cost.tolist()[:3] == [5.0, 105.0, 205.0]
+    assert kinds.tolist() == ["policy"] * 3 + ["random"] * 3
+    assert title == "grid: retrained with policy+expert on the swapped task"
+    assert xlabel == "log10 base MSEq (all Q-states, original task)"
+    assert ylabel == "episodes to settle at 100% (never: 20,000)"

@@ -202,3 +202,15 @@ def test_the_batched_prediction_rounds_the_entry_time_up_to_a_frame() -> None:
         sim.ego_x[0], sim.y[0, :3], sim.v[0, :3], np.zeros(3), go, sim.g, margin, frame
     )
     assert gap[0] == pytest.approx(ref.gap_m)
+
+
+def test_concat_of_nothing_and_a_full_scene_are_clear_errors() -> None:
+    with pytest.raises(ValueError, match=r"^concat needs at least one simulator$"):
+        BatchedCrossing.concat([])
+    sim = BatchedCrossing(load_scenario("gap80"), 2)
+    sim.reset_scene(1, seed=0)
+    free = int((~sim.alive[1]).sum())
+    sim._place(1, [-1000.0 - 10 * j for j in range(free)])  # every slot of scene 1 taken
+    assert sim.alive[1].all()
+    with pytest.raises(RuntimeError, match=rf"^scene 1: more than {sim.capacity} ado cars$"):
+        sim._place(1, [-5000.0])

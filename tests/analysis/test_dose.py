@@ -311,6 +311,9 @@ def test_the_crossing_study_writes_its_cell_per_measure_and_its_figure(tmp_path)
     assert table[-1] == (
         f"Experiment verdict (every cell must hold): **{dose.combined_verdict(verdicts)}**"
     )
+    block, text = dose.summarise(tmp_path, resamples=50, crossing=True)  # the crossing's reader
+    assert list(block["results"]["policy+expert"]) == ["mse_q", "mse_expert"]
+    assert text.splitlines()[0] == f"Dose-response of `{tmp_path}` (verdict rule: docs/dose.md)."
 
 
 def _split_study(root, rules: tuple[float, float], bases: int = 6) -> None:
@@ -433,6 +436,7 @@ def test_the_grid_study_gives_two_cells_per_regime_and_a_figure_each(tmp_path) -
     assert cell["spearman"][0] == pytest.approx(1.0)
     assert cell["n_per_kind"] == {"policy": 6, "random": 6}
     lines = text.splitlines()
+    assert lines[0] == f"Dose-response of `{tmp_path}` (verdict rule: docs/dose.md)."
     assert [row.split(" | ")[:3] for row in lines[4:8]] == [
         ["| random+expert", "mse_q", "policy 6, random 6"],
         ["| random+expert", "mse_star", "policy 6, random 6"],

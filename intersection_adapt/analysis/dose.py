@@ -54,16 +54,16 @@ def _centred_ranks(v: np.ndarray, groups: list[np.ndarray]) -> np.ndarray:
 
 def stratified_spearman(q, cost, kinds) -> float:
     """Pooled correlation of within-kind centred ranks; NaN if either side has no spread."""
-    q, cost = np.asarray(q, float), np.asarray(cost, float)
+    q, cost = np.asarray(q), np.asarray(cost)
     groups = _groups(kinds)
     rq, rc = _centred_ranks(q, groups), _centred_ranks(cost, groups)
     denom = np.sqrt((rq**2).sum() * (rc**2).sum())
-    return float((rq * rc).sum() / denom) if denom > 0 else float("nan")
+    return float((rq * rc).sum() / denom) if denom > 0 else np.nan
 
 
 def stratified_kendall(q, cost, kinds) -> float:
     """Kendall's tau-b per kind, averaged with the kinds' numbers of pairs as weights."""
-    q, cost = np.asarray(q, float), np.asarray(cost, float)
+    q, cost = np.asarray(q), np.asarray(cost)
     taus, weights = [], []
     for g in _groups(kinds):
         if len(g) < 2:
@@ -71,31 +71,29 @@ def stratified_kendall(q, cost, kinds) -> float:
         tau = stats.kendalltau(q[g], cost[g]).statistic
         if np.isfinite(tau):
             taus.append(tau)
-            weights.append(len(g) * (len(g) - 1) / 2)
-    return float(np.average(taus, weights=weights)) if taus else float("nan")
+            weights.append(len(g) * (len(g) - 1))  # twice the pairs: only the ratios matter
+    return float(np.average(taus, weights=weights)) if taus else np.nan
 
 
 def kind_slope(q, cost, kinds) -> float:
     """The slope of cost on Q error in a least-squares fit with one intercept per kind."""
-    q, cost = np.asarray(q, float), np.asarray(cost, float)
-    groups = _groups(kinds)
-    design = np.zeros((len(q), 1 + len(groups)))
-    design[:, 0] = q
-    for j, g in enumerate(groups):
-        design[g, 1 + j] = 1.0
-    coef, *_ = np.linalg.lstsq(design, cost, rcond=None)
+    kinds = np.asarray(kinds)
+    names = np.array(list(dict.fromkeys(kinds.tolist())))
+    design = np.column_stack([q, kinds[:, None] == names[None, :]])  # Q error, one-hot kind
+    coef, *_ = np.linalg.lstsq(design, cost)
     return float(coef[0])
 
 
-def within_kind_ci(statistic, q, cost, kinds, seed: int = 0, resamples: int = 2000):
+def within_kind_ci(statistic, q, cost, kinds, seed: int, resamples: int):
     """(value, low, high): ``statistic(q, cost, kinds)`` and its 95% BCa bootstrap CI, bases
-    resampled within each kind (each kind one sample of ``scipy.stats.bootstrap``)."""
-    q, cost, kinds = np.asarray(q, float), np.asarray(cost, float), np.asarray(kinds)
+    resampled within each kind (each kind one sample of ``scipy.stats.bootstrap``, which
+    resamples the kinds' index arrays). ``q``, ``cost``: arrays ``(bases,)``."""
+    kinds = np.asarray(kinds)
     groups = _groups(kinds)
     value = statistic(q, cost, kinds)
 
     def stat(*idx):
-        i = np.concatenate([np.asarray(a, dtype=np.int64) for a in idx])
+        i = np.concatenate(idx)
         return statistic(q[i], cost[i], kinds[i])
 
     res = stats.bootstrap(
@@ -111,12 +109,12 @@ def within_kind_ci(statistic, q, cost, kinds, seed: int = 0, resamples: int = 20
     return float(value), float(ci.low), float(ci.high)
 
 
-def within_kind_permutation(q, cost, kinds, seed: int = 0, resamples: int = 9999) -> float:
+def within_kind_permutation(q, cost, kinds, seed: int, resamples: int) -> float:
     """One-sided p-value of the stratified Spearman (H1: positive), Q errors shuffled only within
     kinds: ``scipy.stats.permutation_test`` for kinds of equal size; for unequal kinds the same
     Monte-Carlo test by hand (``stratified_permutation``), since scipy's "pairings" permutes
     equal-length samples only."""
-    q, cost = np.asarray(q, float), np.asarray(cost, float)
+    q, cost = np.asarray(q), np.asarray(cost)
     groups = _groups(kinds)
     if len({len(g) for g in groups}) != 1:
         return stratified_permutation(q, cost, kinds, seed, resamples)
@@ -139,10 +137,10 @@ def within_kind_permutation(q, cost, kinds, seed: int = 0, resamples: int = 9999
     return float(res.pvalue)
 
 
-def stratified_permutation(q, cost, kinds, seed: int = 0, resamples: int = 9999) -> float:
+def stratified_permutation(q, cost, kinds, seed: int, resamples: int) -> float:
     """``within_kind_permutation`` by hand: Q errors shuffled within each kind ``resamples``
-    times; p = (1 + #{statistic >= observed}) / (1 + resamples), scipy's Monte-Carlo formula."""
-    q, cost = np.asarray(q, float), np.asarray(cost, float)
+    times; p = (1 + #{statistic >= observed}) / (1 + resamples), scipy's Monte-Carlo formula.
+    ``q``, ``cost``: arrays ``(bases,)``."""
     groups, rng = _groups(kinds), np.random.default_rng(seed)
     observed = stratified_spearman(q, cost, kinds)
     hits = 0
@@ -168,7 +166,7 @@ class DoseResult:
     verdict: Verdict
 
 
-def analyse(q, cost, kinds, seed: int = 0, resamples: int = 2000) -> DoseResult:
+def analyse(q, cost, kinds, resamples: int, seed: int = 0) -> DoseResult:
     """Every statistic of the module for one experiment, and its verdict. A BCa interval that
     cannot be computed (a degenerate bootstrap distribution, e.g. a kind whose costs are all
     equal) is NaN, and a NaN interval is *inconclusive*."""
@@ -181,7 +179,7 @@ def analyse(q, cost, kinds, seed: int = 0, resamples: int = 2000) -> DoseResult:
 
 
 def _analyse(q, cost, kinds, seed: int, resamples: int) -> DoseResult:
-    q, cost, kinds = np.asarray(q, float), np.asarray(cost, float), np.asarray(kinds)
+    q, cost, kinds = np.asarray(q), np.asarray(cost), np.asarray(kinds)
     groups = _groups(kinds)
     names = list(dict.fromkeys(kinds.tolist()))
     spearman = within_kind_ci(stratified_spearman, q, cost, kinds, seed, resamples)
@@ -189,11 +187,11 @@ def _analyse(q, cost, kinds, seed: int, resamples: int) -> DoseResult:
     slope = within_kind_ci(kind_slope, q, cost, kinds, seed, resamples)
     p = within_kind_permutation(q, cost, kinds, seed, resamples)
     per_kind = {
-        n: float(stats.spearmanr(q[g], cost[g]).statistic) if len(g) > 2 else float("nan")
-        for n, g in zip(names, groups, strict=True)
+        names[i]: float(stats.spearmanr(q[g], cost[g]).statistic) if len(g) > 2 else np.nan
+        for i, g in enumerate(groups)
     }
     return DoseResult(
-        {n: len(g) for n, g in zip(names, groups, strict=True)},
+        {names[i]: len(g) for i, g in enumerate(groups)},
         float(stats.spearmanr(q, cost).statistic),
         spearman,
         kendall,
@@ -286,8 +284,9 @@ def load_crossing_dose(folder) -> dict[str, np.ndarray]:
     folder = Path(folder)
     src, target = _rules(folder)
     with open(folder / "q-errors" / "q_errors.csv") as f:
-        rows = list(csv.DictReader(f))
-    measures = crossing_measures(rows[0] if rows else {}, src)
+        reader = csv.DictReader(f)
+        rows = list(reader)
+    measures = crossing_measures(reader.fieldnames, src)
     out: dict[str, list] = {k: [] for k in ("base", "kind", *measures, "mse_target")}
     out |= {"cost": [], "auc_sd": [], "reach": [], "seeds": []}
     for r in rows:
@@ -304,7 +303,7 @@ def load_crossing_dose(folder) -> dict[str, np.ndarray]:
             out[name].append(1.0 - value if name == "disagreement" else value)
         out["mse_target"].append(float(r[f"mse_r{target}"]))
         out["cost"].append(1.0 - float(auc.mean()))
-        out["auc_sd"].append(float(auc.std(ddof=1)) if len(auc) > 1 else float("nan"))
+        out["auc_sd"].append(float(auc.std(ddof=1)) if len(auc) > 1 else np.nan)  # no warning
         out["reach"].append(float(np.mean(reach)))
         out["seeds"].append(len(runs))
     return {k: np.array(v) for k, v in out.items()}
@@ -314,7 +313,7 @@ def figure(q, cost, kinds, path, title: str, xlabel: str, ylabel: str) -> None:
     """Adaptation cost against Q error, one colour per kind, each kind's least-squares line."""
     plt = pyplot()
 
-    q, cost, kinds = np.asarray(q, float), np.asarray(cost, float), np.asarray(kinds)
+    q, cost, kinds = np.asarray(q), np.asarray(cost), np.asarray(kinds)
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     for g in _groups(kinds):
         (dots,) = ax.plot(np.log10(q[g]), cost[g], "o", ms=4, label=f"{kinds[g[0]]} (n={len(g)})")
@@ -365,12 +364,13 @@ def grid_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:
     return results
 
 
-def crossing_measures(row: dict[str, str], src: str) -> dict[str, str]:
-    """The measures of a ``q_errors.csv`` row -> their columns: ``CROSSING_MEASURES``, and
-    ``DECOMPOSED_MEASURES`` when the table has the split (studies before issue 23 do not)."""
+def crossing_measures(columns, src: str) -> dict[str, str]:
+    """The measures of a ``q_errors.csv`` with ``columns`` -> their columns:
+    ``CROSSING_MEASURES``, and ``DECOMPOSED_MEASURES`` when the table has the split (studies
+    before issue 23 do not)."""
     out = {m: c.format(src=src) for m, c in CROSSING_MEASURES.items()}
     split = {m: c.format(src=src) for m, c in DECOMPOSED_MEASURES.items()}
-    return out | split if all(c in row for c in split.values()) else out
+    return out | split if all(c in columns for c in split.values()) else out
 
 
 def _rules(study: Path) -> tuple[str, str]:

@@ -67,14 +67,14 @@ def test_the_permutation_test_shuffles_only_within_kinds() -> None:
     kinds = _kinds(6, 2)
     q = np.concatenate([np.arange(6.0), np.arange(6.0) + 100])
     # within-kind perfect order: only the identity pairing (per kind) reaches rho = 1
-    p = dose.within_kind_permutation(q, q, kinds, resamples=999)
+    p = dose.within_kind_permutation(q, q, kinds, seed=0, resamples=999)
     assert p < 0.01
     # unequal kinds: the same test by hand; the kinds' offsets alone give no evidence
-    unequal = dose.within_kind_permutation(q[:11], q[:11], kinds[:11], resamples=999)
+    unequal = dose.within_kind_permutation(q[:11], q[:11], kinds[:11], seed=0, resamples=999)
     assert unequal < 0.01
     rng = np.random.default_rng(4)
     noise = np.where(kinds == "kind0", 0.0, 100.0) + rng.random(12)
-    assert dose.within_kind_permutation(q[:11], noise[:11], kinds[:11], resamples=999) > 0.05
+    assert dose.within_kind_permutation(q[:11], noise[:11], kinds[:11], 0, 999) > 0.05
 
 
 @pytest.mark.whole  # trains the grid's bases; the tests below read its tables by hand
@@ -275,7 +275,11 @@ def test_the_crossing_dose_folder_is_read_per_base_by_hand(tmp_path) -> None:
             "bc/b": [t(0.9, 3000)],  # one seed: no spread
         },
     )
-    d = dose.load_crossing_dose(tmp_path)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # one seed's spread is NaN without numpy's warning
+        d = dose.load_crossing_dose(tmp_path)
     assert list(d["base"]) == ["dqn/a", "bc/b"] and list(d["kind"]) == ["dqn", "bc"]
     assert d["mse_q"].tolist() == [1.0, 11.0]
     assert d["mse_expert"].tolist() == [0.5, 1.5]
@@ -504,3 +508,196 @@ def test_the_grid_study_draws_each_regimes_figure_with_its_labels(tmp_path, monk
     assert title == "grid: retrained with policy+expert on the swapped task"
     assert xlabel == "log10 base MSEq (all Q-states, original task)"
     assert ylabel == "episodes to settle at 100% (never: 20,000)"
+
+
+def test_the_dose_figure_draws_each_kinds_points_and_its_fitted_line(monkeypatch) -> None:
+    """Read back from the figure before it is saved: one marker series per kind (log10 of the
+    Q error, the cost) labelled with its count, a least-squares line in the same colour for a
+    kind of more than two bases whose Q errors differ, and the labels and title as given."""
+    saved = []
+    monkeypatch.setattr(dose, "save_figure", lambda fig, path: saved.append((fig, path)))
+    q = [1.0, 1.2, 1.44, 5.0, 5.0, 5.0, 2.0, 20.0]  # a's Q errors span less than 1
+    cost = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 9.0]
+    kinds = ["a"] * 3 + ["b"] * 3 + ["c"] * 2
+    dose.figure(q, cost, kinds, "out.png", "the title", "the x", "the y")
+    ((fig, path),) = saved
+    assert path == "out.png" and tuple(fig.get_size_inches()) == (6.5, 4.5)
+    (ax,) = fig.axes
+    assert (ax.get_title(), ax.get_xlabel(), ax.get_ylabel()) == ("the title", "the x", "the y")
+    assert ax.title.get_fontsize() == 9
+    lines = ax.get_lines()
+    dots = [ln for ln in lines if ln.get_marker() == "o"]
+    fits = [ln for ln in lines if ln.get_marker() != "o"]
+    assert [ln.get_label() for ln in dots] == ["a (n=3)", "b (n=3)", "c (n=2)"]
+    assert all(ln.get_linestyle() == "None" and ln.get_markersize() == 4 for ln in dots)
+    np.testing.assert_allclose(dots[0].get_xdata(), np.log10([1.0, 1.2, 1.44]))
+    np.testing.assert_allclose(dots[2].get_ydata(), [7.0, 9.0])
+    # only kind a gets a line (b's Q errors are equal, c has two bases): cost rises by 1 a
+    # factor 1.2 of the Q error
+    (fit,) = fits
+    np.testing.assert_allclose(fit.get_xdata(), [0.0, np.log10(1.44)], atol=1e-12)
+    np.testing.assert_allclose(fit.get_ydata(), [1.0, 3.0], atol=1e-12)
+    assert fit.get_linestyle() == "-" and fit.get_linewidth() == 1
+    assert fit.get_color() == dots[0].get_color() != dots[1].get_color()
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [ln.get_label() for ln in dots]
+    assert ax.get_legend().get_texts()[0].get_fontsize() == 7
+    assert ax.xaxis.get_gridlines()[0].get_visible()
+    assert ax.xaxis.get_gridlines()[0].get_alpha() == 0.3
+    dose.pyplot().close(fig)
+
+
+def _spy(monkeypatch, name: str) -> list[dict]:
+    """Record the keyword arguments of every call of ``scipy.stats.NAME`` made by the module."""
+    calls, real = [], getattr(dose.stats, name)
+
+    def spy(*args, **kwargs):
+        calls.append({**kwargs, "rng": kwargs["rng"].bit_generator.state})  # before it draws
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(dose.stats, name, spy)
+    return calls
+
+
+def _seeded(state: dict, seed: int) -> bool:
+    return state == np.random.default_rng(seed).bit_generator.state
+
+
+def test_the_bootstrap_and_the_permutation_are_asked_for_what_the_rule_says(monkeypatch) -> None:
+    """BCa, unpaired, one kind per sample, the given resamples and a generator of the given
+    seed; the permutation one-sided (greater), by pairings within kinds."""
+    boot, perm = _spy(monkeypatch, "bootstrap"), _spy(monkeypatch, "permutation_test")
+    kinds = _kinds(6, 2)
+    rng = np.random.default_rng(3)
+    q = rng.random(12)
+    dose.within_kind_ci(dose.stratified_spearman, q, q + rng.random(12), kinds, 5, 40)
+    (kw,) = boot
+    assert _seeded(kw.pop("rng"), 5)
+    assert kw == {"paired": False, "vectorized": False, "n_resamples": 40, "method": "BCa"}
+    dose.within_kind_permutation(q, q, kinds, 6, 30)
+    (kw,) = perm
+    assert _seeded(kw.pop("rng"), 6)
+    assert kw == {
+        "permutation_type": "pairings",
+        "vectorized": False,
+        "n_resamples": 30,
+        "alternative": "greater",
+    }
+
+
+def test_analyse_passes_its_seed_and_resamples_to_every_statistic(monkeypatch) -> None:
+    seen = []
+    real_ci, real_perm = dose.within_kind_ci, dose.within_kind_permutation
+    monkeypatch.setattr(
+        dose,
+        "within_kind_ci",
+        lambda f, q, c, k, s, r: seen.append((f, s, r)) or real_ci(f, q, c, k, s, r),
+    )
+    monkeypatch.setattr(
+        dose,
+        "within_kind_permutation",
+        lambda q, c, k, s, r: seen.append(("p", s, r)) or real_perm(q, c, k, s, r),
+    )
+    kinds = _kinds(5, 2)
+    q, cost = np.random.default_rng(0).random((2, 10))
+    r = dose.analyse(q, cost, kinds, resamples=25, seed=9)
+    assert seen == [
+        (dose.stratified_spearman, 9, 25),
+        (dose.stratified_kendall, 9, 25),
+        (dose.kind_slope, 9, 25),
+        ("p", 9, 25),
+    ]
+    assert r.permutation_p * 26 == pytest.approx(round(r.permutation_p * 26))  # of 25 + 1
+    seen.clear()
+    default, zero = dose.analyse(q, cost, kinds, resamples=25), dose.analyse(q, cost, kinds, 25, 0)
+    assert default == zero and default.spearman != r.spearman  # the seed moves the CI
+    assert {s for _, s, _ in seen} == {0}
+
+
+def test_each_kinds_own_spearman_needs_three_bases() -> None:
+    q = np.array([1.0, 2.0, 3.0, 4.0, 1.0, 2.0, 3.0, 1.0, 2.0])
+    cost = np.array([1.0, 3.0, 2.0, 4.0, 3.0, 2.0, 1.0, 2.0, 1.0])
+    kinds = np.array(["a"] * 4 + ["b"] * 3 + ["c"] * 2)
+    r = dose.analyse(q, cost, kinds, resamples=20)
+    assert list(r.per_kind_spearman) == ["a", "b", "c"]
+    assert r.per_kind_spearman["a"] == pytest.approx(0.8)  # ranks 1 3 2 4 against 1 2 3 4
+    assert r.per_kind_spearman["b"] == pytest.approx(-1.0)  # three bases are enough
+    assert np.isnan(r.per_kind_spearman["c"])  # two bases: no correlation worth the name
+    assert r.n_per_kind == {"a": 4, "b": 3, "c": 2}
+
+
+def test_the_stratified_kendall_weighs_each_kind_by_its_pairs_by_hand() -> None:
+    """A kind of one base has no pair and is skipped (the kinds after it still count); a kind
+    of two has tau +-1 and 1 pair; of three, 3 pairs: the average is weighted 1 : 3."""
+    q = np.array([5.0, 1.0, 2.0, 1.0, 2.0, 3.0])
+    cost = np.array([0.0, 2.0, 1.0, 1.0, 3.0, 2.0])
+    kinds = np.array(["one", "two", "two", "three", "three", "three"])
+    tau3 = (2 - 1) / 3  # pairs (1,2) (1,3) concordant, (2,3) discordant
+    expected = (1 * -1.0 + 3 * tau3) / 4
+    assert dose.stratified_kendall(q, cost, kinds) == pytest.approx(expected)
+    assert np.isnan(dose.stratified_kendall(q[:1], cost[:1], kinds[:1]))  # no pair at all
+
+
+def test_the_kind_slope_is_one_slope_with_an_intercept_per_kind() -> None:
+    q = np.array([1.0, 2.0, 3.0, 1.0, 2.0, 3.0])
+    kinds = np.array(["a"] * 3 + ["b"] * 3)
+    cost = 2.0 * q + np.where(kinds == "a", 10.0, -5.0)
+    assert dose.kind_slope(q, cost, kinds) == pytest.approx(2.0)
+    noisy = cost + np.array([0.1, -0.2, 0.1, 0.0, 0.0, 0.0])  # a's residuals sum to 0
+    assert dose.kind_slope(q, noisy, kinds) == pytest.approx(2.0)
+
+
+def test_a_constant_side_has_no_spearman_and_no_warning() -> None:
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert np.isnan(
+            dose.stratified_spearman(
+                [1.0, 1.0, 2.0, 2.0], [3.0, 4.0, 5.0, 6.0], ["a", "a", "b", "b"]
+            )
+        )
+
+
+def test_unequal_kinds_are_permuted_by_hand_with_the_same_seed_and_resamples() -> None:
+    q, cost = _unequal_kinds()
+    got = dose.within_kind_permutation(q, cost, UNEQUAL, 3, 40)
+    assert got == dose.stratified_permutation(q, cost, UNEQUAL, 3, 40)
+    assert got != dose.stratified_permutation(q, cost, UNEQUAL, 4, 40)
+    assert (got * 41) == pytest.approx(round(got * 41))
+
+
+def test_a_folder_with_no_dose_study_is_one_clear_error(tmp_path) -> None:
+    for where in (tmp_path / "missing", tmp_path):
+        with pytest.raises(
+            ValueError, match=r"^no ground-truth/summary\.json \(run study --design dose\)$"
+        ):
+            dose.crossing_folders(where)
+    _crossing_dose_folder(
+        tmp_path / "s", {"dqn/0": [{"auc": 0.5, "steps_to_reach": 1, "adapt_env_steps": 2}]}
+    )
+    (tmp_path / "s" / "q-errors" / "q_errors.csv").unlink()
+    with pytest.raises(
+        ValueError, match=r"^no q-errors/q_errors\.csv \(run study --design dose\)$"
+    ):
+        dose.crossing_study(tmp_path / "s", resamples=10)
+
+
+def test_the_crossing_study_draws_each_directions_figure_with_its_labels(
+    tmp_path, monkeypatch
+) -> None:
+    drawn = []
+    monkeypatch.setattr(dose, "figure", lambda *args: drawn.append(args))
+    _split_study(tmp_path / "80-160", (80.0, 160.0))
+    _split_study(tmp_path / "160-80", (160.0, 80.0))
+    dose.crossing_study(tmp_path, resamples=20)
+    assert [a[3] for a in drawn] == [
+        tmp_path / "dose_crossing_160-80.png",
+        tmp_path / "dose_crossing_80-160.png",
+    ]
+    q, cost, kinds, _, title, xlabel, ylabel = drawn[1]
+    assert q.tolist() == [3 * i + 1 for i in range(6)] * 2  # the MSE over both actions
+    assert kinds.tolist() == ["dqn"] * 6 + ["bc"] * 6
+    assert cost == pytest.approx([0.1 + 0.1 * i for i in range(6)] * 2)
+    assert title == "crossing: adapted from 80 to 160 px (policy+expert)"
+    assert xlabel == "log10 base Q MSE (both actions, source rule, Monte-Carlo truth)"
+    assert ylabel == "adaptation cost: 1 - normalised AUC"

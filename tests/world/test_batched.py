@@ -214,3 +214,116 @@ def test_concat_of_nothing_and_a_full_scene_are_clear_errors() -> None:
     assert sim.alive[1].all()
     with pytest.raises(RuntimeError, match=rf"^scene 1: more than {sim.capacity} ado cars$"):
         sim._place(1, [-5000.0])
+
+
+def test_the_elementwise_helpers_equal_their_scalar_references_at_the_edges() -> None:
+    """``_not_zero`` is highway-env's ``not_zero`` (at 0, on both sides of and at the eps);
+    ``_extrapolate`` and ``_gap_at_crossing`` are ``world.gaps``' (a braking car past and
+    before its stop, a car exactly at the crossing, a side with no car)."""
+    from highway_env.utils import not_zero
+
+    from intersection_adapt.world import batched
+    from intersection_adapt.world.gaps import extrapolate, gap_at_crossing
+
+    xs = np.array([0.0, 1e-2, -1e-2, 5e-3, -5e-3, 0.5, -0.5, 1e-3, -1e-3])
+    assert batched._not_zero(xs).tolist() == [not_zero(float(x)) for x in xs]
+    y, v = np.array([[-40.0, -20.0, 0.0, 5.0]]), np.array([[10.0, 8.0, 9.0, 0.0]])
+    a = np.array([[-4.0, 0.0, 2.0, -1.0]])  # stops at 2.5 s; steady; speeding up; at rest
+    for t in (0.5, 2.5, 4.0):
+        np.testing.assert_allclose(
+            batched._extrapolate(y, v, a, np.array([[t]])),
+            [extrapolate(y[0], v[0], a[0], t)],
+            atol=1e-12,
+        )
+    rows = np.array(
+        [[-30.0, 0.0, 12.0, 40.0], [-30.0, -10.0, 12.0, 40.0], [-30.0, -10.0, -5.0, 40.0]]
+    )
+    alive = np.array(
+        [[True, True, True, False], [True, True, True, True], [True, True, True, False]]
+    )
+    got = batched._gap_at_crossing(rows, alive)
+    assert got.tolist() == [gap_at_crossing(r[m]) for r, m in zip(rows, alive, strict=True)]
+    assert got[0] == 30.0  # the car at exactly 0 has reached the crossing
+    assert got[2] == np.inf  # no car past the crossing
+
+
+def _one_scene(name: str = "gap80") -> BatchedCrossing:
+    sim = BatchedCrossing(load_scenario(name), 1)
+    sim.reset_scene(0, seed=0)
+    sim.alive[:], sim.leader[:], sim.last[:] = False, -1, -1  # an empty lane
+    sim._prediction = None
+    return sim
+
+
+def test_the_egos_state_predicates_at_their_edges() -> None:
+    """Waiting is at the start (within 1e-6); in the crossing is ``|x|`` below half the lane
+    plus half a car; the expert goes once committed (moved off the start), in the crossing or
+    at an open gap, and waits otherwise."""
+    sim = _one_scene()
+    g = sim.g
+    sim.ego_x[:] = g.ego_start_x_m + 1e-7
+    assert sim.waiting()[0] and not sim.in_crossing()[0]
+    sim.ego_x[:] = g.ego_start_x_m + 0.5
+    assert not sim.waiting()[0]
+    edge = g.half_lane_m + g.car_length_m / 2
+    sim.ego_x[:] = -(edge - 0.05)
+    assert sim.in_crossing()[0]
+    sim.ego_x[:] = edge
+    assert not sim.in_crossing()[0]
+    # committed but short of the crossing, the lane closed by a car at the path: still go
+    sim.ego_x[:] = g.ego_start_x_m + 0.5
+    sim.alive[0, 0], sim.y[0, 0], sim.v[0, 0], sim.acc[0, 0] = True, -2.0, 9.0, 0.0
+    sim._prediction = None
+    assert not sim.gap_open(80.0)[0] and sim.expert_actions(80.0)[0] == 1
+    sim.ego_x[:] = g.ego_start_x_m
+    sim._prediction = None
+    assert sim.expert_actions(80.0)[0] == 0
+
+
+def test_a_gap_of_exactly_the_rule_is_open() -> None:
+    sim = _one_scene()
+    px = sim.scenario.scene.px_per_m
+    fits = np.array([True])
+    assert sim.gap_open(80.0, (np.array([80.0 / px]), fits))[0]
+    assert not sim.gap_open(80.0, (np.array([80.0 / px - 1e-9]), fits))[0]
+    assert not sim.gap_open(80.0, (np.array([200.0 / px]), np.array([False])))[0]
+
+
+def test_progress_and_crossing_at_their_edges() -> None:
+    sim = _one_scene()
+    g = sim.g
+    sim.ego_x[:] = g.crossed_x_m
+    assert sim._outcome(sim.ego_x - 0.5)["crossed"][0]
+    sim.ego_x[:] = g.ego_start_x_m + 0.5
+    out = sim._outcome(sim.ego_x - 0.5)
+    assert out["progress"][0] and not out["crossed"][0]
+    assert not sim._outcome(sim.ego_x.copy())["progress"][0]  # standing still is no progress
+
+
+def test_the_observation_clips_what_lies_beyond_its_range() -> None:
+    """Cars and the ego beyond the observation range read as +-1, and the far side at most 1."""
+    from intersection_adapt.world.observation import EGO_X, EGO_Y, TO_FAR_SIDE
+
+    sim = _one_scene()
+    k, r = sim.scenario.scene.observed_ado, sim.scenario.scene.observation_range_m
+    sim.alive[0, :2] = True
+    sim.y[0, :2] = [-3 * r, 3 * r]
+    sim.ego_x[:], sim.ego_y[:] = -2 * r, 2 * r
+    obs = sim.observe()[0]
+    assert obs[:2].tolist() == [-1.0, 1.0] and (obs[2:k] == 1.0).all()  # no car: 1
+    assert (obs[k + EGO_X], obs[k + EGO_Y], obs[k + TO_FAR_SIDE]) == (-1.0, 1.0, 1.0)
+    sim.ego_x[:], sim.ego_y[:] = 2 * r, -2 * r
+    obs = sim.observe()[0]
+    assert (obs[k + EGO_X], obs[k + EGO_Y], obs[k + TO_FAR_SIDE]) == (1.0, -1.0, 0.0)
+
+
+def test_the_idm_by_hand_for_a_slow_free_car_and_a_car_on_its_leaders_bumper() -> None:
+    from intersection_adapt.world import batched
+
+    sim = _one_scene()
+    target = sim.scenario.scene.ado_speed_mps
+    sim._place(0, [-10.0, -10.5])  # the second car 0.5 m behind the first: brakes at the limit
+    sim.v[0, :2] = [0.5, 0.5]
+    acc = sim._idm()[0, :2]
+    assert acc[0] == pytest.approx(batched.COMFORT_ACC_MAX * (1 - (0.5 / target) ** 4))
+    assert acc[1] == -batched.ACC_MAX

@@ -100,6 +100,10 @@ class ReportInputs:
     power_bases: tuple[power.BaseTimes, ...] = ()
 
 
+#: the provenance sentence of results that all come from one commit (``provenance_line``)
+ONE_COMMIT = "Every result comes from commit `{}`"
+
+
 def provenance_line(grid: Path, intersection: Path, allow_mixed: bool, *more: Path) -> str:
     """The report's provenance sentence; refuses mixed results unless ``allow_mixed``.
 
@@ -119,7 +123,7 @@ def provenance_line(grid: Path, intersection: Path, allow_mixed: bool, *more: Pa
         raise UsageError(f"no run records under {grid} or {intersection}: run the studies first")
     problem = provenance.mixture(labels)
     if problem is None:
-        return f"Every result comes from commit `{labels[0]}` ({len(labels)} run records).\n"
+        return f"{ONE_COMMIT.format(labels[0])} ({len(labels)} run records).\n"
     if not allow_mixed:
         raise UsageError(
             f"refusing to combine {problem} (rerun from one clean commit, or pass --allow-mixed)"

@@ -8,7 +8,7 @@ from pathlib import Path
 from intersection_adapt.analysis import family, power
 from intersection_adapt.analysis.claims import ADAPT_BASES, Claim, Measurement, ci_text
 from intersection_adapt.analysis.dose import combined_verdict
-from intersection_adapt.analysis.report.inputs import ReportInputs, ReportRequest
+from intersection_adapt.analysis.report.inputs import ONE_COMMIT, ReportInputs, ReportRequest
 from intersection_adapt.analysis.report.measure import (
     ADAPT_COLUMNS,
     Q_COLUMNS,
@@ -130,7 +130,7 @@ def interventions_section(
             else f"The {other}'s interventions have not run, so the central claim above stays "
             "decided by the observational rule, as docs/dose.md states."
         )
-        same = inputs.origin.startswith(f"Every result comes from commit `{commit}`")
+        same = inputs.origin.startswith(ONE_COMMIT.format(commit))
         origin = (
             f"From commit `{commit}`, the commit above."
             if same

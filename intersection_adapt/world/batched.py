@@ -241,7 +241,7 @@ class BatchedCrossing:
         ax, ay, av = self.x[scenes, slots], self.y[scenes, slots], self.v[scenes, slots]
         ego_poly = self._polygon(ex, ey, 1.0, 0.0)
         ado_poly = self._polygon(ax, ay, self.cos_ado, self.sin_ado)
-        disp_a = np.stack([ev * 1.0 * dt, ev * 0.0 * dt], axis=1)
+        disp_a = np.stack([ev * dt, np.zeros_like(ev)], axis=1)  # the ego heads along +x
         disp_b = np.stack([av * self.cos_ado * dt, av * self.sin_ado * dt], axis=1)
         hit, will, translation = _sat(ego_poly, ado_poly, disp_a, disp_b)
         # impacts: each pair in highway-env's list order; the ego keeps the last one's
@@ -272,10 +272,10 @@ class BatchedCrossing:
         idm = self._idm()
         self.acc = np.where(self.alive & ~self.crashed, idm, self.acc)
         # Vehicle.step: clip_actions, kinematics, pending impact, speed
-        self.acc = np.where(self.crashed, -1.0 * self.v, self.acc)
-        self.ego_acc = np.where(self.ego_crashed, -1.0 * self.ego_v, self.ego_acc)
-        ego_x = self.ego_x + self.ego_v * 1.0 * dt
-        ego_y = self.ego_y + self.ego_v * 0.0 * dt
+        self.acc = np.where(self.crashed, -self.v, self.acc)
+        self.ego_acc = np.where(self.ego_crashed, -self.ego_v, self.ego_acc)
+        ego_x = self.ego_x + self.ego_v * dt  # the ego heads along +x: cos 1, sin 0
+        ego_y = self.ego_y
         pending = ~np.isnan(self.ego_impact[:, 0])
         ego_x = np.where(pending, ego_x + self.ego_impact[:, 0], ego_x)
         ego_y = np.where(pending, ego_y + self.ego_impact[:, 1], ego_y)

@@ -177,19 +177,24 @@ def test_an_unknown_ground_truth_source_is_refused_before_any_work(tmp_path, cap
     assert not out.exists() or not any(out.iterdir())
 
 
-def test_the_shipped_ground_truth_has_the_states_the_docs_say() -> None:
-    """results/crossing-dose's table: as many states as its scenario asks and docs/dose.md
-    says, every pair's standard error below the bar, sources and roll-outs recorded."""
+@pytest.mark.parametrize(
+    ("direction", "scenario"), [("80-160", "family-dose-v2"), ("160-80", "family-dose-v2-160")]
+)
+def test_the_shipped_ground_truth_has_the_states_the_docs_say(direction, scenario) -> None:
+    """results/crossing-dose's tables, one per direction: as many states as its scenario asks
+    and docs/dose.md says, every pair's standard error below the bar, under the source rule
+    and the target's, sources and roll-outs recorded."""
     root = Path(__file__).resolve().parents[2]
-    folder = root / "results" / "crossing-dose" / "ground-truth"
+    folder = root / "results" / "crossing-dose" / direction / "ground-truth"
     table = gt.GroundTruth.load(folder / "ground_truth.npz")
     record = json.loads((folder / "summary.json").read_text())
-    cfg = load_scenario_named("family-dose").dose_study
+    named = load_scenario_named(scenario)
+    cfg = named.dose_study
     n = cfg.gt_states_per_source * len(cfg.gt_sources)
     assert len(table.obs) == record["states"] == n >= 500
     assert f"The table has {n} states" in (root / "docs" / "dose.md").read_text()
     assert sorted(record["states_per_source"]) == sorted(cfg.gt_sources)
-    assert record["rules_px"] == [80.0, cfg.target_px]
+    assert record["rules_px"] == [named.rule.gap_px, cfg.target_px]
     for j in range(2):
         assert (table.se[j] < cfg.gt_se_share * table.spread[j]).all()
         assert (table.rollouts[j] >= cfg.gt_rollouts).all()

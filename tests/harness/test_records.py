@@ -22,18 +22,30 @@ ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = {
     "reproduction": ROOT / "results/intersection/seed0/adapt-dqn/summary.json",
     "transfer": ROOT / "results/family-v1/paper/gap120/policy+expert/seed0/dqn/summary.json",
-    "dose": ROOT / "results/crossing-dose/adapt/bc-q/seed0/n1000/seed0/summary.json",
+    "dose": ROOT / "results/crossing-dose/80-160/adapt/bc-q/seed0/n1000/seed0/summary.json",
 }
 
 
+def _schema_1(raw: dict) -> dict:
+    """The record as schema 1 wrote it: no ``schema`` and no ``base_sha256``, and the base
+    named by the absolute path of the clone it ran in."""
+    old = {k: v for k, v in raw.items() if k not in ("schema", "base_sha256")}
+    old["base_checkpoint"] = f"/tmp/clone/{raw['base_checkpoint']}"
+    return old
+
+
 @pytest.mark.parametrize("design", sorted(SHIPPED))
-def test_a_shipped_record_of_each_design_loads(design: str) -> None:
+def test_a_shipped_record_of_each_design_loads_and_so_does_its_schema_1_form(design: str) -> None:
     raw = json.loads(SHIPPED[design].read_text())
-    assert "schema" not in raw  # written before the schema: version 1
+    assert raw["schema"] == SCHEMA  # regenerated from one commit, after the schema
     s = RunSummary.load(SHIPPED[design])
     assert s.schema == SCHEMA and s.base in set(BaseKind)
     assert s.base_checkpoint is not None and not Path(s.base_checkpoint).is_absolute()
-    assert s.base_checkpoint.startswith(("checkpoints/", "results/"))
+    # a study's own bases are named in its run folder (runs/, copied to results/ without them)
+    assert s.base_checkpoint.startswith(("checkpoints/", "results/", "runs/"))
+    old = RunSummary.from_json(json.dumps(_schema_1(raw)))
+    assert (old.schema, old.base_checkpoint, old.base_sha256) == (SCHEMA, s.base_checkpoint, None)
+    assert old.transfer == s.transfer
     if design == "transfer":  # study bases are not shipped (only their records)
         assert (ROOT / s.base_checkpoint).is_file(), s.base_checkpoint
     assert s.transfer.auc == raw["transfer"]["auc"]
@@ -56,7 +68,8 @@ def test_every_shipped_adaptation_record_loads() -> None:
 
 def test_a_schema_1_record_naming_its_base_by_a_clone_path_is_migrated_on_read() -> None:
     raw = json.loads(SHIPPED["transfer"].read_text())
-    old = {**raw, "base_checkpoint": "/tmp/clone/checkpoints/family/dqn-gap80-paper.zip"}
+    old = _schema_1(raw)
+    assert old["base_checkpoint"] == "/tmp/clone/checkpoints/family/dqn-gap80-paper.zip"
     s = RunSummary.from_json(json.dumps(old))
     assert s.base_checkpoint == raw["base_checkpoint"] == "checkpoints/family/dqn-gap80-paper.zip"
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from intersection_adapt.analysis.dose import DECOMPOSED_MEASURES, combined_verdict
+from intersection_adapt.analysis.dose import combined_verdict, deciding_cells
 from intersection_adapt.analysis.stats import (
     bootstrap_ci,
     iqm,
@@ -516,8 +516,8 @@ def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
 
 def _observational(d: DoseResults) -> Measurement:
     """The within-kind test over both dose studies (the rule of ``closer_q_adapts_faster``
-    before the interventions). Only the cells that decide are shown: the split of the Q error
-    (``DECOMPOSED_MEASURES``) is reported in the dose table and decides nothing."""
+    before the interventions). Only the cells that decide are shown (``deciding_cells``): the
+    split of the Q error is reported in the dose table and decides nothing."""
     parts, verdicts = [], []
     for name, study in (("grid", d.grid), ("crossing", d.crossing)):
         if study is None:
@@ -526,9 +526,7 @@ def _observational(d: DoseResults) -> Measurement:
             continue
         cells = [
             f"{r['spearman'][0]:.2f} [{r['spearman'][1]:.2f}, {r['spearman'][2]:.2f}]"
-            for by in study["results"].values()
-            for m, r in by.items()
-            if m not in DECOMPOSED_MEASURES
+            for r in deciding_cells(study["results"])
         ]
         n = sum(next(iter(study["results"].values()))["mse_q"]["n_per_kind"].values())
         parts.append(f"{name} ({n} bases): {', '.join(cells)} -> {study['verdict']}")

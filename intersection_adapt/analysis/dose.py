@@ -334,14 +334,14 @@ def experiment_verdict(results: dict[str, dict[str, DoseResult]]) -> Verdict:
     measure): holds only if every cell holds, does not hold if any cell does not
     (``combined_verdict``). The split's cells (``DECOMPOSED_MEASURES``) are reported and do
     not decide (docs/dose.md, "The observational test at power")."""
-    return combined_verdict(
-        [
-            r.verdict
-            for by in results.values()
-            for m, r in by.items()
-            if m not in DECOMPOSED_MEASURES
-        ]
-    )
+    return combined_verdict([r.verdict for r in deciding_cells(results)])
+
+
+def deciding_cells(results: dict[str, dict]) -> list:
+    """The cells that decide an experiment (every cell but the split's,
+    ``DECOMPOSED_MEASURES``), in order: ``results`` is regime or direction -> measure -> cell,
+    as ``DoseResult`` or as its record."""
+    return [r for by in results.values() for m, r in by.items() if m not in DECOMPOSED_MEASURES]
 
 
 def grid_study(folder, resamples: int) -> dict[str, dict[str, DoseResult]]:

@@ -121,9 +121,10 @@ def cell_runs(runs: list[PowerRun], cell: tuple, kind: str, regime: str = HEADLI
     return sorted(got, key=lambda r: (r.base or "", r.seed))
 
 
-def groups(runs: list[PowerRun], value: Callable[[PowerRun], float]) -> list[np.ndarray]:
-    """``value`` of each run, one array per base (a scratch run: a group of its own)."""
-    by: dict[object, list[float]] = {}
+def groups(runs: list[PowerRun], value: Callable[[PowerRun], object]) -> list[np.ndarray]:
+    """``value`` of each run (a number, or a vector), one array per base, ``(n_base, *shape)``
+    (a scratch run: a group of its own)."""
+    by: dict[object, list] = {}
     for i, r in enumerate(runs):
         by.setdefault(r.base if r.base is not None else (BaseKind.SCRATCH, i), []).append(value(r))
     return [np.asarray(v, dtype=float) for v in by.values()]
@@ -155,6 +156,20 @@ def sooner(a: Times, b: Times) -> int:
     if ma is not None and mb is not None:
         return int(np.sign(mb - ma))
     return int(np.sign(a.observed.mean() - b.observed.mean()))
+
+
+def mean_curve(runs: list[PowerRun], cfg: ReportConfig) -> tuple[np.ndarray, ...]:
+    """The runs' accuracy curve, mean over runs with the two-level bootstrap's 95% percentile
+    band (bases, then seeds within each base): (env steps, mean, low, high), each ``(T,)``
+    over the evaluation points every run has (a shorter run cuts the curve)."""
+    length = min(len(r.points) for r in runs)
+    steps = np.array([p.steps for p in runs[0].points[:length]], dtype=float)
+    if any([p.steps for p in r.points[:length]] != list(steps) for r in runs):
+        raise ValueError("the runs of a curve are evaluated at different steps")
+    curves = groups(runs, lambda r: [p.accuracy for p in r.points[:length]])
+    boots = two_level_means(curves, np.random.default_rng(cfg.rng_seed), cfg.resamples)
+    mean = np.concatenate(curves).mean(axis=0)
+    return steps, mean, np.quantile(boots, 0.025, axis=0), np.quantile(boots, 0.975, axis=0)
 
 
 def _reached(r: PowerRun) -> float:
@@ -441,10 +456,12 @@ def to_markdown(
     bases: list[BaseTimes],
     cfg: ReportConfig,
     rules: PowerRules | None = None,
+    extras: dict[tuple, str] | None = None,
 ) -> str:
-    """The power study's report section: the verdicts, then every headline cell's tables."""
+    """The power study's report section: the verdicts, then every headline cell's tables,
+    each followed by its ``extras`` (Markdown: the cell's figure and videos)."""
     judged = judge(runs, bases, cfg, rules or PowerRules())
     lines = ["| claim | where | measured | verdict |", "|---|---|---|---|"]
     lines += [f"| {j.claim} | {j.where} | {j.measured} | **{j.verdict}** |" for j in judged]
-    body = "\n".join(lines) + "\n\n" + "\n".join(cell_table(runs, c, cfg) for c in cells(runs))
-    return body
+    tables = [cell_table(runs, c, cfg) + (extras or {}).get(c, "") for c in cells(runs)]
+    return "\n".join(lines) + "\n\n" + "\n".join(tables)

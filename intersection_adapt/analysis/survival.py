@@ -108,22 +108,28 @@ def logrank_p(a: Times, b: Times) -> float:
 
 
 def two_level_means(groups: Sequence[np.ndarray], rng: np.random.Generator, resamples: int):
-    """``(resamples,)`` bootstrap means of the pooled runs: the groups (bases) drawn with
-    replacement, then the runs (retraining seeds) within each drawn group with replacement;
-    a group drawn twice counts twice. ``groups[g]`` holds group g's values ``(n_g,)``."""
+    """``(resamples, *shape)`` bootstrap means of the pooled runs: the groups (bases) drawn
+    with replacement, then the runs (retraining seeds) within each drawn group with
+    replacement; a group drawn twice counts twice. ``groups[g]`` holds group g's values
+    ``(n_g, *shape)``: one number per run (``shape`` empty), or one vector (a curve, ``(T,)``);
+    the draws do not depend on ``shape``."""
     groups = [np.asarray(g, dtype=float) for g in groups]
     if not groups or any(len(g) == 0 for g in groups):
         raise ValueError("every group needs at least one run")
+    shape = groups[0].shape[1:]
+    if any(g.shape[1:] != shape for g in groups):
+        raise ValueError("every run needs values of one shape")
     sizes = np.array([len(g) for g in groups])
-    padded = np.zeros((len(groups), sizes.max()))
+    padded = np.zeros((len(groups), sizes.max(), *shape))
     for i, g in enumerate(groups):
         padded[i, : len(g)] = g
     drawn = rng.integers(0, len(groups), (resamples, len(groups)))  # (R, G) groups
     n = sizes[drawn]  # (R, G) runs in each drawn group
     within = (rng.random((resamples, len(groups), sizes.max())) * n[..., None]).astype(int)
-    values = padded[drawn[..., None], within]  # (R, G, n_max), the first n of each used
-    used = np.arange(sizes.max()) < n[..., None]
-    return (values * used).sum(axis=(1, 2)) / n.sum(axis=1)
+    values = padded[drawn[..., None], within]  # (R, G, n_max, *shape), the first n of each used
+    used = (np.arange(sizes.max()) < n[..., None]).reshape(*within.shape, *(1,) * len(shape))
+    total = n.sum(axis=1).reshape(resamples, *(1,) * len(shape))
+    return (values * used).sum(axis=(1, 2)) / total
 
 
 def two_level_bootstrap(

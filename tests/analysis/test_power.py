@@ -267,3 +267,26 @@ def test_the_pilot_reads_as_twenty_scratch_runs_in_four_cells() -> None:
     assert all(r.budget == 1_000_000 for r in runs)
     text = power.to_markdown(runs, [], CFG)
     assert text.count("#### ") == 4 and "| scratch | 5 (5) |" in text
+
+
+def test_the_mean_curve_bands_resample_bases_then_seeds(tmp_path: Path) -> None:
+    """Two bases, each two seeds of one curve: base 0 at 0.2 / 0.4, base 1 at 0.6 / 0.8. The
+    mean is 0.4 / 0.6 at every point; the band is the two-level one (drawing base 0 twice
+    gives its curve, so the band reaches 0.2 and 0.6 at the first point, not the mean of a
+    bootstrap over the four runs alone); runs evaluated at other steps are refused."""
+    for i, accs in enumerate(((0.2, 0.4, 0.4), (0.6, 0.8, 0.8))):
+        for r in range(2):
+            _run(
+                tmp_path, f"dqn/base{i}/seed{2 * i + r}", "dqn", 2 * i + r, f"d{i}", accuracies=accs
+            )
+    runs = power.load_power(tmp_path)
+    steps, mean, low, high = power.mean_curve(runs, CFG)
+    np.testing.assert_array_equal(steps, [0, 50_000, 100_000])
+    np.testing.assert_allclose(mean, [0.4, 0.6, 0.6])
+    np.testing.assert_allclose([low[0], high[0]], [0.2, 0.6])
+    np.testing.assert_allclose(high - low, [0.4, 0.4, 0.4])
+    cut = dataclasses.replace(runs[0], points=runs[0].points[:2])  # stopped at 50k
+    np.testing.assert_array_equal(power.mean_curve([cut, *runs[1:]], CFG)[0], [0, 50_000])
+    other = dataclasses.replace(runs[0], points=tuple(_points([0.1, 0.2, 0.3, 0.4])))
+    with pytest.raises(ValueError, match="different steps"):  # 0, 33,333, ...
+        power.mean_curve([other, *runs[1:]], CFG)

@@ -91,3 +91,18 @@ def test_the_two_level_mean_resamples_runs_within_a_base() -> None:
     assert shares == pytest.approx([0.25, 0.5, 0.25], abs=0.03)
     with pytest.raises(ValueError, match="at least one run"):
         two_level_means([np.zeros(2), np.zeros(0)], np.random.default_rng(0), 10)
+
+
+def test_the_two_level_mean_of_curves_is_the_mean_of_each_point() -> None:
+    """Curves (one vector per run) resample whole runs: each point's bootstrap means equal the
+    scalar bootstrap of that point's values under the same draws, and a run's points move
+    together (the two points of every resample differ by the runs' common offset of 1)."""
+    groups = [np.array([[0.0, 1.0], [4.0, 5.0]]), np.array([[10.0, 11.0]])]
+    curves = two_level_means(groups, np.random.default_rng(3), 500)
+    assert curves.shape == (500, 2)
+    for t in range(2):
+        column = two_level_means([g[:, t] for g in groups], np.random.default_rng(3), 500)
+        np.testing.assert_array_equal(curves[:, t], column)
+    np.testing.assert_allclose(curves[:, 1] - curves[:, 0], 1.0)
+    with pytest.raises(ValueError, match="one shape"):
+        two_level_means([np.zeros((1, 2)), np.zeros((1, 3))], np.random.default_rng(0), 10)

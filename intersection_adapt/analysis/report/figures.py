@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from intersection_adapt.analysis import family
+from intersection_adapt.analysis import family, power
 from intersection_adapt.analysis.claims import ADAPT_BASES, CrossingResults, q_error_pairs
 from intersection_adapt.analysis.report.inputs import Labels, ReportInputs, ReportRequest
 from intersection_adapt.harness.figures import pyplot, save_figure
@@ -61,7 +61,55 @@ def draw(inputs: ReportInputs, request: ReportRequest, figdir: Path) -> dict[str
     if inputs.family.runs:
         family.curves_figure(inputs.family, figdir / "family_curves.png")
         names["family"] = "family_curves.png"
+    names["power"] = power_figures(list(inputs.power_runs), request.config, figdir)
     return names
+
+
+#: the power figure's Kaplan-Meier panels: (the transfer record's key, the event's words)
+EVENTS = (("steps_to_reach", "reached 90%"), ("steps_to_settle", "settled at 90%"))
+
+
+def power_figures(runs: list[power.PowerRun], cfg, figdir: Path) -> dict[tuple, str]:
+    """One figure per headline cell of the power study: the accuracy curves (mean with the
+    two-level bootstrap's 95% band, per kind), then per event the Kaplan-Meier share of runs
+    that have had it by t env steps (1 - survival, with the log-log 95% band); each cell's
+    file name."""
+    plt, out = pyplot(), {}
+    for cell in power.cells(runs):
+        by = {k: got for k in power.KINDS if (got := power.cell_runs(runs, cell, k))}
+        fig, axes = plt.subplots(1, 1 + len(EVENTS), figsize=(15, 4))
+        for k, kind_runs in by.items():
+            steps, mean, low, high = power.mean_curve(kind_runs, cfg)
+            (line,) = axes[0].plot(steps, mean, lw=1.5, label=f"{k} (n={len(kind_runs)})")
+            axes[0].fill_between(steps, low, high, alpha=0.2, color=line.get_color(), lw=0)
+            for ax, (key, _) in zip(axes[1:], EVENTS, strict=True):
+                km = power.kaplan_meier(power.times(kind_runs, key))
+                budget = max(r.budget for r in kind_runs)
+                xs = np.concatenate([[0.0], km.steps, [budget]])
+                share = 1 - np.concatenate([[1.0], km.survival, km.survival[-1:]])
+                ax.step(xs, share, where="post", color=line.get_color(), label=f"{k}")
+                # no band where the log-log CI is undefined (a survival of 0 or 1)
+                edge = np.isin(km.survival, (0.0, 1.0))
+                low_, high_ = (np.where(edge, km.survival, b) for b in (km.low, km.high))
+                low_, high_ = (np.concatenate([[1.0], b, b[-1:]]) for b in (low_, high_))
+                ax.fill_between(
+                    xs, 1 - high_, 1 - low_, step="post", alpha=0.15, color=line.get_color(), lw=0
+                )
+        axes[0].set_title(f"{power.where(cell)}: accuracy (95% two-level band)", fontsize=9)
+        axes[0].set_ylabel("accuracy (safe crossings)")
+        for ax, (_, words) in zip(axes[1:], EVENTS, strict=True):
+            ax.set_title(f"Kaplan-Meier: share of runs that {words}", fontsize=9)
+            ax.set_ylabel("share of runs")
+        for ax in axes:
+            ax.set_xlabel("env steps of retraining")
+            ax.set_ylim(-0.02, 1.02)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        flags, source, target = cell
+        name = f"power_{flags}_{source:g}-{target:g}.png"
+        save_figure(fig, figdir / name)
+        out[cell] = name
+    return out
 
 
 def curves_figure(panels, path: Path, xlabel: str) -> None:

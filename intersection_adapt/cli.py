@@ -186,10 +186,11 @@ def add_video_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-hud", action="store_true", help="videos without the overlay")
 
 
-def add_policy_arguments(p: argparse.ArgumentParser, episodes: int) -> None:
-    """The flags that choose a policy, its rule and its evaluation episodes."""
-    p.add_argument("--policy", required=True, help="expert, random, or an SB3 checkpoint .zip")
-    p.add_argument("--gap", type=positive_float, required=True, help="the rule judged by [px]")
+def add_policy_arguments(p: argparse.ArgumentParser, episodes: int, required: bool = True) -> None:
+    """The flags that choose a policy, its rule and its evaluation episodes (``required``
+    False: the command checks ``--policy`` and ``--gap`` itself)."""
+    p.add_argument("--policy", required=required, help="expert, random, or an SB3 .zip")
+    p.add_argument("--gap", type=positive_float, required=required, help="the rule judged [px]")
     p.add_argument(
         "--expert-gap",
         type=positive_float,

@@ -3,9 +3,12 @@
     python -m intersection_adapt.record --policy expert|random|CHECKPOINT.zip --gap G \
         --episodes N --out videos/ [--expert-gap G] [--seed S] [--scenario gap80] [--no-hud]
         [--still FRAME.png]
+    python -m intersection_adapt.record --study runs/family-power --out results/family/videos \
+        [--regime policy+expert]
 
 Each video carries a small overlay (rule, observation flags, step, action, gap at entry,
-outcome) unless ``--no-hud``; how frames are made: ``harness/record.py``.
+outcome) unless ``--no-hud`` (``harness/record.py``); ``--study``: one per cell and kind of
+a study's adapted policies, and the manifest the report links (``harness/videos.py``).
 """
 
 from __future__ import annotations
@@ -18,7 +21,10 @@ from pathlib import Path
 from intersection_adapt import cli
 from intersection_adapt.agents.checkpoints import check_checkpoint_file
 from intersection_adapt.config import check_gap, load_scenario
+from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.record import record
+from intersection_adapt.harness.videos import record_study
+from intersection_adapt.provenance import command_line
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,12 +33,24 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    cli.add_policy_arguments(p, episodes=1)
+    cli.add_policy_arguments(p, episodes=1, required=False)
+    p.add_argument("--study", type=Path, help="a study folder: one video per cell and kind")
+    p.add_argument("--regime", type=cli.regime, help="with --study (default: power_study's)")
     p.add_argument("--out", type=Path, default=Path("videos"), help="folder (default videos/)")
     p.add_argument("--no-hud", action="store_true", help="videos without the overlay")
     p.add_argument("--json", action="store_true", help="print the outcomes as JSON")
     p.add_argument("--still", type=Path, help="also write the first episode's entry frame, PNG")
     args = p.parse_args(argv)
+    if args.study is not None:
+        if args.policy is not None or args.gap is not None:
+            raise UsageError("--study chooses its policies and rules: drop --policy and --gap")
+        regime = args.regime or load_scenario(args.scenario).power_study.regime
+        command = command_line("intersection_adapt.record", argv)
+        for e in record_study(args.study, args.out, regime, command):
+            print(f"{args.out / e['video']}: {e['outcome']} ({e['run']}, {e['rank']}/{e['runs']})")
+        return 0
+    if args.policy is None or args.gap is None:
+        raise UsageError("--policy and --gap are required (or --study)")
     scenario = load_scenario(args.scenario).with_gap(args.gap).with_flags(args.flags)
     expert_gap = check_gap(scenario, args.expert_gap or args.gap, "expert's gap")
     if args.policy not in ("expert", "random"):
@@ -40,15 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     cli.writable_dir(args.out, "--out")
     if args.still is not None:
         cli.writable_dir(args.still.parent, "--still folder")
+    hud, policy = not args.no_hud, args.policy
     results = record(
-        scenario,
-        args.policy,
-        expert_gap,
-        args.episodes,
-        args.seed,
-        args.out,
-        not args.no_hud,
-        args.still,
+        scenario, policy, expert_gap, args.episodes, args.seed, args.out, hud, args.still
     )
     if args.json:
         print(json.dumps(results))

@@ -124,6 +124,11 @@ CASES = {
         ["--policy", "expert", "--gap", "80", "--flags", "some"],
     ],
     "record": [
+        ["--gap", "80"],
+        ["--study", "{file}"],
+        ["--study", "{mixed}"],
+        ["--study", "{root}", "--policy", "expert"],
+        ["--study", "{root}", "--regime", "greedy"],
         ["--policy", "expert", "--gap", "80", "--out", "{under_file}"],
         ["--policy", "expert", "--gap", "80", "--out", "{file}"],
         ["--policy", "expert", "--gap", "80", "--episodes", "0"],
@@ -329,6 +334,13 @@ MESSAGES = {
     "evaluate --policy expert --gap 80 --flags some": (
         "argument --flags: invalid choice: 'some' (choose from 'oracle', 'paper', 'none')"
     ),
+    "record --gap 80": "--policy and --gap are required (or --study)",
+    "record --study {file}": "--study {path} is not a folder",
+    "record --study {mixed}": "{path}: not an adaptation record",
+    "record --study {root} --policy expert": (
+        "--study chooses its policies and rules: drop --policy and --gap"
+    ),
+    "record --study {root} --regime greedy": "argument --regime: unknown regime 'greedy'",
     "record --policy expert --gap 80 --out {under_file}": (
         "--out {path} cannot be used (Not a directory)"
     ),

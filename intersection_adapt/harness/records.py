@@ -23,6 +23,8 @@ from intersection_adapt.vocab import BaseKind
 SCHEMA = 2
 #: The folders of the repository that records point into (a path is cut back to the first).
 ANCHORS = ("checkpoints", "results", "runs")
+#: a study's videos' manifest (``harness/videos.py`` writes it, the report reads it)
+VIDEO_MANIFEST = "videos.json"
 
 
 def relative_path(path: str | Path | None) -> str | None:

@@ -224,14 +224,65 @@ def test_the_power_section_shows_each_claim_and_cell_once_the_study_has_run() ->
     inputs = SimpleNamespace(
         power_runs=tuple(power.load_power(request.power)),
         power_bases=tuple(power.load_bases(request.power_bases)),
+        power_videos=None,
     )
-    text = "\n".join(markdown.power_section(request, inputs))
+    text = "\n".join(markdown.power_section(request, inputs, {}, Path("report_figures")))
     assert text.startswith("## The patient family at power (`results/family-pilot`)")
     assert text.count(power.FAST) == 4 and power.SETTLES not in text
     for where in ("paper, 80 px (bases)", "none, 160 px (bases)"):
         assert f"| {where} |" in text
     assert text.count("#### ") == 4 and "#### paper, 160 -> 80 px" in text
-    assert markdown.power_section(request, SimpleNamespace(power_runs=())) == []
+    assert "No videos recorded yet" in text and "![" not in text
+    assert markdown.power_section(request, SimpleNamespace(power_runs=()), {}, Path(".")) == []
+
+
+def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeypatch) -> None:
+    """The figures drawn for the pilot's four cells (one per cell; the settle panel of the
+    cell where every run settled ends at a share of 1, of the one where none did at 0), and a
+    manifest's videos, each linked under its own cell's table relative to the report, with
+    the manifest's commit named."""
+    from intersection_adapt.analysis import power
+    from intersection_adapt.analysis.claims import ReportConfig
+    from intersection_adapt.analysis.report import figures, markdown
+    from intersection_adapt.analysis.report.inputs import ReportRequest
+
+    runs = power.load_power(Path("results/family-pilot"))
+    drawn = []
+    real_save = figures.save_figure
+
+    def keep(fig, path):
+        drawn.append((path.name, [ax.lines[0].get_ydata()[-1] for ax in fig.axes[2:]]))
+        real_save(fig, path)
+
+    monkeypatch.setattr(figures, "save_figure", keep)
+    names = figures.power_figures(runs, ReportConfig(resamples=200), tmp_path)
+    assert sorted(names) == power.cells(runs) and len(set(names.values())) == 4
+    assert all((tmp_path / png).is_file() for png in names.values())
+    ends = dict(drawn)
+    assert ends[names[("paper", 160.0, 80.0)]] == [1.0]  # 5 of 5 settled
+    assert ends[names[("paper", 80.0, 160.0)]] == [0.0]  # 0 of 5
+    request = ReportRequest(power=Path("results/family-pilot"), out=Path("results/REPORT.md"))
+    video = {
+        "flags": "paper",
+        "source_px": 160.0,
+        "target_px": 80.0,
+        "kind": "scratch",
+        "video": "paper/160-80/scratch.mp4",
+        "outcome": "safe",
+        "run": "paper/x/seed3",
+        "final_accuracy": 0.944,
+        "rank": 3,
+        "runs": 5,
+    }
+    manifest = {"commit": "c" * 40, "dirty": False, "videos": [video]}
+    inputs = SimpleNamespace(power_runs=tuple(runs), power_bases=(), power_videos=manifest)
+    text = "\n".join(markdown.power_section(request, inputs, names, Path("report_figures")))
+    cell = text[text.index("#### paper, 160 -> 80 px") :]
+    cell = cell[: cell.index("####", 5)] if "####" in cell[5:] else cell
+    assert f"![paper, 160 -> 80 px](report_figures/{names[('paper', 160.0, 80.0)]})" in cell
+    link = "[scratch](family-pilot/videos/paper/160-80/scratch.mp4) (safe; run `paper/x/seed3`"
+    assert link in cell and "final 0.944, 3 of 5" in cell
+    assert text.count("Videos: ") == 1 and f"commit `{'c' * 40}`" in text
 
 
 def test_a_dose_folder_of_two_directions_shows_each_directions_ground_truth(tmp_path) -> None:
@@ -268,3 +319,19 @@ def test_a_dose_folder_of_two_directions_shows_each_directions_ground_truth(tmp_
     text = "\n".join(markdown.dose_section(request, inputs, names, tmp_path))
     assert "160-80 px. Ground truth: Monte-Carlo Q of the expert on 901 states" in text
     assert "80-160 px. Ground truth: Monte-Carlo Q of the expert on 900 states" in text
+
+
+def test_a_videos_manifest_must_read_and_name_only_videos_that_are_there(tmp_path: Path) -> None:
+    """No manifest: None. A manifest that is not JSON, or names a missing video: one error."""
+    from intersection_adapt.analysis.report.inputs import _videos
+
+    assert _videos(tmp_path) is None
+    (tmp_path / "videos.json").write_text("{not json")
+    with pytest.raises(UsageError, match="not a videos manifest"):
+        _videos(tmp_path)
+    (tmp_path / "videos.json").write_text(json.dumps({"videos": [{"video": "a/dqn.mp4"}]}))
+    with pytest.raises(UsageError, match=r"names a/dqn\.mp4, which is not there"):
+        _videos(tmp_path)
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "dqn.mp4").write_bytes(b"x")
+    assert _videos(tmp_path)["videos"][0]["video"] == "a/dqn.mp4"

@@ -18,6 +18,7 @@ from intersection_adapt.analysis.claims import (
     load_grid,
 )
 from intersection_adapt.errors import UsageError
+from intersection_adapt.harness.records import VIDEO_MANIFEST, relative_path
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,8 @@ class ReportInputs:
     #: the power study's runs and its bases' training times (empty: not run yet)
     power_runs: tuple[power.PowerRun, ...] = ()
     power_bases: tuple[power.BaseTimes, ...] = ()
+    #: the power study's videos' manifest (``POWER/videos/videos.json``; None: not recorded)
+    power_videos: dict | None = None
 
 
 #: the provenance sentence of results that all come from one commit (``provenance_line``)
@@ -188,7 +191,27 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         crossing_interventions=_interventions(request.crossing_interventions),
         power_runs=tuple(power_runs),
         power_bases=tuple(bases),
+        power_videos=_videos(request.power / "videos") if power_runs else None,
     )
+
+
+def _videos(folder: Path) -> dict | None:
+    """A videos folder's manifest, or None without one.
+
+    Raises:
+        UsageError: a manifest that does not read, or one naming a video that is not there.
+    """
+    path = folder / VIDEO_MANIFEST
+    if not path.is_file():
+        return None
+    try:
+        manifest = json.loads(path.read_text())
+        missing = [v["video"] for v in manifest["videos"] if not (folder / v["video"]).is_file()]
+    except (ValueError, KeyError, TypeError) as err:
+        raise UsageError(f"{relative_path(path)}: not a videos manifest ({err})") from None
+    if missing:
+        raise UsageError(f"{relative_path(path)} names {missing[0]}, which is not there")
+    return manifest
 
 
 def ground_truths(folder: Path) -> tuple[tuple[str, dict], ...]:

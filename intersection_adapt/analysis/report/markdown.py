@@ -3,8 +3,10 @@ names; it computes nothing."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
+from intersection_adapt import provenance
 from intersection_adapt.analysis import family, power
 from intersection_adapt.analysis.claims import ADAPT_BASES, Claim, Measurement, ci_text
 from intersection_adapt.analysis.dose import combined_verdict
@@ -238,16 +240,29 @@ def render(
         "The grid's tables and figures are in `results/grid/` (see docs/grid.md).\n",
         *dose_section(request, inputs, figures["dose"], rel),
         *family_section(inputs, measured, request.config, figures, rel),
-        *power_section(request, inputs),
+        *power_section(request, inputs, figures.get("power", {}), rel),
     ]
     return "\n".join(text)
 
 
-def power_section(request: ReportRequest, inputs: ReportInputs) -> list[str]:
+def power_section(request: ReportRequest, inputs: ReportInputs, figures: dict, rel: Path):
     """The patient family's transfer study at power (nothing until it has run): each claim's
-    verdict by the rules of docs/family.md, then every cell's times and bootstrap tables."""
+    verdict by the rules of docs/family.md, then every cell's times and bootstrap tables, its
+    figure and its videos."""
     if not inputs.power_runs:
         return []
+    extras = {cell: f"\n![{power.where(cell)}]({rel}/{png})\n" for cell, png in figures.items()}
+    videos = inputs.power_videos
+    for cell, line in power_video_lines(request, videos).items():
+        extras[cell] = extras.get(cell, "") + line
+    recorded = (
+        f"Each cell's videos (one per kind, with the HUD) show the run of median final accuracy "
+        f"of its kind on the first episode of the final evaluation, recorded at commit "
+        f"`{provenance.of_record(videos)}` from the runs' models (`{request.power}/videos/`"
+        ", `python -m intersection_adapt.record --study`).\n"
+        if videos
+        else "No videos recorded yet (`python -m intersection_adapt.record --study`).\n"
+    )
     return [
         f"## The patient family at power (`{request.power}`)\n",
         "Issue 22's claims, each by its rule in docs/family.md (\"The transfer study at "
@@ -255,9 +270,29 @@ def power_section(request: ReportRequest, inputs: ReportInputs) -> list[str]:
         "Kaplan-Meier medians with 95% CIs (events / runs; a run that never got there is "
         'censored at its budget; "beyond": past the data); the tables\' CIs are two-level '
         "bootstrap CIs (bases, then retraining seeds within each base). Claim 1 reads the "
-        f"bases study's records (`{request.power_bases}`).\n",
-        power.to_markdown(list(inputs.power_runs), list(inputs.power_bases), request.config),
+        f"bases study's records (`{request.power_bases}`). Each cell's figure: accuracy "
+        "curves (mean, two-level 95% band) and the Kaplan-Meier share of runs that reached "
+        "and that settled at 90% by each step (log-log 95% band).\n",
+        recorded,
+        power.to_markdown(
+            list(inputs.power_runs), list(inputs.power_bases), request.config, extras=extras
+        ),
     ]
+
+
+def power_video_lines(request: ReportRequest, videos: dict | None) -> dict[tuple, str]:
+    """Per cell, the Markdown line linking its videos (none without a manifest)."""
+    if not videos:
+        return {}
+    folder = os.path.relpath(request.power / "videos", request.out.parent)
+    by: dict[tuple, list[str]] = {}
+    for v in videos["videos"]:
+        cell = (v["flags"], float(v["source_px"]), float(v["target_px"]))
+        by.setdefault(cell, []).append(
+            f"[{v['kind']}]({folder}/{v['video']}) ({v['outcome']}; run `{v['run']}`, final "
+            f"{v['final_accuracy']:.3f}, {v['rank']} of {v['runs']})"
+        )
+    return {cell: "\nVideos: " + " · ".join(links) + "\n" for cell, links in by.items()}
 
 
 def replace_between(text: str, start: str, end: str, body: str) -> str:

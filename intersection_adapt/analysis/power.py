@@ -4,9 +4,10 @@ Per cell (direction x observation mode, the headline regime) it gives the Kaplan
 to reach and to settle at the threshold per kind, the log-rank tests, the two-level bootstrap
 tables (bases resampled, then retraining seeds within each base; a scratch run is a group of
 its own) and the verdicts of issue 22's claims by the rules written in ``docs/family.md``
-before the runs (``PowerRules``). Claim 1 (BC learns the original task far faster) reads the
-bases study's records instead (``load_bases``). A run's cell and its base come from its
-record, never from its folder's name: the base is its checkpoint's SHA-256.
+before the runs (``PowerRules``), and the regime ablation's tables (what demonstrations buy,
+in steps and in safety, without a verdict). Claim 1 (BC learns the original task far
+faster) reads the bases study's records instead (``load_bases``). A run's cell and its base
+come from its record, never from its folder's name: the base is its checkpoint's SHA-256.
 """
 
 from __future__ import annotations
@@ -451,6 +452,80 @@ def cell_table(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: the regime ablation's columns: (label, value of a run, digits)
+ABLATION_METRICS: tuple[tuple[str, Callable[[PowerRun], float], int], ...] = (
+    ("normalised AUC", _auc, 3),
+    ("final accuracy", lambda r: float(r.transfer["final_accuracy"]), 3),
+    *((f"{w} per 1,000 steps", _per_kilostep(o), 2) for o, w in OUTCOMES.items()),
+)
+#: the regime every ablation regime is contrasted with: no demonstrations at all
+NO_DEMONSTRATIONS = "policy"
+
+
+def ablation_cells(runs: list[PowerRun]) -> list[tuple[tuple, str]]:
+    """The (cell, kind) pairs run under a regime other than the headline's, sorted."""
+    return sorted(
+        {
+            ((r.flags, r.source_px, r.target_px), str(r.kind))
+            for r in runs
+            if r.regime != HEADLINE_REGIME
+        }
+    )
+
+
+def ablation_runs(runs: list[PowerRun], cell: tuple, kind: str) -> dict[str, list[PowerRun]]:
+    """Per regime, the runs of one ablation cell and kind. The headline regime's runs are cut
+    to the first retraining seeds of each base, as many as the ablation regimes have per base,
+    so that every regime has the same bases x seeds."""
+    regimes = sorted({r.regime for r in runs if (r.flags, r.source_px, r.target_px) == cell})
+    out = {g: cell_runs(runs, cell, kind, g) for g in regimes}
+    others = [g for g in out if g != HEADLINE_REGIME and out[g]]
+    if HEADLINE_REGIME in out and others:
+        per_base = max(len(v) for g in others for v in _by_base(out[g]).values())
+        out[HEADLINE_REGIME] = [
+            r for v in _by_base(out[HEADLINE_REGIME]).values() for r in v[:per_base]
+        ]
+    return {g: v for g, v in out.items() if v}
+
+
+def _by_base(runs: list[PowerRun]) -> dict[object, list[PowerRun]]:
+    by: dict[object, list[PowerRun]] = {}
+    for r in sorted(runs, key=lambda r: (r.base or "", r.seed)):
+        by.setdefault(r.base, []).append(r)
+    return by
+
+
+def ablation_table(runs: list[PowerRun], cell: tuple, kind: str, cfg: ReportConfig) -> str:
+    """One ablation cell and kind: per regime, the median steps to settle (Kaplan-Meier) and
+    the two-level bootstrap means of ``ABLATION_METRICS``; then each regime minus ``policy``
+    (what its demonstrations buy), with the log-rank p of steps to settle against it."""
+    by = ablation_runs(runs, cell, kind)
+    labels = [label for label, _, _ in ABLATION_METRICS]
+    lines = [
+        f"#### Regime ablation: {where(cell)}, {kind}\n",
+        "| regime | runs (bases) | median steps to settle | " + " | ".join(labels) + " |",
+        "|---|---:|---|" + "---|" * len(labels),
+    ]
+    for g, got in by.items():
+        values = [ci_text(mean_ci(groups(got, f), cfg), d) for _, f, d in ABLATION_METRICS]
+        settle = km_text(kaplan_meier(times(got, "steps_to_settle")))
+        n_bases = len({r.base for r in got})
+        lines.append(f"| {g} | {len(got)} ({n_bases}) | {settle} | " + " | ".join(values) + " |")
+    base = by.get(NO_DEMONSTRATIONS)
+    for g, got in by.items():
+        if base is None or g == NO_DEMONSTRATIONS:
+            continue
+        diffs = [
+            ci_text(contrast_ci(groups(got, f), groups(base, f), cfg), d)
+            for _, f, d in ABLATION_METRICS
+        ]
+        p = logrank_p(times(got, "steps_to_settle"), times(base, "steps_to_settle"))
+        lines.append(
+            f"| {g} - {NO_DEMONSTRATIONS} | – | log-rank p = {p:.3g} | " + " | ".join(diffs) + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def to_markdown(
     runs: list[PowerRun],
     bases: list[BaseTimes],
@@ -459,9 +534,11 @@ def to_markdown(
     extras: dict[tuple, str] | None = None,
 ) -> str:
     """The power study's report section: the verdicts, then every headline cell's tables,
-    each followed by its ``extras`` (Markdown: the cell's figure and videos)."""
+    each followed by its ``extras`` (Markdown: the cell's figure and videos), then the regime
+    ablation's tables."""
     judged = judge(runs, bases, cfg, rules or PowerRules())
     lines = ["| claim | where | measured | verdict |", "|---|---|---|---|"]
     lines += [f"| {j.claim} | {j.where} | {j.measured} | **{j.verdict}** |" for j in judged]
     tables = [cell_table(runs, c, cfg) + (extras or {}).get(c, "") for c in cells(runs)]
+    tables += [ablation_table(runs, c, k, cfg) for c, k in ablation_cells(runs)]
     return "\n".join(lines) + "\n\n" + "\n".join(tables)

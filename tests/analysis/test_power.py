@@ -42,6 +42,7 @@ def _run(
     cell: tuple = CELL,
     collisions: int = 0,
     forgetting: float | None = None,
+    regime: str = "policy+expert",
 ) -> None:
     flags, source, target = cell
     out = root / folder
@@ -62,7 +63,7 @@ def _run(
     record = {
         "settings": {"observation": {"flags": flags}},
         "gap_px": target,
-        "regime": "policy+expert",
+        "regime": regime,
         "seed": seed,
         "base": kind,
         "base_sha256": base,
@@ -290,3 +291,49 @@ def test_the_mean_curve_bands_resample_bases_then_seeds(tmp_path: Path) -> None:
     other = dataclasses.replace(runs[0], points=tuple(_points([0.1, 0.2, 0.3, 0.4])))
     with pytest.raises(ValueError, match="different steps"):  # 0, 33,333, ...
         power.mean_curve([other, *runs[1:]], CFG)
+
+
+def test_the_regime_ablation_compares_each_regime_with_no_demonstrations(tmp_path: Path) -> None:
+    """dqn in one cell: the headline (policy+expert, 2 bases x 4 seeds, AUC 0.8, 50
+    collisions) is cut to the first 2 seeds of each base, as the ablation's regimes have
+    (policy: AUC 0.5, 100 collisions, settles at 40k; random+expert: AUC 0.6); each regime
+    minus policy is the difference of its means, with the log-rank p against policy."""
+    for i in range(2):
+        for r in range(4):
+            _run(tmp_path, f"pe/b{i}/s{r}", "dqn", 4 * i + r, f"d{i}", auc=0.8, collisions=50)
+        for r in range(2):
+            s = 2 * i + r
+            _run(
+                tmp_path,
+                f"p/b{i}/s{r}",
+                "dqn",
+                s,
+                f"d{i}",
+                auc=0.5,
+                collisions=100,
+                settle=40_000,
+                regime="policy",
+            )
+            _run(tmp_path, f"re/b{i}/s{r}", "dqn", s, f"d{i}", auc=0.6, regime="random+expert")
+    _run(tmp_path, "scratch/s0", "scratch", 0)  # the headline's scratch: not in the ablation
+    runs = power.load_power(tmp_path)
+    assert power.ablation_cells(runs) == [(CELL, "dqn")]
+    by = power.ablation_runs(runs, CELL, "dqn")
+    assert {g: len(v) for g, v in by.items()} == {
+        "policy": 4,
+        "policy+expert": 4,
+        "random+expert": 4,
+    }
+    assert sorted(r.seed for r in by["policy+expert"]) == [0, 1, 4, 5]
+    text = power.ablation_table(runs, CELL, "dqn", CFG)
+    assert text.startswith("#### Regime ablation: paper, 80 -> 160 px, dqn")
+    assert "| policy | 4 (2) | 40k [40k, beyond] (4/4) | 0.500 [0.500, 0.500] |" in text
+    assert (
+        "| policy+expert | 4 (2) | beyond [beyond, beyond] (0/4) | 0.800 [0.800, 0.800] |" in text
+    )
+    row = next(line for line in text.splitlines() if line.startswith("| policy+expert - policy"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "–" and cells[2].startswith("log-rank p = ")
+    assert cells[3] == "0.300 [0.300, 0.300]" and cells[5] == "-0.50 [-0.50, -0.50]"
+    assert "| random+expert - policy |" in text and "| policy - policy" not in text
+    assert "#### Regime ablation" in power.to_markdown(runs, [], CFG)

@@ -2,7 +2,11 @@
 different commits.
 
 ``run_record`` is the header of every run record: the command as typed (``command_line``), the
-resolved settings, the package versions (``versions``) and the commit.
+resolved settings, the package versions and numeric code paths (``versions``) and the commit.
+
+``pin_numeric_paths`` (run when the package is imported) fixes the instruction set of MKL's
+kernels and of ATen's vectorised CPU kernels, which otherwise follow the host's CPU: the same
+task, seed and commit gave other numbers on another host (docs/reliability.md).
 
 Every run record (``summary.json``, ``run.json``) carries ``commit`` (a SHA) and ``dirty``
 (tracked files differed from it). Records written before this layout carried ``commit`` as
@@ -12,6 +16,7 @@ Every run record (``summary.json``, ``run.json``) carries ``commit`` (a SHA) and
 from __future__ import annotations
 
 import json
+import os
 import platform
 import shlex
 import subprocess
@@ -97,14 +102,53 @@ def command_line(module: str, argv: list[str] | None) -> str:
     return shlex.join(["python", "-m", module, *args])
 
 
+#: The numeric code paths every process of the package runs on, set as environment defaults
+#: before the first tensor operation: MKL's conditional-numerical-reproducibility branch and
+#: ATen's CPU capability, both AVX2, which every x86-64 host of this study has. A user's own
+#: value of either variable wins.
+NUMERIC_PATHS = {"MKL_CBWR": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"}
+#: the CPU flags a record names (the instruction sets MKL and ATen dispatch on)
+ISA_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "avx512_fp16", "amx_tile")
+
+
+def pin_numeric_paths() -> None:
+    """Set ``NUMERIC_PATHS`` as environment defaults (read by MKL and ATen at first use)."""
+    for key, value in NUMERIC_PATHS.items():
+        os.environ.setdefault(key, value)
+
+
+def cpu() -> str:
+    """The host's CPU model and its ``ISA_FLAGS`` (Linux ``/proc/cpuinfo``; else the platform's
+    processor string)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or "unknown"
+    fields = dict(
+        (k.strip(), v.strip()) for k, _, v in (line.partition(":") for line in text.splitlines())
+    )
+    flags = set(fields.get("flags", "").split())
+    return f"{fields.get('model name', 'unknown')} ({' '.join(f for f in ISA_FLAGS if f in flags)})"
+
+
 def versions() -> dict[str, str]:
-    """Versions of Python and the packages that shape results."""
+    """Versions of Python and the packages that shape results, and the numeric code paths:
+    each ``NUMERIC_PATHS`` variable as set, ATen's CPU capability in use and the host's CPU."""
     out = {"python": platform.python_version()}
     for pkg in ("highway-env", "gymnasium", "stable-baselines3", "torch", "numpy"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
             out[pkg] = "not installed"
+    for key in NUMERIC_PATHS:
+        out[key] = os.environ.get(key, "unset")
+    try:
+        import torch
+
+        out["torch cpu capability"] = torch.backends.cpu.get_cpu_capability()
+    except ImportError:
+        out["torch cpu capability"] = "not installed"
+    out["cpu"] = cpu()
     return out
 
 

@@ -1,0 +1,67 @@
+"""What a record says made it, and the numeric code paths every process is pinned to."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from intersection_adapt import provenance
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: one forward and backward pass of a 5-member stacked 16-1024-2 network on fixed inputs; its
+#: bytes' SHA-256 (first 16 digits) under the pinned paths; on this study's AVX-512 host the
+#: unpinned paths (MKL_CBWR=AUTO, ATEN_CPU_CAPABILITY=avx512) give e5854f95cca812d0
+UPDATE = """
+import hashlib, numpy as np, torch as th
+from intersection_adapt.agents.ensemble import StackedQ
+th.set_num_threads(1)
+rng = np.random.default_rng(0)
+K, B, D, H = 5, 64, 16, 1024
+def f32(*shape):
+    return th.from_numpy(rng.standard_normal(shape).astype(np.float32) * 0.1)
+q = StackedQ([f32(K, H, D), f32(K, 2, H)], [f32(K, H, 1), f32(K, 2, 1)])
+acts = q.activations(f32(K, B, D))
+q.gradients(acts, th.ones_like(acts[-1]) / B)
+digest = hashlib.sha256()
+for t in (acts[-1], q.weights[0].grad, q.weights[1].grad):
+    digest.update(t.numpy().tobytes())
+print(digest.hexdigest()[:16], th.backends.cpu.get_cpu_capability())
+"""
+PINNED_UPDATE = "30b791cb5d95ded6"
+
+
+def _python(code: str, **env: str) -> str:
+    clean = {k: v for k, v in os.environ.items() if k not in provenance.NUMERIC_PATHS}
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=ROOT,
+        env=clean | env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return out.stdout.strip()
+
+
+def test_importing_the_package_pins_mkl_and_aten_to_avx2() -> None:
+    """A fresh process that imports the package runs ATen's AVX2 kernels and MKL's AVX2 branch,
+    and one update's numbers are those of that path, whatever the host's widest instruction
+    set: removing the pin changes them on an AVX-512 host."""
+    digest, capability = _python(UPDATE).split()
+    assert capability == "AVX2"
+    assert digest == PINNED_UPDATE
+
+
+def test_a_users_own_numeric_setting_wins() -> None:
+    code = "import os, intersection_adapt\nprint(*(os.environ[k] for k in ('MKL_CBWR', "
+    code += "'ATEN_CPU_CAPABILITY')))"
+    assert _python(code) == "AVX2 avx2"
+    assert _python(code, MKL_CBWR="COMPATIBLE") == "COMPATIBLE avx2"
+
+
+def test_every_record_names_its_numeric_paths_and_cpu() -> None:
+    got = provenance.versions()
+    assert {"MKL_CBWR", "ATEN_CPU_CAPABILITY", "torch cpu capability", "cpu"} <= set(got)
+    assert got["MKL_CBWR"] == os.environ["MKL_CBWR"]
+    assert got["cpu"].endswith(")") and "(" in got["cpu"]

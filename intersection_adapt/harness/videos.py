@@ -8,7 +8,9 @@ first episode of the final evaluation's block (block 0, one of the episodes its 
 accuracy counted), on the highway-env scene, with the HUD. The scenario is rebuilt from the
 run's own record, so a later edit of the scenario file cannot change the video. Files:
 ``OUT/FLAGS/SOURCE-TARGET/KIND.mp4`` and ``KIND.png`` (the frame at which the ego enters the
-ado lane), and ``OUT/videos.json``, the manifest the report links from.
+ado lane), and ``OUT/videos.json``, the manifest the report links from; a chosen run that
+did not keep its model is listed there as ``missing`` (another run is never filmed in its
+place).
 """
 
 from __future__ import annotations
@@ -100,27 +102,38 @@ def run_scenario(run: Path) -> Scenario:
     return build(Scenario, settings, relative_path(run / "summary.json"))
 
 
-def check_models(choices: list[Choice]) -> None:
-    """Raise ``UsageError`` naming the first chosen run without its ``model.zip``."""
-    for c in choices:
-        if not (c.run / "model.zip").is_file():
-            raise UsageError(
-                f"{relative_path(c.run)} has no model.zip (videos need the study's own run "
-                "folders, not a copy of their records)"
-            )
+def with_models(choices: list[Choice]) -> tuple[list[Choice], list[Choice]]:
+    """The chosen runs that kept their ``model.zip``, and those that did not.
+
+    Raises:
+        UsageError: none kept it (a copy of a study's records, not its run folders).
+    """
+    kept = [c for c in choices if (c.run / "model.zip").is_file()]
+    if not kept:
+        raise UsageError(
+            f"{relative_path(choices[0].run)} has no model.zip (videos need the study's own "
+            "run folders, not a copy of their records)"
+        )
+    return kept, [c for c in choices if c not in kept]
+
+
+def _where(c: Choice, root: Path) -> dict:
+    """A choice as the manifest names it (its run relative to the study folder)."""
+    fields = {k: v for k, v in asdict(c).items() if k != "run"}
+    return fields | {"run": c.run.relative_to(root).as_posix()}
 
 
 def record_study(root: Path, out: Path, regime: str, command: str) -> list[dict]:
-    """Record every group's video (``choose``) into ``out`` and write its manifest; returns
-    the manifest's entries (videos relative to ``out``, runs to ``root``).
+    """Record the video of every group (``choose``) whose chosen run kept its model into
+    ``out`` and write the manifest, which lists the others as ``missing``; returns the
+    manifest's entries (videos relative to ``out``, runs to ``root``).
 
     Raises:
-        UsageError: no runs, a chosen run without its model, an ``out`` that cannot be a
+        UsageError: no runs, no chosen run with its model, an ``out`` that cannot be a
             folder or that holds a manifest already (nothing is overwritten); all found before
             anything is written.
     """
-    choices = choose(root, regime)
-    check_models(choices)
+    choices, missing = with_models(choose(root, regime))
     if (out / VIDEO_MANIFEST).exists():
         raise UsageError(f"{relative_path(out / VIDEO_MANIFEST)} exists: remove it to record again")
     writable_dir(out, "--out")
@@ -141,8 +154,7 @@ def record_study(root: Path, out: Path, regime: str, command: str) -> list[dict]
         env.close()
         entries.append(
             {
-                **{k: v for k, v in asdict(c).items() if k != "run"},
-                "run": c.run.relative_to(root).as_posix(),
+                **_where(c, root),
                 "model_sha256": file_sha256(model),
                 "video": f"{c.stem}.mp4",
                 "still": f"{c.stem}.png",
@@ -150,5 +162,6 @@ def record_study(root: Path, out: Path, regime: str, command: str) -> list[dict]
             }
         )
     settings = {"study": relative_path(root), "regime": regime, "episode_block": 0}
-    write_atomic(out / VIDEO_MANIFEST, run_record(command, settings, videos=entries))
+    gone = [_where(c, root) | {"reason": "its run's model.zip was not kept"} for c in missing]
+    write_atomic(out / VIDEO_MANIFEST, run_record(command, settings, videos=entries, missing=gone))
     return entries

@@ -274,7 +274,15 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
         "rank": 3,
         "runs": 5,
     }
-    manifest = {"commit": "c" * 40, "dirty": False, "videos": [video]}
+    gone = {
+        "flags": "paper",
+        "source_px": 80.0,
+        "target_px": 160.0,
+        "kind": "scratch",
+        "run": "paper/y/seed3",
+        "reason": "its run's model.zip was not kept",
+    }
+    manifest = {"commit": "c" * 40, "dirty": False, "videos": [video], "missing": [gone]}
     inputs = SimpleNamespace(power_runs=tuple(runs), power_bases=(), power_videos=manifest)
     text = "\n".join(markdown.power_section(request, inputs, names, Path("report_figures")))
     cell = text[text.index("#### paper, 160 -> 80 px") :]
@@ -282,7 +290,12 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
     assert f"![paper, 160 -> 80 px](report_figures/{names[('paper', 160.0, 80.0)]})" in cell
     link = "[scratch](family-pilot/videos/paper/160-80/scratch.mp4) (safe; run `paper/x/seed3`"
     assert link in cell and "final 0.944, 3 of 5" in cell
-    assert text.count("Videos: ") == 1 and f"commit `{'c' * 40}`" in text
+    assert text.count("Videos: ") == 2 and f"commit `{'c' * 40}`" in text
+    other = text[text.index("#### paper, 80 -> 160 px") :]
+    assert (
+        "Videos: scratch: no video (run `paper/y/seed3`: its run's model.zip was not kept)"
+        in (other[: other.index("####", 5)])
+    )
 
 
 def test_a_dose_folder_of_two_directions_shows_each_directions_ground_truth(tmp_path) -> None:

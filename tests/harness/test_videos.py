@@ -74,9 +74,13 @@ def test_the_video_shows_the_chosen_run_and_the_manifest_names_it(tmp_path: Path
     _run(study, "dqn/seed0", 0.2, model=True)
     chosen = _run(study, "dqn/seed1", 0.6, model=True)
     _run(study, "dqn/seed2", 0.9, model=True)
+    _run(study, "bc/seed0", 0.5, kind="bc")  # its model was not kept: listed, not filmed
     (entry,) = record_study(study, out, "policy+expert", "python -m test")
     manifest = json.loads((out / VIDEO_MANIFEST).read_text())
     assert manifest["videos"] == [entry] and manifest["command"] == "python -m test"
+    (gone,) = manifest["missing"]
+    assert (gone["kind"], gone["run"], gone["rank"]) == ("bc", "bc/seed0", 1)
+    assert "model.zip was not kept" in gone["reason"] and not (out / "oracle/80-80/bc.mp4").exists()
     assert entry["run"] == "dqn/seed1" and entry["model_sha256"] == file_sha256(MODEL)
     assert (entry["rank"], entry["runs"], entry["final_accuracy"]) == (2, 3, 0.6)
     scenario = load_scenario("gap80")
@@ -91,7 +95,7 @@ def test_the_video_shows_the_chosen_run_and_the_manifest_names_it(tmp_path: Path
     assert (out / VIDEO_MANIFEST).read_bytes() == before
 
 
-def test_a_chosen_run_without_its_model_is_refused_before_anything_is_written(
+def test_a_study_without_any_chosen_model_is_refused_before_anything_is_written(
     tmp_path: Path,
 ) -> None:
     """A copy of a study's records (no models) cannot be filmed: one clear error, no folder."""

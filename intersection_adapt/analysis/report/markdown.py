@@ -281,18 +281,26 @@ def power_section(request: ReportRequest, inputs: ReportInputs, figures: dict, r
 
 
 def power_video_lines(request: ReportRequest, videos: dict | None) -> dict[tuple, str]:
-    """Per cell, the Markdown line linking its videos (none without a manifest)."""
+    """Per cell, the Markdown line linking its videos and naming the kinds without one (none
+    without a manifest)."""
     if not videos:
         return {}
     folder = os.path.relpath(request.power / "videos", request.out.parent)
     by: dict[tuple, list[str]] = {}
     for v in videos["videos"]:
-        cell = (v["flags"], float(v["source_px"]), float(v["target_px"]))
-        by.setdefault(cell, []).append(
+        by.setdefault(_video_cell(v), []).append(
             f"[{v['kind']}]({folder}/{v['video']}) ({v['outcome']}; run `{v['run']}`, final "
             f"{v['final_accuracy']:.3f}, {v['rank']} of {v['runs']})"
         )
+    for v in videos.get("missing", []):
+        by.setdefault(_video_cell(v), []).append(
+            f"{v['kind']}: no video (run `{v['run']}`: {v['reason']})"
+        )
     return {cell: "\nVideos: " + " · ".join(links) + "\n" for cell, links in by.items()}
+
+
+def _video_cell(v: dict) -> tuple[str, float, float]:
+    return v["flags"], float(v["source_px"]), float(v["target_px"])
 
 
 def replace_between(text: str, start: str, end: str, body: str) -> str:

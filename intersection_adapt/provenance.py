@@ -133,7 +133,8 @@ def cpu() -> str:
 
 def versions() -> dict[str, str]:
     """Versions of Python and the packages that shape results, and the numeric code paths:
-    each ``NUMERIC_PATHS`` variable as set, ATen's CPU capability in use and the host's CPU."""
+    each ``NUMERIC_PATHS`` variable as set, ATen's CPU capability in use (if torch is loaded:
+    recording it never imports torch) and the host's CPU."""
     out = {"python": platform.python_version()}
     for pkg in ("highway-env", "gymnasium", "stable-baselines3", "torch", "numpy"):
         try:
@@ -142,12 +143,10 @@ def versions() -> dict[str, str]:
             out[pkg] = "not installed"
     for key in NUMERIC_PATHS:
         out[key] = os.environ.get(key, "unset")
-    try:
-        import torch
-
-        out["torch cpu capability"] = torch.backends.cpu.get_cpu_capability()
-    except ImportError:
-        out["torch cpu capability"] = "not installed"
+    torch = sys.modules.get("torch")  # a process that never loaded torch ran none of its kernels
+    out["torch cpu capability"] = (
+        "not loaded" if torch is None else torch.backends.cpu.get_cpu_capability()
+    )
     out["cpu"] = cpu()
     return out
 

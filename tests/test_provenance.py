@@ -65,3 +65,7 @@ def test_every_record_names_its_numeric_paths_and_cpu() -> None:
     assert {"MKL_CBWR", "ATEN_CPU_CAPABILITY", "torch cpu capability", "cpu"} <= set(got)
     assert got["MKL_CBWR"] == os.environ["MKL_CBWR"]
     assert got["cpu"].endswith(")") and "(" in got["cpu"]
+    # a record of a process without torch (an analysis) names none and does not load it
+    code = "import sys\nfrom intersection_adapt import provenance\n"
+    code += "print(provenance.versions()['torch cpu capability'], 'torch' in sys.modules)"
+    assert _python(code) == "not loaded False"

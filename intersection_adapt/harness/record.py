@@ -41,6 +41,14 @@ class HudState:
     gap: str = "-"
     outcome: str = "-"
 
+    @classmethod
+    def of(cls, scenario: Scenario, note: str = "") -> HudState:
+        """The overlay of ``scenario``: its rule (with ``note`` after it) and its observation's
+        threshold flags."""
+        mode, gaps = scenario.observation.flags, "/".join(f"{g:g}" for g in scenario.flag_gaps_px)
+        flags = "no flags" if mode == FlagMode.NONE else f"{mode} flags {gaps} px"
+        return cls(f"gap >= {scenario.rule.gap_px:g} px" + (f", {note}" if note else ""), flags)
+
     def lines(self) -> list[str]:
         return [
             f"rule: {self.rule}   obs: {self.observation}",
@@ -157,14 +165,12 @@ def record(
     env = make_env(scenario, render_mode="rgb_array")
     policy = make_policy(policy_spec, env, expert_gap_px, seed=seed)
     label = "expert" if policy_spec == "expert" else Path(policy_spec).stem
-    mode, gaps = scenario.observation.flags, "/".join(f"{g:g}" for g in scenario.flag_gaps_px)
-    flags = "no flags" if mode == FlagMode.NONE else f"{mode} flags {gaps} px"
     fps = scenario.scene.simulation_hz
     out.mkdir(parents=True, exist_ok=True)
     results = []
     for i, s in enumerate(eval_seeds(scenario.evaluation.seed_offset, seed, episodes)):
         path = out / f"{label}-gap{scenario.rule.gap_px:g}-seed{seed}-ep{i}.mp4"
-        state = HudState(f"gap >= {scenario.rule.gap_px:g} px", flags) if hud else None
+        state = HudState.of(scenario) if hud else None
         picture = still if i == 0 else None
         results.append(record_episode(env, policy, s, path, fps, state, picture))
     env.close()

@@ -33,7 +33,6 @@ from intersection_adapt.harness.records import (
 )
 from intersection_adapt.provenance import run_record
 from intersection_adapt.seeds import eval_seeds
-from intersection_adapt.vocab import FlagMode
 from intersection_adapt.world.env import make_env
 
 
@@ -144,9 +143,7 @@ def record_study(root: Path, out: Path, regime: str, command: str) -> list[dict]
         model = c.run / "model.zip"
         policy = make_policy(str(model), env, scenario.rule.gap_px)
         (seed,) = eval_seeds(scenario.evaluation.seed_offset, 0, 1)
-        mode, gaps = scenario.observation.flags, "/".join(f"{g:g}" for g in scenario.flag_gaps_px)
-        flags = "no flags" if mode == FlagMode.NONE else f"{mode} flags {gaps} px"
-        hud = HudState(f"gap >= {scenario.rule.gap_px:g} px, {c.kind} adapted", flags)
+        hud = HudState.of(scenario, f"{c.kind} adapted")
         video, still = out / f"{c.stem}.mp4", out / f"{c.stem}.png"
         video.parent.mkdir(parents=True, exist_ok=True)
         fps = scenario.scene.simulation_hz

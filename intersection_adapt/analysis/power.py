@@ -59,6 +59,9 @@ class PowerRun:
         base: its base's checkpoint SHA-256 (None: scratch, each run its own group).
         budget: its adaptation's env steps.
         transfer: ``summary.json["transfer"]``; points: its curve.
+        wall_s: its training's wall time [s] (an ensemble member: its unit's).
+        unit: what identifies the unit it trained in (its cell, kind and the members' seeds;
+            empty: trained alone).
     """
 
     flags: str
@@ -71,6 +74,8 @@ class PowerRun:
     budget: int
     transfer: dict
     points: tuple[CurvePoint, ...]
+    wall_s: float = float("nan")
+    unit: tuple = ()
 
     def event(self, key: str) -> int | None:
         """``transfer[key]`` (``steps_to_reach`` or ``steps_to_settle``; None: never)."""
@@ -105,9 +110,39 @@ def load_power(root: Path) -> list[PowerRun]:
                 budget=int(transfer["adapt_env_steps"]),
                 transfer=transfer,
                 points=tuple(from_csv((summary.parent / "curve.csv").read_text())),
+                wall_s=float(data.get("wall_s", float("nan"))),
+                unit=_unit(key, float(transfer["source_gap_px"]), data.get("ensemble")),
             )
         )
     return runs
+
+
+def _unit(key: RunKey, source_px: float, ensemble: dict | None) -> tuple:
+    """A member's unit: its cell, regime, kind and its members' seeds (() if alone)."""
+    if not ensemble:
+        return ()
+    return (key.flags, source_px, key.gap_px, key.regime, key.base, tuple(ensemble["seeds"]))
+
+
+def compute_cost(runs: list[PowerRun]) -> tuple[int, float]:
+    """The study's compute: (units, core-seconds), each unit's wall counted once (its members
+    trained together in one process on one core), a run trained alone as a unit of its own."""
+    walls: dict[tuple, float] = {}
+    for i, r in enumerate(runs):
+        unit = r.unit or ("alone", i)
+        walls[unit] = max(walls.get(unit, 0.0), r.wall_s)
+    return len(walls), float(sum(walls.values()))
+
+
+def cost_text(runs: list[PowerRun]) -> str:
+    """One sentence: the runs, their units and the core-hours they took."""
+    units, core_s = compute_cost(runs)
+    return (
+        f"Compute: {len(runs)} runs in {units} units (an ensemble of up to "
+        f"{max((len(r.unit[-1]) for r in runs if r.unit), default=1)} runs trained in one "
+        f"process on one core), {core_s / 3600:.1f} core-hours: the sum of the units' wall "
+        "times, read from the runs' records."
+    )
 
 
 def cells(runs: list[PowerRun], regime: str = HEADLINE_REGIME) -> list[tuple[str, float, float]]:
@@ -541,4 +576,4 @@ def to_markdown(
     lines += [f"| {j.claim} | {j.where} | {j.measured} | **{j.verdict}** |" for j in judged]
     tables = [cell_table(runs, c, cfg) + (extras or {}).get(c, "") for c in cells(runs)]
     tables += [ablation_table(runs, c, k, cfg) for c, k in ablation_cells(runs)]
-    return "\n".join(lines) + "\n\n" + "\n".join(tables)
+    return cost_text(runs) + "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(tables)

@@ -43,6 +43,8 @@ def _run(
     collisions: int = 0,
     forgetting: float | None = None,
     regime: str = "policy+expert",
+    wall_s: float = 1.0,
+    members: tuple[int, ...] | None = None,
 ) -> None:
     flags, source, target = cell
     out = root / folder
@@ -71,6 +73,8 @@ def _run(
         "commit": "abc",
         "dirty": False,
         "schema": 2,
+        "wall_s": wall_s,
+        "ensemble": None if members is None else {"members": len(members), "seeds": members},
     }
     (out / "summary.json").write_text(json.dumps(record))
     (out / "curve.csv").write_text(to_csv(_points(list(accuracies))))
@@ -108,6 +112,20 @@ def test_a_summary_that_is_not_an_adaptation_names_its_file(tmp_path: Path) -> N
     (tmp_path / "x" / "summary.json").write_text(json.dumps({"base": "dqn"}))
     with pytest.raises(UsageError, match=r"x/summary.json: not an adaptation record"):
         power.load_power(tmp_path)
+
+
+def test_the_compute_counts_each_ensemble_unit_once(tmp_path: Path) -> None:
+    """Two units of two members (walls 100 s and 50 / 60 s: a resumed member counts its own)
+    and a run alone (30 s): 3 units, 100 + 60 + 30 = 190 core-seconds, not the 340 of the
+    runs' walls summed; the same seeds in another kind are another unit."""
+    _run(tmp_path, "a/dqn/s0", "dqn", 0, base="d", wall_s=100.0, members=(0, 1))
+    _run(tmp_path, "a/dqn/s1", "dqn", 1, base="d", wall_s=100.0, members=(0, 1))
+    _run(tmp_path, "a/bc/s0", "bc", 0, base="b", wall_s=50.0, members=(0, 1))
+    _run(tmp_path, "a/bc/s1", "bc", 1, base="b", wall_s=60.0, members=(0, 1))
+    _run(tmp_path, "a/scratch/s0", "scratch", 0, wall_s=30.0)
+    runs = power.load_power(tmp_path)
+    assert power.compute_cost(runs) == (3, 190.0)
+    assert "5 runs in 3 units (an ensemble of up to 2 runs" in power.cost_text(runs)
 
 
 def test_groups_are_bases_and_every_scratch_run_is_its_own() -> None:

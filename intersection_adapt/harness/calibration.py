@@ -6,6 +6,8 @@ batched simulator:
 - ``expert``: the true-state expert of each rule, judged by that rule (it should be ~1);
 - ``expertG``: the G-px expert judged by every rule (wider rules should fail a bold expert;
   with patience, laxer rules should fail a cautious one);
+- ``observedG``: the G-px rule computed from the observation alone (``observation_expert``),
+  judged by every rule: the observation carries a rule when it meets it;
 - ``random``: uniform stop/go actions, judged by every rule;
 - ``paper120``: under ``paper`` flags, "go iff the 120-px input", judged by every rule;
 - ``single_input``: per observation mode and rule, the best policy "before the ego has moved,
@@ -34,8 +36,10 @@ from intersection_adapt.config import Scenario, ScenarioError, check_gap
 from intersection_adapt.harness.evaluate import step_batched
 from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.vocab import FlagMode
-from intersection_adapt.world.batched import BatchedCrossing
+from intersection_adapt.world.batched import BatchedCrossing, predict_go_batch
 from intersection_adapt.world.env import FIRST_FLAG, GO
+from intersection_adapt.world.gaps import Geometry
+from intersection_adapt.world.observation import EGO_X, IN_CROSSING
 
 #: (observations ``(n, d)``, the simulator, step index) -> actions ``(n,)``.
 SimPolicy = Callable[[np.ndarray, BatchedCrossing, int], np.ndarray]
@@ -53,6 +57,9 @@ class Bounds:
     """What a calibrated family must show (issue 11's four bounds, and the single-input one)."""
 
     expert_min: float = 0.99  # each rule's expert under its own rule
+    # the rule computed from the observation alone (``observation_expert``), under its rule: a
+    # learner of this observation can meet the 0.90 bar only where this is above it
+    observed_min: float = 0.95
     source_expert_max: float = 0.60  # the source expert under the wider target rules
     random_max: float = 0.20  # a uniformly random policy under every rule
     rewired_max: float = 0.60  # "go iff the 120-px paper input" under the widest rule
@@ -172,6 +179,29 @@ def accuracy(played: Played, rule_px: float, patience_gaps: int = 0) -> float:
 
 def expert_policy(gap_px: float) -> PolicyFactory:
     return lambda rows: lambda obs, sim, step: sim.expert_actions(gap_px)
+
+
+def observation_expert(scenario: Scenario, gap_px: float) -> PolicyFactory:
+    """The rule's expert computed from the observation alone: the ``observed_ado`` nearest ado
+    positions and the ego's (a clipped or absent entry is no car), every ado car assumed at
+    the scene's ado speed without acceleration, since the observation has no speeds. Goes once
+    the observed ego has moved, as the expert does. What it scores under a rule is a lower
+    bound on what a learner of this observation can score there."""
+    scene, g = scenario.scene, Geometry.from_scene(scenario.scene)
+    k, r = scene.observed_ado, scene.observation_range_m
+
+    def act(obs: np.ndarray, sim: BatchedCrossing, step: int) -> np.ndarray:
+        ado = obs[:, :k].astype(float)
+        alive = np.abs(ado) < 1.0
+        y = np.where(alive, ado * r, 0.0)
+        ego_x = obs[:, k + EGO_X].astype(float) * r
+        speed = np.full_like(y, scene.ado_speed_mps)
+        gap, fits = predict_go_batch(ego_x, y, speed, np.zeros_like(y), alive, scenario, g)
+        moved = ego_x > g.ego_start_x_m + 1e-4
+        go = moved | (obs[:, k + IN_CROSSING] > 0.5) | (fits & (gap * scene.px_per_m >= gap_px))
+        return go.astype(np.int64) * GO
+
+    return lambda rows: act
 
 
 def random_policy(seed: int, n: int, max_steps: int) -> PolicyFactory:
@@ -312,6 +342,7 @@ def calibrate(
     policies: dict[str, tuple[Scenario, PolicyFactory]] = {
         f"expert{rule:g}": (scenario, expert_policy(rule)) for rule in rules
     }
+    policies |= {f"observed{r:g}": (scenario, observation_expert(scenario, r)) for r in rules}
     policies["random"] = (scenario, random_policy(CALIBRATION_BLOCK, episodes, max_steps(scenario)))
     if rewired_input_px in scenario.flag_gaps_px:
         flag = scenario.flag_gaps_px.index(rewired_input_px)
@@ -362,6 +393,10 @@ def checks(rows, single, rules, source_px, rewired_px, bounds: Bounds) -> list[d
 
     for rule, acc in rows["expert"].items():
         check(f"expert {rule} under rule {rule}", acc, bounds.expert_min, True)
+    for rule in names:
+        if f"observed{rule}" in rows:
+            acc = rows[f"observed{rule}"][rule]
+            check(f"observation expert {rule} under rule {rule}", acc, bounds.observed_min, True)
     for rule in wider:
         acc = rows[f"expert{source_px:g}"][rule]
         check(f"expert {source_px:g} under rule {rule}", acc, bounds.source_expert_max, False)

@@ -66,6 +66,39 @@ def _gap_at_crossing(y: np.ndarray, alive: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(past) & np.isfinite(before), gap, np.inf)
 
 
+def predict_go_batch(
+    ego_x: np.ndarray,
+    y: np.ndarray,
+    v: np.ndarray,
+    acc: np.ndarray,
+    alive: np.ndarray,
+    scenario: Scenario,
+    g: Geometry,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``world.gaps.predict_go`` for every scene: (gap the ego would enter [m], fits), ``(n,)``.
+
+    Args:
+        ego_x: ego centres [m] ``(n,)``.
+        y, v, acc: ado positions [m], speeds [m/s] and accelerations [m/s^2] ``(n, c)``.
+        alive: which of the ``c`` slots hold a car ``(n, c)`` bool.
+    """
+    scene = scenario.scene
+    go, margin, frame = (
+        scene.ego_go_speed_mps,
+        scenario.expert.safety_margin_m,
+        1 / scene.simulation_hz,
+    )
+    t_enter = np.maximum(0.0, (g.entry_x_m - ego_x) / go)
+    t_enter = np.ceil(t_enter / frame - 1e-9) * frame
+    gap = _gap_at_crossing(_extrapolate(y, v, acc, t_enter[:, None]), alive)
+    t_in = np.maximum(0.0, (-g.conflict_x_m - margin - ego_x) / go)
+    t_out = np.maximum(0.0, (g.conflict_x_m + margin - ego_x) / go)
+    reach = g.conflict_y_m + margin
+    left = _extrapolate(y, v, acc, t_in[:, None]) >= reach
+    after = _extrapolate(y, v, acc, t_out[:, None]) <= -reach
+    return gap, np.all(left | after | ~alive, axis=1)
+
+
 class BatchedCrossing:
     """``n`` independent crossing scenes of one scenario, stepped together.
 
@@ -405,18 +438,9 @@ class BatchedCrossing:
         return self._prediction
 
     def _predict_go(self) -> tuple[np.ndarray, np.ndarray]:
-        g, scene = self.g, self.scenario.scene
-        go, margin, frame = scene.ego_go_speed_mps, self.scenario.expert.safety_margin_m, self.dt
-        t_enter = np.maximum(0.0, (g.entry_x_m - self.ego_x) / go)
-        t_enter = np.ceil(t_enter / frame - 1e-9) * frame
-        gap = _gap_at_crossing(_extrapolate(self.y, self.v, self.acc, t_enter[:, None]), self.alive)
-        t_in = np.maximum(0.0, (-g.conflict_x_m - margin - self.ego_x) / go)
-        t_out = np.maximum(0.0, (g.conflict_x_m + margin - self.ego_x) / go)
-        reach = g.conflict_y_m + margin
-        left = _extrapolate(self.y, self.v, self.acc, t_in[:, None]) >= reach
-        after = _extrapolate(self.y, self.v, self.acc, t_out[:, None]) <= -reach
-        fits = np.all(left | after | ~self.alive, axis=1)
-        return gap, fits
+        return predict_go_batch(
+            self.ego_x, self.y, self.v, self.acc, self.alive, self.scenario, self.g
+        )
 
     def gap_open(self, gap_px: float, prediction=None) -> np.ndarray:
         gap, fits = prediction or self.predict_go()

@@ -9,6 +9,7 @@ from intersection_adapt.harness.calibration import (
     calibrate,
     expert_policy,
     max_steps,
+    observation_expert,
     play,
     random_policy,
     threshold_policy,
@@ -16,6 +17,7 @@ from intersection_adapt.harness.calibration import (
 )
 from intersection_adapt.harness.evaluate import play_batched
 from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.world.batched import BatchedCrossing
 
 FAMILY = load_scenario("family-v1")  # no patience
 PATIENT = load_scenario("family")  # the v1 scene with patience 2, fewer wide gaps
@@ -87,6 +89,9 @@ def test_the_patient_family_meets_its_bounds_on_a_few_hundred_episodes() -> None
     assert rows["expert80"]["80"] > rows["expert80"]["120"] > rows["expert80"]["160"]
     assert rows["expert160"]["160"] > rows["expert160"]["120"] > rows["expert160"]["80"]
     assert rows["expert160"]["80"] <= 0.6
+    # the observation carries every rule: computed from it alone, each rule is met
+    assert min(rows[f"observed{r}"][r] for r in ("80", "120", "160")) >= 0.95
+    assert sum(c["check"].startswith("observation expert") for c in table["checks"]) == 3
     single = table["single_input"]
     assert max(single[m][r]["accuracy"] for m in ("paper", "none") for r in ("80", "160")) <= 0.6
     # the oracle's own flag solves its rule: the leak the paper and none modes remove
@@ -100,6 +105,42 @@ def test_the_patient_family_meets_its_bounds_on_a_few_hundred_episodes() -> None
     markdown = to_markdown(table)
     assert "| check |" in markdown and "with patience 2 " in markdown
     assert len({(c["check"], c["bound"]) for c in table["checks"]}) == len(table["checks"])
+
+
+def test_the_observation_expert_is_the_expert_when_the_observation_holds_the_state() -> None:
+    """Along the 160-px expert's episodes, every 5 steps: with every ado car set to the scene's
+    speed without acceleration, the observation expert's action equals the true expert's in
+    every scene whose cars the observation all shows (at most ``observed_ado``, all within
+    range), for a bold and a cautious rule; it reads the observation only (no simulator is
+    passed). On the traffic as it is, it agrees almost everywhere."""
+    scene, n = PATIENT.scene, len(SEEDS)
+    sim = BatchedCrossing(PATIENT, n)
+    for i, seed in enumerate(SEEDS):
+        sim.reset_scene(i, seed)
+    checked = agree = total = 0
+    for step in range(150):
+        if step % 5 == 0:
+            for rule in (80.0, 160.0):
+                total += n
+                agree += int(
+                    (
+                        observation_expert(PATIENT, rule)(None)(sim.observe(), None, step)
+                        == sim.expert_actions(rule)
+                    ).sum()
+                )
+            plain = sim.take(np.arange(n))
+            plain.v = np.where(plain.alive, scene.ado_speed_mps, plain.v)
+            plain.acc = np.zeros_like(plain.acc)
+            shown = (plain.alive.sum(axis=1) <= scene.observed_ado) & np.where(
+                plain.alive, np.abs(plain.y) < scene.observation_range_m, True
+            ).all(axis=1)
+            for rule in (80.0, 160.0):
+                ours = observation_expert(PATIENT, rule)(None)(plain.observe(), None, step)
+                np.testing.assert_array_equal(ours[shown], plain.expert_actions(rule)[shown])
+            checked += int(shown.sum())
+        sim.step(sim.expert_actions(160.0))
+    assert checked > 10 * n  # most states are fully shown
+    assert agree / total > 0.97
 
 
 def test_without_patience_a_cautious_expert_passes_every_laxer_rule() -> None:

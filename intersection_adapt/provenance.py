@@ -29,12 +29,34 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def provenance() -> dict[str, Any]:
-    """``{"commit": SHA or "unknown", "dirty": bool}`` of the checkout the code runs from.
+#: the checkout when this process imported the package (``remember_start``): the code it runs
+_START: dict[str, Any] | None = None
 
-    Dirty means tracked files differ from the commit; the shipped checkpoints and results are
-    outputs, not code, and are ignored.
+
+def remember_start() -> None:
+    """Note the checkout as the process starts (run when the package is imported, once)."""
+    global _START
+    if _START is None:
+        _START = _checkout()
+
+
+def provenance() -> dict[str, Any]:
+    """``{"commit": SHA or "unknown", "dirty": bool}`` of the code this process runs: the
+    checkout when it imported the package (``remember_start``).
+
+    Dirty means tracked files differ from the commit (the shipped checkpoints and results are
+    outputs, not code, and are ignored), then or now; a checkout that has moved to another
+    commit since the process started is dirty too: a long run in a working tree whose HEAD
+    moved ran code that is no one commit's.
     """
+    now = _checkout()
+    start = _START or now
+    moved = start["commit"] != now["commit"]
+    return {"commit": start["commit"], "dirty": start["dirty"] or now["dirty"] or moved}
+
+
+def _checkout() -> dict[str, Any]:
+    """``{"commit", "dirty"}`` of the repository as it is now."""
     git = ["git", "-c", "safe.directory=*"]
     try:
         sha = subprocess.run(

@@ -69,3 +69,22 @@ def test_every_record_names_its_numeric_paths_and_cpu() -> None:
     code = "import sys\nfrom intersection_adapt import provenance\n"
     code += "print(provenance.versions()['torch cpu capability'], 'torch' in sys.modules)"
     assert _python(code) == "not loaded False"
+
+
+def test_a_checkout_that_moves_under_a_run_makes_its_record_dirty(monkeypatch) -> None:
+    """A record names the commit the process started from; if HEAD has moved since (a commit
+    made while a long run went on in the same tree), it is dirty: its code is no one commit's."""
+    start, later = {"commit": "a" * 40, "dirty": False}, {"commit": "b" * 40, "dirty": False}
+    monkeypatch.setattr(provenance, "_START", start)
+    monkeypatch.setattr(provenance, "_checkout", lambda: dict(start))
+    assert provenance.provenance() == start
+    monkeypatch.setattr(provenance, "_checkout", lambda: dict(later))
+    assert provenance.provenance() == {"commit": "a" * 40, "dirty": True}
+    monkeypatch.setattr(provenance, "_checkout", lambda: {"commit": "a" * 40, "dirty": True})
+    assert provenance.provenance()["dirty"] is True  # edited since, as before
+
+
+def test_the_start_is_noted_when_the_package_is_imported() -> None:
+    code = "from intersection_adapt import provenance as p\n"
+    code += "print(p._START == p._checkout(), p.provenance() == p._START)"
+    assert _python(code) == "True True"

@@ -54,7 +54,8 @@ THRESHOLDS = tuple(np.round(np.linspace(-0.9, 0.9, 19), 2))  # position inputs (
 
 @dataclass(frozen=True)
 class Bounds:
-    """What a calibrated family must show (issue 11's four bounds, and the single-input one)."""
+    """What a calibrated family must show (issue 11's four bounds, the single-input one, issue
+    21's pairs, and that the observation carries each rule)."""
 
     expert_min: float = 0.99  # each rule's expert under its own rule
     # the rule computed from the observation alone (``observation_expert``), under its rule: a

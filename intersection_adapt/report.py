@@ -5,7 +5,8 @@
         [--grid-dose results/grid-dose] [--crossing-dose results/crossing-dose]
         [--grid-interventions results/grid-interventions]
         [--crossing-interventions results/crossing-interventions] [--power results/family]
-        [--power-bases checkpoints/family-v2/bases] [--out results/REPORT.md]
+        [--power-bases checkpoints/family-v2/bases] [--power-calibration results/calibration]
+        [--out results/REPORT.md]
         [--readme README.md | --no-readme] [--allow-mixed]
 
 Measures each claim of the paper from saved results only (``analysis/claims.py``), writes
@@ -32,6 +33,7 @@ FLAGS = {
     "--crossing-interventions": {"type": Path, "default": Path("results/crossing-interventions")},
     "--power": {"type": Path, "default": Path("results/family")},
     "--power-bases": {"type": Path, "default": Path("checkpoints/family-v2/bases")},
+    "--power-calibration": {"type": Path, "default": Path("results/calibration")},
     "--out": {"type": Path, "default": Path("results/REPORT.md")},
     "--readme": {"type": Path, "default": Path("README.md"), "help": "README to update"},
     "--no-readme": {"action": "store_true", "help": "leave the README alone"},
@@ -59,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         crossing_interventions=args.crossing_interventions,
         power=args.power,
         power_bases=args.power_bases,
+        power_calibration=args.power_calibration,
     )
     measured = build_report(request)
     print(f"report written to {args.out} ({len(measured)} claims)")

@@ -225,8 +225,12 @@ def test_the_power_section_shows_each_claim_and_cell_once_the_study_has_run() ->
         power_runs=tuple(power.load_power(request.power)),
         power_bases=tuple(power.load_bases(request.power_bases)),
         power_videos=None,
+        power_calibration_md="| the patient calibration |\n",
     )
     text = "\n".join(markdown.power_section(request, inputs, {}, Path("report_figures")))
+    calibration = "### Calibration of the patient family (`results/calibration`)\n"
+    assert calibration + "\n| the patient calibration |" in text
+    assert text.index(calibration) < text.index("| claim |")
     assert text.startswith("## The patient family at power (`results/family-pilot`)")
     assert text.count(power.FAST) == 4 and power.SETTLES not in text
     for where in ("paper, 80 px (bases)", "none, 160 px (bases)"):
@@ -283,7 +287,9 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
         "reason": "its run's model.zip was not kept",
     }
     manifest = {"commit": "c" * 40, "dirty": False, "videos": [video], "missing": [gone]}
-    inputs = SimpleNamespace(power_runs=tuple(runs), power_bases=(), power_videos=manifest)
+    inputs = SimpleNamespace(
+        power_runs=tuple(runs), power_bases=(), power_videos=manifest, power_calibration_md=None
+    )
     text = "\n".join(markdown.power_section(request, inputs, names, Path("report_figures")))
     cell = text[text.index("#### paper, 160 -> 80 px") :]
     cell = cell[: cell.index("####", 5)] if "####" in cell[5:] else cell

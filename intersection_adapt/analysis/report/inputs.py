@@ -43,6 +43,7 @@ class ReportRequest:
     # the patient family's transfer study at power (issue 22) and the bases it retrains
     power: Path = field(default_factory=lambda: Path("results/family"))
     power_bases: Path = field(default_factory=lambda: Path("checkpoints/family-v2/bases"))
+    power_calibration: Path = field(default_factory=lambda: Path("results/calibration"))
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,8 @@ class ReportInputs:
     power_bases: tuple[power.BaseTimes, ...] = ()
     #: the power study's videos' manifest (``POWER/videos/videos.json``; None: not recorded)
     power_videos: dict | None = None
+    #: the patient family's calibration (``POWER_CALIBRATION/calibration.md``; None: none)
+    power_calibration_md: str | None = None
 
 
 #: the provenance sentence of results that all come from one commit (``provenance_line``)
@@ -153,6 +156,7 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         request.grid_dose,
         request.crossing_dose,
         request.power,
+        request.power_calibration,
     )
     if request.out.is_dir():
         raise UsageError(f"--out {request.out} is a folder; name the report file")
@@ -192,7 +196,12 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         power_runs=tuple(power_runs),
         power_bases=tuple(bases),
         power_videos=_videos(request.power / "videos") if power_runs else None,
+        power_calibration_md=_text(request.power_calibration / "calibration.md"),
     )
+
+
+def _text(path: Path) -> str | None:
+    return path.read_text() if path.is_file() else None
 
 
 def _videos(folder: Path) -> dict | None:

@@ -176,7 +176,6 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         if (folder / "dose.md").is_file():
             dose_md[folder.name] = (folder / "dose.md").read_text()
         truths[folder.name] = ground_truths(folder)
-    calibration = request.calibration / "calibration.md"
     interventions = _interventions(request.grid_interventions)
     power_runs = power.load_power(request.power) if request.power.is_dir() else []
     bases = power.load_bases(request.power_bases) if power_runs else []
@@ -186,7 +185,7 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         crossing=crossing,
         doses=doses,
         family=family.load_family(request.family),
-        calibration_md=calibration.read_text() if calibration.is_file() else None,
+        calibration_md=_text(request.calibration / "calibration.md"),
         ground_truths=truths,
         dose_md=dose_md,
         labels=Labels.of(crossing, request.config),
@@ -201,6 +200,7 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
 
 
 def _text(path: Path) -> str | None:
+    """A file's text, or None if there is no such file."""
     return path.read_text() if path.is_file() else None
 
 

@@ -39,7 +39,7 @@ from intersection_adapt.vocab import FlagMode
 from intersection_adapt.world.batched import BatchedCrossing, predict_go_batch
 from intersection_adapt.world.env import FIRST_FLAG, GO
 from intersection_adapt.world.gaps import Geometry
-from intersection_adapt.world.observation import EGO_X, IN_CROSSING
+from intersection_adapt.world.observation import EGO_X, IN_CROSSING, ego_column
 
 #: (observations ``(n, d)``, the simulator, step index) -> actions ``(n,)``.
 SimPolicy = Callable[[np.ndarray, BatchedCrossing, int], np.ndarray]
@@ -190,16 +190,17 @@ def observation_expert(scenario: Scenario, gap_px: float) -> PolicyFactory:
     bound on what a learner of this observation can score there."""
     scene, g = scenario.scene, Geometry.from_scene(scenario.scene)
     k, r = scene.observed_ado, scene.observation_range_m
+    x_col, in_col = ego_column(scenario, EGO_X), ego_column(scenario, IN_CROSSING)
 
     def act(obs: np.ndarray, sim: BatchedCrossing, step: int) -> np.ndarray:
         ado = obs[:, :k].astype(float)
         alive = np.abs(ado) < 1.0
         y = np.where(alive, ado * r, 0.0)
-        ego_x = obs[:, k + EGO_X].astype(float) * r
+        ego_x = obs[:, x_col].astype(float) * r
         speed = np.full_like(y, scene.ado_speed_mps)
         gap, fits = predict_go_batch(ego_x, y, speed, np.zeros_like(y), alive, scenario, g)
         moved = ego_x > g.ego_start_x_m + 1e-4
-        go = moved | (obs[:, k + IN_CROSSING] > 0.5) | (fits & (gap * scene.px_per_m >= gap_px))
+        go = moved | (obs[:, in_col] > 0.5) | (fits & (gap * scene.px_per_m >= gap_px))
         return go.astype(np.int64) * GO
 
     return lambda rows: act

@@ -263,6 +263,14 @@ def power_section(request: ReportRequest, inputs: ReportInputs, figures: dict, r
         if videos
         else "No videos recorded yet (`python -m intersection_adapt.record --study`).\n"
     )
+    calibration = (
+        [
+            f"### Calibration of the patient family (`{request.power_calibration}`)\n",
+            inputs.power_calibration_md,
+        ]
+        if inputs.power_calibration_md
+        else []
+    )
     return [
         f"## The patient family at power (`{request.power}`)\n",
         "Issue 22's claims, each by its rule in docs/family.md (\"The transfer study at "
@@ -273,14 +281,7 @@ def power_section(request: ReportRequest, inputs: ReportInputs, figures: dict, r
         f"bases study's records (`{request.power_bases}`). Each cell's figure: accuracy "
         "curves (mean, two-level 95% band) and the Kaplan-Meier share of runs that reached "
         "and that settled at 90% by each step (log-log 95% band).\n",
-        *(
-            [
-                f"### Calibration of the patient family (`{request.power_calibration}`)\n",
-                inputs.power_calibration_md,
-            ]
-            if inputs.power_calibration_md
-            else []
-        ),
+        *calibration,
         recorded,
         power.to_markdown(
             list(inputs.power_runs), list(inputs.power_bases), request.config, extras=extras

@@ -33,7 +33,7 @@ from intersection_adapt.analysis.survival import (
 )
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, from_csv
-from intersection_adapt.harness.records import BaseRecord, RunKey, relative_path
+from intersection_adapt.harness.records import BaseRecord, RunKey, file_sha256, relative_path
 from intersection_adapt.vocab import BaseKind, Verdict
 
 KINDS = (BaseKind.DQN, BaseKind.BC, BaseKind.SCRATCH)
@@ -326,7 +326,14 @@ def beats_scratch(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> Judge
 @dataclass(frozen=True)
 class BaseTimes:
     """A base's training: its cell, and its episodes to reach the threshold on its own rule
-    (None: never, censored at ``episodes``)."""
+    (None: never, censored at ``episodes``).
+
+    Attributes:
+        accuracy: its final evaluation on its own rule; learnt: ``accuracy`` >= its record's
+            ``target_accuracy`` (a base below it stays in the study, flagged).
+        sha256: its checkpoint's SHA-256, the ``base_sha256`` of the runs retrained from it
+            (None: no checkpoint beside its record).
+    """
 
     kind: BaseKind
     flags: str
@@ -334,6 +341,9 @@ class BaseTimes:
     seed: int
     episodes_to_reach: int | None
     episodes: int
+    accuracy: float = float("nan")
+    learnt: bool = False
+    sha256: str | None = None
 
 
 def load_bases(root: Path) -> list[BaseTimes]:
@@ -350,6 +360,8 @@ def load_bases(root: Path) -> list[BaseTimes]:
         except (OSError, ValueError, KeyError, TypeError) as err:
             raise UsageError(f"{relative_path(path)}: not a base record ({err})") from None
         flags = record.settings["observation"]["flags"]
+        accuracy = float(record.final_evaluation["accuracy"])
+        model = path.with_name("model.zip")
         out.append(
             BaseTimes(
                 BaseKind(record.base),
@@ -358,9 +370,29 @@ def load_bases(root: Path) -> list[BaseTimes]:
                 record.seed,
                 record.curve.get("episodes_to_reach"),
                 record.episodes,
+                accuracy,
+                accuracy >= record.settings["evaluation"]["target_accuracy"],
+                file_sha256(model) if model.is_file() else None,
             )
         )
     return out
+
+
+def learnt_counts(runs: list[PowerRun], bases: list[BaseTimes]) -> tuple[int, int, int]:
+    """Of the bases ``runs`` retrain: (learnt their source rule, all, not among ``bases``)."""
+    used = {r.base for r in runs if r.base is not None}
+    by_sha = {b.sha256: b for b in bases if b.sha256 is not None}
+    learnt = sum(by_sha[s].learnt for s in used if s in by_sha)
+    return learnt, len(used), len(used - set(by_sha))
+
+
+def learnt_text(runs: list[PowerRun], bases: list[BaseTimes]) -> str:
+    """``k of n`` bases of ``runs`` learnt their source rule (``m unknown``: a base not among
+    ``bases``); "–" for scratch."""
+    learnt, used, unknown = learnt_counts(runs, bases)
+    if not used:
+        return "–"
+    return f"{learnt} of {used}" + (f" ({unknown} unknown)" if unknown else "")
 
 
 def learns_far_faster(
@@ -449,22 +481,27 @@ METRICS: tuple[tuple[str, Callable[[PowerRun], float], int], ...] = (
 )
 
 
-def cell_table(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> str:
+def cell_table(
+    runs: list[PowerRun], cell: tuple, cfg: ReportConfig, bases: list[BaseTimes] = ()
+) -> str:
     """One cell's Markdown: Kaplan-Meier medians, log-rank p-values and the two-level
     bootstrap table per kind (mean [95% CI]); a metric undefined for every run of a kind
-    (scratch's forgetting) reads "–"."""
+    (scratch's forgetting) reads "–". ``bases``: the kept bases, for the column that flags
+    the bases that have not learnt their source rule."""
     by = {k: got for k in KINDS if (got := cell_runs(runs, cell, k))}
     kinds = list(by)
     lines = [
         f"#### {where(cell)}\n",
-        "| kind | runs (bases) | median steps to reach 90% | median steps to settle |",
-        "|---|---:|---|---|",
+        "| kind | runs (bases) | bases that learnt their source rule | median steps to reach "
+        "90% | median steps to settle |",
+        "|---|---:|---:|---|---|",
     ]
     for k in kinds:
         n_bases = len({r.base for r in by[k]}) if k != BaseKind.SCRATCH else len(by[k])
         reach = km_text(kaplan_meier(times(by[k], "steps_to_reach")))
         settle = km_text(kaplan_meier(times(by[k], "steps_to_settle")))
-        lines.append(f"| {k} | {len(by[k])} ({n_bases}) | {reach} | {settle} |")
+        learnt = learnt_text(by[k], list(bases))
+        lines.append(f"| {k} | {len(by[k])} ({n_bases}) | {learnt} | {reach} | {settle} |")
     pairs = list(itertools.combinations(kinds, 2))
     if pairs:
         lines += ["", "| log-rank p (steps to settle) | p |", "|---|---:|"]
@@ -574,6 +611,33 @@ def to_markdown(
     judged = judge(runs, bases, cfg, rules or PowerRules())
     lines = ["| claim | where | measured | verdict |", "|---|---|---|---|"]
     lines += [f"| {j.claim} | {j.where} | {j.measured} | **{j.verdict}** |" for j in judged]
-    tables = [cell_table(runs, c, cfg) + (extras or {}).get(c, "") for c in cells(runs)]
+    flagged = unlearnt_text(runs, bases)
+    tables = [cell_table(runs, c, cfg, bases) + (extras or {}).get(c, "") for c in cells(runs)]
     tables += [ablation_table(runs, c, k, cfg) for c, k in ablation_cells(runs)]
-    return cost_text(runs) + "\n\n" + "\n".join(lines) + "\n\n" + "\n".join(tables)
+    head = cost_text(runs) + "\n\n" + "\n".join(lines) + "\n\n"
+    return head + (flagged + "\n\n" if flagged else "") + "\n".join(tables)
+
+
+def unlearnt_text(runs: list[PowerRun], bases: list[BaseTimes]) -> str:
+    """One paragraph naming every cell (any regime) and kind whose retrained bases have not
+    all learnt their source rule ("" if there is none): their verdicts and tables compare
+    bases that had not learnt it."""
+    found = []
+    for cell in sorted({(r.flags, r.source_px, r.target_px) for r in runs}):
+        of = [r for r in runs if (r.flags, r.source_px, r.target_px) == cell]
+        parts = []
+        for k in (BaseKind.DQN, BaseKind.BC):
+            kind = [r for r in of if r.kind == k]
+            learnt, used, _ = learnt_counts(kind, bases)
+            if learnt < used:
+                parts.append(f"{k} {learnt_text(kind, bases)}")
+        if parts:
+            found.append(f"{where(cell)}: " + ", ".join(parts))
+    if not found:
+        return ""
+    return (
+        "**Flagged: bases that had not learnt their source rule** (their final evaluation on "
+        "it, held-out episodes, below the threshold; `learnt` in `bases.csv`). These cells "
+        "retrain such bases, so in every regime their tables and verdicts compare bases that "
+        "had not learnt their rule: " + "; ".join(found) + "."
+    )

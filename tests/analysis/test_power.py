@@ -14,6 +14,7 @@ from intersection_adapt.analysis import power
 from intersection_adapt.analysis.claims import ReportConfig
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, to_csv
+from intersection_adapt.harness.records import file_sha256
 from intersection_adapt.vocab import BaseKind, Verdict
 
 CFG = ReportConfig(resamples=400)
@@ -266,9 +267,15 @@ def test_a_cell_table_gives_the_medians_log_ranks_and_bootstrap_rows(tmp_path: P
     assert "#### paper, 80 -> 160 px" in text
     # every run at one step: the survival's CI is undefined past it, so the median's upper
     # bound is "beyond" (survival.kaplan_meier bounds an undefined CI by [0, 1])
-    assert "| dqn | 4 (2) | 30k [30k, beyond] (4/4) | 40k [40k, beyond] (4/4) |" in text
-    assert "| bc | 4 (2) | 50k [50k, beyond] (4/4) | beyond [beyond, beyond] (0/4) |" in text
-    assert "| scratch | 4 (4) | beyond [beyond, beyond] (0/4) |" in text
+    assert (
+        "| dqn | 4 (2) | 0 of 2 (2 unknown) | 30k [30k, beyond] (4/4) | 40k [40k, beyond] (4/4) |"
+        in text
+    )
+    assert (
+        "| bc | 4 (2) | 0 of 2 (2 unknown) | 50k [50k, beyond] (4/4) | "
+        "beyond [beyond, beyond] (0/4) |" in text
+    )
+    assert "| scratch | 4 (4) | – | beyond [beyond, beyond] (0/4) |" in text
     assert "| collisions per 1,000 training steps | 0.50 [0.50, 0.50] | 0.00 [0.00, 0.00] |" in text
     assert "| forgetting (source rule) | 0.250 [0.250, 0.250] | – | – |" in text
     assert "| dqn vs scratch |" in text and "| dqn vs bc |" in text
@@ -355,3 +362,42 @@ def test_the_regime_ablation_compares_each_regime_with_no_demonstrations(tmp_pat
     assert cells[3] == "0.300 [0.300, 0.300]" and cells[5] == "-0.50 [-0.50, -0.50]"
     assert "| random+expert - policy |" in text and "| policy - policy" not in text
     assert "#### Regime ablation" in power.to_markdown(runs, [], CFG)
+
+
+def test_the_kept_bases_carry_their_accuracy_learnt_flag_and_checkpoint() -> None:
+    """The flag agrees with ``bases.csv``; the SHA-256 is the checkpoint's (runs name it)."""
+    root = Path("checkpoints/family-v2/bases")
+    bases = power.load_bases(root)
+    rows = (root / "bases.csv").read_text().splitlines()[1:]
+    table = {}
+    for row in rows:
+        kind, flags, source, seed, accuracy, *_, learnt, _shipped = row.split(",")
+        table[(kind, flags, float(source), int(seed))] = (float(accuracy), learnt == "True")
+    assert len(table) == 40 and sum(v[1] for v in table.values()) == 20
+    for b in bases:
+        assert table[(str(b.kind), b.flags, b.source_px, b.seed)] == (b.accuracy, b.learnt)
+    b = bases[0]
+    folder = root / b.flags / f"gap{b.source_px:g}" / str(b.kind) / f"seed{b.seed}"
+    assert b.sha256 == file_sha256(folder / "model.zip")
+
+
+def test_a_cell_flags_the_bases_that_have_not_learnt_their_rule(tmp_path: Path) -> None:
+    _cell(tmp_path, {}, {}, {}, bases=2, seeds=2)
+    runs = power.load_power(tmp_path)
+    bases = [
+        power.BaseTimes(BaseKind.DQN, "paper", 80.0, 0, None, 1, 0.95, True, "d0"),
+        power.BaseTimes(BaseKind.DQN, "paper", 80.0, 1, None, 1, 0.85, False, "d1"),
+        power.BaseTimes(BaseKind.BC, "paper", 80.0, 0, None, 1, 0.95, True, "b0"),
+        power.BaseTimes(BaseKind.BC, "paper", 80.0, 1, None, 1, 0.91, True, "b1"),
+    ]
+    text = power.cell_table(runs, CELL, CFG, bases)
+    assert "| dqn | 4 (2) | 1 of 2 | " in text and "| bc | 4 (2) | 2 of 2 | " in text
+    assert "| scratch | 4 (4) | – | " in text
+    flagged = power.unlearnt_text(runs, bases)
+    assert flagged.endswith("paper, 80 -> 160 px: dqn 1 of 2.")
+    assert power.unlearnt_text(runs, bases[:0]).endswith(
+        "paper, 80 -> 160 px: dqn 0 of 2 (2 unknown), bc 0 of 2 (2 unknown)."
+    )
+    learnt = [dataclasses.replace(b, learnt=True) for b in bases]
+    assert power.unlearnt_text(runs, learnt) == ""
+    assert "Flagged" in power.to_markdown(runs, bases, CFG)

@@ -126,22 +126,26 @@ def _unit(key: RunKey, source_px: float, ensemble: dict | None) -> tuple:
 
 def compute_cost(runs: list[PowerRun]) -> tuple[int, float]:
     """The study's compute: (units, core-seconds), each unit's wall counted once (its members
-    trained together in one process on one core), a run trained alone as a unit of its own."""
+    trained together in one process on one core), a run trained alone as a unit of its own.
+    A run without a wall time (NaN) adds nothing; ``cost_text`` says how many there are."""
     walls: dict[tuple, float] = {}
     for i, r in enumerate(runs):
         unit = r.unit or ("alone", i)
-        walls[unit] = max(walls.get(unit, 0.0), r.wall_s)
+        wall = 0.0 if np.isnan(r.wall_s) else r.wall_s
+        walls[unit] = max(walls.get(unit, 0.0), wall)
     return len(walls), float(sum(walls.values()))
 
 
 def cost_text(runs: list[PowerRun]) -> str:
     """One sentence: the runs, their units and the core-hours they took."""
     units, core_s = compute_cost(runs)
+    size = max((len(r.unit[-1]) for r in runs if r.unit), default=1)  # the members' seeds
+    untimed = sum(np.isnan(r.wall_s) for r in runs)
+    missing = f" ({untimed} runs have no wall time and count 0)" if untimed else ""
     return (
-        f"Compute: {len(runs)} runs in {units} units (an ensemble of up to "
-        f"{max((len(r.unit[-1]) for r in runs if r.unit), default=1)} runs trained in one "
-        f"process on one core), {core_s / 3600:.1f} core-hours: the sum of the units' wall "
-        "times, read from the runs' records."
+        f"Compute: {len(runs)} runs in {units} units (an ensemble of up to {size} runs trained "
+        f"in one process on one core), {core_s / 3600:.1f} core-hours{missing}: the sum of the "
+        "units' wall times, read from the runs' records."
     )
 
 

@@ -127,6 +127,17 @@ def test_the_compute_counts_each_ensemble_unit_once(tmp_path: Path) -> None:
     runs = power.load_power(tmp_path)
     assert power.compute_cost(runs) == (3, 190.0)
     assert "5 runs in 3 units (an ensemble of up to 2 runs" in power.cost_text(runs)
+    assert "no wall time" not in power.cost_text(runs)
+
+
+def test_a_run_without_a_wall_time_is_counted_and_said(tmp_path: Path) -> None:
+    """A member whose wall is NaN adds nothing, whichever member comes first."""
+    _run(tmp_path, "a/dqn/s0", "dqn", 0, base="d", wall_s=float("nan"), members=(0, 1))
+    _run(tmp_path, "a/dqn/s1", "dqn", 1, base="d", wall_s=100.0, members=(0, 1))
+    _run(tmp_path, "a/scratch/s0", "scratch", 0, wall_s=float("nan"))
+    runs = power.load_power(tmp_path)
+    assert power.compute_cost(runs) == (2, 100.0)
+    assert "0.0 core-hours (2 runs have no wall time and count 0)" in power.cost_text(runs)
 
 
 def test_groups_are_bases_and_every_scratch_run_is_its_own() -> None:

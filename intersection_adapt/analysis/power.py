@@ -616,10 +616,30 @@ def to_markdown(
     lines = ["| claim | where | measured | verdict |", "|---|---|---|---|"]
     lines += [f"| {j.claim} | {j.where} | {j.measured} | **{j.verdict}** |" for j in judged]
     flagged = unlearnt_text(runs, bases)
-    tables = [cell_table(runs, c, cfg, bases) + (extras or {}).get(c, "") for c in cells(runs)]
+    tables = [bases_table(bases)] if bases else []
+    tables += [cell_table(runs, c, cfg, bases) + (extras or {}).get(c, "") for c in cells(runs)]
     tables += [ablation_table(runs, c, k, cfg) for c, k in ablation_cells(runs)]
     head = cost_text(runs) + "\n\n" + "\n".join(lines) + "\n\n"
     return head + (flagged + "\n\n" if flagged else "") + "\n".join(tables)
+
+
+def bases_table(bases: list[BaseTimes]) -> str:
+    """Every base by kind, mode and source rule: its final accuracy on its own rule per seed
+    (``*``: not learnt) and how many learnt it."""
+    lines = [
+        "#### The bases (final accuracy on the source rule per seed; * not learnt)\n",
+        "| kind | mode | source rule | accuracy per seed | learnt |",
+        "|---|---|---:|---|---:|",
+    ]
+    for kind, flags, source in sorted({(b.kind, b.flags, b.source_px) for b in bases}):
+        of = sorted(
+            (b for b in bases if (b.kind, b.flags, b.source_px) == (kind, flags, source)),
+            key=lambda b: b.seed,
+        )
+        values = " / ".join(f"{b.accuracy:.3f}" + ("" if b.learnt else "*") for b in of)
+        learnt = sum(b.learnt for b in of)
+        lines.append(f"| {kind} | {flags} | {source:g} px | {values} | {learnt} of {len(of)} |")
+    return "\n".join(lines) + "\n"
 
 
 def unlearnt_text(runs: list[PowerRun], bases: list[BaseTimes]) -> str:

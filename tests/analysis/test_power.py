@@ -411,4 +411,7 @@ def test_a_cell_flags_the_bases_that_have_not_learnt_their_rule(tmp_path: Path) 
     )
     learnt = [dataclasses.replace(b, learnt=True) for b in bases]
     assert power.unlearnt_text(runs, learnt) == ""
-    assert "Flagged" in power.to_markdown(runs, bases, CFG)
+    text = power.to_markdown(runs, bases, CFG)
+    assert "Flagged" in text
+    assert "| dqn | paper | 80 px | 0.950 / 0.850* | 1 of 2 |" in text
+    assert "| bc | paper | 80 px | 0.950 / 0.910 | 2 of 2 |" in text

@@ -10,7 +10,8 @@ from intersection_adapt import provenance
 ROOT = Path(__file__).resolve().parent.parent
 
 #: one forward and backward pass of a 5-member stacked 16-1024-2 network on fixed inputs; its
-#: bytes' SHA-256 (first 16 digits) under the pinned paths; on this study's AVX-512 host the
+#: bytes' SHA-256 (first 16 digits) under the pinned paths, per host CPU model. The pin gives one
+#: path per host but not one across these two (docs/reliability.md); on the Intel host the
 #: unpinned paths (MKL_CBWR=AUTO, ATEN_CPU_CAPABILITY=avx512) give e5854f95cca812d0
 UPDATE = """
 import hashlib, numpy as np, torch as th
@@ -28,7 +29,10 @@ for t in (acts[-1], q.weights[0].grad, q.weights[1].grad):
     digest.update(t.numpy().tobytes())
 print(digest.hexdigest()[:16], th.backends.cpu.get_cpu_capability())
 """
-PINNED_UPDATE = "30b791cb5d95ded6"
+PINNED_UPDATE = {
+    "Intel(R) Xeon(R) Processor": "30b791cb5d95ded6",  # AVX-512 with AMX, 2026-12-17
+    "AMD EPYC": "eec3edcc944f8d18",  # AVX2 only, 2026-12-19
+}
 
 
 def _python(code: str, **env: str) -> str:
@@ -45,12 +49,17 @@ def _python(code: str, **env: str) -> str:
 
 
 def test_importing_the_package_pins_mkl_and_aten_to_avx2() -> None:
-    """A fresh process that imports the package runs ATen's AVX2 kernels and MKL's AVX2 branch,
-    and one update's numbers are those of that path, whatever the host's widest instruction
-    set: removing the pin changes them on an AVX-512 host."""
+    """A fresh process that imports the package runs ATen's AVX2 kernels and MKL's AVX2 branch:
+    its bits are those of the paths set by hand, not MKL's other branch, and on a host
+    measured before, the bits measured there (removing the pin changes them on an AVX-512
+    host; on an AVX2-only host the pin is the default, and the next test sees it set)."""
     digest, capability = _python(UPDATE).split()
     assert capability == "AVX2"
-    assert digest == PINNED_UPDATE
+    assert digest == _python(UPDATE, **provenance.NUMERIC_PATHS).split()[0]
+    assert digest != _python(UPDATE, MKL_CBWR="COMPATIBLE").split()[0]
+    model = provenance.cpu().rpartition(" (")[0]
+    if model in PINNED_UPDATE:
+        assert digest == PINNED_UPDATE[model]
 
 
 def test_a_users_own_numeric_setting_wins() -> None:

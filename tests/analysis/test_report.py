@@ -235,7 +235,8 @@ def test_the_power_section_shows_each_claim_and_cell_once_the_study_has_run() ->
     assert text.count(power.FAST) == 4 and power.SETTLES not in text
     for where in ("paper, 80 px (bases)", "none, 160 px (bases)"):
         assert f"| {where} |" in text
-    assert text.count("#### ") == 4 and "#### paper, 160 -> 80 px" in text
+    assert text.count("#### ") == 5 and "#### paper, 160 -> 80 px" in text  # 4 cells
+    assert "#### The bases (" in text and "| dqn | paper | 160 px |" in text  # and the bases
     assert "No videos recorded yet" in text and "![" not in text
     assert markdown.power_section(request, SimpleNamespace(power_runs=()), {}, Path(".")) == []
 

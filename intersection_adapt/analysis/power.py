@@ -393,7 +393,11 @@ def learnt_counts(runs: list[PowerRun], bases: list[BaseTimes]) -> tuple[int, in
 def learnt_text(runs: list[PowerRun], bases: list[BaseTimes]) -> str:
     """``k of n`` bases of ``runs`` learnt their source rule (``m unknown``: a base not among
     ``bases``); "–" for scratch."""
-    learnt, used, unknown = learnt_counts(runs, bases)
+    return _learnt_words(*learnt_counts(runs, bases))
+
+
+def _learnt_words(learnt: int, used: int, unknown: int) -> str:
+    """``learnt_counts`` as ``learnt_text`` words it."""
     if not used:
         return "–"
     return f"{learnt} of {used}" + (f" ({unknown} unknown)" if unknown else "")
@@ -504,7 +508,7 @@ def cell_table(
         n_bases = len({r.base for r in by[k]}) if k != BaseKind.SCRATCH else len(by[k])
         reach = km_text(kaplan_meier(times(by[k], "steps_to_reach")))
         settle = km_text(kaplan_meier(times(by[k], "steps_to_settle")))
-        learnt = learnt_text(by[k], list(bases))
+        learnt = learnt_text(by[k], bases)
         lines.append(f"| {k} | {len(by[k])} ({n_bases}) | {learnt} | {reach} | {settle} |")
     pairs = list(itertools.combinations(kinds, 2))
     if pairs:
@@ -652,9 +656,9 @@ def unlearnt_text(runs: list[PowerRun], bases: list[BaseTimes]) -> str:
         parts = []
         for k in (BaseKind.DQN, BaseKind.BC):
             kind = [r for r in of if r.kind == k]
-            learnt, used, _ = learnt_counts(kind, bases)
-            if learnt < used:
-                parts.append(f"{k} {learnt_text(kind, bases)}")
+            counts = learnt_counts(kind, bases)
+            if counts[0] < counts[1]:
+                parts.append(f"{k} {_learnt_words(*counts)}")
         if parts:
             found.append(f"{where(cell)}: " + ", ".join(parts))
     if not found:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import errno
 import pathlib
 import re
+import zipfile
 
 import pytest
 
@@ -32,6 +33,28 @@ BAD_TOML = {
 }
 
 
+FINISHED = '{"kept": true}\n'
+
+
+def _spaces_mismatch_checkpoint(path: pathlib.Path) -> pathlib.Path:
+    """An SB3 DQN zip whose observation space (4 values) is not the crossing's."""
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    class Other(gym.Env):
+        observation_space = gym.spaces.Box(-1, 1, (4,))
+        action_space = gym.spaces.Discrete(2)
+
+        def reset(self, *, seed=None, options=None):
+            return self.observation_space.sample(), {}
+
+        def step(self, action):
+            return self.observation_space.sample(), 0.0, True, False, {}
+
+    DQN("MlpPolicy", Other(), policy_kwargs={"net_arch": [8]}).save(path)
+    return path
+
+
 @pytest.fixture(scope="module")
 def paths(tmp_path_factory) -> dict[str, str]:
     root = tmp_path_factory.mktemp("bad")
@@ -48,6 +71,16 @@ def paths(tmp_path_factory) -> dict[str, str]:
     out["under_file"] = str(afile / "run")  # a folder under a file: NotADirectoryError
     out["missing_zip"] = str(root / "missing.zip")
     out["oracle_zip"] = str(REPO / "checkpoints" / "dqn-gap80.zip")
+    base = (REPO / "checkpoints" / "dqn-gap80.zip").read_bytes()
+    (root / "truncated.zip").write_bytes(base[: len(base) // 2])
+    out["truncated_zip"] = str(root / "truncated.zip")
+    with zipfile.ZipFile(root / "not-sb3.zip", "w") as z:
+        z.writestr("hello.txt", "hi")
+    out["not_sb3_zip"] = str(root / "not-sb3.zip")
+    out["mismatch_zip"] = str(_spaces_mismatch_checkpoint(root / "mismatch.zip"))
+    (root / "finished").mkdir()
+    (root / "finished" / "summary.json").write_text(FINISHED)
+    out["finished"] = str(root / "finished")
     out["root"] = str(root)
     # results of two commits: the report must refuse to combine them
     mixed = root / "mixed"
@@ -77,6 +110,8 @@ CASES = {
         ["--base", "dqn", "--gap", "0"],
         ["--base", "dqn", "--gap", "nan"],
         ["--base", "dqn", "--gap", "1e400"],
+        ["--base", "dqn", "--gap", "-120"],
+        ["--base", "dqn", "--gap", "wide"],
         ["--base", "dqn", "--gap", "151"],  # wider than the smoke stream's largest gap
         ["--base", "ppo", "--gap", "120"],
         ["--base", "dqn", "--gap", "120", "--regime", "greedy"],
@@ -88,6 +123,12 @@ CASES = {
         ["--base", "dqn", "--gap", "120", "--out", "{file}"],
         ["--base", "dqn", "--gap", "120", "--base-checkpoint", "{missing_zip}"],
         ["--base", "scratch", "--gap", "120", "--base-checkpoint", "{missing_zip}"],
+        ["--base", "dqn", "--gap", "120", "--base-checkpoint", "{truncated_zip}"],
+        ["--base", "dqn", "--gap", "120", "--base-checkpoint", "{not_sb3_zip}"],
+        ["--base", "dqn", "--gap", "120", "--base-checkpoint", "{mismatch_zip}"],  # other spaces
+        ["--base", "dqn", "--gap", "120", "--out", "{finished}"],  # finished, no --force
+        ["--base", "dqn", "--gap", "120", "--out", "{root}/fresh", "--resume"],  # nothing there
+        ["--base", "dqn", "--gap", "120", "--scenario", "no-such"],
         ["--base", "dqn", "--gap", "120", "--resume", "--force"],
         ["--base", "dqn", "--gap", "120", "--flags", "psychic"],
         # the oracle base seen through `none` flags: other spaces
@@ -117,6 +158,8 @@ CASES = {
         ["--policy", "expert", "--gap", "80", "--seed", "-1"],
         ["--policy", "expert", "--gap", "80", "--seed", str(S)],
         ["--policy", "expert", "--gap", "-3"],
+        ["--policy", "expert", "--gap", "wide"],
+        ["--policy", "expert", "--gap", "80", "--scenario", "nope"],
         ["--policy", "expert", "--gap", "80", "--expert-gap", "1000"],
         ["--policy", "{missing_zip}", "--gap", "80"],
         ["--policy", "{file}", "--gap", "80"],
@@ -214,6 +257,8 @@ MESSAGES = {
     "adapt --base dqn --gap 0": "argument --gap: expected a positive number, got 0",
     "adapt --base dqn --gap nan": "argument --gap: expected a positive number, got nan",
     "adapt --base dqn --gap 1e400": "argument --gap: expected a positive number, got 1e400",
+    "adapt --base dqn --gap -120": "argument --gap: expected a positive number, got -120",
+    "adapt --base dqn --gap wide": "argument --gap: expected a number, got 'wide'",
     "adapt --base dqn --gap 151": (
         "the gap of 151 px is wider than any gap scenario 'smoke' spawns: the largest reachable gap"
     ),
@@ -242,6 +287,22 @@ MESSAGES = {
     "adapt --base dqn --gap 120 --base-checkpoint {missing_zip}": (
         "checkpoint {path} does not exist"
     ),
+    "adapt --base dqn --gap 120 --base-checkpoint {truncated_zip}": (
+        "checkpoint {path} is not a readable zip (File is not a zip file)"
+    ),
+    "adapt --base dqn --gap 120 --base-checkpoint {not_sb3_zip}": (
+        "checkpoint {path} is not a stable-baselines3 model (no data/policy.pth)"
+    ),
+    "adapt --base dqn --gap 120 --base-checkpoint {mismatch_zip}": (
+        "checkpoint {path} observes Box(-1.0, 1.0, (4,), float32), the scenario Box("
+    ),
+    "adapt --base dqn --gap 120 --out {finished}": (
+        "{path} already holds a finished run (use --force to overwrite, or --out)"
+    ),
+    "adapt --base dqn --gap 120 --out {root}/fresh --resume": (
+        "nothing to resume in {path} (no readable state.json)"
+    ),
+    "adapt --base dqn --gap 120 --scenario no-such": "{path} no such scenario file",
     "adapt --base dqn --gap 120 --source-gap 0": (
         "argument --source-gap: expected a positive number, got 0"
     ),
@@ -321,6 +382,8 @@ MESSAGES = {
         "argument --seed: expected a seed in [0, 1048575], got 1048576"
     ),
     "evaluate --policy expert --gap -3": "argument --gap: expected a positive number, got -3",
+    "evaluate --policy expert --gap wide": "argument --gap: expected a number, got 'wide'",
+    "evaluate --policy expert --gap 80 --scenario nope": "{path} no such scenario file",
     "evaluate --policy expert --gap 80 --expert-gap 1000": (
         "the expert's gap of 1000 px is wider than any gap scenario 'smoke' spawns: the largest"
     ),
@@ -453,6 +516,8 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(
     assert "Traceback" not in err, argv
     assert len([line for line in err.splitlines() if line.strip()]) == 1, (argv, err)
     assert pathlib.Path(paths["file"]).read_text() == "keep me\n"
+    assert (pathlib.Path(paths["finished"]) / "summary.json").read_text() == FINISHED
+    assert not (pathlib.Path(paths["root"]) / "fresh").exists()
     assert not list(tmp_path.iterdir()), (argv, list(tmp_path.iterdir()))
 
 

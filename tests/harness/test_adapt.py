@@ -156,59 +156,23 @@ def test_a_resume_whose_snapshot_is_gone_is_refused(tmp_path, capsys) -> None:
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
-def _spaces_mismatch_checkpoint(path: Path) -> None:
-    import gymnasium as gym
-    from stable_baselines3 import DQN
-
-    class Other(gym.Env):
-        observation_space = gym.spaces.Box(-1, 1, (4,))
-        action_space = gym.spaces.Discrete(2)
-
-        def reset(self, *, seed=None, options=None):
-            return self.observation_space.sample(), {}
-
-        def step(self, action):
-            return self.observation_space.sample(), 0.0, True, False, {}
-
-    DQN("MlpPolicy", Other(), policy_kwargs={"net_arch": [8]}).save(path)
-
-
-def test_bad_input_is_one_line_exit_2_and_overwrites_nothing(tmp_path) -> None:
-    truncated = tmp_path / "truncated.zip"
-    truncated.write_bytes(DQN_BASE.read_bytes()[: DQN_BASE.stat().st_size // 2])
-    not_sb3 = tmp_path / "other.zip"
-    with zipfile.ZipFile(not_sb3, "w") as z:
-        z.writestr("hello.txt", "hi")
-    mismatch = tmp_path / "mismatch.zip"
-    _spaces_mismatch_checkpoint(mismatch)
+def test_bad_input_through_python_m_is_one_line_exit_2_and_overwrites_nothing(tmp_path) -> None:
+    """The ``python -m`` wiring of both error paths (argparse's and ``run_cli``'s); every other
+    bad input is in tests/test_cli_inputs.py, in this process."""
     finished = tmp_path / "finished"
     finished.mkdir()
     (finished / "summary.json").write_text('{"kept": true}\n')
     cases = [
-        ["--base", "ppo", "--gap", "120"],
-        ["--base", "dqn", "--gap", "120", "--regime", "greedy"],
-        ["--base", "dqn", "--gap", "-120"],
-        ["--base", "dqn", "--gap", "wide"],
-        ["--base", "dqn", "--gap", "120", "--base-checkpoint", str(tmp_path / "missing.zip")],
-        ["--base", "dqn", "--gap", "120", "--base-checkpoint", str(truncated)],
-        ["--base", "dqn", "--gap", "120", "--base-checkpoint", str(not_sb3)],
-        ["--base", "dqn", "--gap", "120", "--base-checkpoint", str(mismatch)],
+        ["--base", "dqn", "--gap", "wide", "--out", str(tmp_path / "unused")],
         ["--base", "dqn", "--gap", "120", "--out", str(finished)],
-        ["--base", "dqn", "--gap", "120", "--scenario", "no-such"],
-        ["--base", "dqn", "--gap", "120", "--out", str(tmp_path / "fresh"), "--resume"],
     ]
     for case in cases:
-        out = [] if "--out" in case else ["--out", str(tmp_path / "unused")]
-        res = (
-            _adapt(*case, *out, "--scenario", "smoke")
-            if "--scenario" not in case
-            else _adapt(*case, *out)
-        )
+        res = _adapt(*case, "--scenario", "smoke")
         assert res.returncode == 2, (case, res.stderr)
         assert "Traceback" not in res.stderr, case
         assert len([x for x in res.stderr.splitlines() if x.strip()]) == 1, (case, res.stderr)
     assert (finished / "summary.json").read_text() == '{"kept": true}\n'
-    assert not (tmp_path / "unused" / "summary.json").exists()
+    assert not (tmp_path / "unused").exists()
 
 
 @pytest.mark.parametrize("base", ["dqn", "bc"])

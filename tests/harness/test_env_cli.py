@@ -62,13 +62,9 @@ def test_record_cli(tmp_path) -> None:
 def test_bad_input_is_one_line_and_exit_2(tmp_path) -> None:
     bad_zip = tmp_path / "model.zip"
     bad_zip.write_bytes(b"not a zip")
-    cases = [
-        ("evaluate", "--policy", "expert", "--gap", "-3"),
+    cases = [  # the python -m wiring of both error paths; the rest: tests/test_cli_inputs.py
         ("evaluate", "--policy", "expert", "--gap", "wide"),
-        ("evaluate", "--policy", "expert", "--gap", "80", "--scenario", "nope"),
-        ("evaluate", "--policy", str(tmp_path / "missing.zip"), "--gap", "80"),
         ("evaluate", "--policy", str(bad_zip), "--gap", "80"),
-        ("bench", "--steps", "0"),
     ]
     for args in cases:
         res = _run(*args)

@@ -235,12 +235,12 @@ TRANSFER_KEYS = {
 }
 
 
-def test_every_run_writes_its_transfer_metrics_and_pairs_with_scratch(tmp_path) -> None:
-    smoke = ("--gap", "120", "--scenario", "smoke")
+def test_every_run_writes_its_transfer_metrics_and_pairs_with_scratch(tmp_path, capsys) -> None:
+    smoke = ["--gap", "120", "--scenario", "smoke", "--no-progress"]
     scratch, dqn = tmp_path / "scratch", tmp_path / "dqn"
-    assert _adapt("--base", "scratch", *smoke, "--out", str(scratch)).returncode == 0
-    res = _adapt("--base", "dqn", *smoke, "--out", str(dqn), "--scratch-reference", str(scratch))
-    assert res.returncode == 0, res.stderr
+    assert _in_process(["--base", "scratch", *smoke, "--out", str(scratch)], capsys) == (0, "")
+    argv = ["--base", "dqn", *smoke, "--out", str(dqn), "--scratch-reference", str(scratch)]
+    assert _in_process(argv, capsys) == (0, "")
     s = json.loads((scratch / "summary.json").read_text())["transfer"]
     d = json.loads((dqn / "summary.json").read_text())["transfer"]
     assert set(s) >= TRANSFER_KEYS and set(d) >= TRANSFER_KEYS

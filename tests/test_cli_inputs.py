@@ -137,6 +137,8 @@ CASES = {
         ["--base", "dqn", "--gap", "120", "--source-gap", "0"],
         ["--base", "dqn", "--gap", "120", "--source-gap", "151"],
         ["--base", "bc", "--gap", "120", "--source-gap", "100"],  # no shipped base of that rule
+        # the family's 160-px bases were kept, not shipped: none learnt its rule
+        ["--base", "bc", "--gap", "80", "--source-gap", "160", "--scenario", "family"],
         *(["--base", "dqn", "--gap", "120", "--scenario", f"{{{n}}}"] for n in BAD_TOML),
     ],
     "train": [
@@ -310,6 +312,12 @@ MESSAGES = {
         "the --source-gap of 151 px is wider than any gap scenario 'smoke' spawns"
     ),
     "adapt --base bc --gap 120 --source-gap 100": "checkpoint {path} does not exist",
+    "adapt --base bc --gap 80 --source-gap 160 --scenario family": (
+        "no bc base of the 160 px rule ships for paper flags: none of the 5 kept in "
+        "checkpoints/family-v2/bases/paper/gap160/bc learnt it (checkpoints/family-v2/bases/"
+        "bases.csv); to adapt from one anyway, pass --base-checkpoint "
+        "checkpoints/family-v2/bases/paper/gap160/bc/seed0/model.zip"
+    ),
     "adapt --base scratch --gap 120 --base-checkpoint {missing_zip}": (
         "--base scratch takes no --base-checkpoint"
     ),

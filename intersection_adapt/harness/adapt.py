@@ -37,7 +37,12 @@ from intersection_adapt.harness.records import (
     relative_path,
 )
 from intersection_adapt.harness.runs import RunDir, save_model
-from intersection_adapt.harness.train import curve_callback, final_evaluation, shipped_checkpoint
+from intersection_adapt.harness.train import (
+    curve_callback,
+    final_evaluation,
+    shipped_checkpoint,
+    unshipped_base,
+)
 from intersection_adapt.harness.transfer import base_env_steps, transfer_metrics
 from intersection_adapt.harness.vecenv import BatchedVecEnv, make_vec_env, n_envs
 from intersection_adapt.provenance import provenance, versions
@@ -128,6 +133,8 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
     if r.base == BaseKind.SCRATCH and path is not None:
         raise UsageError("--base scratch takes no --base-checkpoint")
     if path is None and r.base != BaseKind.SCRATCH:
+        if (why := unshipped_base(r.base, r.source_gap, scenario)) is not None:
+            raise UsageError(why)
         path = shipped_checkpoint(r.base, r.source_gap, scenario)
     if path is not None and not r.resume:
         check_spaces(path, *BatchedVecEnv.spaces_of(scenario))

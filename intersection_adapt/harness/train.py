@@ -89,6 +89,25 @@ def shipped_bases_dir(scenario: Scenario) -> Path:
     return folder / "bases"
 
 
+def unshipped_base(base: str, gap_px: float, scenario: Scenario) -> str | None:
+    """Why ``adapt`` finds no shipped base of this kind and rule, when the scenario's bases
+    study kept some that did not learn it: the one-line refusal naming the kept seed-0 base to
+    pass as ``--base-checkpoint``. None: a shipped base exists, or no base was kept."""
+    if shipped_checkpoint(base, gap_px, scenario).is_file():
+        return None
+    flags = scenario.observation.flags
+    cell = shipped_bases_dir(scenario) / f"{flags}" / f"gap{gap_px:g}" / base
+    kept = sorted(cell.glob("seed*/model.zip"), key=lambda p: int(p.parent.name[4:]))
+    if not kept:
+        return None
+    return (
+        f"no {base} base of the {gap_px:g} px rule ships for {flags} flags: none of the "
+        f"{len(kept)} kept in {relative_path(cell)} learnt it "
+        f"({relative_path(shipped_bases_dir(scenario) / 'bases.csv')}); to adapt from one anyway, "
+        f"pass --base-checkpoint {relative_path(kept[0])}"
+    )
+
+
 def final_evaluation(model, scenario: Scenario) -> dict[str, object]:
     """The greedy policy on evaluation block 0 (``evaluation.final_episodes`` episodes), on the
     scenario's simulator, with its delay behind the rule's expert."""

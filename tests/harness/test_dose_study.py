@@ -19,7 +19,7 @@ from intersection_adapt.study import main as study_main
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 TINY = """extends = "{base}"
 [scene]
-max_duration_s = 20.0
+max_duration_s = 10.0
 [train]
 eval_every_steps = 1000
 [adapt]

@@ -22,8 +22,7 @@ from intersection_adapt.atomic import copy_atomic, write_atomic
 from intersection_adapt.config import Scenario
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.records import BaseRecord, relative_path
-from intersection_adapt.harness.study.plan import base_label
-from intersection_adapt.harness.train import shipped_bases_dir, shipped_checkpoint
+from intersection_adapt.harness.train import base_label, shipped_bases_dir, shipped_checkpoint
 from intersection_adapt.vocab import BaseKind, FlagMode
 
 BASES_TABLE = "bases.csv"  # in the study folder: every base, learnt or not

@@ -81,6 +81,11 @@ def shipped_checkpoint(base: str, gap_px: float, scenario: Scenario | None = Non
     return folder / f"{base}-gap{gap_px:g}{suffix}.zip"
 
 
+def base_label(flags: str, gap: float, base: str, seed: int) -> str:
+    """A family base's name and folder: ``FLAGS/gapG/BASE/seedS``."""
+    return f"{flags}/gap{gap:g}/{base}/seed{seed}"
+
+
 def shipped_bases_dir(scenario: Scenario) -> Path:
     """Where ``ship`` keeps every base of a bases study, learnt or not, as the study wrote it
     (``BASES_DIR/FLAGS/gapG/KIND/seedS/model.zip`` and ``summary.json``, and ``bases.csv``):
@@ -96,7 +101,7 @@ def unshipped_base(base: str, gap_px: float, scenario: Scenario) -> str | None:
     if shipped_checkpoint(base, gap_px, scenario).is_file():
         return None
     flags = scenario.observation.flags
-    cell = shipped_bases_dir(scenario) / f"{flags}" / f"gap{gap_px:g}" / base
+    cell = (shipped_bases_dir(scenario) / base_label(flags, gap_px, base, 0)).parent
     kept = sorted(cell.glob("seed*/model.zip"), key=lambda p: int(p.parent.name[4:]))
     if not kept:
         return None

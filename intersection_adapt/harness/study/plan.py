@@ -40,7 +40,7 @@ from intersection_adapt.harness.study.tasks import (
     TrainTask,
     TransferTask,
 )
-from intersection_adapt.harness.train import shipped_checkpoint
+from intersection_adapt.harness.train import base_label, shipped_checkpoint
 from intersection_adapt.harness.vecenv import BatchedVecEnv
 from intersection_adapt.provenance import ROOT
 from intersection_adapt.seeds import MAX_SEED
@@ -206,11 +206,6 @@ def dose_plan(study: StudyRun) -> Phases:
                 )
             )
     return [first, second, [DoseQErrorTask(**at("q-errors"), **c)]]
-
-
-def base_label(flags: str, gap: float, base: str, seed: int) -> str:
-    """A family base's name and folder: ``FLAGS/gapG/BASE/seedS``."""
-    return f"{flags}/gap{gap:g}/{base}/seed{seed}"
 
 
 def bases_plan(study: StudyRun) -> Phases:

@@ -4,11 +4,15 @@
         --episodes N --out videos/ [--expert-gap G] [--seed S] [--scenario gap80] [--no-hud]
         [--still FRAME.png]
     python -m intersection_adapt.record --study runs/family-power --out results/family/videos \
-        [--regime policy+expert]
+        [--regime policy+expert] [--rerun DIR]
+    python -m intersection_adapt.record --study results/family --prepare-rerun runs/filmed
 
 Each video carries a small overlay (rule, observation flags, step, action, gap at entry,
 outcome) unless ``--no-hud`` (``harness/record.py``); ``--study``: one per cell and kind of
-a study's adapted policies, and the manifest the report links (``harness/videos.py``).
+a study's adapted policies, and the manifest the report links (``harness/videos.py``);
+``--rerun``: a folder of reruns (same commit, same layout) whose models stand in for chosen
+runs that did not keep theirs; ``--prepare-rerun DIR`` lays out such a folder, for the
+study's own command to fill (docs/results.md).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from intersection_adapt.agents.checkpoints import check_checkpoint_file
 from intersection_adapt.config import check_gap, load_scenario
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.record import record
-from intersection_adapt.harness.videos import record_study
+from intersection_adapt.harness.videos import prepare_rerun, record_study
 from intersection_adapt.provenance import command_line
 
 
@@ -36,6 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     cli.add_policy_arguments(p, episodes=1, required=False)
     p.add_argument("--study", type=Path, help="a study folder: one video per cell and kind")
     p.add_argument("--regime", type=cli.regime, help="with --study (default: power_study's)")
+    p.add_argument("--rerun", type=Path, help="with --study: reruns of runs without a model")
+    p.add_argument("--prepare-rerun", type=Path, help="with --study: lay out such a folder")
     p.add_argument("--out", type=Path, default=Path("videos"), help="folder (default videos/)")
     p.add_argument("--no-hud", action="store_true", help="videos without the overlay")
     p.add_argument("--json", action="store_true", help="print the outcomes as JSON")
@@ -45,10 +51,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.policy is not None or args.gap is not None:
             raise UsageError("--study chooses its policies and rules: drop --policy and --gap")
         regime = args.regime or load_scenario(args.scenario).power_study.regime
+        if args.prepare_rerun is not None:
+            for c in prepare_rerun(args.study, regime, args.prepare_rerun):
+                print(f"to rerun: {c.run.relative_to(args.study).as_posix()} ({c.stem})")
+            return 0
         command = command_line("intersection_adapt.record", argv)
-        for e in record_study(args.study, args.out, regime, command):
+        for e in record_study(args.study, args.out, regime, command, args.rerun):
             print(f"{args.out / e['video']}: {e['outcome']} ({e['run']}, {e['rank']}/{e['runs']})")
         return 0
+    if args.rerun is not None or args.prepare_rerun is not None:
+        raise UsageError("--rerun and --prepare-rerun go with --study")
     if args.policy is None or args.gap is None:
         raise UsageError("--policy and --gap are required (or --study)")
     scenario = load_scenario(args.scenario).with_gap(args.gap).with_flags(args.flags)

@@ -406,6 +406,12 @@ MESSAGES = {
         "argument --flags: invalid choice: 'some' (choose from 'oracle', 'paper', 'none')"
     ),
     "record --gap 80": "--policy and --gap are required (or --study)",
+    "record --policy expert --gap 80 --rerun {root}": (
+        "--rerun and --prepare-rerun go with --study"
+    ),
+    "record --policy expert --gap 80 --prepare-rerun {root}": (
+        "--rerun and --prepare-rerun go with --study"
+    ),
     "record --study {file}": "--study {path} is not a folder",
     "record --study {mixed}": "{path}: not an adaptation record",
     "record --study {root} --policy expert": (

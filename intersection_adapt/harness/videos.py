@@ -11,6 +11,14 @@ run's own record, so a later edit of the scenario file cannot change the video. 
 ado lane), and ``OUT/videos.json``, the manifest the report links from; a chosen run that
 did not keep its model is listed there as ``missing`` (another run is never filmed in its
 place).
+
+A study's models are not in git, so a clone of its records cannot be filmed. ``rerun`` names a
+folder in the study's layout holding reruns of chosen runs, made by the same study command from
+the same commit (``prepare_rerun`` lays it out; docs/results.md): a chosen run without its
+model is filmed from its rerun's, once the rerun's record is shown to be the same task (commit,
+settings, rule, regime, seed, base checkpoint). The manifest says so, how many members the
+rerun's ensemble had, and whether its curve and final evaluation equal the study's bit for bit
+(another host's rounding or another ensemble size makes a redraw: docs/reliability.md).
 """
 
 from __future__ import annotations
@@ -101,13 +109,50 @@ def run_scenario(run: Path) -> Scenario:
     return build(Scenario, settings, relative_path(run / "summary.json"))
 
 
-def with_models(choices: list[Choice]) -> tuple[list[Choice], list[Choice]]:
-    """The chosen runs that kept their ``model.zip``, and those that did not.
+#: what a rerun's record must share with the study's record of the same run
+SAME_TASK = ("commit", "settings", "gap_px", "regime", "seed", "base", "base_sha256")
+
+
+def rerun_of(c: Choice, root: Path, rerun: Path | None) -> dict | None:
+    """The manifest's fields for filming ``c`` from its rerun (``rerun`` / its folder below
+    ``root``), or None: ``c`` kept its own model, or no rerun of it kept one.
 
     Raises:
-        UsageError: none kept it (a copy of a study's records, not its run folders).
+        UsageError: the rerun's record is not of the same task as the study's.
     """
-    kept = [c for c in choices if (c.run / "model.zip").is_file()]
+    if rerun is None or (c.run / "model.zip").is_file():
+        return None
+    folder = rerun / c.run.relative_to(root)
+    if not (folder / "model.zip").is_file():
+        return None
+    ours, theirs = (json.loads((f / "summary.json").read_text()) for f in (c.run, folder))
+    differs = [k for k in SAME_TASK if ours.get(k) != theirs.get(k)]
+    if differs:
+        raise UsageError(
+            f"{relative_path(folder)} is not a rerun of {relative_path(c.run)}: "
+            f"its {differs[0]} differs"
+        )
+    same = all(ours.get(k) == theirs.get(k) for k in ("curve", "final_evaluation"))
+    return {
+        "model_from": "rerun",
+        "rerun": relative_path(folder),
+        "rerun_final_accuracy": float(theirs["transfer"]["final_accuracy"]),
+        "rerun_identical": same,
+        "rerun_members": int((theirs.get("ensemble") or {}).get("members", 1)),
+    }
+
+
+def with_models(
+    choices: list[Choice], root: Path, rerun: Path | None = None
+) -> tuple[list[Choice], list[Choice]]:
+    """The chosen runs that kept their ``model.zip`` or have a rerun that did (``rerun_of``),
+    and those that have neither.
+
+    Raises:
+        UsageError: none has a model (a copy of a study's records, not its run folders), or a
+            rerun that is not of the same task.
+    """
+    kept = [c for c in choices if (c.run / "model.zip").is_file() or rerun_of(c, root, rerun)]
     if not kept:
         raise UsageError(
             f"{relative_path(choices[0].run)} has no model.zip (videos need the study's own "
@@ -116,23 +161,52 @@ def with_models(choices: list[Choice]) -> tuple[list[Choice], list[Choice]]:
     return kept, [c for c in choices if c not in kept]
 
 
+def prepare_rerun(root: Path, regime: str, out: Path) -> list[Choice]:
+    """Lay out ``out`` so that the study's command, run from the study's commit with
+    ``--out out``, reruns only the chosen runs (``choose``) that did not keep their model: every
+    other finished run's ``summary.json`` is copied to its folder under ``out`` (the study
+    skips a task whose record exists). Returns the choices left to rerun.
+
+    Raises:
+        UsageError: no runs, every chosen run kept its model, or an ``out`` that exists.
+    """
+    choices = choose(root, regime)
+    todo = [c for c in choices if not (c.run / "model.zip").is_file()]
+    if not todo:
+        raise UsageError(f"every chosen run under {relative_path(root)} kept its model")
+    if Path(out).exists():
+        raise UsageError(f"{relative_path(out)} exists: a rerun needs a fresh folder")
+    left_out = {c.run for c in todo}
+    for summary in sorted(Path(root).rglob("summary.json")):
+        if summary.parent not in left_out:
+            target = out / summary.relative_to(root)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            target.write_bytes(summary.read_bytes())
+    return todo
+
+
 def _where(c: Choice, root: Path) -> dict:
     """A choice as the manifest names it (its run relative to the study folder)."""
     fields = {k: v for k, v in asdict(c).items() if k != "run"}
     return fields | {"run": c.run.relative_to(root).as_posix()}
 
 
-def record_study(root: Path, out: Path, regime: str, command: str) -> list[dict]:
-    """Record the video of every group (``choose``) whose chosen run kept its model into
-    ``out`` and write the manifest, which lists the others as ``missing``; returns the
-    manifest's entries (videos relative to ``out``, runs to ``root``).
+def record_study(
+    root: Path, out: Path, regime: str, command: str, rerun: Path | None = None
+) -> list[dict]:
+    """Record the video of every group (``choose``) whose chosen run kept its model, or has a
+    rerun under ``rerun`` that did, into ``out`` and write the manifest, which lists the
+    others as ``missing``; returns the manifest's entries (videos relative to ``out``, runs to
+    ``root``).
 
     Raises:
-        UsageError: no runs, no chosen run with its model, an ``out`` that cannot be a
-            folder or that holds a manifest already (nothing is overwritten); all found before
-            anything is written.
+        UsageError: no runs, no chosen run with a model, a rerun of another task, an ``out``
+            that cannot be a folder or that holds a manifest already (nothing is
+            overwritten); all found before anything is written.
     """
-    choices, missing = with_models(choose(root, regime))
+    if rerun is not None and not Path(rerun).is_dir():
+        raise UsageError(f"--rerun {relative_path(rerun)} is not a folder")
+    choices, missing = with_models(choose(root, regime), root, rerun)
     if (out / VIDEO_MANIFEST).exists():
         raise UsageError(f"{relative_path(out / VIDEO_MANIFEST)} exists: remove it to record again")
     writable_dir(out, "--out")
@@ -140,7 +214,9 @@ def record_study(root: Path, out: Path, regime: str, command: str) -> list[dict]
     for c in choices:
         scenario = run_scenario(c.run)
         env = make_env(scenario, render_mode="rgb_array")
-        model = c.run / "model.zip"
+        source = rerun_of(c, root, rerun) or {"model_from": "study"}
+        own = rerun / c.run.relative_to(root) if "rerun" in source else c.run
+        model = own / "model.zip"
         policy = make_policy(str(model), env, scenario.rule.gap_px)
         (seed,) = eval_seeds(scenario.evaluation.seed_offset, 0, 1)
         hud = HudState.of(scenario, f"{c.kind} adapted")
@@ -152,6 +228,7 @@ def record_study(root: Path, out: Path, regime: str, command: str) -> list[dict]
         entries.append(
             {
                 **_where(c, root),
+                **source,
                 "model_sha256": file_sha256(model),
                 "video": f"{c.stem}.mp4",
                 "still": f"{c.stem}.png",
@@ -159,6 +236,7 @@ def record_study(root: Path, out: Path, regime: str, command: str) -> list[dict]
             }
         )
     settings = {"study": relative_path(root), "regime": regime, "episode_block": 0}
+    settings |= {"rerun": None if rerun is None else relative_path(rerun)}
     gone = [_where(c, root) | {"reason": "its run's model.zip was not kept"} for c in missing]
     write_atomic(out / VIDEO_MANIFEST, run_record(command, settings, videos=entries, missing=gone))
     return entries

@@ -278,6 +278,10 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
         "final_accuracy": 0.944,
         "rank": 3,
         "runs": 5,
+        "model_from": "rerun",
+        "rerun": "runs/rerun/paper/x/seed3",
+        "rerun_final_accuracy": 0.95,
+        "rerun_identical": False,
     }
     gone = {
         "flags": "paper",
@@ -297,6 +301,8 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
     assert f"![paper, 160 -> 80 px](report_figures/{names[('paper', 160.0, 80.0)]})" in cell
     link = "[scratch](family-pilot/videos/paper/160-80/scratch.mp4) (safe; run `paper/x/seed3`"
     assert link in cell and "final 0.944, 3 of 5" in cell
+    rerun = "filmed from its rerun `runs/rerun/paper/x/seed3`, final 0.950, not bit for bit"
+    assert rerun in cell and text.count("filmed from") == 1
     assert text.count("Videos: ") == 2 and f"commit `{'c' * 40}`" in text
     other = text[text.index("#### paper, 80 -> 160 px") :]
     assert (

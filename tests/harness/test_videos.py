@@ -10,7 +10,7 @@ import pytest
 from intersection_adapt.config import as_dict, load_scenario
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.records import VIDEO_MANIFEST, file_sha256
-from intersection_adapt.harness.videos import choose, record_study
+from intersection_adapt.harness.videos import choose, prepare_rerun, record_study
 from intersection_adapt.seeds import eval_seeds
 
 REPO = Path(__file__).resolve().parents[2]
@@ -25,6 +25,7 @@ def _run(
     regime: str = "policy+expert",
     source: float = 80.0,
     model: bool = False,
+    **fields,
 ) -> Path:
     """A finished adaptation folder: its record (the gap80 scenario at 80 px) and, with
     ``model``, the shipped DQN as its model."""
@@ -38,7 +39,9 @@ def _run(
         "seed": 0,
         "base": kind,
         "transfer": {"source_gap_px": source, "final_accuracy": accuracy},
-    }
+        "commit": "c" * 40,
+        "curve": [[0, 0.5]],
+    } | fields
     (folder / "summary.json").write_text(json.dumps(record))
     if model:
         shutil.copyfile(MODEL, folder / "model.zip")
@@ -103,3 +106,66 @@ def test_a_study_without_any_chosen_model_is_refused_before_anything_is_written(
     with pytest.raises(UsageError, match=r"dqn/seed0 has no model\.zip"):
         record_study(tmp_path / "study", tmp_path / "videos", "policy+expert", "x")
     assert not (tmp_path / "videos").exists()
+
+
+def test_a_chosen_run_without_its_model_is_filmed_from_its_rerun_of_the_same_task(
+    tmp_path: Path,
+) -> None:
+    """The study kept no models; the rerun folder (same layout) holds the chosen runs' reruns.
+    dqn's rerun has the study's curve (bit for bit), bc's another (a host's rounding): both are
+    filmed from their reruns and the manifest says which. A rerun of another seed or commit is
+    refused before anything is written; a chosen run with no rerun stays missing."""
+    study, rerun, out = tmp_path / "study", tmp_path / "rerun", tmp_path / "videos"
+    _run(study, "dqn/seed0", 0.4)
+    _run(study, "bc/seed0", 0.5, kind="bc")
+    _run(study, "from160/seed0", 0.2, source=160.0)
+    _run(rerun, "dqn/seed0", 0.4, model=True)
+    _run(rerun, "bc/seed0", 0.6, kind="bc", model=True, curve=[[0, 0.6]])
+    entries = {e["kind"]: e for e in record_study(study, out, "policy+expert", "x", rerun)}
+    dqn, bc = entries["dqn"], entries["bc"]
+    assert (dqn["model_from"], dqn["rerun_identical"], dqn["run"]) == ("rerun", True, "dqn/seed0")
+    assert dqn["rerun_members"] == 1  # a record without an ensemble ran alone
+    assert (bc["rerun_identical"], bc["rerun_final_accuracy"], bc["final_accuracy"]) == (
+        False,
+        0.6,
+        0.5,
+    )
+    assert dqn["rerun"].endswith("rerun/dqn/seed0") and dqn["model_sha256"] == file_sha256(MODEL)
+    manifest = json.loads((out / VIDEO_MANIFEST).read_text())
+    assert [(m["source_px"], m["kind"]) for m in manifest["missing"]] == [(160.0, "dqn")]
+    assert manifest["settings"]["rerun"].endswith("rerun")
+    for field, value in (("seed", 1), ("commit", "d" * 40)):
+        other = tmp_path / f"other-{field}"
+        _run(other, "dqn/seed0", 0.4, model=True, **{field: value})
+        with pytest.raises(UsageError, match=f"is not a rerun of .*: its {field} differs"):
+            record_study(study, tmp_path / field, "policy+expert", "x", other)
+        assert not (tmp_path / field).exists()
+    with pytest.raises(UsageError, match=r"--rerun .* is not a folder"):
+        record_study(study, tmp_path / "v2", "policy+expert", "x", tmp_path / "nowhere")
+
+
+def test_a_rerun_folder_holds_every_record_but_those_of_the_chosen_runs_without_a_model(
+    tmp_path: Path,
+) -> None:
+    """Three dqn runs without models (the median, seed1, is chosen) and a bc run with its own:
+    the folder gets the records of dqn seeds 0 and 2 and of bc, byte for byte, and none for
+    seed1, so the study's command reruns seed1 alone. A second preparation is refused, as is
+    a study whose chosen runs all kept their models."""
+    study, rerun = tmp_path / "study", tmp_path / "rerun"
+    for i, acc in enumerate((0.2, 0.6, 0.9)):
+        _run(study, f"dqn/seed{i}", acc)
+    _run(study, "bc/seed0", 0.5, kind="bc", model=True)
+    (todo,) = prepare_rerun(study, "policy+expert", rerun)
+    assert (todo.run, todo.kind) == (study / "dqn/seed1", "dqn")
+    copied = sorted(p.relative_to(rerun).as_posix() for p in rerun.rglob("*") if p.is_file())
+    assert copied == ["bc/seed0/summary.json", "dqn/seed0/summary.json", "dqn/seed2/summary.json"]
+    assert (rerun / "dqn/seed2/summary.json").read_bytes() == (
+        study / "dqn/seed2/summary.json"
+    ).read_bytes()
+    with pytest.raises(UsageError, match="exists: a rerun needs a fresh folder"):
+        prepare_rerun(study, "policy+expert", rerun)
+    kept = tmp_path / "kept"
+    _run(kept, "bc/seed0", 0.5, kind="bc", model=True)
+    with pytest.raises(UsageError, match=r"every chosen run under .* kept its model"):
+        prepare_rerun(kept, "policy+expert", tmp_path / "other")
+    assert not (tmp_path / "other").exists()

@@ -299,13 +299,21 @@ def power_video_lines(request: ReportRequest, videos: dict | None) -> dict[tuple
     for v in videos["videos"]:
         by.setdefault(_video_cell(v), []).append(
             f"[{v['kind']}]({folder}/{v['video']}) ({v['outcome']}; run `{v['run']}`, final "
-            f"{v['final_accuracy']:.3f}, {v['rank']} of {v['runs']})"
+            f"{v['final_accuracy']:.3f}, {v['rank']} of {v['runs']}{_filmed_from(v)})"
         )
     for v in videos.get("missing", []):
         by.setdefault(_video_cell(v), []).append(
             f"{v['kind']}: no video (run `{v['run']}`: {v['reason']})"
         )
     return {cell: "\nVideos: " + " · ".join(links) + "\n" for cell, links in by.items()}
+
+
+def _filmed_from(v: dict) -> str:
+    """How a video's model was had, when not from its study's own run folder."""
+    if v.get("model_from") != "rerun":
+        return ""
+    same = "bit for bit" if v["rerun_identical"] else "not bit for bit: a host's rounding"
+    return f"; filmed from its rerun `{v['rerun']}`, final {v['rerun_final_accuracy']:.3f}, {same}"
 
 
 def _video_cell(v: dict) -> tuple[str, float, float]:

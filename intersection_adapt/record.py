@@ -4,15 +4,12 @@
         --episodes N --out videos/ [--expert-gap G] [--seed S] [--scenario gap80] [--no-hud]
         [--still FRAME.png]
     python -m intersection_adapt.record --study runs/family-power --out results/family/videos \
-        [--regime policy+expert] [--rerun DIR]
-    python -m intersection_adapt.record --study results/family --prepare-rerun runs/filmed
+        [--regime policy+expert] [--rerun DIR | --prepare-rerun DIR]
 
 Each video carries a small overlay (rule, observation flags, step, action, gap at entry,
-outcome) unless ``--no-hud`` (``harness/record.py``); ``--study``: one per cell and kind of
-a study's adapted policies, and the manifest the report links (``harness/videos.py``);
-``--rerun``: a folder of reruns (same commit, same layout) whose models stand in for chosen
-runs that did not keep theirs; ``--prepare-rerun DIR`` lays out such a folder, for the
-study's own command to fill (docs/results.md).
+outcome) unless ``--no-hud``; ``--study``: one per cell and kind of a study's adapted policies
+and the manifest the report links; ``--rerun``: reruns (laid out by ``--prepare-rerun``) whose
+models stand in for chosen runs that lost theirs (``harness/videos.py``, docs/family.md).
 """
 
 from __future__ import annotations
@@ -27,7 +24,7 @@ from intersection_adapt.agents.checkpoints import check_checkpoint_file
 from intersection_adapt.config import check_gap, load_scenario
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.record import record
-from intersection_adapt.harness.videos import prepare_rerun, record_study
+from intersection_adapt.harness.videos import study_videos
 from intersection_adapt.provenance import command_line
 
 
@@ -51,13 +48,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.policy is not None or args.gap is not None:
             raise UsageError("--study chooses its policies and rules: drop --policy and --gap")
         regime = args.regime or load_scenario(args.scenario).power_study.regime
-        if args.prepare_rerun is not None:
-            for c in prepare_rerun(args.study, regime, args.prepare_rerun):
-                print(f"to rerun: {c.run.relative_to(args.study).as_posix()} ({c.stem})")
-            return 0
         command = command_line("intersection_adapt.record", argv)
-        for e in record_study(args.study, args.out, regime, command, args.rerun):
-            print(f"{args.out / e['video']}: {e['outcome']} ({e['run']}, {e['rank']}/{e['runs']})")
+        paths = (args.study, args.out, args.rerun, args.prepare_rerun)
+        print("\n".join(study_videos(*paths, regime, command)))
         return 0
     if args.rerun is not None or args.prepare_rerun is not None:
         raise UsageError("--rerun and --prepare-rerun go with --study")

@@ -240,3 +240,17 @@ def record_study(
     gone = [_where(c, root) | {"reason": "its run's model.zip was not kept"} for c in missing]
     write_atomic(out / VIDEO_MANIFEST, run_record(command, settings, videos=entries, missing=gone))
     return entries
+
+
+def study_videos(
+    root: Path, out: Path, rerun: Path | None, prepare: Path | None, regime: str, command: str
+) -> list[str]:
+    """``record --study``: with ``prepare``, lay out that rerun folder (``prepare_rerun``),
+    else record into ``out`` (``record_study``); returns the lines to print."""
+    if prepare is not None:
+        todo = prepare_rerun(root, regime, prepare)
+        return [f"to rerun: {c.run.relative_to(root).as_posix()} ({c.stem})" for c in todo]
+    return [
+        f"{out / e['video']}: {e['outcome']} ({e['run']}, {e['rank']}/{e['runs']})"
+        for e in record_study(root, out, regime, command, rerun)
+    ]

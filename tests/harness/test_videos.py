@@ -10,7 +10,7 @@ import pytest
 from intersection_adapt.config import as_dict, load_scenario
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.records import VIDEO_MANIFEST, file_sha256
-from intersection_adapt.harness.videos import choose, prepare_rerun, record_study
+from intersection_adapt.harness.videos import choose, prepare_rerun, record_study, study_videos
 from intersection_adapt.seeds import eval_seeds
 
 REPO = Path(__file__).resolve().parents[2]
@@ -155,8 +155,8 @@ def test_a_rerun_folder_holds_every_record_but_those_of_the_chosen_runs_without_
     for i, acc in enumerate((0.2, 0.6, 0.9)):
         _run(study, f"dqn/seed{i}", acc)
     _run(study, "bc/seed0", 0.5, kind="bc", model=True)
-    (todo,) = prepare_rerun(study, "policy+expert", rerun)
-    assert (todo.run, todo.kind) == (study / "dqn/seed1", "dqn")
+    lines = study_videos(study, Path("unused"), None, rerun, "policy+expert", "x")
+    assert lines == ["to rerun: dqn/seed1 (oracle/80-80/dqn)"]  # what record --study prints
     copied = sorted(p.relative_to(rerun).as_posix() for p in rerun.rglob("*") if p.is_file())
     assert copied == ["bc/seed0/summary.json", "dqn/seed0/summary.json", "dqn/seed2/summary.json"]
     assert (rerun / "dqn/seed2/summary.json").read_bytes() == (

@@ -112,9 +112,22 @@ def test_a_resumed_study_reruns_only_the_unfinished_member(local_run, tmp_path) 
 
 
 def test_ray_executor_gives_the_same_summaries(local_run, tmp_path) -> None:
+    """The local run's copy with three records removed (an ensemble unit of two DQN
+    adaptations and a BC base, trained alone) is resumed through Ray: it reruns exactly those,
+    and their summaries equal the local pool's."""
+    import shutil
+
     pytest.importorskip("ray")
     out = tmp_path / "ray"
+    shutil.copytree(local_run, out)
+    rerun = ["seed0/adapt-dqn", "seed1/adapt-dqn", "seed1/train-bc"]
+    for name in rerun:
+        (out / name / "summary.json").unlink()
     assert main([*SMOKE_STUDY, "--out", str(out), "--executor", "ray"]) == 0
+    statuses = {
+        t["task"]: t["status"] for t in json.loads((out / "study.json").read_text())["tasks"]
+    }
+    assert sorted(t for t, status in statuses.items() if status == "done") == rerun
     local, remote = _summaries(local_run), _summaries(out)
     assert len(local) == 2 * 5 + 2 * 2 + 1
     assert local == remote

@@ -131,6 +131,12 @@ def test_ray_executor_gives_the_same_summaries(local_run, tmp_path) -> None:
     local, remote = _summaries(local_run), _summaries(out)
     assert len(local) == 2 * 5 + 2 * 2 + 1
     assert local == remote
+    import os
+
+    import ray
+
+    niceness = ray.get(ray.remote(num_cpus=1)(lambda: os.nice(0)).remote())
+    assert niceness == os.nice(0)  # the cluster's workers run at this process's priority
 
 
 @pytest.mark.parametrize(

@@ -30,6 +30,11 @@ from intersection_adapt.harness.study.plan import Design, Executor, StudyRun, pl
 from intersection_adapt.harness.study.tasks import Task
 
 RAY_TASK_RETRIES = 3  # a task whose worker or node dies is run again, up to this many times
+#: Ray runs its workers at nice 15 by default (``worker_niceness``), so on a busy machine they
+#: starve beside anything at nice 0: importing torch took 56.8 s in such a worker beside two
+#: training processes, 2.7 s at 0. A cluster this process starts gives its workers the local
+#: pool's priority; one joined with ``--address`` keeps its own setting.
+RAY_WORKER_NICENESS = 0
 #: Test hook (``tests/harness/test_study_ray.py``): a worker that sees this variable kills its
 #: own Ray node (its raylet) the first time a task starts there; the value is a marker file.
 KILL_NODE_ENV = "INTERSECTION_ADAPT_TEST_KILL_NODE"
@@ -194,7 +199,12 @@ def run_ray(
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+            ray.init(
+                num_cpus=workers,
+                include_dashboard=False,
+                log_to_driver=False,
+                _system_config={"worker_niceness": RAY_WORKER_NICENESS},
+            )
     remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(run_group)
     pending = {remote.remote(u): u for u in units}
     results: list[dict] = []

@@ -4,7 +4,9 @@ import json
 import subprocess
 import sys
 
-from grid.__main__ import OUTPUTS
+import pytest
+
+from grid.__main__ import OUTPUTS, main
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
@@ -35,9 +37,13 @@ def test_quick_writes_every_output_and_refuses_to_overwrite(tmp_path) -> None:
     assert (out / "table1.md").read_text() == before
 
 
-def test_bad_flags_exit_2_with_one_line(tmp_path) -> None:
+def test_bad_flags_exit_2_with_one_line(tmp_path, capsys) -> None:
+    """In this process (the ``python -m grid`` path is the test above's): argparse's exit 2
+    and its one ``error:`` line, before anything is written."""
     for args in (["--seeds", "0"], ["--episodes", "ten"], ["--target-entry", "min"]):
-        res = _run(*args, "--out", str(tmp_path / "x"))
-        assert res.returncode == 2
-        assert "Traceback" not in res.stderr
-        assert "error:" in res.stderr
+        with pytest.raises(SystemExit) as exit_:
+            main([*args, "--out", str(tmp_path / "x")])
+        assert exit_.value.code == 2
+        err = capsys.readouterr().err
+        assert "Traceback" not in err and err.count("error:") == 1
+        assert not (tmp_path / "x").exists()

@@ -312,7 +312,7 @@ def _filmed_from(v: dict) -> str:
     """How a video's model was had, when not from its study's own run folder."""
     if v.get("model_from") != "rerun":
         return ""
-    same = "bit for bit" if v["rerun_identical"] else "not bit for bit: a host's rounding"
+    same = "bit for bit" if v["rerun_identical"] else "not bit for bit (another ensemble or host)"
     return f"; filmed from its rerun `{v['rerun']}`, final {v['rerun_final_accuracy']:.3f}, {same}"
 
 

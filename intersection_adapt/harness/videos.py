@@ -113,14 +113,17 @@ def run_scenario(run: Path) -> Scenario:
 SAME_TASK = ("commit", "settings", "gap_px", "regime", "seed", "base", "base_sha256")
 
 
-def rerun_of(c: Choice, root: Path, rerun: Path | None) -> dict | None:
-    """The manifest's fields for filming ``c`` from its rerun (``rerun`` / its folder below
-    ``root``), or None: ``c`` kept its own model, or no rerun of it kept one.
+def model_of(c: Choice, root: Path, rerun: Path | None) -> tuple[Path, dict] | None:
+    """The model that films ``c`` and the manifest's fields saying where it came from: the
+    run's own ``model.zip``, else its rerun's (``rerun`` / its folder below ``root``), else
+    None.
 
     Raises:
         UsageError: the rerun's record is not of the same task as the study's.
     """
-    if rerun is None or (c.run / "model.zip").is_file():
+    if (c.run / "model.zip").is_file():
+        return c.run / "model.zip", {"model_from": "study"}
+    if rerun is None:
         return None
     folder = rerun / c.run.relative_to(root)
     if not (folder / "model.zip").is_file():
@@ -133,7 +136,7 @@ def rerun_of(c: Choice, root: Path, rerun: Path | None) -> dict | None:
             f"its {differs[0]} differs"
         )
     same = all(ours.get(k) == theirs.get(k) for k in ("curve", "final_evaluation"))
-    return {
+    return folder / "model.zip", {
         "model_from": "rerun",
         "rerun": relative_path(folder),
         "rerun_final_accuracy": float(theirs["transfer"]["final_accuracy"]),
@@ -144,21 +147,22 @@ def rerun_of(c: Choice, root: Path, rerun: Path | None) -> dict | None:
 
 def with_models(
     choices: list[Choice], root: Path, rerun: Path | None = None
-) -> tuple[list[Choice], list[Choice]]:
-    """The chosen runs that kept their ``model.zip`` or have a rerun that did (``rerun_of``),
-    and those that have neither.
+) -> tuple[list[tuple[Choice, Path, dict]], list[Choice]]:
+    """The chosen runs that have a model (``model_of``), each with it and its source fields,
+    and those that have none.
 
     Raises:
         UsageError: none has a model (a copy of a study's records, not its run folders), or a
             rerun that is not of the same task.
     """
-    kept = [c for c in choices if (c.run / "model.zip").is_file() or rerun_of(c, root, rerun)]
+    found = [(c, model_of(c, root, rerun)) for c in choices]
+    kept = [(c, *m) for c, m in found if m is not None]
     if not kept:
         raise UsageError(
             f"{relative_path(choices[0].run)} has no model.zip (videos need the study's own "
             "run folders, not a copy of their records)"
         )
-    return kept, [c for c in choices if c not in kept]
+    return kept, [c for c, m in found if m is None]
 
 
 def prepare_rerun(root: Path, regime: str, out: Path) -> list[Choice]:
@@ -211,12 +215,9 @@ def record_study(
         raise UsageError(f"{relative_path(out / VIDEO_MANIFEST)} exists: remove it to record again")
     writable_dir(out, "--out")
     entries = []
-    for c in choices:
+    for c, model, source in choices:
         scenario = run_scenario(c.run)
         env = make_env(scenario, render_mode="rgb_array")
-        source = rerun_of(c, root, rerun) or {"model_from": "study"}
-        own = rerun / c.run.relative_to(root) if "rerun" in source else c.run
-        model = own / "model.zip"
         policy = make_policy(str(model), env, scenario.rule.gap_px)
         (seed,) = eval_seeds(scenario.evaluation.seed_offset, 0, 1)
         hud = HudState.of(scenario, f"{c.kind} adapted")

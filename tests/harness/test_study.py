@@ -115,9 +115,10 @@ def test_ray_executor_gives_the_same_summaries(local_run, tmp_path) -> None:
     """The local run's copy with three records removed (an ensemble unit of two DQN
     adaptations and a BC base, trained alone) is resumed through Ray: it reruns exactly those,
     and their summaries equal the local pool's."""
+    import os
     import shutil
 
-    pytest.importorskip("ray")
+    ray = pytest.importorskip("ray")
     out = tmp_path / "ray"
     shutil.copytree(local_run, out)
     rerun = ["seed0/adapt-dqn", "seed1/adapt-dqn", "seed1/train-bc"]
@@ -131,10 +132,6 @@ def test_ray_executor_gives_the_same_summaries(local_run, tmp_path) -> None:
     local, remote = _summaries(local_run), _summaries(out)
     assert len(local) == 2 * 5 + 2 * 2 + 1
     assert local == remote
-    import os
-
-    import ray
-
     niceness = ray.get(ray.remote(num_cpus=1)(lambda: os.nice(0)).remote())
     assert niceness == os.nice(0)  # the cluster's workers run at this process's priority
 

@@ -361,3 +361,24 @@ def test_a_videos_manifest_must_read_and_name_only_videos_that_are_there(tmp_pat
     (tmp_path / "a").mkdir()
     (tmp_path / "a" / "dqn.mp4").write_bytes(b"x")
     assert _videos(tmp_path)["videos"][0]["video"] == "a/dqn.mp4"
+
+
+def test_the_header_names_each_folder_read_and_the_power_study_only_once_it_has_run(
+    tmp_path: Path,
+) -> None:
+    """The provenance header lists the folders that exist, in the sections' order; the power
+    study, its bases and its calibration join only once the study has runs."""
+    from intersection_adapt.analysis.report import markdown
+    from intersection_adapt.analysis.report.inputs import ReportRequest
+
+    names = ["grid", "intersection", "family", "calibration", "grid_dose", "crossing_dose"]
+    names += ["grid_interventions", "crossing_interventions", "power", "power_bases"]
+    names += ["power_calibration"]
+    folders = {name: tmp_path / name for name in names}
+    for name in ("grid", "crossing_dose", "power", "power_bases", "power_calibration"):
+        folders[name].mkdir()
+    request = ReportRequest(**folders)
+    before = markdown.sources(request, SimpleNamespace(power_runs=()))
+    after = markdown.sources(request, SimpleNamespace(power_runs=("a run",)))
+    assert before == [folders["grid"], folders["crossing_dose"]]
+    assert after == before + [folders[n] for n in ("power", "power_bases", "power_calibration")]

@@ -140,8 +140,13 @@ def test_spellings_become_enum_members() -> None:
 
 
 def test_missing_scenario() -> None:
-    with pytest.raises(ScenarioError, match="no such scenario file"):
+    """A named scenario is named relative to the repository root, never by this machine's
+    path; a file outside the repository keeps the path as given."""
+    with pytest.raises(ScenarioError) as err:
         load_scenario("no-such-scenario")
+    assert str(err.value) == "scenarios/no-such-scenario.toml: no such scenario file"
+    with pytest.raises(ScenarioError, match=r"^/nowhere/x\.toml: no such scenario file$"):
+        load_scenario("/nowhere/x.toml")
 
 
 def test_share_zero_draws_headways_exactly_as_the_shipped_scenarios_did() -> None:

@@ -226,6 +226,18 @@ def _prefixed(message: str, prefix: str) -> str:
     return message
 
 
+#: The repository's root: a scenario file inside it is named relative to it in messages.
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def shown(path: Path) -> str:
+    """``path`` as a message names it: relative to the repository root when inside it."""
+    try:
+        return path.resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def read(path: Path, find: Callable[[str, Path], list[Path]], chain: tuple[Path, ...] = ()):
     """The TOML table of ``path``, merged over the files it ``extends``.
 
@@ -239,18 +251,18 @@ def read(path: Path, find: Callable[[str, Path], list[Path]], chain: tuple[Path,
         ScenarioError: a missing file or parent, bad TOML, or a loop.
     """
     if not path.is_file():
-        raise ScenarioError(f"{path}: no such scenario file")
+        raise ScenarioError(f"{shown(path)}: no such scenario file")
     if path.resolve() in chain:
-        raise ScenarioError(f"{path}: 'extends' loops back to itself")
+        raise ScenarioError(f"{shown(path)}: 'extends' loops back to itself")
     try:
         data = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"{path}: not valid TOML ({err})") from None
+        raise ScenarioError(f"{shown(path)}: not valid TOML ({err})") from None
     parent = data.pop("extends", None)
     if parent is None:
         return data
     if not isinstance(parent, str):
-        raise ScenarioError(f"{path}: 'extends' must be a scenario name")
+        raise ScenarioError(f"{shown(path)}: 'extends' must be a scenario name")
     candidates = find(parent, path)
     found = next((c for c in candidates if c.is_file()), candidates[0])
     return deep_merge(read(found, find, (*chain, path.resolve())), data)

@@ -31,6 +31,7 @@ from intersection_adapt.config.loader import (
     positive,
     read,
     run_checks,
+    shown,
 )
 from intersection_adapt.errors import ScenarioError
 from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Ladder, parse_regime
@@ -671,7 +672,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     path = scenario_path(name_or_path)
     data = read(path, _parents)
     data.setdefault("name", path.stem)
-    return build(Scenario, data, str(path))
+    return build(Scenario, data, shown(path))
 
 
 def as_dict(obj: Any) -> dict[str, Any]:

@@ -1,6 +1,7 @@
 """The report's verdict rule and its generation from saved results."""
 
 import json
+import os
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -206,7 +207,9 @@ def test_the_report_builds_from_the_shipped_results_and_equals_the_shipped_files
     assert len(measured) == 16
     shipped = (results / "REPORT.md").read_text()
     made = (tmp_path / "REPORT.md").read_text()
-    # the report names the folders it read; the shipped one was made with relative paths
+    # the report names the folders it read, and links the videos relative to itself; the
+    # shipped one was made with relative paths, beside the results
+    made = made.replace(os.path.relpath(results, tmp_path) + "/", "")
     assert made.replace(str(root) + "/", "") == shipped
     assert readme.read_text() == (root / "README.md").read_text()
     assert (tmp_path / "report_figures" / "fig_adaptation.png").is_file()

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from intersection_adapt.errors import ScenarioError
+from intersection_adapt.provenance import ROOT
 
 Check = Callable[[str, Any], None]
 
@@ -226,14 +227,10 @@ def _prefixed(message: str, prefix: str) -> str:
     return message
 
 
-#: The repository's root: a scenario file inside it is named relative to it in messages.
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
 def shown(path: Path) -> str:
     """``path`` as a message names it: relative to the repository root when inside it."""
     try:
-        return path.resolve().relative_to(REPO_ROOT).as_posix()
+        return path.resolve().relative_to(ROOT).as_posix()
     except ValueError:
         return str(path)
 

@@ -34,9 +34,10 @@ from intersection_adapt.config.loader import (
     shown,
 )
 from intersection_adapt.errors import ScenarioError
+from intersection_adapt.provenance import ROOT
 from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Ladder, parse_regime
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent.parent / "scenarios"
+SCENARIO_DIR = ROOT / "scenarios"
 
 
 def valid_regime(name: str, value: Any) -> None:

@@ -221,7 +221,7 @@ def sources(request: ReportRequest, inputs: ReportInputs) -> list[Path]:
     read += [request.grid_interventions, request.crossing_interventions]
     if inputs.power_runs:
         read += [request.power, request.power_bases, request.power_calibration]
-    return [folder for folder in read if Path(folder).is_dir()]
+    return [folder for folder in read if folder.is_dir()]
 
 
 def render(

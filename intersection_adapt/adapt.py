@@ -22,6 +22,8 @@ import torch
 
 from intersection_adapt import cli
 from intersection_adapt.harness import adapt
+from intersection_adapt.harness.curves import plot_run
+from intersection_adapt.locks import folder_lock
 from intersection_adapt.vocab import BaseKind, choices
 
 FLAGS = {
@@ -55,9 +57,13 @@ def main(argv: list[str] | None = None, callbacks: list | None = None) -> int:
     cli.add_run_arguments(p, resumable=True)
     args = p.parse_args(argv)
     request = cli.request(adapt.AdaptRequest, args)
-    run = adapt.prepare(request, cli.command_line("intersection_adapt.adapt", argv))
-    torch.set_num_threads(args.threads)
-    summary = adapt.run_adaptation(run, callbacks)
+    command = cli.command_line("intersection_adapt.adapt", argv)
+    run = adapt.prepare(request, command, create_folder=False)
+    with folder_lock(run.out.path, command, wait=args.wait):
+        adapt.claim(run, force=request.force)
+        torch.set_num_threads(args.threads)
+        summary = adapt.run_adaptation(run, callbacks)
+        plot_run(run.out.path)  # the run's figure (a study's runs keep only curve.csv)
     c, final = summary.curve, summary.final_evaluation
     print(
         f"adapted {run.base} -> gap {args.gap:g}: final accuracy {final['accuracy']:.3f} "

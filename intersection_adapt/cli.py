@@ -133,6 +133,21 @@ def regime(text: str) -> str:
     return text
 
 
+def add_wait_argument(p: argparse.ArgumentParser) -> None:
+    """``--wait``: wait for another command writing the same output folder (``locks``)."""
+    p.add_argument(
+        "--wait", action="store_true", help="wait while another command writes the output folder"
+    )
+
+
+def holding(folder: Path, command: str, wait: bool, what: str = "output folder"):
+    """A zero-argument factory of the lock on ``folder`` (``locks.folder_lock``), for a library
+    function that takes it once its inputs are checked."""
+    from intersection_adapt.locks import folder_lock
+
+    return lambda: folder_lock(folder, command, wait, what)
+
+
 def add_run_arguments(p: argparse.ArgumentParser, resumable: bool = False) -> None:
     """The flags every training command shares: progress bar, threads, TensorBoard, and
     ``--force`` (or, for a ``resumable`` command, ``--force`` or ``--resume``)."""
@@ -141,6 +156,7 @@ def add_run_arguments(p: argparse.ArgumentParser, resumable: bool = False) -> No
     if resumable:
         group.add_argument("--resume", action="store_true", help="continue an interrupted run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_wait_argument(p)
     add_flags_argument(p)
     p.add_argument(
         "--sim",

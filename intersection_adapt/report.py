@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     p = cli.Parser(prog="python -m intersection_adapt.report", description=__doc__.split("\n")[0])
     for flag, options in FLAGS.items():
         p.add_argument(flag, **options)
+    cli.add_wait_argument(p)
     args = p.parse_args(argv)
     readme = None if args.no_readme else args.readme
     request = ReportRequest(
@@ -63,7 +64,10 @@ def main(argv: list[str] | None = None) -> int:
         power_bases=args.power_bases,
         power_calibration=args.power_calibration,
     )
-    measured = build_report(request)
+    command = cli.command_line("intersection_adapt.report", argv)
+
+    hold = cli.holding(args.out.parent, command, args.wait, what="report folder")
+    measured = build_report(request, hold)
     print(f"report written to {args.out} ({len(measured)} claims)")
     if readme is not None:
         print(f"claims table updated in {readme}")

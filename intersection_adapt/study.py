@@ -4,19 +4,13 @@
         [--executor local|ray] [--address HOST:PORT] [--workers N] [--scenario gap80]
         [--target-scenario gap120] [--allow-mixed] [--ensemble K]
     python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
-    python -m intersection_adapt.study --design dose --seeds 3 --out results/crossing-dose
-    python -m intersection_adapt.study --design bases --seeds 5 --out runs/family-bases
     python -m intersection_adapt.study --design interventions --out runs/family-interventions
 
-Runs every base training, adaptation and Q-error task (``harness/study/``) on a local process
-pool or on Ray (``--address`` joins a running cluster; install the ``[ray]`` extra). The
-designs other than the reproduction read their scenario's study table (``--scenario``, default
-``DEFAULT_SCENARIOS``): ``transfer`` ``[transfer_study]``, ``dose`` ``[dose_study]`` (``--seeds``
-adaptations per base), ``bases`` ``[base_study]`` (``--seeds`` bases per mode, source rule and
-kind), ``pilot`` and ``power`` ``[power_study]``, ``interventions`` ``[intervention_study]``.
-Runs of one configuration train together in ensembles of up to ``--ensemble`` members (default
-the scenario's ``[sim] ensemble_size``; ``--ensemble 1``: one run per process). It refuses a
-dirty tree, or results made at another commit, unless ``--allow-mixed``. ``report`` reports.
+Runs every task (``harness/study/``) on a local pool or Ray (``--address``: a running cluster);
+designs but the reproduction read their scenario's study table (``DEFAULT_SCENARIOS``). Runs of
+one configuration train as ensembles of up to ``--ensemble`` (default ``[sim] ensemble_size``;
+a member's numbers do not depend on K >= 2; 1: SB3's own loop). Refuses a dirty tree or another
+commit's results unless ``--allow-mixed``, and a folder another command writes (``--wait``).
 """
 
 from __future__ import annotations
@@ -24,10 +18,12 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from intersection_adapt import cli
 from intersection_adapt.harness import study as runner
 from intersection_adapt.harness.study import DEFAULT_SCENARIOS, Design, Executor
+from intersection_adapt.locks import folder_lock
 from intersection_adapt.vocab import Backend, FlagMode, choices
 
 FLAGS = {
@@ -36,22 +32,20 @@ FLAGS = {
     "--out": {"type": Path, "default": Path("results/intersection")},
     "--executor": {"choices": choices(Executor), "default": Executor.LOCAL},
     "--address": {"help": "Ray: join this running cluster (HOST:6379 or ray://HOST:10001)"},
-    "--workers": {
-        "type": cli.positive_int,
-        "default": os.cpu_count() or 1,
-        "help": "tasks at once",
-    },
+    "--workers": {"type": cli.positive_int, "default": os.cpu_count() or 1, "help": "at once"},
     "--design": {"choices": choices(Design), "default": Design.REPRODUCTION},
     "--scenario": {"help": "the original task (gap80; dose: family-dose; else family...)"},
     "--target-scenario": {"default": "gap120", "help": "the adapted task (default gap120)"},
     "--allow-mixed": {"action": "store_true", "help": "mix commits or run from a dirty tree"},
     "--sim": {"choices": choices(Backend), "help": "simulator (default: the scenario's)"},
     "--flags": {"choices": choices(FlagMode), "help": "observation mode (default: the scenario's)"},
-    "--ensemble": {"type": cli.positive_int, "help": "members per ensemble (1: one per process)"},
+    "--ensemble": {"type": cli.positive_int, "help": "members per ensemble (1: SB3's own loop)"},
+    "--wait": {"action": "store_true", "help": "wait while another command writes --out"},
 }
 
 
-def main(argv: list[str] | None = None) -> int:
+def study_run(argv: list[str] | None, command: str | None = None) -> tuple[runner.StudyRun, Any]:
+    """The study ``argv`` describes (checked by its parser), and the parsed flags."""
     p = cli.Parser(prog="python -m intersection_adapt.study", description=__doc__.split("\n")[0])
     for flag, options in FLAGS.items():
         p.add_argument(flag, **options)
@@ -61,17 +55,23 @@ def main(argv: list[str] | None = None) -> int:
         seeds=list(range(args.first_seed, args.first_seed + args.seeds)),
         scenario=args.scenario or DEFAULT_SCENARIOS[design],
         executor=Executor(args.executor),
-        command=cli.command_line("intersection_adapt.study", argv),
+        command=command or cli.command_line("intersection_adapt.study", argv),
         **{k: getattr(args, k) for k in ("out", "target_scenario", "workers", "address", "sim")},
         flags=args.flags,
         design=design,
         ensemble=args.ensemble,
     )
+    return study, args
+
+
+def main(argv: list[str] | None = None) -> int:
+    study, args = study_run(argv)
     runner.validate(study)
-    here = runner.check_provenance(study, args.allow_mixed)
-    progress = cli.TaskProgress(sum(len(phase) for phase in runner.plan(study)))
-    record = runner.run_study(study, here, progress)
-    counts = progress.close()
+    with folder_lock(args.out, study.command, wait=args.wait):
+        here = runner.check_provenance(study, args.allow_mixed)
+        progress = cli.TaskProgress(sum(len(phase) for phase in runner.plan(study)))
+        record = runner.run_study(study, here, progress)
+        counts = progress.close()
     print(f"study: {counts} in {record['wall_s']:.0f} s; results in {args.out}/")
     return 1 if progress.counts["failed"] else 0
 

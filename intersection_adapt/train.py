@@ -20,8 +20,10 @@ import torch
 
 from intersection_adapt import cli
 from intersection_adapt.config import load_scenario
+from intersection_adapt.harness.curves import plot_run
 from intersection_adapt.harness.runs import RunDir
 from intersection_adapt.harness.train import BASES, CHECKPOINT_DIR, TrainRun, train_base
+from intersection_adapt.locks import folder_lock
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,22 +51,17 @@ def main(argv: list[str] | None = None) -> int:
         cli.writable_dir(CHECKPOINT_DIR, "checkpoint folder")
     cli.tensorboard_dir(args.tensorboard)
     out = RunDir(args.out or Path("runs") / f"train-{args.base}-gap{args.gap:g}-seed{args.seed}")
-    out.prepare(force=args.force)
-    torch.set_num_threads(args.threads)
     command = cli.command_line("intersection_adapt.train", argv)
-    steps = args.steps or scenario.train.steps
-    run = TrainRun(
-        args.base,
-        scenario,
-        args.seed,
-        steps,
-        out,
-        not args.no_progress,
-        command,
-        args.ship,
-        args.tensorboard,
-    )
-    summary = train_base(run)
+    with folder_lock(out.path, command, wait=args.wait):
+        out.prepare(force=args.force)
+        torch.set_num_threads(args.threads)
+        steps = args.steps or scenario.train.steps
+        progress, board = not args.no_progress, args.tensorboard
+        run = TrainRun(
+            args.base, scenario, args.seed, steps, out, progress, command, args.ship, board
+        )
+        summary = train_base(run)
+        plot_run(out.path)  # the run's figure (a study's runs keep only curve.csv)
     final = summary.final_evaluation
     print(
         f"{args.base} base: accuracy {final['accuracy']:.3f} on {final['episodes']} "

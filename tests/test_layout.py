@@ -20,6 +20,7 @@ LAYERS = {
     "vocab": 0,
     "seeds": 0,
     "atomic": 0,
+    "locks": 0,
     "provenance": 0,
     "config": 1,
     "world": 2,
@@ -86,7 +87,7 @@ def test_every_module_has_a_layer_and_the_commands_are_found() -> None:
     assert {"adapt", "train", "evaluate", "study", "report", "calibrate", "dose", "ship"} <= set(
         COMMANDS
     )
-    assert len(COMMANDS) == 11
+    assert len(COMMANDS) == 14
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))

@@ -27,6 +27,7 @@ from intersection_adapt.analysis.stats import (
 )
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, from_csv
+from intersection_adapt.harness.records import read_record
 from intersection_adapt.vocab import BaseKind, Cause, Verdict
 
 HOLDS, PARTLY, FAILS = Verdict.HOLDS, Verdict.PARTLY, Verdict.FAILS
@@ -178,7 +179,7 @@ def load_crossing(root: Path) -> CrossingResults:
         for run in sorted(seed_dir.iterdir()):
             summary = run / "summary.json"
             if summary.is_file():
-                data = json.loads(summary.read_text())
+                data = read_record(summary)
                 if (run / "curve.csv").is_file():
                     data["points"] = from_csv((run / "curve.csv").read_text())
                 runs.setdefault(run.name, {})[seed] = data

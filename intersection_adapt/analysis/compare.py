@@ -28,6 +28,8 @@ from scipy import stats
 from intersection_adapt.analysis.claims import CrossingResults, ReportConfig, ci_text, load_crossing
 from intersection_adapt.analysis.stats import bootstrap_ci, iqm
 from intersection_adapt.errors import UsageError
+from intersection_adapt.harness.records import read_record
+from intersection_adapt.provenance import ROOT
 from intersection_adapt.vocab import BaseKind
 
 METRICS = {
@@ -80,7 +82,7 @@ def load_study(root: Path) -> CrossingResults:
     for base in BaseKind:
         for summary in sorted(root.glob(f"seed*/{base}/summary.json")):
             seed = int(summary.parent.parent.name[4:])
-            runs.setdefault(f"adapt-{base}", {})[seed] = json.loads(summary.read_text())
+            runs.setdefault(f"adapt-{base}", {})[seed] = read_record(summary)
     if not runs:
         raise UsageError(
             f"no study results in {root}: expected seedS/adapt-BASE (a crossing study) or "
@@ -194,11 +196,31 @@ def _curve_rows(path: Path) -> list[dict]:
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
 
 
-def identical(reference: Path, new: Path) -> tuple[int, list[str]]:
+def _within(record: dict, root: Path) -> dict:
+    """``record`` with a ``base_checkpoint`` inside the study folder ``root`` named relative to
+    it: a study's own bases, compared with their twins in another folder (their weights are
+    compared by ``base_sha256``)."""
+    path = record.get("base_checkpoint")
+    if not isinstance(path, str):
+        return record
+    full = Path(root).resolve()
+    prefixes = [str(full)] + ([str(full.relative_to(ROOT))] if full.is_relative_to(ROOT) else [])
+    for prefix in prefixes:
+        if path.startswith(f"{prefix}/"):
+            return record | {"base_checkpoint": "STUDY/" + path[len(prefix) + 1 :]}
+    return record
+
+
+def identical(
+    reference: Path, new: Path, roots: tuple[Path, Path] | None = None
+) -> tuple[int, list[str]]:
     """Does ``new`` repeat ``reference`` number for number? Every ``summary.json`` of the
     reference (its measured keys, ``_same``), every ``curve.csv`` (but wall-clock time),
     every other ``.csv`` table and every ``.npz`` (byte for byte) must have its twin at the
     same place under ``new``.
+
+    A ``base_checkpoint`` inside ``roots`` (default the two folders: the study folders the runs
+    lie in) is compared by its place there.
 
     Returns:
         (files compared, one line per file that is missing or differs).
@@ -214,8 +236,12 @@ def identical(reference: Path, new: Path) -> tuple[int, list[str]]:
         if not twin.is_file():
             problems.append(f"{rel}: missing")
         elif ref.name == "summary.json":
-            a, b = json.loads(ref.read_text()), json.loads(twin.read_text())
-            keys = sorted(k for k in (set(a) & set(b)) - CIRCUMSTANCES if not _same(a[k], b[k]))
+            a = _within(json.loads(ref.read_text()), roots[0] if roots else reference)
+            b = _within(json.loads(twin.read_text()), roots[1] if roots else new)
+            skip = set(CIRCUMSTANCES)
+            if a.get("schema", 1) < 3 or b.get("schema", 1) < 3:
+                skip.add("base_sha256")  # schema 2 hashed the zip's bytes, 3 the weights
+            keys = sorted(k for k in (set(a) & set(b)) - skip if not _same(a[k], b[k]))
             if keys:
                 problems.append(f"{rel}: {', '.join(keys)} differ")
         elif ref.name == "curve.csv":

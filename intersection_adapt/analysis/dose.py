@@ -34,6 +34,7 @@ import numpy as np
 from scipy import stats
 
 from intersection_adapt.harness.figures import pyplot, save_figure
+from intersection_adapt.harness.records import read_record
 from intersection_adapt.vocab import Verdict
 
 HOLDS, FAILS, INCONCLUSIVE = Verdict.HOLDS, Verdict.FAILS, Verdict.INCONCLUSIVE
@@ -293,7 +294,7 @@ def load_crossing_dose(folder) -> dict[str, np.ndarray]:
         runs = sorted((folder / "adapt" / r["base"]).glob("seed*/summary.json"))
         if not runs:
             raise ValueError(f"{folder}: base {r['base']} has no adaptation runs")
-        transfer = [json.loads(p.read_text())["transfer"] for p in runs]
+        transfer = [read_record(p)["transfer"] for p in runs]
         auc = np.array([t["auc"] for t in transfer])
         reach = [_or(t["steps_to_reach"], t["adapt_env_steps"]) for t in transfer]
         out["base"].append(r["base"])

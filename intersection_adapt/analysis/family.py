@@ -27,7 +27,7 @@ from intersection_adapt.analysis.claims import ReportConfig, ci_text, verdict_fr
 from intersection_adapt.analysis.stats import bootstrap_ci, prob_improvement_ci
 from intersection_adapt.harness.curves import CurvePoint, from_csv
 from intersection_adapt.harness.figures import pyplot, save_figure
-from intersection_adapt.harness.records import RunKey
+from intersection_adapt.harness.records import RunKey, read_record
 from intersection_adapt.vocab import BaseKind
 
 HEADLINE_REGIME = "policy+expert"
@@ -83,7 +83,7 @@ def load_family(root: Path) -> FamilyResults:
     runs = []
     for summary in sorted(root.glob("*/gap*/*/seed*/*/summary.json")):
         folder = summary.parent
-        data = json.loads(summary.read_text())
+        data = read_record(summary)
         key = RunKey.of(data)  # the cell comes from the record, not from the folder's name
         runs.append(
             FamilyRun(

@@ -29,6 +29,7 @@ import numpy as np
 from scipy import stats
 
 from intersection_adapt.harness.figures import pyplot, save_figure
+from intersection_adapt.harness.records import read_record
 from intersection_adapt.vocab import Cause, Ladder, Verdict
 
 #: The smallest cost change over a whole ladder that counts, as a share of the budget.
@@ -375,10 +376,10 @@ def crossing_runs(folder) -> tuple[list[Run], float]:
         mode, cell, base, variant, _ = path.relative_to(folder).parts[:5]
         record = folder / "variants" / mode / cell / base / variant / "summary.json"
         if record not in records:
-            records[record] = json.loads(record.read_text())
+            records[record] = read_record(record)
         v = records[record]
         source = cell.split("-")[0]
-        t = json.loads(path.read_text())["transfer"]
+        t = read_record(path)["transfer"]
         runs.append(
             Run(
                 cell,

@@ -13,7 +13,6 @@ come from its record, never from its folder's name: the base is its checkpoint's
 from __future__ import annotations
 
 import itertools
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +32,13 @@ from intersection_adapt.analysis.survival import (
 )
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, from_csv
-from intersection_adapt.harness.records import BaseRecord, RunKey, file_sha256, relative_path
+from intersection_adapt.harness.records import (
+    BaseRecord,
+    RunKey,
+    file_sha256,
+    read_record,
+    relative_path,
+)
 from intersection_adapt.vocab import BaseKind, Verdict
 
 KINDS = (BaseKind.DQN, BaseKind.BC, BaseKind.SCRATCH)
@@ -90,7 +95,7 @@ def load_power(root: Path) -> list[PowerRun]:
     """
     runs = []
     for summary in sorted(Path(root).rglob("summary.json")):
-        data = json.loads(summary.read_text())
+        data = read_record(summary)
         try:
             key = RunKey.of(data)
             transfer = data["transfer"]
@@ -335,8 +340,10 @@ class BaseTimes:
     Attributes:
         accuracy: its final evaluation on its own rule; learnt: ``accuracy`` >= its record's
             ``target_accuracy`` (a base below it stays in the study, flagged).
-        sha256: its checkpoint's SHA-256, the ``base_sha256`` of the runs retrained from it
-            (None: no checkpoint beside its record).
+        sha256: its checkpoint's SHA-256, the ``base_sha256`` of the runs of record schema 2
+            retrained from it (None: no checkpoint beside its record).
+        weights_sha256: its weights' SHA-256 from its record, the ``base_sha256`` of the
+            runs of schema 3 (None: a record older than schema 3).
     """
 
     kind: BaseKind
@@ -348,6 +355,7 @@ class BaseTimes:
     accuracy: float = float("nan")
     learnt: bool = False
     sha256: str | None = None
+    weights_sha256: str | None = None
 
 
 def load_bases(root: Path) -> list[BaseTimes]:
@@ -360,7 +368,7 @@ def load_bases(root: Path) -> list[BaseTimes]:
     out = []
     for path in sorted(Path(root).glob("*/gap*/*/seed*/summary.json")):
         try:
-            record = BaseRecord.from_json(path.read_text())
+            record = BaseRecord.load(path)
         except (OSError, ValueError, KeyError, TypeError) as err:
             raise UsageError(f"{relative_path(path)}: not a base record ({err})") from None
         flags = record.settings["observation"]["flags"]
@@ -377,6 +385,7 @@ def load_bases(root: Path) -> list[BaseTimes]:
                 accuracy,
                 accuracy >= record.settings["evaluation"]["target_accuracy"],
                 file_sha256(model) if model.is_file() else None,
+                record.weights_sha256,
             )
         )
     return out
@@ -385,7 +394,7 @@ def load_bases(root: Path) -> list[BaseTimes]:
 def learnt_counts(runs: list[PowerRun], bases: list[BaseTimes]) -> tuple[int, int, int]:
     """Of the bases ``runs`` retrain: (learnt their source rule, all, not among ``bases``)."""
     used = {r.base for r in runs if r.base is not None}
-    by_sha = {b.sha256: b for b in bases if b.sha256 is not None}
+    by_sha = {s: b for b in bases for s in (b.sha256, b.weights_sha256) if s is not None}
     learnt = sum(by_sha[s].learnt for s in used if s in by_sha)
     return learnt, len(used), len(used - set(by_sha))
 

@@ -8,10 +8,11 @@ checkpoint), and a changed learning rate reaches the optimiser at the first grad
 target gap up to the scenario's largest spawned gap works: the expert decides from the
 simulator's state, not from an observation flag.
 
-The run folder gets ``curve.csv``, ``curve.png``, ``summary.json``, ``model.zip``,
-``scenario.json`` and ``command.txt``. While it runs, ``checkpoint/`` and ``state.json`` hold a
-snapshot taken after every evaluation (``intersection_adapt.harness.snapshots``); resuming from
-it gives exactly the run an uninterrupted one gives.
+The run folder gets ``curve.csv``, ``summary.json``, ``model.zip``, ``scenario.json`` and
+``command.txt`` (the ``adapt`` command also draws ``curve.png``; a study's runs keep none).
+While it runs, ``checkpoint/`` and ``state.json`` hold a snapshot taken after every evaluation
+(``intersection_adapt.harness.snapshots``); resuming from it gives exactly the run an
+uninterrupted one gives.
 """
 
 from __future__ import annotations
@@ -22,12 +23,12 @@ from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from intersection_adapt.agents.checkpoints import check_spaces, load_dqn
+from intersection_adapt.agents.checkpoints import check_spaces, checkpoint_weights_sha256, load_dqn
 from intersection_adapt.agents.dqn import RegimeDQN, dqn_kwargs, new_dqn, seed_run
 from intersection_adapt.config import Scenario, as_dict, check_gap, load_scenario
 from intersection_adapt.errors import UsageError, tensorboard_dir, writable_dir
 from intersection_adapt.harness import snapshots
-from intersection_adapt.harness.curves import CurveCallback, from_csv, plot, summarise, to_csv
+from intersection_adapt.harness.curves import CurveCallback, from_csv, summarise, to_csv
 from intersection_adapt.harness.evaluate import model_evaluator
 from intersection_adapt.harness.record import record
 from intersection_adapt.harness.records import (
@@ -120,8 +121,9 @@ class AdaptRequest:
     source_gap: float = BASE_GAP_PX
 
 
-def prepare(request: AdaptRequest, command: str) -> AdaptRun:
-    """Check the request and the scenario and prepare the run folder, before any work.
+def prepare(request: AdaptRequest, command: str, create_folder: bool = True) -> AdaptRun:
+    """Check the request and the scenario and prepare the run folder (``claim``; with
+    ``create_folder`` off the caller claims it once it holds the folder), before any work.
 
     Raises:
         UsageError, ScenarioError: bad input (nothing is written).
@@ -147,10 +149,10 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         reference = scratch_reference(r.scratch_reference, r.seed, scenario.rule.gap_px, steps)
     out = RunDir(r.out or Path("runs") / f"adapt-{r.base}-gap{r.gap:g}-seed{r.seed}")
     if r.resume and not out.finished:  # a finished run is refused by prepare
-        state, _ = snapshots.current(out)
+        state, folder = snapshots.current(out)
+        snapshots.verify(state, folder)
         check_resume(state, path, scenario, r.regime)
-    out.prepare(force=r.force)
-    return AdaptRun(
+    run = AdaptRun(
         base=r.base,
         base_path=path,
         scenario=scenario,
@@ -168,12 +170,30 @@ def prepare(request: AdaptRequest, command: str) -> AdaptRun:
         scratch_reference=reference,
         source_gap_px=float(r.source_gap),
     )
+    if create_folder:
+        claim(run, r.force)
+    return run
+
+
+def claim(run: AdaptRun, force: bool) -> None:
+    """Create the run folder, refusing a finished run unless ``force``; call it while holding
+    the folder (``locks.folder_lock``), so that a second command cannot pass it meanwhile.
+
+    Raises:
+        UsageError: the folder holds a finished run and ``force`` is off, or cannot be written.
+    """
+    run.out.prepare(force=force)
+
+
+def base_sha256(path: Path | None) -> str | None:
+    """The base's identity in a record: the sha256 of its weights (None: scratch)."""
+    return None if path is None else checkpoint_weights_sha256(path)
 
 
 def resume_key(run: AdaptRun) -> dict[str, object]:
     """What a snapshot records so that a resume can be checked against it: the base's sha256
     and the target rule (its regime and budget are in the state already)."""
-    return {"base_sha256": file_sha256(run.base_path), "gap_px": run.scenario.rule.gap_px}
+    return {"base_sha256": base_sha256(run.base_path), "gap_px": run.scenario.rule.gap_px}
 
 
 def check_resume(state: dict, base_path: Path | None, scenario: Scenario, regime: str | None):
@@ -183,7 +203,8 @@ def check_resume(state: dict, base_path: Path | None, scenario: Scenario, regime
     Raises:
         UsageError: a changed base checkpoint (by sha256), ``--gap`` or ``--regime``.
     """
-    if "base_sha256" in state and state["base_sha256"] != file_sha256(base_path):
+    known = {base_sha256(base_path), file_sha256(base_path)}  # a snapshot of schema 2: the zip's
+    if "base_sha256" in state and state["base_sha256"] not in known:
         raise UsageError(
             "--resume: the base checkpoint is not the one this run started from (sha256 differs)"
         )
@@ -280,7 +301,7 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
     wall_before, points = 0.0, []
     if run.resume:  # the snapshot brings its own training env, mid-episode
         model, state, curve_csv, rng = snapshots.load_snapshot(
-            out, RegimeDQN, **retrain_overrides(scenario)
+            out, scenario, RegimeDQN, **retrain_overrides(scenario)
         )
         model.loss, model.fused_adam = scenario.dqn.loss, scenario.dqn.fused_adam
         points = from_csv(curve_csv)
@@ -328,9 +349,6 @@ def finish_adaptation(
     gap = scenario.rule.gap_px
     save_model(model, out.file("model.zip"))
     out.write("curve.csv", to_csv(points))
-    threshold = scenario.evaluation.target_accuracy
-    title = f"adapt from {run.base} to gap {gap:g} px ({regime}), seed {run.seed}"
-    plot(points, out.file("curve.png"), title, threshold)
     videos = []
     if run.videos:
         model_path = str(out.file("model.zip"))
@@ -343,7 +361,7 @@ def finish_adaptation(
         **provenance(),
         base=run.base,
         base_checkpoint=relative_path(run.base_path),
-        base_sha256=file_sha256(run.base_path),
+        base_sha256=base_sha256(run.base_path),
         gap_px=gap,
         regime=regime,
         seed=run.seed,
@@ -352,7 +370,7 @@ def finish_adaptation(
         wall_s=wall,
         steps_per_s=model.num_timesteps / wall if wall > 0 else None,
         resumed=run.resume,
-        curve=summarise(points, threshold),
+        curve=summarise(points, scenario.evaluation.target_accuracy),
         final_evaluation=final,
         transfer=transfer,
         videos=videos,

@@ -7,12 +7,15 @@ import io
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.evaluate import EvalResult
 from intersection_adapt.harness.figures import pyplot, save_figure
+from intersection_adapt.harness.records import read_record
 
 COLUMNS = (
     "steps",
@@ -195,3 +198,24 @@ def plot(points: list[CurvePoint], path, title: str, threshold: float) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     save_figure(fig, path)
+
+
+def plot_run(folder: Path, path: Path | None = None) -> Path:
+    """Draw a finished run's curve (its ``curve.csv``, titled from its ``summary.json``) to
+    ``path`` (default ``folder/curve.png``): figures are drawn on demand, not stored.
+
+    Raises:
+        UsageError: no finished run in ``folder``.
+    """
+    folder = Path(folder)
+    try:
+        record = read_record(folder / "summary.json")
+        points = from_csv((folder / "curve.csv").read_text())
+    except (OSError, ValueError, KeyError):
+        raise UsageError(f"{folder} holds no finished run (summary.json and curve.csv)") from None
+    what = f"adapt from {record['base']}" if "regime" in record else f"{record['base']} base"
+    regime = f" ({record['regime']})" if "regime" in record else ""
+    title = f"{what}, gap {float(record['gap_px']):g} px{regime}, seed {record['seed']}"
+    path = Path(path) if path is not None else folder / "curve.png"
+    plot(points, path, title, float(record["curve"]["threshold"]))
+    return path

@@ -5,7 +5,9 @@ and read with ``from_json``; the file carries ``schema`` (``SCHEMA``). A record 
 the schema (no ``schema`` key: version 1) is migrated on read: its base checkpoint, which the
 study's temporary clones named by an absolute path, is named relative to the repository root.
 Records name files relative to the repository root (``relative_path``), never by a machine's
-path; a base checkpoint is also identified by the sha256 of its zip (``file_sha256``).
+path. A base checkpoint is identified by the sha256 of its weights (schema 3:
+``agents.checkpoints.checkpoint_weights_sha256``, the same for the same tensors whatever zip
+holds them); records of schema 2 hold the sha256 of the zip's bytes (``file_sha256``).
 """
 
 from __future__ import annotations
@@ -17,12 +19,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from intersection_adapt.atomic import write_atomic
 from intersection_adapt.provenance import ROOT
 from intersection_adapt.vocab import BaseKind
 
-SCHEMA = 2
+SCHEMA = 3
 #: The folders of the repository that records point into (a path is cut back to the first).
 ANCHORS = ("checkpoints", "results", "runs")
+#: a study's folder of its distinct resolved scenarios, each ``SHA.json`` (``pack``)
+SCENARIOS = "scenarios"
 #: a study's videos' manifest (``harness/videos.py`` writes it, the report reads it)
 VIDEO_MANIFEST = "videos.json"
 
@@ -44,6 +49,75 @@ def relative_path(path: str | Path | None) -> str | None:
             if part in ANCHORS:
                 return Path(*parts[i:]).as_posix()
         return p.as_posix()
+
+
+def scenario_sha256(settings: dict[str, Any]) -> str:
+    """The sha256 (hex) of a resolved scenario, over its canonical JSON (sorted keys)."""
+    text = json.dumps(settings, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _packed(settings: Any) -> bool:
+    return isinstance(settings, dict) and set(settings) == {"sha256"}
+
+
+def _stored_scenario(path: Path, sha: str) -> dict[str, Any]:
+    """The resolved scenario ``sha`` from ``SCENARIOS/sha.json`` of the nearest folder above
+    ``path`` that holds it, checked against its name."""
+    for folder in Path(path).resolve().parents:
+        stored = folder / SCENARIOS / f"{sha}.json"
+        if stored.is_file():
+            settings = json.loads(stored.read_text())
+            if scenario_sha256(settings) != sha:
+                raise ValueError(f"{relative_path(stored)} is not the scenario its name says")
+            return settings
+    raise ValueError(f"{relative_path(path)}: its scenario {sha[:12]} is stored in no folder above")
+
+
+def read_record(path: str | Path) -> dict[str, Any]:
+    """A run record's JSON with its ``settings`` resolved. A packed record (``pack``) names
+    its resolved scenario by sha256, ``{"sha256": H}``, stored once per study in
+    ``SCENARIOS/H.json``; an unpacked one holds it whole. Either loads the same.
+
+    Raises:
+        OSError, ValueError: no readable record, or its scenario is missing or altered.
+    """
+    path = Path(path)
+    data = json.loads(path.read_text())
+    if isinstance(data, dict) and _packed(data.get("settings")):
+        data["settings"] = _stored_scenario(path, data["settings"]["sha256"])
+    return data
+
+
+def pack(root: str | Path) -> tuple[int, int, int]:
+    """Store each distinct resolved scenario of the records under ``root`` once, in
+    ``root/SCENARIOS/SHA.json``, and have the records reference it; remove each run's
+    ``scenario.json`` that repeats its record's settings. Settings that are not a scenario (a
+    task's few fields) stay inline. Nothing a reader sees changes (``read_record``).
+
+    Returns:
+        (records packed, scenarios stored, ``scenario.json`` files removed).
+    """
+    root = Path(root)
+    packed, stored, removed = 0, set(), 0
+    for summary in sorted(root.rglob("summary.json")):
+        data = json.loads(summary.read_text())
+        settings = data.get("settings") if isinstance(data, dict) else None
+        if not isinstance(settings, dict) or "rule" not in settings:
+            continue
+        sha = scenario_sha256(settings)
+        target = root / SCENARIOS / f"{sha}.json"
+        if sha not in stored and not target.is_file():
+            target.parent.mkdir(exist_ok=True)
+            write_atomic(target, json.dumps(settings, indent=2, default=str) + "\n")
+        stored.add(sha)
+        write_atomic(summary, json.dumps(data | {"settings": {"sha256": sha}}, indent=2) + "\n")
+        packed += 1
+        twin = summary.with_name("scenario.json")
+        if twin.is_file() and json.loads(twin.read_text()) == settings:
+            twin.unlink()
+            removed += 1
+    return packed, len(stored), removed
 
 
 def file_sha256(path: str | Path | None) -> str | None:
@@ -144,7 +218,8 @@ class RunSummary(Header):
     Attributes:
         base: the kind of base retrained.
         base_checkpoint: its zip, relative to the repository root (None: scratch).
-        base_sha256: the sha256 of that zip (None: scratch, or a record older than schema 2).
+        base_sha256: the sha256 of its weights (schema 3; schema 2: of the zip's bytes; None:
+            scratch, or a record older than schema 2).
         gap_px: the target rule [px].
         regime, seed: the retraining regime and the run seed.
         env_steps, episodes: env steps and episodes of retraining.
@@ -202,7 +277,8 @@ class RunSummary(Header):
 
     @classmethod
     def load(cls, path: Path) -> RunSummary:
-        return cls.from_json(Path(path).read_text())
+        """The record at ``path``, packed or not (``read_record``)."""
+        return cls.from_json(json.dumps(read_record(path)))
 
 
 @dataclass(frozen=True)
@@ -220,6 +296,8 @@ class BaseRecord(Header):
         ensemble: as for an adaptation (None: trained alone).
         selected_steps: a DQN's curve point whose networks the base has (the last one, or the
             best with ``[train] keep_best``; None: a BC base, or a record from before it).
+        weights_sha256: the sha256 of its Q-network's weights, the ``base_sha256`` of the
+            runs retrained from it (None: a record older than schema 3).
     """
 
     base: BaseKind
@@ -235,6 +313,7 @@ class BaseRecord(Header):
     shipped_to: str | None = None
     ensemble: dict[str, Any] | None = None
     selected_steps: int | None = None
+    weights_sha256: str | None = None
     schema: int = SCHEMA
 
     def to_json(self) -> str:
@@ -250,12 +329,18 @@ class BaseRecord(Header):
         data = migrate(json.loads(text))
         data["shipped_to"] = relative_path(data.get("shipped_to"))
         names = {f.name for f in dataclasses.fields(cls)}
-        missing = names - set(data) - {"shipped_to", "ensemble", "selected_steps", "schema"}
+        optional = {"shipped_to", "ensemble", "selected_steps", "weights_sha256", "schema"}
+        missing = names - set(data) - optional
         if missing:
             raise ValueError(f"not a base record: no {', '.join(sorted(missing))}")
         kwargs = {k: v for k, v in data.items() if k in names}
         kwargs["base"] = BaseKind(kwargs["base"])
         return cls(**kwargs)
+
+    @classmethod
+    def load(cls, path: Path) -> BaseRecord:
+        """The base record at ``path``, packed or not (``read_record``)."""
+        return cls.from_json(json.dumps(read_record(path)))
 
 
 def migrate(data: dict[str, Any]) -> dict[str, Any]:
@@ -263,6 +348,8 @@ def migrate(data: dict[str, Any]) -> dict[str, Any]:
 
     Schema 1 (no ``schema`` key): ``base_checkpoint`` named by an absolute path, no
     ``base_sha256``; an old ``commit`` of ``SHA-dirty`` keeps its meaning in ``dirty``.
+    Schema 2: ``base_sha256`` is the zip's; it is kept as it is (a reader matching bases
+    accepts either hash), and the record keeps its ``schema``.
 
     Raises:
         ValueError: a schema newer than ``SCHEMA``.

@@ -63,7 +63,7 @@ def study_bases(study_dir: Path, scenario: Scenario) -> list[StudyBase]:
                 found = sorted(cell.glob("seed*/summary.json"), key=_seed_of)
                 for path in found:
                     try:
-                        record = BaseRecord.from_json(path.read_text())
+                        record = BaseRecord.load(path)
                     except (OSError, ValueError) as err:
                         raise UsageError(
                             f"{relative_path(path)}: not a base record ({err})"

@@ -1,9 +1,9 @@
 """Base training on one rule: Q-learning (``dqn``) or behaviour cloning (``bc``).
 
 Both write the same artifact, an SB3 DQN checkpoint (``model.zip``), into a run folder with
-``curve.csv``, ``curve.png``, ``summary.json`` (final evaluation on
-``evaluation.final_episodes`` episodes, steps, episodes, wall time, settings, versions,
-provenance, command) and ``scenario.json``. ``ship`` copies the model and its summary to
+``curve.csv`` (the ``train`` command also draws ``curve.png``), ``summary.json`` (final
+evaluation on ``evaluation.final_episodes`` episodes, steps, episodes, wall time, settings,
+versions, provenance, command) and ``scenario.json``. ``ship`` copies the model and its summary to
 ``checkpoints/BASE-gapG.zip`` / ``.json``.
 """
 
@@ -16,6 +16,7 @@ from pathlib import Path
 from stable_baselines3.common.callbacks import BaseCallback
 
 from intersection_adapt.agents.bc import train_bc
+from intersection_adapt.agents.checkpoints import weights_sha256
 from intersection_adapt.agents.dqn import new_dqn
 from intersection_adapt.atomic import copy_atomic
 from intersection_adapt.config import Scenario, as_dict
@@ -23,7 +24,6 @@ from intersection_adapt.harness.curves import (
     BestNetwork,
     CurveCallback,
     CurvePoint,
-    plot,
     summarise,
     to_csv,
 )
@@ -217,8 +217,6 @@ def finish_base(
     save_model(model, out.file("model.zip"))
     out.write("curve.csv", to_csv(points))
     threshold = scenario.evaluation.target_accuracy
-    title = f"{run.base} base, gap {gap:g} px, seed {run.seed}"
-    plot(points, out.file("curve.png"), title, threshold)
     dqn = run.base == BaseKind.DQN
     summary = BaseRecord(
         command=run.command,
@@ -238,6 +236,7 @@ def finish_base(
         shipped_to=relative_path(shipped_checkpoint(run.base, gap, scenario)) if run.ship else None,
         ensemble=ensemble,
         selected_steps=selected_steps,
+        weights_sha256=weights_sha256(model.q_net),
     )
     out.write("summary.json", summary.to_json())
     if run.ship:

@@ -8,7 +8,6 @@ interval, so that one lucky or unlucky evaluation cannot decide "reached" or "se
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -16,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from intersection_adapt.harness.curves import CurvePoint
-from intersection_adapt.harness.records import RunSummary, TransferMetrics
+from intersection_adapt.harness.records import RunSummary, TransferMetrics, read_record
 
 Z_95 = 1.959963984540054  # the standard normal's 97.5% quantile
 
@@ -72,7 +71,7 @@ def base_env_steps(base_path: Path | None) -> int | None:
         return 0
     for record in (base_path.with_suffix(".json"), base_path.parent / "summary.json"):
         try:
-            data = json.loads(record.read_text())
+            data = read_record(record)
         except (OSError, ValueError):
             continue
         steps = data.get("env_steps") or data.get("labelled_states")

@@ -19,6 +19,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 from intersection_adapt.config import Scenario
+from intersection_adapt.errors import UsageError
 from intersection_adapt.vocab import Backend
 from intersection_adapt.world import observation
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
@@ -43,6 +44,38 @@ class BatchedVecEnv(VecEnv):
         """The crossing's observation and action spaces (as ``CrossingEnv`` defines them)."""
         box = spaces.Box(low=-1.0, high=1.0, shape=(observation.size(scenario),), dtype=np.float32)
         return box, spaces.Discrete(2)
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Every scene mid-episode as data (what a resumable snapshot stores): the arrays of
+        ``BatchedCrossing.PER_SCENE`` and the episode tallies, and as JSON the generators'
+        states and the seeds pending for the next resets."""
+        arrays = {f"sim.{k}": getattr(self.sim, k) for k in BatchedCrossing.PER_SCENE}
+        arrays |= {"actions": self._actions, "returns": self._returns, "lengths": self._lengths}
+        rngs = [r.bit_generator.state for r in self.sim.rngs]
+        return arrays, {"n": self.num_envs, "rngs": rngs, "seeds": list(self._seeds)}
+
+    @classmethod
+    def from_state(
+        cls, scenario: Scenario, arrays: dict[str, np.ndarray], meta: dict[str, Any]
+    ) -> BatchedVecEnv:
+        """The env ``state`` described, on ``scenario``; it goes on exactly as the saved one.
+
+        Raises:
+            UsageError: the arrays do not fit the scenario's scenes (shape or type).
+        """
+        venv = cls(scenario, int(meta["n"]))
+        names = [f"sim.{k}" for k in BatchedCrossing.PER_SCENE] + ["actions", "returns", "lengths"]
+        targets = [(venv.sim, k) for k in BatchedCrossing.PER_SCENE]
+        targets += [(venv, "_actions"), (venv, "_returns"), (venv, "_lengths")]
+        for name, (owner, attr) in zip(names, targets, strict=True):
+            want, got = getattr(owner, attr), arrays.get(name)
+            if got is None or got.shape != want.shape or got.dtype != want.dtype:
+                raise UsageError(f"the snapshot's env {name} does not fit the scenario's scenes")
+            setattr(owner, attr, got.copy())
+        for rng, saved in zip(venv.sim.rngs, meta["rngs"], strict=True):
+            rng.bit_generator.state = saved
+        venv._seeds = list(meta["seeds"])
+        return venv
 
     def reset(self) -> np.ndarray:
         for i in range(self.num_envs):

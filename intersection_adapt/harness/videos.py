@@ -23,7 +23,6 @@ rerun's ensemble had, and whether its curve and final evaluation equal the study
 
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from intersection_adapt.harness.records import (
     VIDEO_MANIFEST,
     RunKey,
     file_sha256,
+    read_record,
     relative_path,
 )
 from intersection_adapt.provenance import run_record
@@ -81,7 +81,7 @@ def choose(root: Path, regime: str) -> list[Choice]:
         raise UsageError(f"--study {relative_path(root)} is not a folder")
     found: dict[tuple, list[tuple[float, Path]]] = {}
     for summary in sorted(Path(root).rglob("summary.json")):
-        data = json.loads(summary.read_text())
+        data = read_record(summary)
         try:
             key = RunKey.of(data)
             cell = (key.flags, float(data["transfer"]["source_gap_px"]), key.gap_px, key.base)
@@ -105,7 +105,7 @@ def choose(root: Path, regime: str) -> list[Choice]:
 
 def run_scenario(run: Path) -> Scenario:
     """The scenario a run ran, rebuilt from its record's resolved settings."""
-    settings = json.loads((run / "summary.json").read_text())["settings"]
+    settings = read_record(run / "summary.json")["settings"]
     return build(Scenario, settings, relative_path(run / "summary.json"))
 
 
@@ -128,7 +128,7 @@ def model_of(c: Choice, root: Path, rerun: Path | None) -> tuple[Path, dict] | N
     folder = rerun / c.run.relative_to(root)
     if not (folder / "model.zip").is_file():
         return None
-    ours, theirs = (json.loads((f / "summary.json").read_text()) for f in (c.run, folder))
+    ours, theirs = (read_record(f / "summary.json") for f in (c.run, folder))
     differs = [k for k in SAME_TASK if ours.get(k) != theirs.get(k)]
     if differs:
         raise UsageError(

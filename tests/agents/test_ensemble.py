@@ -145,7 +145,7 @@ def test_a_member_learns_the_same_alone_and_in_an_ensemble() -> None:
     assert alone.outcomes[0] == three.outcomes[1]
     np.testing.assert_array_equal(alone.episodes[0], three.episodes[1])
     for a, b in zip(_stacked(alone, 0), _stacked(three, 1), strict=True):
-        np.testing.assert_allclose(a, b, atol=1e-6, rtol=0)
+        np.testing.assert_array_equal(a, b)
     assert any(
         not np.allclose(a, b) for a, b in zip(_stacked(three, 0), _stacked(three, 1), strict=True)
     )  # and the members differ

@@ -1,6 +1,5 @@
 """The adaptation harness end to end, through the real command line."""
 
-import hashlib
 import json
 import shutil
 import subprocess
@@ -12,7 +11,9 @@ import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
 from intersection_adapt import adapt
+from intersection_adapt.agents.checkpoints import checkpoint_weights_sha256
 from intersection_adapt.cli import run_cli
+from intersection_adapt.harness.records import read_record
 from intersection_adapt.harness.train import CHECKPOINT_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -116,17 +117,21 @@ def test_a_resume_must_match_its_snapshot_or_is_refused(tmp_path, capsys) -> Non
     for extra, message in cases:
         code, err = _in_process([*common, *extra, "--resume"], capsys)
         assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
-    base.write_bytes(DQN_BASE.read_bytes() + b"\0")  # the same network, another file
+    import torch as th
+
+    from intersection_adapt.agents.checkpoints import load_dqn
+
+    other = load_dqn(DQN_BASE)
+    with th.no_grad():
+        next(other.q_net.parameters())[0, 0] += 1.0  # another network
+    other.save(base)
     code, err = _in_process([*common, "--gap", "120", "--resume"], capsys)
     assert code == 2 and "sha256 differs" in err, err
     assert (out / "state.json").read_text() == state and not (out / "summary.json").exists()
-    base.write_bytes(DQN_BASE.read_bytes())
+    base.write_bytes(DQN_BASE.read_bytes() + b"\0")  # the same network in another file resumes
     assert _in_process([*common, "--gap", "120", "--resume"], capsys) == (0, "")
     summary = json.loads((out / "summary.json").read_text())
-    assert (
-        summary["resumed"]
-        and summary["base_sha256"] == hashlib.sha256(DQN_BASE.read_bytes()).hexdigest()
-    )
+    assert summary["resumed"] and summary["base_sha256"] == checkpoint_weights_sha256(DQN_BASE)
 
 
 def test_a_finished_run_is_refused_unless_forced_and_cannot_be_resumed(tmp_path, capsys) -> None:
@@ -154,6 +159,41 @@ def test_a_resume_whose_snapshot_is_gone_is_refused(tmp_path, capsys) -> None:
     shutil.rmtree(out / state["snapshot"])
     code, err = _in_process([*common, "--resume"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("damage", ["change", "add", "remove"])
+def test_a_tampered_snapshot_is_refused_before_it_is_read(damage, tmp_path, capsys, monkeypatch):
+    """A snapshot file changed, added or removed after ``state.json`` hashed it is refused in
+    one line, before anything in it is unpickled; the untouched snapshot still resumes."""
+    import pickle
+
+    import numpy as np
+
+    out = tmp_path / "run"
+    common = ["--base", "scratch", "--gap", "100", "--scenario", "smoke", "--steps", "1500"]
+    common += ["--no-progress", "--out", str(out)]
+    assert _in_process(common, capsys, [InterruptAt(1000)])[0] == 130
+    folder = out / json.loads((out / "state.json").read_text())["snapshot"]
+    kept = (folder / "replay.npz").read_bytes()
+    if damage == "change":
+        (folder / "replay.npz").write_bytes(kept[:-1] + bytes([kept[-1] ^ 1]))
+    elif damage == "add":
+        (folder / "extra.pkl").write_bytes(b"")
+    else:
+        (folder / "replay.npz").unlink()
+
+    def refuse(*_args, **_kwargs):
+        raise AssertionError("the snapshot was read")
+
+    with monkeypatch.context() as m:
+        m.setattr(pickle, "load", refuse)
+        m.setattr(np, "load", refuse)
+        code, err = _in_process([*common, "--resume"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "is not the file the snapshot hashed" in err
+    (folder / "replay.npz").write_bytes(kept)
+    (folder / "extra.pkl").unlink(missing_ok=True)
+    assert _in_process([*common, "--resume"], capsys) == (0, "")
 
 
 def test_bad_input_through_python_m_is_one_line_exit_2_and_overwrites_nothing(tmp_path) -> None:
@@ -266,7 +306,7 @@ def test_a_scratch_reference_of_another_run_is_refused(tmp_path, capsys) -> None
     other = tmp_path / "other"
     other.mkdir()
     shipped = ROOT / "results/family-v1/paper/gap120/policy+expert/seed1/scratch/summary.json"
-    record = json.loads(shipped.read_text())
+    record = read_record(shipped)  # shipped records are packed: their scenario is shared
     assert (record["base"], record["seed"]) == ("scratch", 1)
     (other / "summary.json").write_text(json.dumps({**record, "gap_px": 120.0}))
     out = tmp_path / "dqn"
@@ -317,8 +357,8 @@ def test_adapt_picks_the_family_base_of_its_mode(mode, gap, tmp_path, capsys) ->
     summary = json.loads((out / "summary.json").read_text())
     zip_ = FAMILY_BASES / f"dqn-gap80-{mode}.zip"
     assert summary["base_checkpoint"] == f"checkpoints/family/dqn-gap80-{mode}.zip"
-    assert summary["base_sha256"] == hashlib.sha256(zip_.read_bytes()).hexdigest()
-    assert summary["schema"] == 2
+    assert summary["base_sha256"] == checkpoint_weights_sha256(zip_)
+    assert summary["schema"] == 3
     assert set(summary["transfer"]) >= TRANSFER_KEYS
     base_steps = json.loads(zip_.with_suffix(".json").read_text())["env_steps"]
     assert summary["transfer"]["total_env_steps"] == base_steps + 400

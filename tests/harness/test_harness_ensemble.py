@@ -21,7 +21,7 @@ from intersection_adapt.harness.vecenv import make_vec_env
 from intersection_adapt.seeds import eval_seeds
 
 SMOKE = load_scenario("smoke")
-ARTIFACTS = ("model.zip", "curve.csv", "curve.png", "summary.json", "scenario.json")
+ARTIFACTS = ("model.zip", "curve.csv", "summary.json", "scenario.json")
 
 
 def _members(seeds) -> list[RegimeDQN]:
@@ -60,6 +60,7 @@ def test_each_trained_member_writes_a_single_runs_folder_and_record(bases) -> No
     for k, (run, record) in enumerate(zip(runs, records, strict=True)):
         for name in ARTIFACTS:
             assert run.out.file(name).stat().st_size > 0, name
+        assert not run.out.file("curve.png").exists()  # figures are drawn on demand
         assert run.out.file("summary.json").read_text() == record.to_json()
         assert record.ensemble == {"members": 2, "index": k, "seeds": [3, 5]}
         assert (record.seed, record.env_steps, record.command) == (run.seed, 400, run.command)
@@ -162,3 +163,65 @@ def test_kept_best_members_are_their_best_curve_points_networks(tmp_path) -> Non
         assert record.env_steps == 800 and model.num_timesteps == 800
         not_last += record.selected_steps != points[-1].steps
     assert not_last >= 1
+
+
+def _weights(path) -> list:
+    model = load_dqn(path)
+    return [p.detach().numpy() for p in model.policy.parameters()]
+
+
+def test_a_run_is_bit_identical_alone_and_in_ensembles_of_3_and_8(tmp_path) -> None:
+    """Base seed 4 trained alone (K = 1), third of 3 and sixth of 8, then adapted alone and
+    second of 3: its curves, records (every measured key) and weights are equal, bit for
+    bit; the other members differ from it, so a shared stream would fail."""
+    import numpy as np
+
+    from intersection_adapt.analysis.compare import identical
+
+    placements = {"alone": [4], "three": [0, 1, 4], "eight": [0, 1, 2, 3, 5, 4, 6, 7]}
+    folders = {}
+    for name, seeds in placements.items():
+        runs = []
+        for s in seeds:
+            out = RunDir(tmp_path / name / "bases" / f"seed{s}")
+            out.prepare()
+            runs.append(TrainRun("dqn", SMOKE, s, 400, out, command="test"))
+        train_together(runs)
+        folders[name] = tmp_path / name / "bases" / "seed4"
+    for name, seeds in (("alone", [0]), ("three", [2, 0, 1])):
+        base = folders[name] / "model.zip"
+        requests = [
+            AdaptRequest(
+                base="dqn",
+                gap=120.0,
+                seed=s,
+                base_checkpoint=base,
+                scenario="smoke",
+                out=tmp_path / name / "adapt" / f"seed{s}",
+                no_progress=True,
+            )
+            for s in seeds
+        ]
+        adapt_together([prepare(r, "test") for r in requests])
+    for other in ("three", "eight"):
+        compared, problems = identical(tmp_path / "alone" / "bases", tmp_path / other / "bases")
+        assert compared == 2 and problems == [], (other, problems)  # seed4's record and curve
+        for a, b in zip(
+            _weights(folders["alone"] / "model.zip"),
+            _weights(folders[other] / "model.zip"),
+            strict=True,
+        ):
+            np.testing.assert_array_equal(a, b)
+    compared, problems = identical(tmp_path / "alone" / "adapt", tmp_path / "three" / "adapt")
+    # the bases are the same weights in two folders: only the path differs, not base_sha256
+    assert compared == 2 and problems == ["seed0/summary.json: base_checkpoint differ"]
+    for a, b in zip(
+        _weights(tmp_path / "alone" / "adapt" / "seed0" / "model.zip"),
+        _weights(tmp_path / "three" / "adapt" / "seed0" / "model.zip"),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+    _, differ = identical(
+        tmp_path / "eight" / "bases" / "seed4", tmp_path / "eight" / "bases" / "seed5"
+    )
+    assert differ, "members of one ensemble must differ"

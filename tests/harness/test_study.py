@@ -108,7 +108,12 @@ def test_a_resumed_study_reruns_only_the_unfinished_member(local_run, tmp_path) 
     assert statuses.pop("seed1/train-dqn") == "done"
     assert set(statuses.values()) == {"skipped"}
     again = json.loads((out / "seed1" / "train-dqn" / "summary.json").read_text())
-    assert again["ensemble"] is None  # alone: its ensemble partner had finished
+    assert again["ensemble"] == {"members": 1, "index": 0, "seeds": [1]}  # partner finished
+    # an ensemble of one gives the numbers it gave beside its partner, bit for bit
+    from intersection_adapt.analysis.compare import identical
+
+    compared, problems = identical(local_run / "seed1" / "train-dqn", out / "seed1" / "train-dqn")
+    assert compared == 2 and problems == []
 
 
 def test_ray_executor_gives_the_same_summaries(local_run, tmp_path) -> None:
@@ -365,7 +370,7 @@ def test_a_failed_ensemble_fails_its_members_and_a_mismatch_runs_them_alone(
     monkeypatch.setattr(TrainTask, "run_together", classmethod(refuse))
     monkeypatch.setattr(executors, "run_task", lambda t: ran.append(t.name) or {"task": t.name})
     results = executors.run_group(group)
-    assert ran == [t.name for t in group]  # one after another, on the single path
+    assert ran == [t.name for t in group]  # one after another (here each refused again)
     assert [r["alone"] for r in results] == ["members differ in gamma"] * 2
 
 
@@ -509,3 +514,75 @@ def test_an_intervention_task_saves_its_variant_with_both_q_errors(tmp_path) -> 
         before, after = perturbed["base_q_errors"], perturbed["q_errors"]
         assert after[f"value_r{rule}"] == pytest.approx(before[f"value_r{rule}"], rel=1e-5)
         assert after[f"advantage_r{rule}"] != pytest.approx(before[f"advantage_r{rule}"])
+
+
+KILL_AFTER_FIRST_MEMBER = """
+import os, signal, sys
+from intersection_adapt.harness import runs
+
+write = runs.RunDir.write
+
+
+def killing_write(self, name, text):
+    path = write(self, name, text)
+    if name == "summary.json" and self.path.name == "adapt-dqn":
+        # the first member of an ensemble unit has its record, the second not yet: kill -9
+        # the study (this worker's parent) and the worker, in the middle of the unit
+        os.kill(os.getppid(), signal.SIGKILL)
+        os.kill(os.getpid(), signal.SIGKILL)
+    return path
+
+
+runs.RunDir.write = killing_write
+from intersection_adapt.study import main
+
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_a_study_killed_in_the_middle_of_a_unit_resumes_to_the_same_files(
+    local_run, tmp_path
+) -> None:
+    """kill -9 of the study while an ensemble unit writes its members' records (triggered from
+    inside: after the first member's record), then the same command: every record, curve and
+    table equals the uninterrupted study's (the unit's last member reruns as an ensemble of
+    one, whose numbers do not depend on K)."""
+    import subprocess
+    import sys
+
+    from intersection_adapt.analysis.compare import identical
+
+    out = tmp_path / "killed"
+    argv = [*SMOKE_STUDY, "--workers", "1", "--out", str(out)]
+    killed = subprocess.run(
+        [sys.executable, "-c", KILL_AFTER_FIRST_MEMBER, *argv], capture_output=True, text=True
+    )
+    assert killed.returncode == -9, killed.stderr
+    finished = sorted(p.parent.name for p in out.glob("seed*/adapt-dqn/summary.json"))
+    assert finished == ["adapt-dqn"]  # one member of the unit had its record
+    assert main(argv) == 0  # takes over the dead study's lock
+    compared, problems = identical(local_run, out)
+    assert compared >= 8 and problems == [], problems
+
+
+def test_rerun_repeats_a_study_run_from_its_record(local_run, tmp_path, capsys) -> None:
+    """``rerun RUN_FOLDER`` rebuilds the study from the run's record, reruns that one task
+    alone and finds it bit for bit; a folder that is not a study run's is one line, exit 2."""
+    from intersection_adapt import rerun
+    from intersection_adapt.cli import run_cli
+
+    root = tmp_path / "again"
+    out = root / "seed1" / "adapt-dqn"
+    argv = [str(local_run / "seed1" / "adapt-dqn"), "--out", str(root)]
+    assert run_cli(rerun.main, argv) == 0
+    printed = capsys.readouterr().out
+    assert "rerun seed1/adapt-dqn: 2 files repeat its record bit for bit" in printed, printed
+    assert json.loads((out / "summary.json").read_text())["ensemble"]["members"] == 1
+    assert (root / "seed1" / "train-dqn").is_symlink()  # its base, where the study had it
+    assert run_cli(rerun.main, argv) == 2  # the rerun folder exists: nothing overwritten
+    assert "exists: remove it" in capsys.readouterr().err
+    alone = tmp_path / "single"
+    alone.mkdir()
+    (alone / "summary.json").write_text(json.dumps({"command": "python -m x.adapt"}))
+    assert run_cli(rerun.main, [str(alone)]) == 2
+    assert "not a study task's" in capsys.readouterr().err

@@ -11,6 +11,9 @@ run records name different commits, a dirty tree or no commit are refused unless
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
+
 from intersection_adapt.analysis.claims import Claim, Measurement
 from intersection_adapt.analysis.report import figures, markdown
 from intersection_adapt.analysis.report.inputs import ReportRequest, load_inputs, provenance_line
@@ -21,13 +24,26 @@ from intersection_adapt.errors import writable_dir
 __all__ = ["ReportRequest", "build_report", "provenance_line"]
 
 
-def build_report(request: ReportRequest) -> list[tuple[Claim, Measurement]]:
+def build_report(
+    request: ReportRequest, hold: Callable[[], AbstractContextManager] = nullcontext
+) -> list[tuple[Claim, Measurement]]:
     """Measure every claim from the saved results and write the report (and the README block).
 
+    Args:
+        request: what to read and where to write.
+        hold: entered once the inputs are checked, around every write (the command passes the
+            output folder's lock, ``intersection_adapt.locks.folder_lock``).
+
     Raises:
-        UsageError: bad input (``inputs.load_inputs``), found before anything is written.
+        UsageError: bad input (``inputs.load_inputs``), found before anything is written;
+            another command holding the output folder (from ``hold``).
     """
     inputs = load_inputs(request)
+    with hold():
+        return _write(request, inputs)
+
+
+def _write(request: ReportRequest, inputs) -> list[tuple[Claim, Measurement]]:
     measured = measure(inputs, request.config)
     figdir = writable_dir(request.out.parent / "report_figures", "report folder")
     names = figures.draw(inputs, request, figdir)

@@ -4,7 +4,9 @@ pool or on Ray (``execute``), phase after phase (``run_study``).
 Tasks of one configuration (``Task.ensemble_key``) are grouped into ensembles of up to
 ``ensemble`` members (``groups``; ``[sim] ensemble_size`` unless the study says), and a group
 is the unit the pool or Ray runs (``run_group``): one process trains its members together
-(``agents/ensemble.py``). A group of one is today's single-run path. A finished task (its
+(``agents/ensemble.py``). With ``ensemble`` >= 2 a group of one is an ensemble of one (a
+member's numbers do not depend on its group); ``ensemble`` 1 runs every task on SB3's
+single-run loop, the reproduction's path. A finished task (its
 ``summary.json`` exists) is skipped on restart and never joins a group; a failed one is
 reported and does not stop the others. On Ray a group lost with its node is retried elsewhere,
 whole (``RAY_TASK_RETRIES``); its members write their records only at its end, so nothing is
@@ -80,13 +82,21 @@ def groups(tasks: list[Task], size: int) -> list[list[Task]]:
     return out
 
 
-def run_group(group: list[Task]) -> list[dict[str, object]]:
+def run_group(group: list[Task], together: bool = True) -> list[dict[str, object]]:
     """Run one unit in this process: a task alone (``run_task``), or its tasks as one ensemble
     (the members' statuses; never raises). Tasks the ensemble refuses to hold together
     (``EnsembleMismatch``: e.g. bases whose Adam step counts differ) run as one ensemble per
-    base checkpoint, or one after another when they share one."""
-    if len(group) == 1:
-        return [run_task(group[0])]
+    base checkpoint, or one ensemble of one after another when they share one.
+
+    With ``together`` (a study of ``--ensemble`` K >= 2), an unfinished task that can train in
+    an ensemble does so even alone, as an ensemble of one: a member's numbers do not depend on
+    K (``agents/ensemble.py``), so a unit left with one member by a resume, or a rerun of one
+    task, gives the numbers it would have given in any ensemble. Without it (``--ensemble 1``)
+    each task runs SB3's single-run loop (``run_task``), the reproduction's path."""
+    first = group[0]
+    finished = (Path(first.out) / "summary.json").is_file()
+    if len(group) == 1 and (not together or finished or first.ensemble_key() is None):
+        return [run_task(first)]
     import torch
 
     from intersection_adapt.agents.ensemble import EnsembleMismatch
@@ -99,8 +109,10 @@ def run_group(group: list[Task]) -> list[dict[str, object]]:
         status = "done"
     except EnsembleMismatch as err:
         parts = _by_checkpoint(group)
+        if len(group) == 1:  # cannot happen for one member; the single path, to be safe
+            return [run_task(first) | {"alone": str(err)}]
         if len(parts) == 1:  # one base for all: nothing to split, so one at a time
-            return [r | {"alone": str(err)} for r in (run_task(t) for t in group)]
+            return [r | {"alone": str(err)} for t in group for r in run_group([t])]
         return [r for part in parts for r in run_group(part)]
     except BaseException as err:  # a failed ensemble fails its members, the others go on
         status = f"failed ({type(err).__name__}: {err})"
@@ -175,12 +187,12 @@ def _maybe_kill_own_node() -> None:
 
 
 def run_local(
-    units: list[list[Task]], workers: int, on_result: Callable[[dict], None]
+    units: list[list[Task]], workers: int, on_result: Callable[[dict], None], together: bool
 ) -> list[dict]:
     """Run units (``groups``) on a local process pool; results in completion order."""
     results: list[dict] = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for future in as_completed([pool.submit(run_group, u) for u in units]):
+        for future in as_completed([pool.submit(run_group, u, together) for u in units]):
             for result in future.result():
                 results.append(result)
                 on_result(result)
@@ -188,7 +200,11 @@ def run_local(
 
 
 def run_ray(
-    units: list[list[Task]], workers: int, on_result: Callable[[dict], None], address: str | None
+    units: list[list[Task]],
+    workers: int,
+    on_result: Callable[[dict], None],
+    address: str | None,
+    together: bool,
 ) -> list[dict]:
     """Run units (``groups``) on Ray; a unit whose worker or node dies is retried whole
     (``RAY_TASK_RETRIES``), and one lost for good is reported as failed, like one that
@@ -206,7 +222,7 @@ def run_ray(
                 _system_config={"worker_niceness": RAY_WORKER_NICENESS},
             )
     remote = ray.remote(num_cpus=1, max_retries=RAY_TASK_RETRIES)(run_group)
-    pending = {remote.remote(u): u for u in units}
+    pending = {remote.remote(u, together): u for u in units}
     results: list[dict] = []
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
@@ -233,10 +249,10 @@ def execute(
 ) -> list[dict]:
     """Run tasks locally (a process pool) or on Ray, in ensembles of up to ``ensemble``
     members (``groups``); one result per task, in completion order."""
-    units = groups(tasks, ensemble)
+    units, together = groups(tasks, ensemble), ensemble > 1
     if executor == Executor.RAY:
-        return run_ray(units, workers, on_result, address)
-    return run_local(units, workers, on_result)
+        return run_ray(units, workers, on_result, address, together)
+    return run_local(units, workers, on_result, together)
 
 
 def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) -> dict:

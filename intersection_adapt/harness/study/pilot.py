@@ -8,7 +8,6 @@ cell budget (so that no cell is cut shorter than its pilot says); docs/family.md
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from intersection_adapt.config import Scenario, direction
+from intersection_adapt.harness.records import read_record
 from intersection_adapt.harness.study.plan import power_label
 from intersection_adapt.vocab import BaseKind
 
@@ -57,7 +57,7 @@ def load_pilot(root: Path, scenario: Scenario) -> list[PilotCell]:
             for s in range(cfg.pilot_seeds):
                 path = folder / f"seed{s}" / "summary.json"
                 if path.is_file():
-                    settle.append(json.loads(path.read_text())["curve"]["steps_to_settle"])
+                    settle.append(read_record(path)["curve"]["steps_to_settle"])
             if settle:
                 cap = cfg.pilot_steps
                 budget = int(budget_at_share(settle, cfg.settle_share, cap))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from dataclasses import asdict, dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -31,7 +30,7 @@ from intersection_adapt.harness.adapt import (
 )
 from intersection_adapt.harness.ensemble import adapt_together, train_together
 from intersection_adapt.harness.qvalues import QTable, estimate, q_errors
-from intersection_adapt.harness.records import relative_path
+from intersection_adapt.harness.records import read_record, relative_path
 from intersection_adapt.harness.runs import RunDir, save_model
 from intersection_adapt.harness.train import TrainRun, train_base
 from intersection_adapt.provenance import run_record
@@ -392,7 +391,7 @@ class InterveneTask(LabelledTask):
         seed = stream_seed("intervention", self.base_seed)
         intervene(model, self.ladder, self.level, truth.obs, seed, self.noise)
         save_model(model, run.file("model.zip"))
-        base_record = json.loads((checkpoint.parent / "summary.json").read_text())
+        base_record = read_record(checkpoint.parent / "summary.json")
         settings = {
             "base_checkpoint": relative_path(checkpoint),
             "ground_truth": relative_path(Path(self.table)),

@@ -13,6 +13,7 @@ holds them); records of schema 2 hold the sha256 of the zip's bytes (``file_sha2
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -63,15 +64,22 @@ def _packed(settings: Any) -> bool:
 
 def _stored_scenario(path: Path, sha: str) -> dict[str, Any]:
     """The resolved scenario ``sha`` from ``SCENARIOS/sha.json`` of the nearest folder above
-    ``path`` that holds it, checked against its name."""
-    for folder in Path(path).resolve().parents:
-        stored = folder / SCENARIOS / f"{sha}.json"
+    ``path`` that holds it, checked against its name (once per file and process: it is named
+    by its content and unchanged)."""
+    for parent in Path(path).resolve().parents:
+        stored = parent / SCENARIOS / f"{sha}.json"
         if stored.is_file():
-            settings = json.loads(stored.read_text())
-            if scenario_sha256(settings) != sha:
-                raise ValueError(f"{relative_path(stored)} is not the scenario its name says")
-            return settings
+            st = stored.stat()  # a changed file is read and checked again
+            return json.loads(_verified_text(str(stored), sha, st.st_mtime_ns, st.st_size))
     raise ValueError(f"{relative_path(path)}: its scenario {sha[:12]} is stored in no folder above")
+
+
+@functools.lru_cache(maxsize=1024)
+def _verified_text(stored: str, sha: str, mtime_ns: int, size: int) -> str:
+    text = Path(stored).read_text()
+    if scenario_sha256(json.loads(text)) != sha:
+        raise ValueError(f"{relative_path(stored)} is not the scenario its name says")
+    return text
 
 
 def read_record(path: str | Path) -> dict[str, Any]:

@@ -12,6 +12,8 @@ dqn_train     ``1 * 2**48 + seed * 2**24 + i``                 ``[2**48, 2 * 2**
 adapt         ``2 * 2**48 + seed * 2**24 + i``                 ``[2 * 2**48, 3 * 2**48)``
 bc_rollout    ``3 * 2**48 + seed * 2**24 + i``                 ``[3 * 2**48, 4 * 2**48)``
 monte_carlo   ``4 * 2**48 + seed * 2**24 + i``                 ``[4 * 2**48, 5 * 2**48)``
+intervention  ``5 * 2**48 + seed * 2**24 + i``                 ``[5 * 2**48, 6 * 2**48)``
+ceiling       ``6 * 2**48 + seed * 2**24 + i``                 ``[6 * 2**48, 7 * 2**48)``
 ============  ===============================================  ===========================
 
 with ``0 <= seed < MAX_SEED`` (2**20) and ``0 <= i < 2**24`` (``i < 10_000`` for evaluation,
@@ -23,7 +25,7 @@ was measured with; ``EvalConfig`` keeps ``seed_offset`` inside ``[0, 2**48 - 1e4
 An ensemble member (``agents/ensemble.py``) also draws its exploration and replay indices from
 two generators of its own, ``np.random.default_rng([STREAMS[stream], seed, tag])`` with
 ``tag`` 1 or 2: seed sequences of three words, which no env seed (one integer below
-``5 * 2**48``, at most two 32-bit words) can equal.
+``7 * 2**48``, at most two 32-bit words) can equal.
 """
 
 from __future__ import annotations
@@ -32,7 +34,14 @@ MAX_SEED = 2**20  # run seeds (and evaluation blocks) are 0 <= seed < MAX_SEED
 STREAM_BITS = 48  # each stream owns [k * 2**48, (k + 1) * 2**48)
 INDEX_BITS = 24  # episodes (or roll-outs) per run seed and stream
 SEEDS_PER_BLOCK = 10_000  # evaluation episodes per block
-STREAMS = {"dqn_train": 1, "adapt": 2, "bc_rollout": 3, "monte_carlo": 4, "intervention": 5}
+STREAMS = {
+    "dqn_train": 1,
+    "adapt": 2,
+    "bc_rollout": 3,
+    "monte_carlo": 4,
+    "intervention": 5,
+    "ceiling": 6,  # the supervised ceiling's labelled roll-outs (harness/ceiling.py)
+}
 
 
 def check_seed(seed: int, what: str = "seed") -> int:

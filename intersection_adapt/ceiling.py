@@ -1,0 +1,75 @@
+"""The supervised ceiling of a rule: ``python -m intersection_adapt.ceiling --gap 160``.
+
+    python -m intersection_adapt.ceiling [--scenario family] [--gap 80 120 160]
+        [--flags paper none] [--seeds 5] [--episodes 2000] [--epochs 20] [--out DIR]
+
+For every rule and observation mode given, rolls out a labelled data set (the true-state
+expert's actions; every other roll-out perturbed, every fifth held out), trains the
+classifiers of ``harness/ceiling.py`` with one seed each, and judges them on the held-out
+decision states and, as policies, on the scenario's final evaluation episodes. Writes
+``DIR/gapG-MODE.json`` per cell (with the command, settings, versions and commit) and
+``DIR/ceiling.md``, the table of every cell in DIR (default ``runs/ceiling``). A cell already
+in DIR is kept (the same command resumes), unless ``--force``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+from intersection_adapt import cli
+from intersection_adapt.atomic import write_atomic
+from intersection_adapt.config import as_dict, check_gap, load_scenario
+from intersection_adapt.harness.ceiling import CeilingDesign, ceiling, markdown
+from intersection_adapt.provenance import run_record
+from intersection_adapt.vocab import FlagMode, choices
+
+FLAGS = {
+    "--scenario": {"default": "family", "help": "scenario name or path (default family)"},
+    "--gap": {"type": cli.positive_float, "nargs": "+", "default": [160.0], "help": "rules [px]"},
+    "--flags": {"choices": choices(FlagMode), "nargs": "+", "default": [FlagMode.PAPER]},
+    "--seeds": {"type": cli.positive_int, "default": 5, "help": "classifier seeds 0..N-1"},
+    "--episodes": {"type": cli.positive_int, "default": CeilingDesign.episodes},
+    "--epochs": {"type": cli.positive_int, "default": CeilingDesign.epochs},
+    "--out": {"type": Path, "default": Path("runs/ceiling")},
+    "--force": {"action": "store_true", "help": "redo cells already in --out"},
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = cli.Parser(prog="python -m intersection_adapt.ceiling", description=__doc__.split("\n")[0])
+    for flag, options in FLAGS.items():
+        p.add_argument(flag, **options)
+    cli.add_wait_argument(p)
+    args = p.parse_args(argv)
+    base = load_scenario(args.scenario)
+    cells = [
+        base.with_gap(check_gap(base, g, "--gap")).with_flags(m)
+        for g in args.gap
+        for m in args.flags
+    ]
+    design = CeilingDesign(
+        episodes=args.episodes, epochs=args.epochs, seeds=tuple(range(args.seeds))
+    )
+    command = cli.command_line("intersection_adapt.ceiling", argv)
+    torch.set_num_threads(1)
+    with cli.holding(args.out, command, args.wait)():
+        for scenario in cells:
+            name = f"gap{scenario.rule.gap_px:g}-{scenario.observation.flags}.json"
+            if (args.out / name).is_file() and not args.force:  # resume: finished cells stay
+                print(f"ceiling {name}: done before, kept")
+                continue
+            result = ceiling(scenario, design)
+            write_atomic(args.out / name, run_record(command, as_dict(scenario), **result))
+            print(f"ceiling {name}: {len(result['classifiers'])} classifier runs")
+        found = [json.loads(f.read_text()) for f in sorted(args.out.glob("gap*-*.json"))]
+        write_atomic(args.out / "ceiling.md", markdown(found))
+    print(f"table in {args.out / 'ceiling.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli.run_cli(main))

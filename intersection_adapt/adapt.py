@@ -64,11 +64,12 @@ def main(argv: list[str] | None = None, callbacks: list | None = None) -> int:
         torch.set_num_threads(args.threads)
         summary = adapt.run_adaptation(run, callbacks)
         plot_run(run.out.path)  # the run's figure (a study's runs keep only curve.csv)
-    c, final = summary.curve, summary.final_evaluation
+    c, final, reach = summary.curve, summary.final_evaluation, summary.curve["steps_to_reach"]
+    when = f"at {reach} steps" if reach is not None else f"never within {summary.env_steps} steps"
     print(
         f"adapted {run.base} -> gap {args.gap:g}: final accuracy {final['accuracy']:.3f} "
-        f"({final['episodes']} episodes); first >= {c['threshold']:.0%} at "
-        f"{c['steps_to_reach']} steps; outputs in {run.out.path}/"
+        f"({final['episodes']} episodes); first >= {c['threshold']:.0%} {when}; "
+        f"outputs in {run.out.path}/"
     )
     return 0
 

@@ -133,6 +133,16 @@ def regime(text: str) -> str:
     return text
 
 
+def shown(value: Any) -> str:
+    """A value as a command prints it: no Python ``None`` or ``nan`` (``-``), floats to 4
+    significant digits, enums by their value."""
+    if value is None or (isinstance(value, float) and value != value):
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(getattr(value, "value", value))
+
+
 def add_wait_argument(p: argparse.ArgumentParser) -> None:
     """``--wait``: wait for another command writing the same output folder (``locks``)."""
     p.add_argument(

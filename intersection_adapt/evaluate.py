@@ -14,7 +14,7 @@ import json
 import sys
 from dataclasses import asdict
 
-from intersection_adapt.cli import Parser, add_policy_arguments, run_cli
+from intersection_adapt.cli import Parser, add_policy_arguments, run_cli, shown
 from intersection_adapt.config import check_gap, load_scenario
 from intersection_adapt.harness.evaluate import EvalRequest, evaluate_policy
 
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "policy": args.policy,
         "gap_px": args.gap,
-        "expert_gap_px": args.expert_gap,
+        "expert_gap_px": expert_gap,
         "scenario": scenario.name,
         "seed": args.seed,
         **asdict(result),
@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(report))
     else:
         for key, value in report.items():
-            print(f"{key:>14}: {value}")
+            print(f"{key:>18}: {shown(value)}")
     return 0
 
 

@@ -16,6 +16,7 @@ class FlagMode(StrEnum):
     ORACLE = "oracle"  # "going now enters a gap of at least G and the crossing fits"
     PAPER = "paper"  # the paper's literal feature: the two cars around the ego's path are G apart
     NONE = "none"  # no threshold inputs at all
+    GAPS = "gaps"  # the gap sizes (headways, the gap at the path, the cars either side), no rule
 
 
 class Backend(StrEnum):

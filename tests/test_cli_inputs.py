@@ -325,7 +325,8 @@ MESSAGES = {
         "argument --force: not allowed with argument --resume"
     ),
     "adapt --base dqn --gap 120 --flags psychic": (
-        "argument --flags: invalid choice: 'psychic' (choose from 'oracle', 'paper', 'none')"
+        "argument --flags: invalid choice: 'psychic' "
+        "(choose from 'oracle', 'paper', 'none', 'gaps')"
     ),
     "adapt --base dqn --gap 120 --flags none --base-checkpoint {oracle_zip}": (
         "checkpoint {path} observes Box(-1.0, 1.0, (16,), float32), the scenario Box(-1.0, 1.0,"
@@ -403,7 +404,7 @@ MESSAGES = {
         "{path} 'scene.simulation_hz' must be positive, not 0"
     ),
     "evaluate --policy expert --gap 80 --flags some": (
-        "argument --flags: invalid choice: 'some' (choose from 'oracle', 'paper', 'none')"
+        "argument --flags: invalid choice: 'some' (choose from 'oracle', 'paper', 'none', 'gaps')"
     ),
     "record --gap 80": "--policy and --gap are required (or --study)",
     "record --policy expert --gap 80 --rerun {root}": (

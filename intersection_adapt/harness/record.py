@@ -46,7 +46,9 @@ class HudState:
         """The overlay of ``scenario``: its rule (with ``note`` after it) and its observation's
         threshold flags."""
         mode, gaps = scenario.observation.flags, "/".join(f"{g:g}" for g in scenario.flag_gaps_px)
-        flags = "no flags" if mode == FlagMode.NONE else f"{mode} flags {gaps} px"
+        flags = {FlagMode.NONE: "no flags", FlagMode.GAPS: "gap sizes, no flags"}.get(
+            mode, f"{mode} flags {gaps} px"
+        )
         return cls(f"gap >= {scenario.rule.gap_px:g} px" + (f", {note}" if note else ""), flags)
 
     def lines(self) -> list[str]:

@@ -5,13 +5,20 @@ An observation is, in ``[-1, 1]``: the ``observed_ado`` ado positions nearest th
 (``y`` / ``observation_range_m``, ascending; 1 where there is no car), then the ego features
 (``EGO_FEATURES``: x, y, the distance left to the far side, in the crossing), then one
 threshold input per ``flag_gaps_px`` gap, which says what the mode's row of ``FLAG_INPUTS``
-says (none in ``none`` mode).
+says (none in ``none`` mode). The ``gaps`` mode gives, instead of any rule's threshold, the gap
+sizes (``gap_inputs``): the ``observed_ado - 1`` headways between adjacent observed cars (half
+the difference of their positions), the gap at the ego's path now (over ``2 *
+observation_range_m``, 1 where a side has no car) and the positions of the two cars either side
+of the path (the nearest one past it, 1 if none; the next one to arrive, -1 if none). Both
+simulators compute them from the same columns by ``write_flags``, in float32.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
+
+import numpy as np
 
 from intersection_adapt.config import Scenario
 from intersection_adapt.vocab import FlagMode
@@ -27,12 +34,22 @@ FLAG_INPUTS: dict[FlagMode, str] = {
     FlagMode.ORACLE: "going now enters a gap of at least G px and the crossing fits",
     FlagMode.PAPER: "the cars either side of the ego's path are at least G px apart now",
     FlagMode.NONE: "(no threshold inputs)",
+    FlagMode.GAPS: "(no threshold inputs: the gap sizes, for every rule alike)",
 }
 
 
+def gap_inputs(scenario: Scenario) -> int:
+    """The ``gaps`` mode's inputs: adjacent headways, the gap at the path, the cars either side."""
+    return scenario.scene.observed_ado - 1 + 1 + 2
+
+
 def flag_count(scenario: Scenario) -> int:
-    """Threshold inputs in the observation: one per ``flag_gaps_px`` gap, none in ``none``."""
-    return 0 if scenario.observation.flags == FlagMode.NONE else len(scenario.flag_gaps_px)
+    """Inputs after the ego features: one per ``flag_gaps_px`` gap, none in ``none``, the gap
+    sizes in ``gaps`` (``gap_inputs``)."""
+    mode = scenario.observation.flags
+    if mode == FlagMode.GAPS:
+        return gap_inputs(scenario)
+    return 0 if mode == FlagMode.NONE else len(scenario.flag_gaps_px)
 
 
 def size(scenario: Scenario) -> int:
@@ -68,6 +85,9 @@ def write_flags(
     mode = scenario.observation.flags
     if mode == FlagMode.NONE:
         return
+    if mode == FlagMode.GAPS:
+        _write_gaps(out, scenario, gap_now_px())
+        return
     if mode == FlagMode.ORACLE:
         is_open = oracle()
         values = [is_open(g) for g in scenario.flag_gaps_px]
@@ -76,3 +96,20 @@ def write_flags(
         values = [now >= g for g in scenario.flag_gaps_px]
     for i, value in enumerate(values):
         out[..., flag_column(scenario, i)] = value
+
+
+def _write_gaps(out: Any, scenario: Scenario, gap_now_px: Any) -> None:
+    """The ``gaps`` inputs of ``out`` (one scene or ``(n, size)``) from its position columns."""
+    scene = scenario.scene
+    k = scene.observed_ado
+    pos = np.asarray(out[..., :k], dtype=np.float32)  # ascending, 1 where no car
+    first = flag_column(scenario, 0)
+    out[..., first : first + k - 1] = (pos[..., 1:] - pos[..., :-1]) / np.float32(2.0)
+    span = np.float32(2.0 * scene.observation_range_m * scene.px_per_m)
+    now = np.asarray(gap_now_px, dtype=np.float64)
+    out[..., first + k - 1] = np.minimum(np.where(np.isfinite(now), now, span) / span, 1.0)
+    present = pos < np.float32(1.0)
+    past = np.where(present & (pos >= 0), pos, np.float32(1.0)).min(axis=-1)
+    coming = np.where(present & (pos < 0), pos, np.float32(-1.0)).max(axis=-1)
+    out[..., first + k] = past
+    out[..., first + k + 1] = coming

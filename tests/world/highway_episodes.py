@@ -26,7 +26,8 @@ from intersection_adapt.world.expert import GapExpert
 FILE = Path(__file__).with_name("highway_episodes.npz")
 POLICIES = ("expert", "random", "go", "stop")  # safe crossings, mixed, collisions, frozen
 PATIENCE_RULES = (80.0, 120.0, 160.0)
-MODES = list(FlagMode)
+#: the modes of every policy and rule case (the paper's and ours); ``gaps`` has cases of its own
+MODES = [FlagMode.ORACLE, FlagMode.PAPER, FlagMode.NONE]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,6 +81,13 @@ def cases() -> list[Case]:
         for k in (1, 2, 3)
         for j, rule in enumerate(PATIENCE_RULES)
     ]
+    out += [  # the gap sizes: every policy on the original scene, the family's expert
+        Case(
+            "smoke" if policy == "stop" else "gap80", 120.0, FlagMode.GAPS, policy, tuple(range(8))
+        )
+        for policy in POLICIES
+    ]
+    out += [Case("family", 160.0, FlagMode.GAPS, "expert", tuple(range(4)))]
     return out
 
 
@@ -163,12 +171,23 @@ def load() -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def main() -> None:
-    """Record every case into ``FILE``."""
-    arrays = {f"{c.name}/{k}": v for c in cases() for k, v in record(c).items()}
+def main(missing_only: bool = False) -> None:
+    """Record every case into ``FILE`` (``--missing``: only the cases it lacks, the others
+    kept as stored)."""
+    kept = {}
+    if missing_only and FILE.is_file():
+        with np.load(FILE) as data:
+            kept = {k: data[k] for k in data.files}
+    names = {k.split("/")[0] for k in kept}
+    fresh = {
+        f"{c.name}/{k}": v for c in cases() if c.name not in names for k, v in record(c).items()
+    }
+    arrays = kept | fresh
     np.savez_compressed(FILE, **arrays)
     print(f"{len(cases())} cases, {FILE.stat().st_size / 1e6:.1f} MB: {FILE.name}")
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(missing_only="--missing" in sys.argv[1:])

@@ -1,15 +1,16 @@
 """The supervised ceiling of a rule: ``python -m intersection_adapt.ceiling --gap 160``.
 
     python -m intersection_adapt.ceiling [--scenario family] [--gap 80 120 160]
-        [--flags paper none] [--seeds 5] [--episodes 2000] [--epochs 20] [--out DIR]
+        [--flags paper none] [--seeds 5] [--episodes 2000] [--epochs 20] [--out DIR] [--stats F]
 
 For every rule and observation mode given, rolls out a labelled data set (the true-state
 expert's actions; every other roll-out perturbed, every fifth held out), trains the
 classifiers of ``harness/ceiling.py`` with one seed each, and judges them on the held-out
 decision states and, as policies, on the scenario's final evaluation episodes. Writes
-``DIR/gapG-MODE.json`` per cell (with the command, settings, versions and commit) and
-``DIR/ceiling.md``, the table of every cell in DIR (default ``runs/ceiling``). A cell already
-in DIR is kept (the same command resumes), unless ``--force``.
+``DIR/gapG-MODE.json`` per cell (command, settings, versions, commit) and ``DIR/ceiling.md``,
+the table of every cell in DIR; a cell already there is kept (the same command resumes) unless
+``--force``. ``--stats F`` writes instead each mode's input offsets and scales over the
+roll-outs of the first rule: a scenario's ``[observation] standardise`` file.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import torch
 from intersection_adapt import cli
 from intersection_adapt.atomic import write_atomic
 from intersection_adapt.config import as_dict, check_gap, load_scenario
-from intersection_adapt.harness.ceiling import CeilingDesign, ceiling, markdown
+from intersection_adapt.harness.ceiling import CeilingDesign, ceiling, input_stats, markdown
 from intersection_adapt.provenance import run_record
 from intersection_adapt.vocab import FlagMode, choices
 
@@ -36,6 +37,7 @@ FLAGS = {
     "--epochs": {"type": cli.positive_int, "default": CeilingDesign.epochs},
     "--out": {"type": Path, "default": Path("runs/ceiling")},
     "--force": {"action": "store_true", "help": "redo cells already in --out"},
+    "--stats": {"type": Path, "help": "instead: write each mode's input statistics to this file"},
 }
 
 
@@ -56,6 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     command = cli.command_line("intersection_adapt.ceiling", argv)
     torch.set_num_threads(1)
+    if args.stats is not None:  # a scenario's [observation] standardise file
+        write_atomic(args.stats, json.dumps(input_stats(cells, design, command), indent=1) + "\n")
+        return print(f"input statistics of {len(args.flags)} modes in {args.stats}") or 0
     with cli.holding(args.out, command, args.wait)():
         for scenario in cells:
             name = f"gap{scenario.rule.gap_px:g}-{scenario.observation.flags}.json"

@@ -40,6 +40,14 @@ from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Ladder, parse_
 SCENARIO_DIR = ROOT / "scenarios"
 
 
+def _stats_file(name: str, value: Any) -> None:
+    """An input-statistics file under ``scenarios/`` (or empty)."""
+    if not isinstance(value, str):
+        raise ValueError(f"{name} must be a file name under scenarios/, not {value!r}")
+    if value and not (SCENARIO_DIR / value).is_file():
+        raise ValueError(f"{name}: no file scenarios/{value}")
+
+
 def valid_regime(name: str, value: Any) -> None:
     """A behaviour regime name (``policy+expert``)."""
     parse_regime(value)
@@ -255,10 +263,16 @@ class ObservationConfig(Checked):
     own decision (the shipped bases were trained on it). ``paper``: the paper's literal
     feature, "the two ado cars on either side of the ego's path (the last one past it and the
     next one to arrive) are at least G px apart, centre to centre, now", with no prediction of
-    the ego's motion. ``none``: no threshold inputs at all.
+    the ego's motion. ``none``: no threshold inputs at all. ``gaps``: the gap sizes instead.
+
+    ``standardise``: a JSON file under ``scenarios/`` (empty: off) holding, per mode, a fixed
+    offset and scale of every input (``world/observation.standardise``): each input is written
+    as ``(x - offset) / scale`` where the observation is built, so every model stays a plain
+    SB3 network of the standardised observation.
     """
 
     flags: FlagMode = FlagMode.ORACLE
+    standardise: str = checked("", _stats_file)
 
 
 @dataclass(frozen=True)
@@ -611,7 +625,8 @@ class Scenario(Checked):
         if mode is None:
             return self
         try:
-            return dataclasses.replace(self, observation=ObservationConfig(flags=mode))
+            observation = dataclasses.replace(self.observation, flags=FlagMode(mode))
+            return dataclasses.replace(self, observation=observation)
         except ValueError as err:
             raise ScenarioError(str(err)) from None
 

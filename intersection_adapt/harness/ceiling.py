@@ -29,6 +29,7 @@ import numpy as np
 import torch as th
 import torch.nn.functional as F
 
+from intersection_adapt import provenance
 from intersection_adapt.agents.bc import balanced_weights
 from intersection_adapt.config import Scenario
 from intersection_adapt.harness.evaluate import (
@@ -39,6 +40,7 @@ from intersection_adapt.harness.evaluate import (
     tally,
 )
 from intersection_adapt.seeds import eval_seeds, stream_seeds
+from intersection_adapt.world import observation
 from intersection_adapt.world.env import GO
 
 
@@ -288,3 +290,17 @@ def _spread(values: list[float]) -> str:
     if np.isnan(v).all():
         return "no such states"
     return f"{np.nanmedian(v):.3f} [{np.nanmin(v):.3f}, {np.nanmax(v):.3f}]"
+
+
+def input_stats(cells: list[Scenario], design: CeilingDesign, command: str) -> dict:
+    """A ``standardise`` file's content: per mode of ``cells`` (the first cell of each mode),
+    the offset and scale of every input over its training roll-outs
+    (``world/observation.stats_of``), with what made them."""
+    out: dict = {"command": command, **provenance.provenance(), "episodes": design.episodes}
+    out["data_seed"] = design.data_seed
+    for scenario in cells:
+        mode = str(scenario.observation.flags)
+        if mode not in out:
+            train, _ = split(roll_out(scenario, design), design.held_out_every)
+            out[mode] = observation.stats_of(train.x) | {"rule_px": scenario.rule.gap_px}
+    return out

@@ -42,7 +42,8 @@ class BatchedVecEnv(VecEnv):
     @staticmethod
     def spaces_of(scenario: Scenario) -> tuple[spaces.Box, spaces.Discrete]:
         """The crossing's observation and action spaces (as ``CrossingEnv`` defines them)."""
-        box = spaces.Box(low=-1.0, high=1.0, shape=(observation.size(scenario),), dtype=np.float32)
+        low, high = observation.bounds(scenario)
+        box = spaces.Box(low=low, high=high, shape=(observation.size(scenario),), dtype=np.float32)
         return box, spaces.Discrete(2)
 
     def state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

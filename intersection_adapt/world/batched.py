@@ -469,7 +469,7 @@ class BatchedCrossing:
         out[:, k + TO_FAR_SIDE] = np.minimum(1.0, left)
         out[:, k + IN_CROSSING] = self.in_crossing()
         observation.write_flags(out, self.scenario, self._oracle_flag, self.gap_now_px)
-        return out.astype(np.float32)
+        return observation.standardise(out.astype(np.float32), self.scenario)
 
     def _oracle_flag(self):
         """``gap -> (n,)`` going now enters a gap of at least gap and fits (one prediction)."""

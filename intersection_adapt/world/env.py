@@ -57,8 +57,8 @@ class CrossingObservation(ObservationType):
     ``CrossingEnv``."""
 
     def space(self) -> spaces.Box:
-        n = self.env.obs_size
-        return spaces.Box(low=-1.0, high=1.0, shape=(n,), dtype=np.float32)
+        n, (low, high) = self.env.obs_size, observation.bounds(self.env.scenario)
+        return spaces.Box(low=low, high=high, shape=(n,), dtype=np.float32)
 
     def observe(self) -> np.ndarray:
         return self.env.features()
@@ -220,7 +220,7 @@ class CrossingEnv(AbstractEnv):
         out[k + TO_FAR_SIDE] = min(1.0, left)
         out[k + IN_CROSSING] = float(self.in_crossing)
         observation.write_flags(out, self.scenario, self._oracle_flag, self.gap_now_px)
-        return out
+        return observation.standardise(out, self.scenario)
 
     def _oracle_flag(self):
         """``gap -> 1.0 if going now enters a gap of at least gap and fits`` (one prediction)."""

@@ -15,12 +15,16 @@ simulators compute them from the same columns by ``write_flags``, in float32.
 
 from __future__ import annotations
 
+import functools
+import json
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from intersection_adapt.config import Scenario
+from intersection_adapt.config import SCENARIO_DIR, Scenario
+from intersection_adapt.errors import ScenarioError
 from intersection_adapt.vocab import FlagMode
 
 #: Index of each ego feature after the ado positions.
@@ -113,3 +117,56 @@ def _write_gaps(out: Any, scenario: Scenario, gap_now_px: Any) -> None:
     coming = np.where(present & (pos < 0), pos, np.float32(-1.0)).max(axis=-1)
     out[..., first + k] = past
     out[..., first + k + 1] = coming
+
+
+#: the smallest scale of a standardised input: a near-constant input is magnified at most 20x
+MIN_SCALE = 0.05
+
+
+def stats_of(states: np.ndarray) -> dict[str, list[float]]:
+    """The offset (mean) and scale (deviation, at least ``MIN_SCALE``) of every input over
+    ``states`` ``(n, size)``: one mode's entry of a ``standardise`` file."""
+    x = np.asarray(states, dtype=np.float64)
+    scale = np.maximum(x.std(axis=0), MIN_SCALE)
+    return {"offset": x.mean(axis=0).tolist(), "scale": scale.tolist()}
+
+
+@functools.lru_cache(maxsize=64)
+def _stats(path: str, mode: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        entry = json.loads(Path(path).read_text())[mode]
+        offset = np.asarray(entry["offset"], dtype=np.float32)
+        scale = np.asarray(entry["scale"], dtype=np.float32)
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ScenarioError(f"{path}: no input statistics for mode {mode} ({err})") from None
+    if offset.shape != (n,) or scale.shape != (n,) or not (scale > 0).all():
+        raise ScenarioError(f"{path}: mode {mode} needs {n} offsets and {n} positive scales")
+    return offset, scale
+
+
+def input_stats(scenario: Scenario) -> tuple[np.ndarray, np.ndarray] | None:
+    """The scenario's fixed offset and scale per input ``(size,)`` float32 (None: raw inputs).
+
+    Raises:
+        ScenarioError: the file lacks the mode, or its lengths are not the observation's.
+    """
+    name = scenario.observation.standardise
+    if not name:
+        return None
+    path = str(SCENARIO_DIR / name)
+    return _stats(path, str(scenario.observation.flags), size(scenario))
+
+
+def standardise(out: np.ndarray, scenario: Scenario) -> np.ndarray:
+    """``out`` (float32, one scene or ``(n, size)``) as the model sees it: ``(x - offset) /
+    scale`` with the scenario's statistics, or unchanged."""
+    stats = input_stats(scenario)
+    if stats is None:
+        return out
+    offset, scale = stats
+    return ((out - offset) / scale).astype(np.float32)
+
+
+def bounds(scenario: Scenario) -> tuple[float, float]:
+    """The observation space's bounds: ``[-1, 1]``, or unbounded once standardised."""
+    return (-1.0, 1.0) if not scenario.observation.standardise else (-np.inf, np.inf)

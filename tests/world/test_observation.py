@@ -40,3 +40,55 @@ def test_the_gaps_inputs_are_the_scenes_gap_sizes(gaps) -> None:
     assert obs[first + k + 1] == pytest.approx(-5.0 / r, abs=1e-6)  # the next to arrive
     other_rule = scene(gaps.with_gap(120.0), ys).unwrapped.features()
     np.testing.assert_array_equal(obs, other_rule)  # no threshold in it
+
+
+STATS = "input-stats/family.json"
+
+
+def _standardised(mode: str):
+    import dataclasses
+
+    base = load_scenario("family").with_flags(mode)
+    return dataclasses.replace(
+        base, observation=dataclasses.replace(base.observation, standardise=STATS)
+    )
+
+
+@pytest.mark.parametrize("mode", ["paper", "none", "gaps"])
+def test_standardised_inputs_are_the_raw_ones_offset_and_scaled_in_both_simulators(mode) -> None:
+    from intersection_adapt.world.batched import BatchedCrossing
+    from intersection_adapt.world.env import make_env
+
+    scaled, raw = _standardised(mode), load_scenario("family").with_flags(mode)
+    offset, scale = observation.input_stats(scaled)
+    assert offset.shape == scale.shape == (observation.size(raw),) and (scale >= 0.05).all()
+    env, env_raw = make_env(scaled), make_env(raw)
+    sim = BatchedCrossing(scaled, 1)
+    obs, _ = env.reset(seed=3)
+    first, _ = env_raw.reset(seed=3)
+    sim.reset_scene(0, 3)
+    for _ in range(30):
+        np.testing.assert_array_equal(obs, ((first - offset) / scale).astype(np.float32))
+        np.testing.assert_array_equal(sim.observe()[0], obs)  # both simulators, bit for bit
+        action = env.unwrapped.expert_action(160.0)
+        obs, _, done, _, _ = env.step(action)
+        first, *_ = env_raw.step(action)
+        sim.step(np.array([action]))
+        if done:
+            break
+    assert env.observation_space.high[0] == np.inf  # no longer in [-1, 1]
+
+
+def test_a_standardise_file_without_the_mode_is_one_line() -> None:
+    import dataclasses
+
+    from intersection_adapt.errors import ScenarioError
+
+    bad = dataclasses.replace(
+        _standardised("paper"),
+        observation=dataclasses.replace(_standardised("paper").observation, flags="oracle"),
+    )
+    with pytest.raises(ScenarioError, match="no input statistics for mode oracle"):
+        observation.input_stats(bad)
+    with pytest.raises(ValueError, match=r"no file scenarios/missing\.json"):
+        dataclasses.replace(bad.observation, standardise="missing.json")

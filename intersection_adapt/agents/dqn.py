@@ -38,6 +38,7 @@ class RegimeDQN(DQN):
     regime: str = "policy"
     expert_gap_px: float = 80.0
     loss: str = "huber"
+    double: bool = False  # double DQN's target (``DQNConfig.double``)
     fused_adam: bool = False
     episodes_started: np.ndarray | None = None
     training_outcomes: dict[str, dict[str, int]] | None = None
@@ -120,7 +121,11 @@ class RegimeDQN(DQN):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
             discounts = data.discounts if data.discounts is not None else self.gamma
             with th.no_grad():
-                next_q = self.q_net_target(data.next_observations).max(dim=1).values
+                if self.double:  # the online network picks, the target network values
+                    pick = self.q_net(data.next_observations).argmax(dim=1, keepdim=True)
+                    next_q = self.q_net_target(data.next_observations).gather(1, pick)[:, 0]
+                else:
+                    next_q = self.q_net_target(data.next_observations).max(dim=1).values
                 target = data.rewards + (1 - data.dones) * discounts * next_q.reshape(-1, 1)
             current = th.gather(self.q_net(data.observations), dim=1, index=data.actions.long())
             loss = loss_fn(current, target)
@@ -161,6 +166,7 @@ def dqn_kwargs(cfg: DQNConfig, n_envs: int = 1) -> dict[str, Any]:
         "exploration_initial_eps": cfg.exploration_initial_eps,
         "exploration_final_eps": cfg.exploration_final_eps,
         "max_grad_norm": cfg.max_grad_norm,
+        "tau": cfg.tau,
         "policy_kwargs": {"net_arch": list(cfg.net_arch)},
     }
 
@@ -180,5 +186,6 @@ def new_dqn(env, scenario: Scenario, seed: int, stream: str, **overrides: Any) -
     model = RegimeDQN("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **kwargs)
     model.loss = scenario.dqn.loss
     model.fused_adam = scenario.dqn.fused_adam
+    model.double = scenario.dqn.double
     seed_run(model, seed, stream)
     return model

@@ -55,6 +55,8 @@ SHARED = (
     "max_grad_norm",
     "buffer_size",
     "loss",
+    "double",
+    "tau",
 )
 EXPLORE, REPLAY = 1, 2  # the two generators of a member (``member_rngs``)
 ADAM_STEP_TOLERANCE = 1e-6  # members' bias corrections may differ by this much (``_adam_of``)
@@ -139,11 +141,16 @@ class StackedQ:
                     # ReLU's gradient, in place: zero where the layer's output was zero
                     th.ops.aten.threshold_backward.grad_input(g, acts[i], 0, grad_input=g)
 
-    def copy_from(self, other: StackedQ) -> None:
-        """Copy ``other``'s values in place (the target network's hard update)."""
+    def copy_from(self, other: StackedQ, tau: float = 1.0) -> None:
+        """Move towards ``other`` by ``tau`` in place: a hard copy at 1 (exactly), else SB3's
+        ``polyak_update`` (``mine * (1 - tau) + theirs * tau``)."""
         with th.no_grad():
             for mine, theirs in zip(self.parameters(), other.parameters(), strict=True):
-                mine.copy_(theirs)
+                if tau == 1.0:
+                    mine.copy_(theirs)
+                else:
+                    mine.mul_(1 - tau)
+                    th.add(mine, theirs, alpha=tau, out=mine)
 
     def write(self, k: int, q_net: th.nn.Module) -> None:
         """Member ``k``'s values into ``q_net`` (an SB3 ``QNetwork`` of the architecture)."""
@@ -314,6 +321,7 @@ class EnsembleDQN:
         self.n_calls = 0
         self.n_updates = np.array([m._n_updates for m in models])
         self.huber = first.loss == "huber"  # else the mean squared error
+        self.double, self.tau = bool(first.double), float(first.tau)
         self.last_loss = float("nan")  # the members' mean loss over the last train() call
 
     # --- acting ---------------------------------------------------------------------------
@@ -361,7 +369,12 @@ class EnsembleDQN:
         ``k``'s gradient is its own."""
         b = batch.obs.shape[1]
         with th.no_grad():
-            next_q = self.target.activations(batch.next_obs)[-1].max(dim=1, keepdim=True).values
+            values = self.target.activations(batch.next_obs)[-1]  # (K, A, B)
+            if self.double:  # the online network picks, the target network values
+                pick = self.q.activations(batch.next_obs)[-1].argmax(dim=1, keepdim=True)
+                next_q = values.gather(1, pick)
+            else:
+                next_q = values.max(dim=1, keepdim=True).values
             gamma = self.models[0].gamma
             target = batch.rewards.transpose(1, 2) + (1 - batch.dones.transpose(1, 2)) * (
                 gamma * next_q
@@ -428,7 +441,7 @@ class EnsembleDQN:
                 self.obs = out["obs"]
             self.n_calls += 1
             if self.n_calls % every == 0:
-                self.target.copy_from(self.q)
+                self.target.copy_from(self.q, self.tau)
             progress = 1.0 - self.num_timesteps / self.total_steps
             self.exploration_rate[:] = [m.exploration_schedule(progress) for m in self.models]
             if self.num_timesteps > first.learning_starts:

@@ -247,6 +247,11 @@ class DQNConfig(Checked):
     exploration_final_eps: float = checked(0.05, fraction)
     max_grad_norm: float = checked(10.0, positive)
     loss: str = checked("huber", one_of("huber", "mse"))  # SB3's, or the paper's
+    # learner variants (issue 43; off: SB3's DQN): double DQN's target (the online network
+    # chooses the next action, the target network values it), and SB3's Polyak target update
+    # (each copy moves the target by ``tau`` towards the online network; 1: a hard copy)
+    double: bool = False
+    tau: float = checked(1.0, positive, fraction)
     fused_adam: bool = True  # torch's fused CPU Adam kernel (the same update, one pass)
 
     def check(self) -> None:

@@ -261,6 +261,7 @@ def load_base(base: str, path: Path | None, env, scenario: Scenario, seed: int) 
     else:
         model = load_dqn(path, env, cls=RegimeDQN, **overrides)
         model.loss, model.fused_adam = scenario.dqn.loss, scenario.dqn.fused_adam
+        model.double = scenario.dqn.double
         seed_run(model, seed, "adapt")
     return model
 
@@ -304,6 +305,7 @@ def run_adaptation(run: AdaptRun, callbacks: list[BaseCallback] | None = None) -
             out, scenario, RegimeDQN, **retrain_overrides(scenario)
         )
         model.loss, model.fused_adam = scenario.dqn.loss, scenario.dqn.fused_adam
+        model.double = scenario.dqn.double
         points = from_csv(curve_csv)
         wall_before = float(state["wall_s"])
         regime, steps = state["regime"], int(state["steps"])

@@ -289,7 +289,7 @@ def best_single_input(
         return p.judge(rule, patience)[0].reshape(-1, e).mean(axis=1)
 
     out: dict[str, dict[str, dict[str, float]]] = {}
-    for mode in FlagMode:
+    for mode in (FlagMode.ORACLE, FlagMode.PAPER, FlagMode.NONE):  # the threshold modes
         out[mode] = {}
         for rule in rules:
             score = scores(played["positions"], rule)

@@ -58,13 +58,22 @@ def _stacked(ens: EnsembleDQN, k: int) -> list[np.ndarray]:
     return out
 
 
-@pytest.mark.parametrize("fused", [True, False])
-def test_one_member_takes_regime_dqns_update_step_for_step(fused) -> None:
+def _double(scenario):
+    import dataclasses
+
+    return dataclasses.replace(scenario, dqn=dataclasses.replace(scenario.dqn, double=True))
+
+
+@pytest.mark.parametrize(("fused", "double"), [(True, False), (False, False), (True, True)])
+def test_one_member_takes_regime_dqns_update_step_for_step(fused, double, monkeypatch) -> None:
     """The same start weights and the same 10 batches: SB3's update (``RegimeDQN.train``) and
-    member 1 of a 3-member ensemble end within 1e-5."""
+    member 1 of a 3-member ensemble end within 1e-5, with SB3's target or double DQN's."""
+    if double:
+        monkeypatch.setitem(globals(), "SMOKE", _double(SMOKE))
     models = [_member(s) for s in (0, 1, 2)]
     reference = _member(1)
     reference.fused_adam = fused
+    assert reference.double is double and all(m.double is double for m in models)
     ens = EnsembleDQN(models, SMOKE, [0, 1, 2], "dqn_train")
     batches = _batches(10, 3)
     queue = [
@@ -159,7 +168,7 @@ def test_learning_follows_sb3s_schedule() -> None:
     ens = EnsembleDQN([member], SMOKE, [0], "dqn_train")
     copies = []
     original = ens.target.copy_from
-    ens.target.copy_from = lambda other: (copies.append(ens.n_calls), original(other))
+    ens.target.copy_from = lambda other, tau=1.0: (copies.append(ens.n_calls), original(other, tau))
     ens.learn(600)
     n, per_step = SMOKE.sim.n_envs, SMOKE.sim.n_envs // SMOKE.dqn.train_freq
     assert ens.num_timesteps == 600 and ens.n_calls == 600 // n
@@ -258,3 +267,31 @@ def test_loaded_bases_bring_their_adam_moments_and_close_step_counts_are_accepte
     other.policy.optimizer.param_groups[0]["lr"] = 1e-3
     with pytest.raises(EnsembleMismatch, match="optimisers differ in lr"):
         EnsembleDQN([loaded(0), other], SMOKE, [0, 1], "adapt")
+
+
+def test_double_dqn_changes_the_target_and_polyak_moves_it_by_tau() -> None:
+    """Double DQN's target is not SB3's (the update differs from the same start), and with
+    ``tau`` 0.25 each target copy moves the target a quarter of the way to the online net."""
+    import dataclasses
+
+    batches = _batches(3, 1, reward_scale=50.0)
+    plain = EnsembleDQN([_member(0)], SMOKE, [0], "dqn_train")
+    twin = EnsembleDQN([_member(0)], SMOKE, [0], "dqn_train")
+    twin.double = True
+    for ens in (plain, twin):  # a target that ranks the actions the other way round
+        ens.target.weights[-1].neg_()
+        ens.target.biases[-1].neg_()
+    for b in batches:
+        plain.update(b), twin.update(b)
+    assert any(
+        not np.array_equal(a, b) for a, b in zip(_stacked(plain, 0), _stacked(twin, 0), strict=True)
+    )
+    soft = dataclasses.replace(SMOKE, dqn=dataclasses.replace(SMOKE.dqn, tau=0.25))
+    m = new_dqn(make_vec_env(soft), soft, 0, stream="dqn_train")
+    m.set_regime("random+expert", soft.rule.gap_px, soft)
+    ens = EnsembleDQN([m], soft, [0], "dqn_train")
+    ens.target.weights[0].zero_()
+    before_q = ens.q.weights[0].clone()
+    ens.target.copy_from(ens.q, ens.tau)
+    th.testing.assert_close(ens.target.weights[0], 0.25 * before_q, atol=1e-7, rtol=0)
+    assert m.tau == 0.25 and ens.tau == 0.25

@@ -82,7 +82,9 @@ def read_data(path: Path) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
 
 
 def _serialized(value: Any) -> bool:
-    return isinstance(value, dict) and SERIALIZED in value
+    """An entry SB3 serialized (its payload and readable fields; or, stripped, the fields
+    alone under its ``:type:`` mark)."""
+    return isinstance(value, dict) and (SERIALIZED in value or ":type:" in value)
 
 
 def _vector(text: Any, size: int) -> np.ndarray:
@@ -245,3 +247,22 @@ def checkpoint_weights_sha256(path: str | Path) -> str:
     policy = _params(path)["policy"]
     q_net = {k.removeprefix("q_net."): v for k, v in policy.items() if k.startswith("q_net.")}
     return _digest(q_net)
+
+
+def strip_serialized(path: str | Path) -> None:
+    """Rewrite the SB3 zip at ``path`` without its ``:serialized:`` payloads (their readable
+    fields stay, which is all ``load_dqn`` reads): a zip that holds no pickled code. Plain SB3
+    can no longer load it; ``load_dqn`` loads it as before."""
+    path = Path(path)
+    with zipfile.ZipFile(path) as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    data = json.loads(entries["data"].decode())
+    for value in data.values():
+        if isinstance(value, dict):
+            value.pop(SERIALIZED, None)
+    entries["data"] = json.dumps(data, indent=4).encode()
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as out:
+        for name, raw in entries.items():
+            out.writestr(name, raw)
+    tmp.replace(path)

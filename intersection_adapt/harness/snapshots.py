@@ -3,8 +3,9 @@
 A snapshot is a folder ``checkpoint/STEPS/`` holding data only (no pickle is ever read from it
 on the batched simulator):
 
-- ``model.zip``: the SB3 model (weights, optimiser, counters, regime attributes), read back as
-  data (``agents.checkpoints.load_dqn``, which never decodes a serialized entry);
+- ``model.zip``: the SB3 model (weights, optimiser, counters, regime attributes) with its
+  ``:serialized:`` payloads removed (``strip_serialized``), read back as data
+  (``agents.checkpoints.load_dqn``);
 - ``replay.npz``: the replay buffer's arrays (SB3 leaves the buffer out of the zip);
 - ``env.npz`` and ``env.json``: the batched training ``VecEnv`` mid-episode (every scene's
   arrays, its generators' states and the episode tallies); on highway-env, whose scene is a
@@ -41,7 +42,7 @@ import cloudpickle
 import numpy as np
 import torch as th
 
-from intersection_adapt.agents.checkpoints import load_dqn
+from intersection_adapt.agents.checkpoints import load_dqn, strip_serialized
 from intersection_adapt.config import Scenario
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.records import file_sha256
@@ -70,6 +71,7 @@ def save_snapshot(model, run: RunDir, state: dict[str, Any], curve_csv: str) -> 
         shutil.rmtree(folder)
     folder.mkdir(parents=True)
     save_model(model, folder / "model.zip")
+    strip_serialized(folder / "model.zip")  # no pickled code in a snapshot, not even unread
     buffer = model.replay_buffer
     np.savez(folder / "replay.npz", **{k: getattr(buffer, k) for k in BUFFER if _has(buffer, k)})
     _save_env(model.get_env(), folder)

@@ -182,3 +182,17 @@ def test_the_weights_hash_names_the_weights_not_the_zip(tmp_path):
     with th.no_grad():
         next(model.q_net.parameters())[0, 0] += 1e-6
     assert weights_sha256(model.q_net) != same
+
+
+def test_a_stripped_zip_holds_no_pickle_and_loads_the_same(tmp_path):
+    from intersection_adapt.agents.checkpoints import strip_serialized
+
+    copy = tmp_path / "stripped.zip"
+    copy.write_bytes(SHIPPED.read_bytes())
+    strip_serialized(copy)
+    with zipfile.ZipFile(copy) as archive:
+        assert ":serialized:" not in archive.read("data").decode()
+    a, b = load_dqn(copy), load_dqn(SHIPPED)
+    assert weights_sha256(a.q_net) == weights_sha256(b.q_net)
+    assert saved_spaces(copy) == saved_spaces(SHIPPED)
+    assert a.exploration_rate == b.exploration_rate and a.num_timesteps == b.num_timesteps

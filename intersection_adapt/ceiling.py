@@ -25,6 +25,7 @@ from intersection_adapt import cli
 from intersection_adapt.atomic import write_atomic
 from intersection_adapt.config import as_dict, check_gap, load_scenario
 from intersection_adapt.harness.ceiling import CeilingDesign, ceiling, input_stats, markdown
+from intersection_adapt.locks import folder_lock
 from intersection_adapt.provenance import run_record
 from intersection_adapt.vocab import FlagMode, choices
 
@@ -48,20 +49,17 @@ def main(argv: list[str] | None = None) -> int:
     cli.add_wait_argument(p)
     args = p.parse_args(argv)
     base = load_scenario(args.scenario)
-    cells = [
-        base.with_gap(check_gap(base, g, "--gap")).with_flags(m)
-        for g in args.gap
-        for m in args.flags
-    ]
-    design = CeilingDesign(
-        episodes=args.episodes, epochs=args.epochs, seeds=tuple(range(args.seeds))
-    )
+    gaps = [check_gap(base, g, "--gap") for g in args.gap]
+    cells = [base.with_gap(g).with_flags(m) for g in gaps for m in args.flags]
+    seeds = tuple(range(args.seeds))
+    design = CeilingDesign(episodes=args.episodes, epochs=args.epochs, seeds=seeds)
     command = cli.command_line("intersection_adapt.ceiling", argv)
     torch.set_num_threads(1)
     if args.stats is not None:  # a scenario's [observation] standardise file
         write_atomic(args.stats, json.dumps(input_stats(cells, design, command), indent=1) + "\n")
-        return print(f"input statistics of {len(args.flags)} modes in {args.stats}") or 0
-    with cli.holding(args.out, command, args.wait)():
+        print(f"input statistics of {len(args.flags)} modes in {args.stats}")
+        return 0
+    with folder_lock(args.out, command, args.wait):
         for scenario in cells:
             name = f"gap{scenario.rule.gap_px:g}-{scenario.observation.flags}.json"
             if (args.out / name).is_file() and not args.force:  # resume: finished cells stay

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from intersection_adapt import cli
 from intersection_adapt.harness.records import pack
+from intersection_adapt.locks import folder_lock
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,9 +26,9 @@ def main(argv: list[str] | None = None) -> int:
     for study in args.study:
         if not (study / "study.json").is_file() and not any(study.rglob("summary.json")):
             raise cli.UsageError(f"{study} holds no study's records")
+    command = cli.command_line("intersection_adapt.pack", argv)
     for study in args.study:
-        command = cli.command_line("intersection_adapt.pack", argv)
-        with cli.holding(study, command, args.wait)():
+        with folder_lock(study, command, args.wait):
             records, scenarios, removed = pack(study)
         print(f"{study}: {records} records reference {scenarios} scenarios; {removed} removed")
     return 0

@@ -34,6 +34,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 
+from intersection_adapt.atomic import atomic_path
 from intersection_adapt.errors import UsageError
 
 SERIALIZED = ":serialized:"
@@ -123,7 +124,11 @@ def saved_spaces(path: str | Path) -> tuple[gym.Space, gym.Space]:
     """
     path = Path(path)
     check_checkpoint_file(path)
-    _, described = read_data(path)
+    return _spaces(path, read_data(path)[1])
+
+
+def _spaces(path: Path, described: dict[str, dict[str, Any]]) -> tuple[gym.Space, gym.Space]:
+    """The two spaces rebuilt from a zip's serialized entries' readable fields."""
     try:
         return (
             _space(described.get("observation_space"), "observation space"),
@@ -135,7 +140,11 @@ def saved_spaces(path: str | Path) -> tuple[gym.Space, gym.Space]:
 
 def check_spaces(path: str | Path, observation_space, action_space) -> None:
     """Raise ``UsageError`` unless the checkpoint at ``path`` has these spaces."""
-    saved_obs, saved_act = saved_spaces(path)
+    _same_spaces(path, saved_spaces(path), observation_space, action_space)
+
+
+def _same_spaces(path, saved: tuple[gym.Space, gym.Space], observation_space, action_space):
+    saved_obs, saved_act = saved
     if saved_obs != observation_space:
         raise UsageError(
             f"checkpoint {path} observes {saved_obs}, the scenario {observation_space}"
@@ -192,10 +201,12 @@ def load_dqn(path: str | Path, env: gym.Env | None = None, cls: type | None = No
 
     path = Path(path)
     check_checkpoint_file(path)
-    observation_space, action_space = saved_spaces(path)
-    if env is not None:
-        check_spaces(path, env.observation_space, env.action_space)
     data, described = read_data(path)
+    observation_space, action_space = _spaces(path, described)
+    if env is not None:
+        _same_spaces(
+            path, (observation_space, action_space), env.observation_space, env.action_space
+        )
     policy = described.get("policy_class")
     if not (isinstance(policy, dict) and policy.get("__module__") == DQN_POLICY_MODULE):
         raise _unreadable(path, "its policy is not stable-baselines3's DQN MLP policy")
@@ -261,8 +272,6 @@ def strip_serialized(path: str | Path) -> None:
         if isinstance(value, dict):
             value.pop(SERIALIZED, None)
     entries["data"] = json.dumps(data, indent=4).encode()
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as out:
+    with atomic_path(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as out:
         for name, raw in entries.items():
             out.writestr(name, raw)
-    tmp.replace(path)

@@ -34,7 +34,6 @@ from intersection_adapt.harness.record import record
 from intersection_adapt.harness.records import (
     RunSummary,
     TransferMetrics,
-    file_sha256,
     relative_path,
 )
 from intersection_adapt.harness.runs import RunDir, save_model
@@ -203,8 +202,7 @@ def check_resume(state: dict, base_path: Path | None, scenario: Scenario, regime
     Raises:
         UsageError: a changed base checkpoint (by sha256), ``--gap`` or ``--regime``.
     """
-    known = {base_sha256(base_path), file_sha256(base_path)}  # a snapshot of schema 2: the zip's
-    if "base_sha256" in state and state["base_sha256"] not in known:
+    if "base_sha256" in state and state["base_sha256"] != base_sha256(base_path):
         raise UsageError(
             "--resume: the base checkpoint is not the one this run started from (sha256 differs)"
         )
@@ -274,6 +272,7 @@ class _SnapshotAfterEvaluation(BaseCallback):
         self.curve, self.run, self.wall_before = curve, run, wall_before
         self.saved = len(curve.points)
         self.start = time.perf_counter()
+        self.key = resume_key(run)  # the base's weights hashed once, not at every snapshot
 
     def _on_rollout_start(self) -> None:
         if len(self.curve.points) > self.saved:
@@ -281,7 +280,7 @@ class _SnapshotAfterEvaluation(BaseCallback):
                 "steps": self.run.steps,
                 "regime": self.run.regime,
                 "wall_s": self.wall_before + time.perf_counter() - self.start,
-                **resume_key(self.run),
+                **self.key,
             }
             snapshots.save_snapshot(self.model, self.run.out, state, to_csv(self.curve.points))
             self.saved = len(self.curve.points)

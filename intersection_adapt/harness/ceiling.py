@@ -23,7 +23,7 @@ learnt what the network and the observation allow.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 import torch as th
@@ -96,7 +96,8 @@ class LabelledStates:
 
 
 def asdict_arrays(states: LabelledStates) -> tuple[np.ndarray, ...]:
-    return states.x, states.y, states.episode, states.waiting, states.gap_px
+    """Every array of ``states``, in field order."""
+    return tuple(getattr(states, f.name) for f in fields(states))
 
 
 def roll_out(scenario: Scenario, design: CeilingDesign) -> LabelledStates:

@@ -75,13 +75,13 @@ def save_snapshot(model, run: RunDir, state: dict[str, Any], curve_csv: str) -> 
     buffer = model.replay_buffer
     np.savez(folder / "replay.npz", **{k: getattr(buffer, k) for k in BUFFER if _has(buffer, k)})
     _save_env(model.get_env(), folder)
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
     np.savez(
         folder / "last.npz",
         **{k: np.asarray(getattr(model, k)) for k in LAST if getattr(model, k) is not None},
         torch=th.get_rng_state().numpy(),
-        numpy_keys=np.random.get_state()[1],
+        numpy_keys=keys,
     )
-    kind, _, pos, has_gauss, cached = np.random.get_state()
     version, internal, gauss_next = random.getstate()
     meta = {
         "numpy": [kind, int(pos), int(has_gauss), float(cached)],

@@ -50,8 +50,7 @@ class BatchedVecEnv(VecEnv):
         """Every scene mid-episode as data (what a resumable snapshot stores): the arrays of
         ``BatchedCrossing.PER_SCENE`` and the episode tallies, and as JSON the generators'
         states and the seeds pending for the next resets."""
-        arrays = {f"sim.{k}": getattr(self.sim, k) for k in BatchedCrossing.PER_SCENE}
-        arrays |= {"actions": self._actions, "returns": self._returns, "lengths": self._lengths}
+        arrays = {name: getattr(owner, attr) for name, owner, attr in self._state_arrays()}
         rngs = [r.bit_generator.state for r in self.sim.rngs]
         return arrays, {"n": self.num_envs, "rngs": rngs, "seeds": list(self._seeds)}
 
@@ -65,10 +64,7 @@ class BatchedVecEnv(VecEnv):
             UsageError: the arrays do not fit the scenario's scenes (shape or type).
         """
         venv = cls(scenario, int(meta["n"]))
-        names = [f"sim.{k}" for k in BatchedCrossing.PER_SCENE] + ["actions", "returns", "lengths"]
-        targets = [(venv.sim, k) for k in BatchedCrossing.PER_SCENE]
-        targets += [(venv, "_actions"), (venv, "_returns"), (venv, "_lengths")]
-        for name, (owner, attr) in zip(names, targets, strict=True):
+        for name, owner, attr in venv._state_arrays():
             want, got = getattr(owner, attr), arrays.get(name)
             if got is None or got.shape != want.shape or got.dtype != want.dtype:
                 raise UsageError(f"the snapshot's env {name} does not fit the scenario's scenes")
@@ -77,6 +73,12 @@ class BatchedVecEnv(VecEnv):
             rng.bit_generator.state = saved
         venv._seeds = list(meta["seeds"])
         return venv
+
+    def _state_arrays(self) -> list[tuple[str, Any, str]]:
+        """(name in a snapshot, owner, attribute) of every array ``state`` stores."""
+        scenes = [(f"sim.{k}", self.sim, k) for k in BatchedCrossing.PER_SCENE]
+        tallies = [(name, self, f"_{name}") for name in ("actions", "returns", "lengths")]
+        return scenes + tallies
 
     def reset(self) -> np.ndarray:
         for i in range(self.num_envs):

@@ -18,7 +18,6 @@ from __future__ import annotations
 import functools
 import json
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -132,9 +131,10 @@ def stats_of(states: np.ndarray) -> dict[str, list[float]]:
 
 
 @functools.lru_cache(maxsize=64)
-def _stats(path: str, mode: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _stats(name: str, mode: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    path = f"scenarios/{name}"  # as messages name it
     try:
-        entry = json.loads(Path(path).read_text())[mode]
+        entry = json.loads((SCENARIO_DIR / name).read_text())[mode]
         offset = np.asarray(entry["offset"], dtype=np.float32)
         scale = np.asarray(entry["scale"], dtype=np.float32)
     except (OSError, ValueError, KeyError, TypeError) as err:
@@ -153,8 +153,7 @@ def input_stats(scenario: Scenario) -> tuple[np.ndarray, np.ndarray] | None:
     name = scenario.observation.standardise
     if not name:
         return None
-    path = str(SCENARIO_DIR / name)
-    return _stats(path, str(scenario.observation.flags), size(scenario))
+    return _stats(name, str(scenario.observation.flags), size(scenario))
 
 
 def standardise(out: np.ndarray, scenario: Scenario) -> np.ndarray:

@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from stable_baselines3 import DQN
 
 from intersection_adapt.config import DQNConfig, Scenario
+from intersection_adapt.errors import UsageError
 from intersection_adapt.seeds import stream_seed
 from intersection_adapt.vocab import parse_regime
 
@@ -138,6 +139,18 @@ class RegimeDQN(DQN):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", float(th.stack(losses).mean()) if losses else float("nan"))
 
+    def learn(self, *args: Any, **kwargs: Any) -> RegimeDQN:
+        """SB3's ``learn``; refuses the settings only the ensemble path trains
+        (``DQNConfig.ensemble_only``) rather than silently training without them."""
+        scenario = getattr(self, "_scenario", None)
+        missing = [] if scenario is None else scenario.dqn.ensemble_only()
+        if missing:
+            raise UsageError(
+                f"[dqn] {', '.join(missing)} train on the ensemble path only "
+                "(a study with --ensemble 2 or more), not SB3's own loop"
+            )
+        return super().learn(*args, **kwargs)
+
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_scenario", "_behaviours"]
 
@@ -167,6 +180,7 @@ def dqn_kwargs(cfg: DQNConfig, n_envs: int = 1) -> dict[str, Any]:
         "exploration_final_eps": cfg.exploration_final_eps,
         "max_grad_norm": cfg.max_grad_norm,
         "tau": cfg.tau,
+        "n_steps": cfg.n_steps,
         "policy_kwargs": {"net_arch": list(cfg.net_arch)},
     }
 

@@ -83,17 +83,35 @@ class StackedQ:
     faster on this CPU than ``(batch, hidden) @ (hidden, 2)`` (``docs/crossing.md``).
     """
 
-    def __init__(self, weights: list[th.Tensor], biases: list[th.Tensor]):
+    def __init__(self, weights: list[th.Tensor], biases: list[th.Tensor], dueling: bool = False):
         self.weights = [w.detach().clone().contiguous() for w in weights]
         self.biases = [b.detach().clone().contiguous() for b in biases]
+        self.head: list[th.Tensor] | None = None
+        if dueling:  # value (K, 1, H), (K, 1, 1) and advantages (K, A, H), (K, A, 1)
+            w, b = self.weights[-1], self.biases[-1]
+            value = [w.mean(dim=1, keepdim=True), b.mean(dim=1, keepdim=True)]
+            self.head = [*value, w.clone(), b.clone()]  # folds back to the same last layer
 
     @property
     def k(self) -> int:
         return self.weights[0].shape[0]
 
     def parameters(self) -> list[th.Tensor]:
-        """Weights and biases, layer by layer."""
-        return [p for pair in zip(self.weights, self.biases, strict=True) for p in pair]
+        """What is trained, layer by layer: weights and biases (with a dueling head, the last
+        layer's are the value's weight and bias and the advantages' weight and bias)."""
+        pairs = zip(self.weights, self.biases, strict=True)
+        flat = [p for pair in pairs for p in pair]
+        return flat if self.head is None else flat[:-2] + self.head
+
+    def fold(self) -> None:
+        """With a dueling head, the last layer it equals: ``Q = V + A - mean_a A`` is linear
+        in the features, so its weight is ``w_V + w_A - mean_a w_A`` (bias alike)."""
+        if self.head is None:
+            return
+        wv, bv, wa, ba = self.head
+        with th.no_grad():
+            self.weights[-1] = wv + wa - wa.mean(dim=1, keepdim=True)
+            self.biases[-1] = bv + ba - ba.mean(dim=1, keepdim=True)
 
     @staticmethod
     def linears(q_net: th.nn.Module) -> list[th.nn.Linear]:
@@ -101,17 +119,19 @@ class StackedQ:
         return [m for m in q_net.modules() if isinstance(m, th.nn.Linear)]
 
     @classmethod
-    def of(cls, q_nets: list[th.nn.Module]) -> StackedQ:
-        """The stack of ``q_nets`` (SB3 ``QNetwork`` instances of one architecture)."""
+    def of(cls, q_nets: list[th.nn.Module], dueling: bool = False) -> StackedQ:
+        """The stack of ``q_nets`` (SB3 ``QNetwork`` instances of one architecture); with
+        ``dueling``, a dueling head that starts as their last layer."""
         layers = [cls.linears(q) for q in q_nets]
         depth = len(layers[0])
         weights = [th.stack([m[i].weight.detach() for m in layers]) for i in range(depth)]
         biases = [th.stack([m[i].bias.detach()[:, None] for m in layers]) for i in range(depth)]
-        return cls(weights, biases)
+        return cls(weights, biases, dueling)
 
     def activations(self, x: th.Tensor) -> list[th.Tensor]:
         """Every layer's input and the output, feature-major: ``[x^T, h_1, ..., q^T]``, from
         observations ``x`` ``(K, B, D)``; ``q^T`` is ``(K, A, B)``. No autograd graph."""
+        self.fold()
         out = [x.transpose(1, 2)]
         last = len(self.weights) - 1
         with th.no_grad():
@@ -140,6 +160,12 @@ class StackedQ:
                     g = th.bmm(w.transpose(1, 2), g)
                     # ReLU's gradient, in place: zero where the layer's output was zero
                     th.ops.aten.threshold_backward.grad_input(g, acts[i], 0, grad_input=g)
+            if self.head is not None:  # the folded layer's gradient, through the fold
+                for value, advantage, full in zip(
+                    self.head[:2], self.head[2:], (self.weights[-1], self.biases[-1]), strict=True
+                ):
+                    value.grad = full.grad.sum(dim=1, keepdim=True)
+                    advantage.grad = full.grad - full.grad.mean(dim=1, keepdim=True)
 
     def copy_from(self, other: StackedQ, tau: float = 1.0) -> None:
         """Move towards ``other`` by ``tau`` in place: a hard copy at 1 (exactly), else SB3's
@@ -153,7 +179,9 @@ class StackedQ:
                     th.add(mine, theirs, alpha=tau, out=mine)
 
     def write(self, k: int, q_net: th.nn.Module) -> None:
-        """Member ``k``'s values into ``q_net`` (an SB3 ``QNetwork`` of the architecture)."""
+        """Member ``k``'s values into ``q_net`` (an SB3 ``QNetwork`` of the architecture; a
+        dueling head folded into its last ``Linear``)."""
+        self.fold()
         with th.no_grad():
             for m, w, b in zip(self.linears(q_net), self.weights, self.biases, strict=True):
                 m.weight.copy_(w[k])
@@ -183,14 +211,19 @@ class Batch:
     next_obs: th.Tensor
     rewards: th.Tensor
     dones: th.Tensor
+    discounts: th.Tensor | None = None  # (K, B, 1): gamma**steps of n-step returns
 
 
 class StackedReplay:
     """K replay buffers of ``capacity`` transitions each, filled in lockstep (``n`` per add),
-    sampled uniformly over each member's stored transitions with its own generator."""
+    sampled uniformly over each member's stored transitions with its own generator.
+
+    Rows are written in order, so the next transition of the scene of row ``r`` is row
+    ``r + n`` (modulo ``capacity``): n-step returns follow it (``sample``)."""
 
     def __init__(self, k: int, capacity: int, obs_size: int):
         self.k, self.capacity = k, capacity
+        self.per_add = 1  # transitions per member of the last add (the scenes stepped)
         self.obs = np.zeros((k, capacity, obs_size), np.float32)
         self.next_obs = np.zeros((k, capacity, obs_size), np.float32)
         self.actions = np.zeros((k, capacity), np.int64)
@@ -201,22 +234,49 @@ class StackedReplay:
     def add(self, obs, next_obs, actions, rewards, dones) -> None:
         """Store ``n`` transitions per member (arrays ``(K, n, ...)``), overwriting the oldest."""
         n = obs.shape[1]
+        self.per_add = n
         rows = (self.pos + np.arange(n)) % self.capacity
         self.obs[:, rows], self.next_obs[:, rows] = obs, next_obs
         self.actions[:, rows], self.rewards[:, rows], self.dones[:, rows] = actions, rewards, dones
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.capacity, self.size + n)
 
-    def sample(self, batch_size: int, rngs: list[np.random.Generator]) -> Batch:
-        """``batch_size`` transitions per member, drawn with replacement by its generator."""
+    def sample(
+        self, batch_size: int, rngs: list[np.random.Generator], n_steps: int = 1, gamma=0.99
+    ) -> Batch:
+        """``batch_size`` transitions per member, drawn with replacement by its generator.
+
+        With ``n_steps`` > 1, SB3's ``NStepReplayBuffer`` return: the discounted sum of up
+        to ``n_steps`` rewards of the scene, cut after the first episode end or at the newest
+        stored step (which bootstraps), with the next observation and done flag of the last
+        step used and ``discounts`` ``gamma**steps`` (float32)."""
         idx = np.stack([rng.integers(0, self.size, batch_size) for rng in rngs])
+        return self.gather(idx, n_steps, gamma)
+
+    def gather(self, idx: np.ndarray, n_steps: int = 1, gamma=0.99) -> Batch:
+        """The batch of rows ``idx`` ``(K, B)`` (``sample``'s returns)."""
         rows = np.arange(self.k)[:, None]
+        if n_steps == 1:
+            last, rewards, discounts = idx, self.rewards[rows, idx], None
+        else:
+            ahead = np.arange(n_steps)
+            seq = (idx[..., None] + ahead * self.per_add) % self.capacity  # (K, B, n)
+            newest = (self.pos - 1 - seq) % self.capacity < self.per_add
+            stop = (self.dones[rows[..., None], seq] > 0) | newest
+            first = np.where(stop.any(axis=2), stop.argmax(axis=2), n_steps - 1)
+            mask = ahead <= first[..., None]
+            powers = np.float32(gamma) ** ahead.astype(np.float32)
+            rewards = (self.rewards[rows[..., None], seq] * powers * mask).sum(axis=2)
+            last = np.take_along_axis(seq, first[..., None], axis=2)[..., 0]
+            steps = mask.sum(axis=2).astype(np.float32)
+            discounts = th.from_numpy((gamma**steps).astype(np.float32)[..., None])
         return Batch(
             obs=th.from_numpy(self.obs[rows, idx]),
             actions=th.from_numpy(self.actions[rows, idx][..., None]),
-            next_obs=th.from_numpy(self.next_obs[rows, idx]),
-            rewards=th.from_numpy(self.rewards[rows, idx][..., None]),
-            dones=th.from_numpy(self.dones[rows, idx][..., None]),
+            next_obs=th.from_numpy(self.next_obs[rows, last]),
+            rewards=th.from_numpy(np.ascontiguousarray(rewards, np.float32)[..., None]),
+            dones=th.from_numpy(self.dones[rows, last][..., None]),
+            discounts=discounts,
         )
 
 
@@ -298,8 +358,14 @@ class EnsembleDQN:
         self.models, self.scenario, self.seeds = models, scenario, list(seeds)
         first = models[0]
         self.k, self.n = len(models), first.n_envs
-        self.q = StackedQ.of([m.q_net for m in models])
-        self.target = StackedQ.of([m.q_net_target for m in models])
+        dqn = scenario.dqn
+        self.q = StackedQ.of([m.q_net for m in models], dqn.dueling)
+        self.target = StackedQ.of([m.q_net_target for m in models], dqn.dueling)
+        # the network evaluated and saved (``DQNConfig.evaluate_target``)
+        self.evaluated = self.target if dqn.evaluate_target else self.q
+        self.n_steps = dqn.n_steps
+        if dqn.dueling and any(m.policy.optimizer.state for m in models):
+            raise EnsembleMismatch("a dueling head trains from a fresh network (no Adam state)")
         self.adam = _adam_of(models, self.q.parameters())
         self.rngs = [member_rngs(stream, s) for s in seeds]
         self.sim = BatchedCrossing(scenario, self.k * self.n)
@@ -376,6 +442,8 @@ class EnsembleDQN:
             else:
                 next_q = values.max(dim=1, keepdim=True).values
             gamma = self.models[0].gamma
+            if batch.discounts is not None:  # n-step: gamma**steps per transition
+                gamma = batch.discounts.transpose(1, 2)
             target = batch.rewards.transpose(1, 2) + (1 - batch.dones.transpose(1, 2)) * (
                 gamma * next_q
             )  # (K, 1, B)
@@ -402,8 +470,10 @@ class EnsembleDQN:
         losses = []
         replay_rngs = [r for _, r in self.rngs]
         batch_size = self.models[0].batch_size
+        gamma = self.models[0].gamma
         for _ in range(gradient_steps):
-            losses.append(self.update(self.replay.sample(batch_size, replay_rngs)))
+            batch = self.replay.sample(batch_size, replay_rngs, self.n_steps, gamma)
+            losses.append(self.update(batch))
         self.n_updates += gradient_steps
         if losses:
             self.last_loss = float(th.stack(losses).mean())
@@ -462,14 +532,20 @@ class EnsembleDQN:
         """Write the stacked state into the K models and return them: weights, target, Adam
         moments and step, ``num_timesteps``, ``_n_updates``, the exploration rate, the episode
         counts and the training outcomes. Each then saves as an ordinary SB3 checkpoint."""
+        stacked_params = self.q.parameters()
+        plain = len(stacked_params) - (4 if self.q.head is not None else 0)
         for k, m in enumerate(self.models):
-            self.q.write(k, m.q_net)
+            self.evaluated.write(k, m.q_net)
             self.target.write(k, m.q_net_target)
             opt = m.policy.optimizer
             for j, p in enumerate(_linear_params(m)):
-                stacked = self.q.parameters()[j]
-                state = self.adam.state.get(stacked)
+                state = self.adam.state.get(stacked_params[min(j, plain - 1)])
                 if not state:
+                    continue
+                if j >= plain:  # a folded dueling head has no moments of its own: zeros
+                    zeros = th.zeros_like(p)
+                    step = state["step"].clone()
+                    opt.state[p] = {"step": step, "exp_avg": zeros, "exp_avg_sq": zeros.clone()}
                     continue
                 is_bias = j % 2
                 avg, sq = state["exp_avg"][k], state["exp_avg_sq"][k]

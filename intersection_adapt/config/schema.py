@@ -252,11 +252,24 @@ class DQNConfig(Checked):
     # (each copy moves the target by ``tau`` towards the online network; 1: a hard copy)
     double: bool = False
     tau: float = checked(1.0, positive, fraction)
+    # n-step returns (SB3's ``n_steps``: up to n rewards, cut at an episode's end, then the
+    # target network's value discounted by gamma**steps; 1: the 1-step target)
+    n_steps: int = checked(1, positive)
+    # on the ensemble path only (the SB3 loop refuses them): a dueling head (value plus
+    # centred advantages, linear in the last features, so a member saves as a plain
+    # ``Linear``), and the target network for evaluation (the curve, ``keep_best`` and the
+    # saved Q-network: with ``tau`` < 1, an exponential average of the online network)
+    dueling: bool = False
+    evaluate_target: bool = False
     fused_adam: bool = True  # torch's fused CPU Adam kernel (the same update, one pass)
 
     def check(self) -> None:
         if not self.net_arch or any(n < 1 for n in self.net_arch):
             raise ValueError(f"'net_arch' must list positive layer sizes, not {self.net_arch}")
+
+    def ensemble_only(self) -> list[str]:
+        """The settings on that SB3's own loop cannot train (``dueling``, ``evaluate_target``)."""
+        return [name for name in ("dueling", "evaluate_target") if getattr(self, name)]
 
 
 @dataclass(frozen=True)
@@ -511,6 +524,31 @@ class InterventionStudyConfig(Checked):
 
 
 @dataclass(frozen=True)
+class LearnabilityStudyConfig(Checked):
+    """The learnability study (``--design learnability``; its rules in docs/learnability.md):
+    DQN bases from scratch on the ensemble path, each learner a scenario of ``variants``
+    (the first is today's learner, each other one change to it, in the order of simplicity
+    that breaks ties). The screen trains every variant on ``screen_gap_px`` in
+    ``screen_mode`` with the study's first ``screen_seeds`` seeds; then the first variant and
+    the ``carried`` best of the screen (``analysis/learnability.choose``) train on every rule
+    of ``gaps_px`` and mode of ``modes`` with every study seed, beside BC bases of
+    ``bc_variant`` (empty: none). "Learnt at t": the curve (the validation block,
+    ``evaluation.curve_block``) is at least ``event_accuracy`` at ``event_evaluations``
+    consecutive evaluations ending at t."""
+
+    variants: tuple[str, ...] = ()
+    screen_gap_px: float = checked(160.0, valid_gap)
+    screen_mode: FlagMode = FlagMode.PAPER
+    screen_seeds: int = checked(3, positive)
+    carried: int = checked(2, positive)
+    gaps_px: tuple[float, ...] = checked((80.0, 120.0, 160.0), non_empty, each(valid_gap))
+    modes: tuple[FlagMode, ...] = checked((FlagMode.PAPER, FlagMode.NONE, FlagMode.GAPS), non_empty)
+    event_accuracy: float = checked(0.95, fraction)
+    event_evaluations: int = checked(3, positive)
+    bc_variant: str = ""
+
+
+@dataclass(frozen=True)
 class DoseStudyConfig(Checked):
     """The crossing's dose-response study (``harness/study``, ``--design dose``;
     docs/dose.md): bases of three kinds, their Q error against a Monte-Carlo ground truth, and
@@ -582,6 +620,7 @@ class Scenario(Checked):
     power_study: PowerStudyConfig = field(default_factory=PowerStudyConfig)
     intervention_study: InterventionStudyConfig = field(default_factory=InterventionStudyConfig)
     dose_study: DoseStudyConfig = field(default_factory=DoseStudyConfig)
+    learnability_study: LearnabilityStudyConfig = field(default_factory=LearnabilityStudyConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     # the observation's "gap of at least" flags

@@ -72,7 +72,7 @@ class EnsembleCurve:
         self.start = time.perf_counter()
 
     def evaluate_now(self, ens: EnsembleDQN) -> None:
-        results = evaluate_members(ens.q, self.scenario, self.seeds)
+        results = evaluate_members(ens.evaluated, self.scenario, self.seeds)
         wall = time.perf_counter() - self.start
         for k, r in enumerate(results):
             episodes = int(ens.episodes[k].sum())
@@ -80,7 +80,7 @@ class EnsembleCurve:
             self.points[k].append(point)
             if self.best is not None and self.best[k].is_best(point):
                 m = ens.models[k]  # member k's networks now, written into its own modules
-                ens.q.write(k, m.q_net)
+                ens.evaluated.write(k, m.q_net)
                 ens.target.write(k, m.q_net_target)
                 self.best[k].offer(point, m.q_net, m.q_net_target)
 

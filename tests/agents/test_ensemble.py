@@ -295,3 +295,151 @@ def test_double_dqn_changes_the_target_and_polyak_moves_it_by_tau() -> None:
     ens.target.copy_from(ens.q, ens.tau)
     th.testing.assert_close(ens.target.weights[0], 0.25 * before_q, atol=1e-7, rtol=0)
     assert m.tau == 0.25 and ens.tau == 0.25
+
+
+def _with_dqn(scenario, **changes):
+    import dataclasses
+
+    return dataclasses.replace(scenario, dqn=dataclasses.replace(scenario.dqn, **changes))
+
+
+def test_n_step_returns_are_sb3s_n_step_buffer_row_for_row() -> None:
+    """The same transitions (3 scenes, episode ends, a buffer that has wrapped) stored in SB3's
+    ``NStepReplayBuffer`` and in a ``StackedReplay``: every row's n-step reward, discount,
+    next observation and done flag agree, the newest step bootstrapping as SB3's does."""
+    from gymnasium import spaces
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    n, steps, cap_steps, d = 3, 23, 8, 4
+    g = np.random.default_rng(0)
+    sb3 = NStepReplayBuffer(
+        cap_steps * n,
+        spaces.Box(-1, 1, (d,), np.float32),
+        spaces.Discrete(2),
+        n_envs=n,
+        n_steps=3,
+        gamma=0.9,
+    )
+    ours = StackedReplay(1, cap_steps * n, d)
+    for _ in range(steps):
+        obs, nxt = g.random((n, d), np.float32), g.random((n, d), np.float32)
+        act, rew = g.integers(0, 2, n), g.normal(size=n).astype(np.float32)
+        done = (g.random(n) < 0.25).astype(np.float32)
+        sb3.add(obs, nxt, act[:, None], rew, done, [{} for _ in range(n)])
+        ours.add(obs[None], nxt[None], act[None], rew[None], done[None])
+    assert sb3.full and ours.size == ours.capacity
+    step_rows, scenes = np.meshgrid(np.arange(cap_steps), np.arange(n), indexing="ij")
+    step_rows, scenes = step_rows.ravel(), scenes.ravel()
+    np.random.seed(0)  # SB3 draws the scene of each sampled step with numpy's global generator
+    drawn = np.random.randint(0, n, size=step_rows.shape)
+    np.random.seed(0)
+    want = sb3._get_samples(step_rows)
+    got = ours.gather((step_rows * n + drawn)[None], n_steps=3, gamma=0.9)
+    np.testing.assert_allclose(got.rewards[0].numpy(), want.rewards.numpy(), rtol=1e-6)
+    np.testing.assert_array_equal(got.discounts[0].numpy(), want.discounts.numpy())
+    np.testing.assert_array_equal(got.next_obs[0].numpy(), want.next_observations.numpy())
+    np.testing.assert_array_equal(got.dones[0].numpy(), want.dones.numpy())
+    assert len(np.unique(want.discounts.numpy())) == 3  # cut after 1, 2 and 3 steps all occur
+    one = ours.gather((step_rows * n + drawn)[None])
+    assert one.discounts is None and not np.array_equal(one.rewards.numpy(), got.rewards.numpy())
+
+
+def test_n_step_targets_take_regime_dqns_update_with_its_discounts() -> None:
+    """Batches with per-transition discounts (n-step returns): SB3's update (``RegimeDQN``
+    reads ``data.discounts``) and the ensemble's end within 1e-5."""
+    models = [_member(s) for s in (0, 1)]
+    reference = _member(1)
+    ens = EnsembleDQN(models, SMOKE, [0, 1], "dqn_train")
+    batches = _batches(6, 2, reward_scale=20.0)
+    g = th.Generator().manual_seed(3)
+    for b in batches:
+        b.discounts = 0.99 ** th.randint(1, 4, (2, 64, 1), generator=g).float()
+    queue = [
+        ReplayBufferSamples(
+            b.obs[1], b.actions[1], b.next_obs[1], b.dones[1], b.rewards[1], b.discounts[1]
+        )
+        for b in batches
+    ]
+    reference.replay_buffer.sample = lambda *a, **kw: queue.pop(0)
+    reference.set_logger(configure(None, [""]))
+    reference.train(gradient_steps=6, batch_size=64)
+    for b in batches:
+        ens.update(b)
+    for got, want in zip(_stacked(ens, 1), _weights(reference), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
+
+
+def test_a_dueling_head_is_autograds_dueling_network_and_saves_as_a_plain_layer(tmp_path) -> None:
+    """A dueling head starts as the member's last layer; one update's gradients equal
+    autograd's through ``V + A - mean A``; the saved member is a plain SB3 network giving
+    the ensemble's Q-values."""
+    duel = _with_dqn(SMOKE, dueling=True)
+    m = new_dqn(make_vec_env(duel), duel, 0, stream="dqn_train")
+    m.set_regime("random+expert", duel.rule.gap_px, duel)
+    x = th.rand(1, 64, 16) * 2 - 1
+    with th.no_grad():
+        start = m.q_net(x[0])
+    ens = EnsembleDQN([m], duel, [0], "dqn_train")
+    th.testing.assert_close(ens.q(x)[0], start, atol=1e-6, rtol=1e-6)
+    params = [p.detach().clone().requires_grad_() for p in ens.q.parameters()]
+    (batch,) = _batches(1, 1, reward_scale=0.2)
+    ens.adam.step = lambda: None  # gradients only
+    ens.update(batch)
+
+    def dueling(p, obs):
+        w0, b0, wv, bv, wa, ba = p
+        h = th.relu(th.bmm(obs, w0.transpose(1, 2)) + b0.transpose(1, 2))
+        a = th.bmm(h, wa.transpose(1, 2)) + ba.transpose(1, 2)
+        return th.bmm(h, wv.transpose(1, 2)) + bv.transpose(1, 2) + a - a.mean(2, keepdim=True)
+
+    with th.no_grad():
+        target = (
+            batch.rewards
+            + (1 - batch.dones)
+            * 0.99
+            * dueling([p.detach() for p in ens.target.parameters()], batch.next_obs)
+            .max(2, keepdim=True)
+            .values
+        )
+    loss = th.nn.functional.smooth_l1_loss(
+        dueling(params, batch.obs).gather(2, batch.actions), target
+    )
+    loss.backward()
+    th.nn.utils.clip_grad_norm_(params, SMOKE.dqn.max_grad_norm)
+    for mine, theirs in zip(ens.q.parameters(), params, strict=True):
+        th.testing.assert_close(mine.grad, theirs.grad, atol=1e-6, rtol=1e-5)
+    assert params[3].grad.abs().sum() > 0 and params[5].grad.abs().sum() > 0
+    for p in ens.q.parameters():  # move it, then save it as a plain network
+        p.data.add_(p.grad, alpha=-1.0)
+    path = tmp_path / "duel.zip"
+    ens.sync()[0].save(path)
+    loaded = load_dqn(path, make_vec_env(SMOKE), cls=RegimeDQN)
+    assert [type(layer) for layer in loaded.q_net.q_net] == [type(layer) for layer in m.q_net.q_net]
+    with th.no_grad():
+        np.testing.assert_allclose(loaded.q_net(x[0]).numpy(), ens.q(x)[0].numpy(), atol=1e-5)
+
+
+def test_evaluate_target_saves_the_averaged_network_and_the_sb3_loop_refuses_it() -> None:
+    """With ``evaluate_target`` a member saves its target (the Polyak average) as its
+    Q-network; the SB3 loop refuses the ensemble-only settings in one line."""
+    from intersection_adapt.errors import UsageError
+
+    soft = _with_dqn(SMOKE, tau=0.05, evaluate_target=True)
+    m = new_dqn(make_vec_env(soft), soft, 0, stream="dqn_train")
+    m.set_regime("random+expert", soft.rule.gap_px, soft)
+    ens = EnsembleDQN([m], soft, [0], "dqn_train")
+    assert ens.evaluated is ens.target
+    ens.learn(800)
+    (synced,) = ens.sync()
+    online = StackedQ.of([synced.q_net])
+    for a, b, c in zip(
+        online.parameters(), ens.target.parameters(), ens.q.parameters(), strict=True
+    ):
+        th.testing.assert_close(a, b)
+        assert not th.equal(b, c)  # the average is not the online network
+    for changes in ({"dueling": True}, {"evaluate_target": True}):
+        sc = _with_dqn(SMOKE, **changes)
+        single = new_dqn(make_vec_env(sc), sc, 0, stream="dqn_train")
+        single.set_regime("policy", sc.rule.gap_px, sc)
+        with pytest.raises(UsageError, match="ensemble path only"):
+            single.learn(100)

@@ -260,8 +260,15 @@ def run_study(study: StudyRun, here: dict, on_result: Callable[[dict], None]) ->
     start = time.perf_counter()
     results: list[dict] = []
     size = study.ensemble_size()
-    for phase in plan(study):
-        results += execute(phase, study.executor, study.workers, on_result, study.address, size)
+    seen: set[str] = set()
+    while True:  # a plan may grow once its first phases are done (``learnability_plan``)
+        phases = [[t for t in phase if t.name not in seen] for phase in plan(study)]
+        phases = [phase for phase in phases if phase]
+        if not phases:
+            break
+        for phase in phases:
+            results += execute(phase, study.executor, study.workers, on_result, study.address, size)
+            seen.update(t.name for t in phase)
     labels = [r.get("provenance", "unknown") for r in results]
     record = {
         "command": study.command,
@@ -293,5 +300,23 @@ def write_pilot_budgets(study: StudyRun) -> None:
         write_atomic(study.out / pilot.PILOT_TABLE, pilot.to_markdown(cells, scenario))
 
 
+def write_learnability(study: StudyRun) -> None:
+    """After a learnability study (or a part of it): its table and one row per run."""
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.harness.study import learnability as ln
+
+    cfg = load_scenario(study.scenario).learnability_study
+    runs = ln.all_runs(study.out, cfg, study.seeds)
+    if not runs:
+        return
+    screen = ln.screen_runs(study.out, cfg, study.seeds)
+    chosen = [] if screen is None else [cfg.variants[0], *ln.choose(screen, cfg)]
+    write_atomic(study.out / ln.ROWS, ln.to_csv(runs))
+    write_atomic(study.out / ln.TABLE, ln.to_markdown(runs, cfg, chosen))
+
+
 #: What a design writes once its tasks are done, beyond ``study.json``.
-AFTER: dict[Design, Callable[[StudyRun], None]] = {Design.PILOT: write_pilot_budgets}
+AFTER: dict[Design, Callable[[StudyRun], None]] = {
+    Design.PILOT: write_pilot_budgets,
+    Design.LEARNABILITY: write_learnability,
+}

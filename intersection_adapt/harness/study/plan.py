@@ -6,6 +6,9 @@ rule and measure each base's Q error. ``transfer``: the task family's ``[transfe
 ``dose``: the crossing's ``[dose_study]``. ``bases``: the family's ``[base_study]``.
 ``pilot`` and ``power``: the budget pilot and the transfer study at power (``[power_study]``).
 ``interventions``: the crossing's interventions on the Q error (``[intervention_study]``).
+``learnability``: DQN learners from scratch, screened, then on every rule and mode
+(``[learnability_study]``, ``learnability.py``): its second phase is planned from the
+screen's records once they are all there (``run_study`` plans again after each pass).
 A phase starts once the one before it has ended.
 Adding a design means one plan function here and, if it runs something new, one task kind
 (``tasks.py``).
@@ -24,6 +27,7 @@ from intersection_adapt.errors import UsageError, require_module, writable_dir
 from intersection_adapt.harness import dose
 from intersection_adapt.harness.adapt import BASE_GAP_PX
 from intersection_adapt.harness.records import relative_path
+from intersection_adapt.harness.study import learnability
 from intersection_adapt.harness.study.tasks import (
     AdaptTask,
     BaseTask,
@@ -57,6 +61,7 @@ class Design(StrEnum):
     PILOT = "pilot"
     POWER = "power"
     INTERVENTIONS = "interventions"
+    LEARNABILITY = "learnability"
 
 
 class Executor(StrEnum):
@@ -73,6 +78,7 @@ DEFAULT_SCENARIOS = {
     Design.PILOT: "family",
     Design.POWER: "family",
     Design.INTERVENTIONS: "family-interventions",
+    Design.LEARNABILITY: "family-learn",
 }
 
 
@@ -433,6 +439,36 @@ def interventions_plan(study: StudyRun) -> Phases:
     return [*phases, variants, runs]
 
 
+def learnability_plan(study: StudyRun) -> Phases:
+    """The screen (every variant on one rule and mode, the first seeds); once it is finished,
+    today's learner and the screen's choice on every rule and mode with every seed, then the
+    BC bases (``[learnability_study]``)."""
+    cfg = load_scenario(study.scenario).learnability_study
+    c = study.common()
+
+    def task(variant: str, flags: FlagMode, gap: float, base: BaseKind, seed: int) -> Task:
+        label = learnability.run_label(variant, flags, gap, base, seed)
+        fields = {**c, "scenario": variant, "flags": flags}
+        return BaseTask(
+            str(study.out / label), **fields, label=label, seed=seed, base=base, gap=gap
+        )
+
+    screen = [
+        task(v, cfg.screen_mode, cfg.screen_gap_px, BaseKind.DQN, s)
+        for v in cfg.variants
+        for s in study.seeds[: cfg.screen_seeds]
+    ]
+    runs = learnability.screen_runs(study.out, cfg, study.seeds)
+    if runs is None:
+        return [screen]
+    chosen = [cfg.variants[0], *learnability.choose(runs, cfg)]
+    cells = [(g, m) for g in cfg.gaps_px for m in cfg.modes]
+    rest = [task(v, m, g, BaseKind.DQN, s) for v in chosen for g, m in cells for s in study.seeds]
+    if cfg.bc_variant:
+        rest += [task(cfg.bc_variant, m, g, BaseKind.BC, s) for g, m in cells for s in study.seeds]
+    return [screen, rest]
+
+
 PLANS: dict[Design, Callable[[StudyRun], Phases]] = {
     Design.REPRODUCTION: reproduction_plan,
     Design.TRANSFER: transfer_plan,
@@ -441,6 +477,7 @@ PLANS: dict[Design, Callable[[StudyRun], Phases]] = {
     Design.PILOT: pilot_plan,
     Design.POWER: power_plan,
     Design.INTERVENTIONS: interventions_plan,
+    Design.LEARNABILITY: learnability_plan,
 }
 
 
@@ -580,6 +617,26 @@ def _check_interventions(study: StudyRun) -> None:
 
 
 #: What each design checks before any work, beyond seeds, scenarios and the output folder.
+def _check_learnability(study: StudyRun) -> None:
+    """Variants that load and meet every rule, enough seeds for the screen, and the ensemble
+    path (the study's learners are trained there, even a lone run).
+
+    Raises:
+        UsageError, ScenarioError: bad input.
+    """
+    cfg = load_scenario(study.scenario).learnability_study
+    if not cfg.variants:
+        raise UsageError(f"{study.scenario}: [learnability_study] variants is empty")
+    if len(study.seeds) < cfg.screen_seeds:
+        raise UsageError(f"--seeds must be at least the screen's {cfg.screen_seeds}")
+    if study.ensemble_size() < 2:
+        raise UsageError("--design learnability trains on the ensemble path: --ensemble >= 2")
+    for name in dict.fromkeys([*cfg.variants, *([cfg.bc_variant] if cfg.bc_variant else [])]):
+        scenario = load_scenario(name)
+        for gap in dict.fromkeys((cfg.screen_gap_px, *cfg.gaps_px)):
+            check_gap(scenario, gap, f"learnability rule of {name}")
+
+
 CHECKS: dict[Design, Callable[[StudyRun], None]] = {
     Design.TRANSFER: _check_transfer_bases,
     Design.DOSE: _check_dose,
@@ -587,4 +644,5 @@ CHECKS: dict[Design, Callable[[StudyRun], None]] = {
     Design.PILOT: _check_directions,
     Design.POWER: _check_power,
     Design.INTERVENTIONS: _check_interventions,
+    Design.LEARNABILITY: _check_learnability,
 }

@@ -1,0 +1,109 @@
+"""The learnability study: its event is a stopping time, its screen's rule is the committed
+one, and a study screens, then plans the rest from the screen's records."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from intersection_adapt.config import LearnabilityStudyConfig
+from intersection_adapt.harness.curves import CurvePoint
+from intersection_adapt.harness.study import learnability as ln
+from intersection_adapt.study import main
+
+SMOKE = Path(__file__).resolve().parents[2] / "scenarios" / "smoke.toml"
+
+
+def _curve(*accuracies: float, every: int = 10_000) -> list[CurvePoint]:
+    return [CurvePoint(i * every, i, 0.0, a, 0.0, 0.0, 0.0, 0.0) for i, a in enumerate(accuracies)]
+
+
+def test_the_event_needs_consecutive_evaluations_and_ignores_what_comes_after() -> None:
+    assert ln.event_step(_curve(0.9, 0.96, 0.97, 0.5, 0.95, 0.96, 0.99), 0.95, 3) == 60_000
+    assert ln.event_step(_curve(0.96, 0.96, 0.2), 0.95, 3) is None
+    # a stopping time: the curve after the event cannot remove it
+    assert ln.event_step(_curve(0.96, 0.96, 0.96, 0.0, 0.0), 0.95, 3) == 20_000
+    assert ln.event_step(_curve(0.96, 0.96, 0.96), 0.95, 1) == 0
+
+
+def _runs(variant: str, events, last=0.5) -> list[ln.LearnRun]:
+    return [
+        ln.LearnRun(variant, "paper", 160.0, "dqn", s, e, 600_000, last, None, 0.9, 0, 0, 0)
+        for s, e in enumerate(events)
+    ]
+
+
+def test_the_screen_carries_the_fastest_frequent_learners_ties_to_the_simpler() -> None:
+    cfg = LearnabilityStudyConfig(variants=("today", "a", "b", "c", "d"), carried=2)
+    screen = {
+        "today": _runs("today", [10_000] * 3),  # today's never competes: it goes on anyway
+        "a": _runs("a", [300_000, 300_000, None]),  # median 300k, 2 of 3
+        "b": _runs("b", [100_000, None, None]),  # fast but 1 of 3: not eligible
+        "c": _runs("c", [200_000, 400_000, 300_000]),  # median 300k: ties with a, a is simpler
+        "d": _runs("d", [250_000, 250_000, 250_000]),
+    }
+    assert ln.choose(screen, cfg) == ["d", "a"]
+    assert ln.censored_median(screen["a"]) == 300_000
+    assert ln.censored_median(_runs("x", [None, None, 100_000])) == 600_000  # censored: budget
+    few = {  # only one has the event often enough: the two best last validations go on
+        "today": _runs("today", [None] * 3),
+        "a": _runs("a", [None] * 3, last=0.9),
+        "b": _runs("b", [100_000] * 3, last=0.8),
+        "c": _runs("c", [None] * 3, last=0.93),
+        "d": _runs("d", [None] * 3, last=0.9),
+    }
+    assert ln.choose(few, cfg) == ["c", "a"]
+
+
+@pytest.mark.slow
+def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere(tmp_path) -> None:
+    """Three variants screened on one seed, the best one carried with today's onto two rules
+    with two seeds, beside BC; the table and the rows are written; the rerun skips all."""
+    scenarios = tmp_path / "scenarios"
+    scenarios.mkdir()
+    for name, table in {
+        "today": "",
+        "double": "[dqn]\ndouble = true\n",
+        "nstep": "[dqn]\nn_steps = 3\n",
+    }.items():
+        (scenarios / f"{name}.toml").write_text(f'extends = "{SMOKE}"\n{table}')
+    variants = ", ".join(f'"{scenarios / n}.toml"' for n in ("today", "double", "nstep"))
+    study = scenarios / "learn.toml"
+    study.write_text(
+        f'extends = "{SMOKE}"\n[learnability_study]\nvariants = [{variants}]\n'
+        "screen_gap_px = 80.0\nscreen_seeds = 1\ncarried = 1\ngaps_px = [80.0, 100.0]\n"
+        f'modes = ["paper"]\nevent_accuracy = 0.0\nevent_evaluations = 2\n'
+        f'bc_variant = "{scenarios / "today.toml"}"\n'
+    )
+    out = tmp_path / "out"
+    argv = [
+        "--design",
+        "learnability",
+        "--scenario",
+        str(study),
+        "--seeds",
+        "2",
+        "--allow-mixed",
+        "--out",
+        str(out),
+        "--ensemble",
+        "2",
+    ]
+    assert main(argv) == 0
+    done = sorted(str(p.parent.relative_to(out)) for p in out.rglob("summary.json"))
+    # every variant learns at its second evaluation (bar 0): ties to the simpler, double
+    want = {"nstep/paper/gap80/dqn/seed0"}  # the screen's third variant, then the rest
+    want |= {
+        f"{v}/paper/gap{g}/dqn/seed{s}"
+        for v in ("today", "double")
+        for g in (80, 100)
+        for s in (0, 1)
+    }
+    want |= {f"today/paper/gap{g}/bc/seed{s}" for g in (80, 100) for s in (0, 1)}
+    assert done == sorted(want)
+    record = json.loads((out / "nstep/paper/gap80/dqn/seed0/summary.json").read_text())
+    assert record["settings"]["dqn"]["n_steps"] == 3 and record["ensemble"]["members"] == 1
+    table = (out / ln.TABLE).read_text()
+    assert "Chosen by the screen: today, double." in table
+    assert (out / ln.ROWS).read_text().count("\n") == 1 + len(done)
+    assert main(argv) == 0  # everything finished: skipped

@@ -529,10 +529,11 @@ class LearnabilityStudyConfig(Checked):
     DQN bases from scratch on the ensemble path, each learner a scenario of ``variants``
     (the first is today's learner, each other one change to it, in the order of simplicity
     that breaks ties). The screen trains every variant on ``screen_gap_px`` in
-    ``screen_mode`` with the study's first ``screen_seeds`` seeds; then the first variant and
-    the ``carried`` best of the screen (``analysis/learnability.choose``) train on every rule
-    of ``gaps_px`` and mode of ``modes`` with every study seed, beside BC bases of
-    ``bc_variant`` (empty: none). "Learnt at t": the curve (the validation block,
+    ``screen_mode`` with the study's first ``screen_seeds`` seeds, beside BC bases of every
+    ``bc_variants`` scenario; then the first variant and the ``carried`` best of the screen
+    (``harness/study/learnability.choose``) train on every rule of ``gaps_px`` and mode of
+    ``modes`` with every study seed, beside BC bases of the first of ``bc_variants`` (the
+    others are measured on the screen's cell only). "Learnt at t": the curve (the validation block,
     ``evaluation.curve_block``) is at least ``event_accuracy`` at ``event_evaluations``
     consecutive evaluations ending at t."""
 
@@ -545,7 +546,7 @@ class LearnabilityStudyConfig(Checked):
     modes: tuple[FlagMode, ...] = checked((FlagMode.PAPER, FlagMode.NONE, FlagMode.GAPS), non_empty)
     event_accuracy: float = checked(0.95, fraction)
     event_evaluations: int = checked(3, positive)
-    bc_variant: str = ""
+    bc_variants: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,7 @@ def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere
         f'extends = "{SMOKE}"\n[learnability_study]\nvariants = [{variants}]\n'
         "screen_gap_px = 80.0\nscreen_seeds = 1\ncarried = 1\ngaps_px = [80.0, 100.0]\n"
         f'modes = ["paper"]\nevent_accuracy = 0.0\nevent_evaluations = 2\n'
-        f'bc_variant = "{scenarios / "today.toml"}"\n'
+        f'bc_variants = ["{scenarios / "today.toml"}", "{scenarios / "double.toml"}"]\n'
     )
     out = tmp_path / "out"
     argv = [
@@ -92,7 +92,7 @@ def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere
     assert main(argv) == 0
     done = sorted(str(p.parent.relative_to(out)) for p in out.rglob("summary.json"))
     # every variant learns at its second evaluation (bar 0): ties to the simpler, double
-    want = {"nstep/paper/gap80/dqn/seed0"}  # the screen's third variant, then the rest
+    want = {"nstep/paper/gap80/dqn/seed0", "double/paper/gap80/bc/seed0"}  # screen only
     want |= {
         f"{v}/paper/gap{g}/dqn/seed{s}"
         for v in ("today", "double")

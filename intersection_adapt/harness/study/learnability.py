@@ -138,9 +138,8 @@ def choose(screen: dict[str, list[LearnRun]], cfg: LearnabilityStudyConfig) -> l
 def all_runs(root: Path, cfg: LearnabilityStudyConfig, seeds: Sequence[int]) -> list[LearnRun]:
     """Every finished run of the study's folder, in the plan's order."""
     out = []
-    variants = [*cfg.variants, *([cfg.bc_variant] if cfg.bc_variant else [])]
-    for v in variants:
-        base = BaseKind.BC if v == cfg.bc_variant else BaseKind.DQN
+    variants = [(v, BaseKind.DQN) for v in cfg.variants]
+    for v, base in [*variants, *((v, BaseKind.BC) for v in cfg.bc_variants)]:
         for gap in dict.fromkeys((cfg.screen_gap_px, *cfg.gaps_px)):
             for flags in dict.fromkeys((cfg.screen_mode, *cfg.modes)):
                 for s in seeds:

@@ -453,19 +453,18 @@ def learnability_plan(study: StudyRun) -> Phases:
             str(study.out / label), **fields, label=label, seed=seed, base=base, gap=gap
         )
 
-    screen = [
-        task(v, cfg.screen_mode, cfg.screen_gap_px, BaseKind.DQN, s)
-        for v in cfg.variants
-        for s in study.seeds[: cfg.screen_seeds]
-    ]
+    first = study.seeds[: cfg.screen_seeds]
+    cell = (cfg.screen_mode, cfg.screen_gap_px)
+    screen = [task(v, *cell, BaseKind.DQN, s) for v in cfg.variants for s in first]
+    screen += [task(v, *cell, BaseKind.BC, s) for v in cfg.bc_variants for s in first]
     runs = learnability.screen_runs(study.out, cfg, study.seeds)
     if runs is None:
         return [screen]
     chosen = [cfg.variants[0], *learnability.choose(runs, cfg)]
-    cells = [(g, m) for g in cfg.gaps_px for m in cfg.modes]
-    rest = [task(v, m, g, BaseKind.DQN, s) for v in chosen for g, m in cells for s in study.seeds]
-    if cfg.bc_variant:
-        rest += [task(cfg.bc_variant, m, g, BaseKind.BC, s) for g, m in cells for s in study.seeds]
+    cells = [(m, g) for g in cfg.gaps_px for m in cfg.modes]
+    rest = [task(v, *c, BaseKind.DQN, s) for v in chosen for c in cells for s in study.seeds]
+    for v in cfg.bc_variants[:1]:
+        rest += [task(v, *c, BaseKind.BC, s) for c in cells for s in study.seeds]
     return [screen, rest]
 
 
@@ -631,7 +630,7 @@ def _check_learnability(study: StudyRun) -> None:
         raise UsageError(f"--seeds must be at least the screen's {cfg.screen_seeds}")
     if study.ensemble_size() < 2:
         raise UsageError("--design learnability trains on the ensemble path: --ensemble >= 2")
-    for name in dict.fromkeys([*cfg.variants, *([cfg.bc_variant] if cfg.bc_variant else [])]):
+    for name in dict.fromkeys([*cfg.variants, *cfg.bc_variants]):
         scenario = load_scenario(name)
         for gap in dict.fromkeys((cfg.screen_gap_px, *cfg.gaps_px)):
             check_gap(scenario, gap, f"learnability rule of {name}")

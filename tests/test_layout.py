@@ -87,7 +87,7 @@ def test_every_module_has_a_layer_and_the_commands_are_found() -> None:
     assert {"adapt", "train", "evaluate", "study", "report", "calibrate", "dose", "ship"} <= set(
         COMMANDS
     )
-    assert len(COMMANDS) == 15
+    assert len(COMMANDS) == 16
 
 
 @pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))

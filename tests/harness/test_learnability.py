@@ -4,6 +4,7 @@ one, and a study screens, then plans the rest from the screen's records."""
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from intersection_adapt.config import LearnabilityStudyConfig
@@ -56,7 +57,9 @@ def test_the_screen_carries_the_fastest_frequent_learners_ties_to_the_simpler() 
 
 
 @pytest.mark.slow
-def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere(tmp_path) -> None:
+def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere(
+    tmp_path, monkeypatch
+) -> None:
     """Three variants screened on one seed, the best one carried with today's onto two rules
     with two seeds, beside BC; the table and the rows are written; the rerun skips all."""
     scenarios = tmp_path / "scenarios"
@@ -107,3 +110,68 @@ def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere
     assert "Chosen by the screen: today, double." in table
     assert (out / ln.ROWS).read_text().count("\n") == 1 + len(done)
     assert main(argv) == 0  # everything finished: skipped
+    import functools
+
+    from intersection_adapt import learnability as command
+
+    monkeypatch.setattr(ln, "build_truth", functools.partial(ln.build_truth, design=SMALL_TRUTH))
+    assert command.main([str(out), "--scenario", str(study)]) == 0
+    q_rows = (out / ln.Q_ERRORS).read_text().splitlines()
+    assert len(q_rows) == 1 + len(done) and q_rows[0].startswith("run,mse,")
+    assert {p.name for p in (out / ln.TRUTH_DIR).iterdir()} == {
+        "gap80-paper.npz",
+        "gap100-paper.npz",
+        "gap80.json",
+        "gap100.json",
+    }
+    assert "| Q error (MSE) | agreement |" in (out / ln.TABLE).read_text()
+
+
+SMALL_TRUTH = ln.TruthDesign(states_per_source=10, rollouts=2, max_rollouts=4)
+
+
+def test_the_truth_is_one_q_table_seen_in_each_mode() -> None:
+    """The same states (every source acts on the true state) and one Q table in every mode;
+    only the observation differs; each source gives its share of the states."""
+    from intersection_adapt.config import load_scenario
+
+    tables, summary = ln.build_truth(load_scenario(SMOKE), ["paper", "none"], SMALL_TRUTH)
+    paper, none = tables["paper"], tables["none"]
+    np.testing.assert_array_equal(paper.q, none.q)
+    np.testing.assert_array_equal(paper.expert_action, none.expert_action)
+    assert paper.obs.shape[0] == 30 and not np.array_equal(paper.obs, none.obs)
+    assert summary["states_per_source"] == {"expert": 10, "perturbed": 10, "random": 10}
+    k = load_scenario(SMOKE).scene.observed_ado + 4  # positions and the ego's: mode-free
+    np.testing.assert_array_equal(paper.obs[:, :k], none.obs[:, :k])
+
+
+def test_a_runs_q_error_is_read_in_its_own_inputs(tmp_path) -> None:
+    """A standardised learner's Q error is computed on standardised inputs: it equals the
+    MSE of its network on them, not on the raw ones."""
+    import torch as th
+
+    from intersection_adapt.agents.dqn import new_dqn
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.harness.vecenv import make_vec_env
+    from intersection_adapt.world.observation import standardise
+
+    std = tmp_path / "std.toml"
+    std.write_text(f'extends = "{SMOKE}"\n[observation]\nstandardise = "input-stats/family.json"\n')
+    scenario = load_scenario(std).with_flags("paper")
+    tables, _ = ln.build_truth(load_scenario(SMOKE), ["paper"], SMALL_TRUTH)
+    path = ln.truth_path(tmp_path, 80.0, "paper")
+    path.parent.mkdir()
+    tables["paper"].save(path)
+    model = new_dqn(make_vec_env(scenario), scenario, 0, stream="dqn_train")
+    folder = tmp_path / ln.run_label(str(std), "paper", 80.0, "dqn", 0)
+    folder.mkdir(parents=True)
+    model.save(folder / "model.zip")
+    run = ln.LearnRun("std", "paper", 80.0, "dqn", 0, None, 1, 0.0, None, 0.0, 0.0, 0.0, 0.0)
+    row = ln.q_error_row(run, tmp_path, str(std))
+    table = tables["paper"]
+    with th.no_grad():
+        seen = model.q_net(th.from_numpy(standardise(table.obs, scenario))).numpy()
+        raw = model.q_net(th.from_numpy(table.obs)).numpy()
+    assert row["mse"] == pytest.approx(float(((seen - table.q[0]) ** 2).mean()), rel=1e-5)
+    assert row["mse"] != pytest.approx(float(((raw - table.q[0]) ** 2).mean()), rel=1e-3)
+    assert row["run"] == "std/paper/gap80/dqn/seed0"

@@ -306,7 +306,7 @@ def write_learnability(study: StudyRun) -> None:
     from intersection_adapt.harness.study import learnability as ln
 
     cfg = load_scenario(study.scenario).learnability_study
-    runs = ln.all_runs(study.out, cfg, study.seeds)
+    runs = ln.all_runs(study.out, cfg)
     if not runs:
         return
     screen = ln.screen_runs(study.out, cfg, study.seeds)

@@ -135,13 +135,18 @@ def choose(screen: dict[str, list[LearnRun]], cfg: LearnabilityStudyConfig) -> l
     return sorted(order, key=by_accuracy)[: cfg.carried]
 
 
-def all_runs(root: Path, cfg: LearnabilityStudyConfig, seeds: Sequence[int]) -> list[LearnRun]:
-    """Every finished run of the study's folder, in the plan's order."""
+def all_runs(root: Path, cfg: LearnabilityStudyConfig) -> list[LearnRun]:
+    """Every finished run of the study's folder: variants in the table's order, then rules,
+    modes and the seeds found."""
     out = []
     variants = [(v, BaseKind.DQN) for v in cfg.variants]
     for v, base in [*variants, *((v, BaseKind.BC) for v in cfg.bc_variants)]:
         for gap in dict.fromkeys((cfg.screen_gap_px, *cfg.gaps_px)):
             for flags in dict.fromkeys((cfg.screen_mode, *cfg.modes)):
+                parent = (root / run_label(v, flags, gap, base, 0)).parent
+                seeds = sorted(
+                    int(p.name[4:]) for p in parent.glob("seed*") if p.name[4:].isdigit()
+                )
                 for s in seeds:
                     run = read_run(root, cfg, v, flags, gap, base, s)
                     if run is not None:
@@ -158,11 +163,15 @@ def to_csv(runs: Sequence[LearnRun]) -> str:
     return buf.getvalue()
 
 
-def to_markdown(runs: Sequence[LearnRun], cfg: LearnabilityStudyConfig, chosen) -> str:
+def to_markdown(
+    runs: Sequence[LearnRun], cfg: LearnabilityStudyConfig, chosen, q_errors=None
+) -> str:
     """The learnability table: per variant, rule and mode, the event count and median steps,
-    the test accuracy (median, range) and how many seeds reach the bar, and the median
-    frozen and collision shares."""
+    the test accuracy (median, range) and how many seeds reach the bar, the median frozen and
+    collision shares, and with ``q_errors`` (``{run folder: q_error_row}``) the median Q error
+    (MSE over both actions, scaled rewards) and greedy agreement against the truth."""
     bar = cfg.event_accuracy
+    q_cols = " | Q error (MSE) | agreement" if q_errors else ""
     lines = [
         f"Learnt: validation accuracy >= {bar:g} at {cfg.event_evaluations} consecutive "
         "evaluations (censored at the budget); test: the chosen network on the test block.",
@@ -170,8 +179,8 @@ def to_markdown(runs: Sequence[LearnRun], cfg: LearnabilityStudyConfig, chosen) 
         f"Chosen by the screen: {', '.join(Path(v).stem for v in chosen) or 'not yet'}.",
         "",
         "| variant | base | rule | mode | runs | learnt | median steps to learnt "
-        "| test accuracy, median (range) | test >= bar | frozen | collision |",
-        "|---|---|---:|---|---:|---:|---:|---|---:|---:|---:|",
+        f"| test accuracy, median (range) | test >= bar | frozen | collision{q_cols} |",
+        "|---|---|---:|---|---:|---:|---:|---|---:|---:|---:|" + ("---:|---:|" if q_errors else ""),
     ]
     cells: dict[tuple, list[LearnRun]] = {}
     for r in runs:
@@ -181,11 +190,119 @@ def to_markdown(runs: Sequence[LearnRun], cfg: LearnabilityStudyConfig, chosen) 
         dqn = base == BaseKind.DQN
         learnt = f"{sum(r.event_steps is not None for r in group)}/{len(group)}" if dqn else "-"
         steps = f"{censored_median(group):,.0f}" if dqn else "-"
-        lines.append(
+        row = (
             f"| {variant} | {base} | {gap:g} | {flags} | {len(group)} | {learnt} | {steps} "
             f"| {np.median(acc):.3f} ({min(acc):.3f}-{max(acc):.3f}) "
             f"| {sum(a >= bar for a in acc)}/{len(group)} "
             f"| {np.median([r.test_frozen for r in group]):.3f} "
             f"| {np.median([r.test_collision for r in group]):.3f} |"
         )
+        if q_errors:
+            found = [q_errors.get(run_label(variant, flags, gap, base, r.seed)) for r in group]
+            found = [f for f in found if f is not None]
+            mse = f"{np.median([f['mse'] for f in found]):.3f}" if found else "-"
+            agree = f"{np.nanmedian([f['agreement'] for f in found]):.3f}" if found else "-"
+            row += f" {mse} | {agree} |"
+        lines.append(row)
     return "\n".join(lines) + "\n"
+
+
+# --- the Q error of every run against a Monte-Carlo truth -----------------------------------
+
+TRUTH_DIR, Q_ERRORS = "truth", "q_errors.csv"  # in the study's folder
+TRUTH_SOURCES = ("expert", "perturbed", "random")  # whose episodes give the states
+TRUTH_SEED = 300  # Monte-Carlo run seeds (stream ``monte_carlo``): rule j's roll-outs use 300 + j
+
+
+@dataclass(frozen=True)
+class TruthDesign:
+    """The truth's sizes: ``states_per_source`` live states from the episodes of each of
+    ``TRUTH_SOURCES`` (the rule's expert, that expert perturbed with ``perturb_prob``, a
+    uniformly random policy) in evaluation block ``block``, each kept with ``keep_prob``;
+    roll-outs doubled from ``rollouts`` until a pair's standard error is below ``se_share``
+    of the rule's spread of values, at most ``max_rollouts`` (``ground_truth.estimate``)."""
+
+    block: int = 7
+    states_per_source: int = 300
+    keep_prob: float = 0.2
+    perturb_prob: float = 0.3
+    rollouts: int = 32
+    max_rollouts: int = 1024
+    se_share: float = 0.05
+
+
+def truth_path(root: Path, gap: float, flags: str) -> Path:
+    """A rule's truth seen in one mode: ``TRUTH_DIR/gapG-MODE.npz``."""
+    return root / TRUTH_DIR / f"gap{gap:g}-{flags}.npz"
+
+
+def build_truth(scenario, modes, design: TruthDesign = TruthDesign()):
+    """The expert's Monte-Carlo Q under ``scenario``'s rule at the states of
+    ``TRUTH_SOURCES``, seen in every mode of ``modes`` (raw inputs: a standardised learner's
+    are computed from them): ``{mode: GroundTruth}`` (one Q table, one observation each) and
+    the record's summary. The states do not depend on the mode: every source acts on the
+    scene's true state."""
+    from dataclasses import replace as swap
+
+    from intersection_adapt.harness import ground_truth as gt
+    from intersection_adapt.seeds import eval_seeds, stream_seed
+    from intersection_adapt.world import observation
+    from intersection_adapt.world.batched import BatchedCrossing
+
+    gap, gamma, ev = scenario.rule.gap_px, scenario.dqn.gamma, scenario.evaluation
+    raw = swap(scenario, observation=swap(scenario.observation, standardise=""))
+    parts, names = [], []
+    for j, name in enumerate(TRUTH_SOURCES):
+        rng = np.random.default_rng(stream_seed("monte_carlo", TRUTH_SEED - 1, j))
+        policy = {
+            "expert": gt.expert_policy(gap),
+            "perturbed": gt.perturbed_expert(gap, design.perturb_prob, rng),
+            "random": gt.random_policy(rng),
+        }[name]
+        seeds = eval_seeds(ev.seed_offset, design.block, 10_000)[j :: len(TRUTH_SOURCES)]
+        part = gt.sample_states(raw, policy, seeds, design.states_per_source, design.keep_prob, rng)
+        parts.append(part)
+        names += [name] * part.n
+    states = BatchedCrossing.concat(parts)
+    roll_seed = TRUTH_SEED + len(TRUTH_SOURCES)
+    seed_of = lambda idx: np.array([stream_seed("monte_carlo", roll_seed, int(i)) for i in idx])  # noqa: E731
+    est = gt.estimate(
+        states, gap, gamma, seed_of, design.rollouts, design.max_rollouts, design.se_share
+    )
+    tables = {}
+    for mode in modes:  # the same scenes, observed in each mode
+        states.scenario = raw.with_flags(mode)
+        states.obs_size = observation.size(states.scenario)
+        tables[str(mode)] = gt.GroundTruth(
+            obs=states.observe(),
+            source=np.array(names),
+            rules_px=np.array([gap]),
+            q=est.q[None],
+            se=est.se[None],
+            rollouts=est.rollouts[None],
+            expert_action=states.expert_actions(gap)[None],
+            spread=np.array([est.spread]),
+        )
+    summary = next(iter(tables.values())).describe(design.se_share)
+    return tables, {**summary, "design": asdict(design), "gamma": gamma}
+
+
+def q_error_row(run: LearnRun, root: Path, variant: str) -> dict[str, object]:
+    """One run's Q error against its rule's truth in its mode (``ground_truth.q_errors``:
+    the MSE over both actions, on the expert's action, the value and advantage parts and
+    the greedy agreement), its inputs standardised as its own scenario's."""
+    from dataclasses import replace as swap
+
+    from intersection_adapt.agents.checkpoints import load_dqn
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.harness import ground_truth as gt
+    from intersection_adapt.world.observation import standardise
+
+    table = gt.GroundTruth.load(truth_path(root, run.gap_px, run.flags))
+    scenario = load_scenario(variant).with_gap(run.gap_px).with_flags(run.flags)
+    table = swap(table, obs=standardise(table.obs, scenario))
+    folder = root / run_label(variant, run.flags, run.gap_px, run.base, run.seed)
+    errors = gt.q_errors(load_dqn(folder / "model.zip"), table)
+    tag = f"r{run.gap_px:g}"
+    keep = ("mse", "mse_expert", "value", "advantage", "agreement")
+    return {"run": str(folder.relative_to(root)), **{k: errors[f"{k}_{tag}"] for k in keep}}

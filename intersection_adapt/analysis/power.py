@@ -31,7 +31,7 @@ from intersection_adapt.analysis.survival import (
     two_level_means,
 )
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.curves import CurvePoint, from_csv
+from intersection_adapt.harness.curves import CurvePoint, from_csv, hold_window, robust_hold
 from intersection_adapt.harness.records import (
     BaseRecord,
     RunKey,
@@ -53,6 +53,9 @@ class PowerRules:
     alpha: float = 0.05  # a log-rank p below this is a difference
     far: float = 10.0  # "far faster": BC's median below DQN's divided by this
     min_reached: int = 5  # claim 3 needs this many runs per kind that reached the threshold
+    # steps to hold (docs/statistics.md, rule 1): the lower bound held for the evaluations
+    # covering this many env steps, ending at the event
+    hold_steps: int = 100_000
 
 
 @dataclass(frozen=True)
@@ -83,12 +86,15 @@ class PowerRun:
     unit: tuple = ()
 
     def event(self, key: str) -> int | None:
-        """``transfer[key]`` (``steps_to_reach`` or ``steps_to_settle``; None: never)."""
+        """``transfer[key]`` (``steps_to_reach``, ``steps_to_settle`` or, computed from the
+        curve by ``load_power``, ``steps_to_hold``; None: never)."""
         return self.transfer[key]
 
 
-def load_power(root: Path) -> list[PowerRun]:
-    """Every finished adaptation under ``root`` (any depth), in path order.
+def load_power(root: Path, hold_steps: int = PowerRules.hold_steps) -> list[PowerRun]:
+    """Every finished adaptation under ``root`` (any depth), in path order; each run's
+    ``steps_to_hold`` (docs/statistics.md, rule 1) computed from its curve, with its own
+    evaluation's episodes and lower bound.
 
     Raises:
         UsageError: a ``summary.json`` that is not an adaptation record.
@@ -103,6 +109,13 @@ def load_power(root: Path) -> list[PowerRun]:
             raise UsageError(
                 f"{relative_path(summary)}: not an adaptation record ({err})"
             ) from None
+        points = tuple(from_csv((summary.parent / "curve.csv").read_text()))
+        ev = data["settings"]["evaluation"]
+        window = hold_window(list(points), hold_steps)
+        held = robust_hold(
+            list(points), int(ev["curve_episodes"]), float(ev["settle_lower_bound"]), window
+        )
+        transfer = {**transfer, "steps_to_hold": held}
         runs.append(
             PowerRun(
                 flags=key.flags,
@@ -114,7 +127,7 @@ def load_power(root: Path) -> list[PowerRun]:
                 base=None if key.base == BaseKind.SCRATCH else data["base_sha256"],
                 budget=int(transfer["adapt_env_steps"]),
                 transfer=transfer,
-                points=tuple(from_csv((summary.parent / "curve.csv").read_text())),
+                points=points,
                 wall_s=float(data.get("wall_s", float("nan"))),
                 unit=_unit(key, float(transfer["source_gap_px"]), data.get("ensemble")),
             )
@@ -225,6 +238,17 @@ def _settled(r: PowerRun) -> float:
     return float(r.event("steps_to_settle") is not None)
 
 
+def _held(r: PowerRun) -> float:
+    return float(r.event("steps_to_hold") is not None)
+
+
+#: the event of "settles", its share, and the words of its times and share
+EVENTS = {
+    "steps_to_hold": (_held, "steps to hold", "share held"),
+    "steps_to_settle": (_settled, "steps to settle", "share settled"),
+}
+
+
 def _auc(r: PowerRun) -> float:
     return float(r.transfer["auc"])
 
@@ -237,6 +261,12 @@ class Judged:
     where: str
     measured: str
     verdict: Verdict
+    old: Verdict | None = None  # the verdict by the rule this one replaced (docs/statistics.md)
+
+    def verdict_text(self) -> str:
+        """The verdict, bold, with the old one beside it where there is one."""
+        old = "" if self.old is None else f" (old: {self.old})"
+        return f"**{self.verdict}**{old}"
 
 
 SETTLES = "Adapting from DQN settles above 90% sooner than from BC"
@@ -260,16 +290,23 @@ def km_text(km: KaplanMeier, scale: float = 1000.0, unit: str = "k") -> str:
 
 
 def settles_sooner(
-    runs: list[PowerRun], cell: tuple, cfg: ReportConfig, rules: PowerRules
+    runs: list[PowerRun],
+    cell: tuple,
+    cfg: ReportConfig,
+    rules: PowerRules,
+    event: str = "steps_to_hold",
 ) -> Judged | None:
-    """Claim 2. Holds: log-rank p < alpha with DQN sooner and the settled share's CI
-    (dqn - bc) above 0; does not hold: both say BC sooner; else inconclusive."""
+    """Claim 2, by ``event`` (steps to hold, docs/statistics.md rule 1; the old reading:
+    steps to settle). Holds: log-rank p < alpha with DQN sooner and the event's share CI
+    (dqn - bc) above 0; does not hold: both say BC sooner; else inconclusive. With the
+    default event, the old reading's verdict and numbers come beside it."""
     dqn, bc = cell_runs(runs, cell, BaseKind.DQN), cell_runs(runs, cell, BaseKind.BC)
     if not dqn or not bc:
         return None
-    td, tb = times(dqn, "steps_to_settle"), times(bc, "steps_to_settle")
+    shared, words, share_words = EVENTS[event]
+    td, tb = times(dqn, event), times(bc, event)
     p, way = logrank_p(td, tb), sooner(td, tb)
-    share = contrast_ci(groups(dqn, _settled), groups(bc, _settled), cfg)
+    share = contrast_ci(groups(dqn, shared), groups(bc, shared), cfg)
     if p < rules.alpha and way > 0 and share[1] > 0:
         verdict = Verdict.HOLDS
     elif p < rules.alpha and way < 0 and share[2] < 0:
@@ -277,11 +314,15 @@ def settles_sooner(
     else:
         verdict = Verdict.INCONCLUSIVE
     text = (
-        f"median steps to settle: dqn {km_text(kaplan_meier(td))}, bc "
-        f"{km_text(kaplan_meier(tb))}; log-rank p = {p:.3g}; share settled dqn - bc "
+        f"median {words}: dqn {km_text(kaplan_meier(td))}, bc "
+        f"{km_text(kaplan_meier(tb))}; log-rank p = {p:.3g}; {share_words} dqn - bc "
         f"{ci_text(share)}"
     )
-    return Judged(SETTLES, where(cell), text, verdict)
+    if event != "steps_to_hold":
+        return Judged(SETTLES, where(cell), text, verdict)
+    old = settles_sooner(runs, cell, cfg, rules, "steps_to_settle")
+    text += f"; old, from the end of the budget: {old.measured}"
+    return Judged(SETTLES, where(cell), text, verdict, old.verdict)
 
 
 def less_stable(
@@ -322,13 +363,16 @@ def beats_scratch(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> Judge
     if not dqn or not scratch:
         return None
     ci = contrast_ci(groups(dqn, _auc), groups(scratch, _auc), cfg)
-    ts = times(scratch, "steps_to_settle")
-    text = (
-        f"AUC dqn - scratch {ci_text(ci)}; log-rank p of steps to settle: dqn vs scratch "
-        f"{logrank_p(times(dqn, 'steps_to_settle'), ts):.3g}"
-    )
-    if bc:
-        text += f", bc vs scratch {logrank_p(times(bc, 'steps_to_settle'), ts):.3g}"
+    text = f"AUC dqn - scratch {ci_text(ci)}"
+    for event in ("steps_to_hold", "steps_to_settle"):  # the old reading second, labelled
+        ts = times(scratch, event)
+        label = "" if event == "steps_to_hold" else "old, "
+        text += (
+            f"; {label}log-rank p of {EVENTS[event][1]}: dqn vs scratch "
+            f"{logrank_p(times(dqn, event), ts):.3g}"
+        )
+        if bc:
+            text += f", bc vs scratch {logrank_p(times(bc, event), ts):.3g}"
     return Judged(BEATS, where(cell), text, ci_verdict(ci))
 
 
@@ -491,7 +535,8 @@ METRICS: tuple[tuple[str, Callable[[PowerRun], float], int], ...] = (
     ),
     ("final accuracy", lambda r: float(r.transfer["final_accuracy"]), 3),
     ("share reached 90%", _reached, 2),
-    ("share settled", _settled, 2),
+    ("share held", _held, 2),
+    ("old: share settled", _settled, 2),
     ("source-rule accuracy after", lambda r: float(r.transfer["source_accuracy_after"]), 3),
     ("forgetting (source rule)", _forgetting, 3),
     *((f"{w} per 1,000 training steps", _per_kilostep(o), 2) for o, w in OUTCOMES.items()),
@@ -510,21 +555,22 @@ def cell_table(
     lines = [
         f"#### {where(cell)}\n",
         "| kind | runs (bases) | bases that learnt their source rule | median steps to reach "
-        "90% | median steps to settle |",
-        "|---|---:|---:|---|---|",
+        "90% | median steps to hold | old: median steps to settle |",
+        "|---|---:|---:|---|---|---|",
     ]
     for k in kinds:
         n_bases = len({r.base for r in by[k]}) if k != BaseKind.SCRATCH else len(by[k])
         reach = km_text(kaplan_meier(times(by[k], "steps_to_reach")))
+        hold = km_text(kaplan_meier(times(by[k], "steps_to_hold")))
         settle = km_text(kaplan_meier(times(by[k], "steps_to_settle")))
         learnt = learnt_text(by[k], bases)
-        lines.append(f"| {k} | {len(by[k])} ({n_bases}) | {learnt} | {reach} | {settle} |")
+        lines.append(f"| {k} | {len(by[k])} ({n_bases}) | {learnt} | {reach} | {hold} | {settle} |")
     pairs = list(itertools.combinations(kinds, 2))
     if pairs:
-        lines += ["", "| log-rank p (steps to settle) | p |", "|---|---:|"]
+        lines += ["", "| log-rank p | steps to hold | old: steps to settle |", "|---|---:|---:|"]
     for a, b in pairs:
-        p = logrank_p(times(by[a], "steps_to_settle"), times(by[b], "steps_to_settle"))
-        lines.append(f"| {a} vs {b} | {p:.3g} |")
+        p = [logrank_p(times(by[a], e), times(by[b], e)) for e in EVENTS]
+        lines.append(f"| {a} vs {b} | {p[0]:.3g} | {p[1]:.3g} |")
     lines += [
         "",
         "| metric | " + " | ".join(str(k) for k in kinds) + " |",
@@ -627,7 +673,7 @@ def to_markdown(
     ablation's tables."""
     judged = judge(runs, bases, cfg, rules or PowerRules())
     lines = ["| claim | where | measured | verdict |", "|---|---|---|---|"]
-    lines += [f"| {j.claim} | {j.where} | {j.measured} | **{j.verdict}** |" for j in judged]
+    lines += [f"| {j.claim} | {j.where} | {j.measured} | {j.verdict_text()} |" for j in judged]
     flagged = unlearnt_text(runs, bases)
     tables = [bases_table(bases)] if bases else []
     tables += [cell_table(runs, c, cfg, bases) + (extras or {}).get(c, "") for c in cells(runs)]

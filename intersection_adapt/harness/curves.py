@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -27,6 +28,8 @@ COLUMNS = (
     "frozen",
     "mean_return",
 )
+
+Z_95 = 1.959963984540054  # the standard normal's 97.5% quantile
 
 
 @dataclass(frozen=True)
@@ -160,6 +163,46 @@ def settle(points: list[CurvePoint], threshold: float) -> CurvePoint | None:
             break
         found = p
     return found
+
+
+def wilson(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion ``k / n`` (95% by default)."""
+    if n <= 0:
+        return float("nan"), float("nan")
+    p = k / n
+    denom = 1 + z**2 / n
+    centre = (p + z**2 / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
+    # exactly 0 at k = 0 and 1 at k = n (the formula leaves a rounding error of ~1e-18 there)
+    low = 0.0 if k == 0 else max(0.0, centre - half)
+    high = 1.0 if k == n else min(1.0, centre + half)
+    return low, high
+
+
+def lower_bounds(points: list[CurvePoint], episodes: int) -> np.ndarray:
+    """The Wilson lower bound of each curve point's accuracy over ``episodes`` episodes."""
+    return np.array([wilson(round(p.accuracy * episodes), episodes)[0] for p in points])
+
+
+def robust_hold(points: list[CurvePoint], episodes: int, bound: float, window: int) -> int | None:
+    """Env steps at the first evaluation ending ``window`` consecutive ones whose Wilson
+    lower bounds are at least ``bound`` (docs/statistics.md, rule 1): a stopping time, known
+    from the curve up to it; None if there is no such run of evaluations."""
+    streak = 0
+    for p, ok in zip(points, lower_bounds(points, episodes) >= bound, strict=True):
+        streak = streak + 1 if ok else 0
+        if streak >= window:
+            return int(p.steps)
+    return None
+
+
+def hold_window(points: list[CurvePoint], hold_steps: int) -> int:
+    """The evaluations covering ``hold_steps`` env steps at the curve's evaluation interval
+    (its first two points' distance), at least 1."""
+    if len(points) < 2:
+        return 1
+    every = points[1].steps - points[0].steps
+    return max(1, round(hold_steps / every)) if every > 0 else 1
 
 
 def summarise(points: list[CurvePoint], threshold: float) -> dict[str, object]:

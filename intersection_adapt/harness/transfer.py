@@ -8,35 +8,13 @@ interval, so that one lucky or unlucky evaluation cannot decide "reached" or "se
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from intersection_adapt.harness.curves import CurvePoint
+from intersection_adapt.harness.curves import CurvePoint, lower_bounds, wilson
 from intersection_adapt.harness.records import RunSummary, TransferMetrics, read_record
-
-Z_95 = 1.959963984540054  # the standard normal's 97.5% quantile
-
-
-def wilson(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion ``k / n`` (95% by default)."""
-    if n <= 0:
-        return float("nan"), float("nan")
-    p = k / n
-    denom = 1 + z**2 / n
-    centre = (p + z**2 / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
-    # exactly 0 at k = 0 and 1 at k = n (the formula leaves a rounding error of ~1e-18 there)
-    low = 0.0 if k == 0 else max(0.0, centre - half)
-    high = 1.0 if k == n else min(1.0, centre + half)
-    return low, high
-
-
-def lower_bounds(points: list[CurvePoint], episodes: int) -> np.ndarray:
-    """The Wilson lower bound of each curve point's accuracy over ``episodes`` episodes."""
-    return np.array([wilson(round(p.accuracy * episodes), episodes)[0] for p in points])
 
 
 def robust_reach(points: list[CurvePoint], episodes: int, bound: float) -> int | None:

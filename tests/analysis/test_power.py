@@ -64,7 +64,10 @@ def _run(
         "training_outcomes": {"safe": 10, "collision": collisions},
     }
     record = {
-        "settings": {"observation": {"flags": flags}},
+        "settings": {
+            "observation": {"flags": flags},
+            "evaluation": {"curve_episodes": 200, "settle_lower_bound": 0.85},
+        },
         "gap_px": target,
         "regime": regime,
         "seed": seed,
@@ -172,7 +175,7 @@ def test_the_contrast_is_a_minus_b() -> None:
 )
 def test_dqn_settles_sooner_than_bc(tmp_path: Path, dqn: dict, bc: dict, expected) -> None:
     _cell(tmp_path, dqn, bc, {})
-    got = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES)
+    got = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES, "steps_to_settle")
     assert got.verdict == expected and got.where == "paper, 80 -> 160 px"
 
 
@@ -180,8 +183,36 @@ def test_settling_sooner_needs_the_share_too(tmp_path: Path) -> None:
     """Both kinds settle in every run, DQN at 20k and BC at 60k: the log-rank says DQN
     sooner but the shares settled by the budget are equal, so not "holds"."""
     _cell(tmp_path, {"settle": 20_000}, {"settle": 60_000}, {})
-    got = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES)
+    got = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES, "steps_to_settle")
     assert got.verdict == Verdict.INCONCLUSIVE and "log-rank p = " in got.measured
+
+
+def test_claim_2_reads_steps_to_hold_from_the_curves_with_the_old_reading_beside(
+    tmp_path: Path,
+) -> None:
+    """DQN's curves hold 0.95 for the 10 evaluations of 100k steps (ending at 100k), BC's
+    never reach it: holds by steps to hold. The records' old settle event says the
+    opposite (BC settles at 100k, DQN never): the old verdict, beside, is "does not hold"."""
+    high = {"accuracies": (0.5, *([0.95] * 10))}
+    _cell(tmp_path, {**high}, {"accuracies": (0.5,) * 11, "settle": 100_000}, {})
+    runs = power.load_power(tmp_path)
+    assert {r.event("steps_to_hold") for r in runs if r.kind == BaseKind.DQN} == {100_000}
+    assert {r.event("steps_to_hold") for r in runs if r.kind == BaseKind.BC} == {None}
+    got = power.settles_sooner(runs, CELL, CFG, RULES)
+    assert (got.verdict, got.old) == (Verdict.HOLDS, Verdict.FAILS)
+    assert got.verdict_text() == "**holds** (old: does not hold)"
+    assert "median steps to hold: dqn 100k" in got.measured
+    assert "old, from the end of the budget: median steps to settle" in got.measured
+
+
+def test_a_hold_needs_the_whole_window_where_one_last_evaluation_settled(tmp_path: Path) -> None:
+    """Nine evaluations at 0.95 ending at the budget: settled by the end (the old event),
+    not held (10 needed): a run stopped there has not shown it holds."""
+    late = {"accuracies": (0.5, 0.5, *([0.95] * 9)), "settle": 20_000}
+    _run(tmp_path, "a/dqn/seed0", "dqn", 0, base="d0", **late)
+    (run,) = power.load_power(tmp_path)
+    assert run.event("steps_to_settle") == 20_000 and run.event("steps_to_hold") is None
+    assert power.load_power(tmp_path, hold_steps=90_000)[0].event("steps_to_hold") == 100_000
 
 
 def test_the_direction_is_by_medians_or_by_the_share_beyond_them() -> None:
@@ -278,14 +309,16 @@ def test_a_cell_table_gives_the_medians_log_ranks_and_bootstrap_rows(tmp_path: P
     assert "#### paper, 80 -> 160 px" in text
     # every run at one step: the survival's CI is undefined past it, so the median's upper
     # bound is "beyond" (survival.kaplan_meier bounds an undefined CI by [0, 1])
+    never = "beyond [beyond, beyond] (0/4)"  # the curves (0.3, 0.5, 0.7) never hold
     assert (
-        "| dqn | 4 (2) | 0 of 2 (2 unknown) | 30k [30k, beyond] (4/4) | 40k [40k, beyond] (4/4) |"
-        in text
+        f"| dqn | 4 (2) | 0 of 2 (2 unknown) | 30k [30k, beyond] (4/4) | {never} "
+        "| 40k [40k, beyond] (4/4) |" in text
     )
     assert (
-        "| bc | 4 (2) | 0 of 2 (2 unknown) | 50k [50k, beyond] (4/4) | "
-        "beyond [beyond, beyond] (0/4) |" in text
+        f"| bc | 4 (2) | 0 of 2 (2 unknown) | 50k [50k, beyond] (4/4) | {never} | {never} |" in text
     )
+    assert "| log-rank p | steps to hold | old: steps to settle |" in text
+    assert "| share held | 0.00 [0.00, 0.00] |" in text
     assert "| scratch | 4 (4) | – | beyond [beyond, beyond] (0/4) |" in text
     assert "| collisions per 1,000 training steps | 0.50 [0.50, 0.50] | 0.00 [0.00, 0.00] |" in text
     assert "| forgetting (source rule) | 0.250 [0.250, 0.250] | – | – |" in text

@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.stats import binomtest
 
-from intersection_adapt.harness.curves import CurvePoint
+from intersection_adapt.harness.curves import CurvePoint, hold_window, robust_hold
 from intersection_adapt.harness.transfer import (
     auc,
     base_env_steps,
@@ -217,3 +217,42 @@ def test_auc_of_curves_with_a_repeated_or_a_one_step_end() -> None:
 def test_wilson_is_exactly_one_at_k_equal_n_where_the_formula_falls_short() -> None:
     # at n = 10 the formula's upper bound is 1 - 1e-16: the bound at k = n is exactly 1
     assert wilson(10, 10)[1] == 1.0 and wilson(13, 13)[1] == 1.0
+
+
+def test_hold_needs_the_window_of_consecutive_evaluations_and_ends_it() -> None:
+    points = _curve([0.95, 0.95, 0.5, 0.95, 0.95, 0.95, 0.2])
+    assert robust_hold(points, 200, 0.85, 3) == 5000  # the window's end, not its start
+    assert robust_hold(points, 200, 0.85, 4) is None
+    assert robust_hold(points, 200, 0.85, 1) == 0
+    assert robust_settle(points, 200, 0.85) is None  # the old event: gone by the last point
+    assert hold_window(_curve([0.0] * 5, every=10_000), 100_000) == 10
+    assert hold_window(_curve([0.0]), 100_000) == 1
+
+
+@given(
+    st.lists(st.integers(170, 200), min_size=1, max_size=40),
+    st.integers(1, 6),
+    st.integers(0, 39),
+)
+def test_cutting_a_curve_later_never_changes_a_hold_it_already_had(counts, window, cut) -> None:
+    """Rule 1's property: ``steps_to_hold`` is a stopping time. For every budget cut after
+    the event, the cut curve has the same event; the old settle event has no such property
+    (some cut changes it, over these curves: the test's witness)."""
+    points = _curve([k / 200 for k in counts])
+    full = robust_hold(points, 200, 0.85, window)
+    cut = min(cut, len(points) - 1)
+    shorter = robust_hold(points[: cut + 1], 200, 0.85, window)
+    if full is not None and full <= points[cut].steps:
+        assert shorter == full
+    elif full is None:
+        assert shorter is None
+    else:  # the cut comes before the event: the shorter curve has not seen it
+        assert shorter is None
+
+
+def test_the_old_settle_event_is_not_a_stopping_time() -> None:
+    """The witness the property test's docstring names: cut later, settle moves."""
+    points = _curve([0.95, 0.95, 0.95, 0.5, 0.95])
+    assert robust_settle(points[:3], 200, 0.85) == 0
+    assert robust_settle(points, 200, 0.85) == 4000
+    assert robust_hold(points[:3], 200, 0.85, 2) == robust_hold(points, 200, 0.85, 2) == 1000

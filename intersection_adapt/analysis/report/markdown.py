@@ -284,7 +284,11 @@ def power_section(request: ReportRequest, inputs: ReportInputs, figures: dict, r
     return [
         f"## The patient family at power (`{request.power}`)\n",
         "Issue 22's claims, each by its rule in docs/family.md (\"The transfer study at "
-        'power"), written before the runs. Times to reach and to settle at 90% are '
+        'power"), written before the runs. Claim 2 and the log-rank tests read steps to '
+        "hold (the lower bound at or above 0.85 for the evaluations covering 100k steps, "
+        "ending there: an event that does not look past the budget; docs/statistics.md, "
+        "rule 1), with the old reading, steps to settle (from the end of the budget), beside "
+        'it, labelled "old". Times to reach, hold and settle at 90% are '
         "Kaplan-Meier medians with 95% CIs (events / runs; a run that never got there is "
         'censored at its budget; "beyond": past the data); the tables\' CIs are two-level '
         "bootstrap CIs (bases, then retraining seeds within each base). Claim 1 reads the "

@@ -171,6 +171,15 @@ def relapses(points: list[CurvePoint], threshold: float) -> int:
     return sum(1 for p in points[first + 1 :] if p.accuracy < threshold)
 
 
+def relapse_rate(points: list[CurvePoint], threshold: float) -> float | None:
+    """Relapses per evaluation of exposure: ``relapses`` over the evaluations after the
+    first one at or above ``threshold`` (None: no exposure, never reached or reached at the
+    last evaluation; docs/statistics.md, rule 3)."""
+    first = next((i for i, p in enumerate(points) if p.accuracy >= threshold), len(points))
+    exposure = len(points) - first - 1
+    return None if exposure <= 0 else relapses(points, threshold) / exposure
+
+
 def load_crossing(root: Path) -> CrossingResults:
     """Every ``seedS/NAME/summary.json`` under ``root``, with its ``curve.csv``."""
     runs: dict[str, dict[int, dict]] = {}

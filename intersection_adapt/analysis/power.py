@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from intersection_adapt.analysis.claims import ReportConfig, ci_text, relapses
+from intersection_adapt.analysis.claims import ReportConfig, ci_text, relapse_rate, relapses
 from intersection_adapt.analysis.dose import verdict as ci_verdict
 from intersection_adapt.analysis.family import HEADLINE_REGIME
 from intersection_adapt.analysis.survival import (
@@ -328,21 +328,49 @@ def settles_sooner(
 def less_stable(
     runs: list[PowerRun], cell: tuple, cfg: ReportConfig, rules: PowerRules
 ) -> Judged | None:
-    """Claim 3. Relapses per run that reached the threshold, bc - dqn: CI above 0 holds,
-    below 0 does not hold; otherwise, or fewer than ``min_reached`` runs of a kind reached,
-    inconclusive."""
+    """Claim 3, by relapses per evaluation of exposure after first reaching the threshold
+    (docs/statistics.md, rule 3), bc - dqn: CI above 0 holds, below 0 does not hold;
+    otherwise, or fewer than ``min_reached`` runs of a kind with exposure, inconclusive. The
+    old reading (relapses per run that reached) beside it, with its verdict."""
     both = {k: cell_runs(runs, cell, k) for k in (BaseKind.BC, BaseKind.DQN)}
     if not all(both.values()):
         return None
+    threshold = cfg.target_accuracy
+    old_text, old = _relapses_per_run(both, cfg, rules)
+
+    def rate(r: PowerRun) -> float:
+        return float(relapse_rate(list(r.points), threshold))
+
+    exposed = {
+        k: [r for r in v if relapse_rate(list(r.points), threshold) is not None]
+        for k, v in both.items()
+    }
+    counts = {k: len(v) for k, v in exposed.items()}
+    if min(counts.values()) < rules.min_reached:
+        text = f"runs exposed after reaching 90%: bc {counts[BaseKind.BC]}, dqn "
+        text += f"{counts[BaseKind.DQN]} (too few); old: {old_text}"
+        return Judged(STABLE, where(cell), text, Verdict.INCONCLUSIVE, old)
+    ci = contrast_ci(groups(exposed[BaseKind.BC], rate), groups(exposed[BaseKind.DQN], rate), cfg)
+    bc, dqn = ([rate(r) for r in exposed[k]] for k in (BaseKind.BC, BaseKind.DQN))
+    text = (
+        f"relapses per evaluation after first reaching 90%: bc {np.mean(bc):.3f} ({len(bc)} "
+        f"runs), dqn {np.mean(dqn):.3f} ({len(dqn)}); bc - dqn {ci_text(ci, 3)}; "
+        f"old: {old_text}"
+    )
+    return Judged(STABLE, where(cell), text, ci_verdict(ci), old)
+
+
+def _relapses_per_run(both: dict, cfg: ReportConfig, rules: PowerRules) -> tuple[str, Verdict]:
+    """The old claim 3: relapses per run that reached the threshold, bc - dqn (its text
+    and verdict)."""
     per_kind = {k: [r for r in v if _reached(r)] for k, v in both.items()}
     counts = {k: len(v) for k, v in per_kind.items()}
     if min(counts.values()) < rules.min_reached:
         text = f"runs that reached 90%: bc {counts[BaseKind.BC]}, dqn {counts[BaseKind.DQN]}"
-        return Judged(STABLE, where(cell), text + " (too few)", Verdict.INCONCLUSIVE)
-    threshold = cfg.target_accuracy
+        return text + " (too few)", Verdict.INCONCLUSIVE
 
     def relapsed(r: PowerRun) -> float:
-        return float(relapses(list(r.points), threshold))
+        return float(relapses(list(r.points), cfg.target_accuracy))
 
     ci = contrast_ci(
         groups(per_kind[BaseKind.BC], relapsed), groups(per_kind[BaseKind.DQN], relapsed), cfg
@@ -352,7 +380,7 @@ def less_stable(
         f"relapses per run that reached 90%: bc {np.mean(bc):.2f} ({len(bc)} runs), dqn "
         f"{np.mean(dqn):.2f} ({len(dqn)}); bc - dqn {ci_text(ci)}"
     )
-    return Judged(STABLE, where(cell), text, ci_verdict(ci))
+    return text, ci_verdict(ci)
 
 
 def beats_scratch(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> Judged | None:

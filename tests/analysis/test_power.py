@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from intersection_adapt.analysis import power
-from intersection_adapt.analysis.claims import ReportConfig
+from intersection_adapt.analysis.claims import ReportConfig, relapse_rate
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, to_csv
 from intersection_adapt.harness.records import file_sha256
@@ -248,8 +248,27 @@ def test_stability_with_too_few_runs_that_reached_is_inconclusive(tmp_path: Path
     _cell(tmp_path / "more", {}, {"reach": 0, "accuracies": (0.95, 0.5)}, {}, bases=1)
     got = power.less_stable(power.load_power(tmp_path), CELL, CFG, RULES)
     assert got.verdict == Verdict.INCONCLUSIVE and got.measured.startswith(
-        "runs that reached 90%: bc 4, dqn 20"
+        "runs exposed after reaching 90%: bc 4, dqn 20 (too few); old: runs that reached 90%: "
+        "bc 4, dqn 20 (too few)"
     )
+
+
+def test_relapses_are_read_per_evaluation_of_exposure_with_the_old_count_beside(
+    tmp_path: Path,
+) -> None:
+    """DQN reaches 90% at once and relapses twice in 10 evaluations (0.2 each), BC reaches it
+    late and relapses once in 2 (0.5): per run BC relapses less (old: does not hold), per
+    evaluation of exposure more (holds)."""
+    dqn = (0.95, 0.5, 0.5, *([0.95] * 8))
+    bc = (*([0.5] * 8), 0.95, 0.5, 0.95)
+    assert relapse_rate(_points(list(dqn)), 0.9) == pytest.approx(0.2)
+    assert relapse_rate(_points(list(bc)), 0.9) == pytest.approx(0.5)
+    assert relapse_rate(_points([0.5, 0.95]), 0.9) is None  # reached at the last: no exposure
+    _cell(tmp_path, {"reach": 0, "accuracies": dqn}, {"reach": 80_000, "accuracies": bc}, {})
+    got = power.less_stable(power.load_power(tmp_path), CELL, CFG, RULES)
+    assert (got.verdict, got.old) == (Verdict.HOLDS, Verdict.FAILS)
+    assert "bc 0.500 (20 runs), dqn 0.200 (20); bc - dqn 0.300 [0.300, 0.300]" in got.measured
+    assert "old: relapses per run that reached 90%: bc 1.00 (20 runs), dqn 2.00" in got.measured
 
 
 @pytest.mark.parametrize(

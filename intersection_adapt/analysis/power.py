@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from scipy import stats
 
+from intersection_adapt.analysis import clustered
 from intersection_adapt.analysis.claims import ReportConfig, ci_text, relapse_rate, relapses
 from intersection_adapt.analysis.dose import verdict as ci_verdict
 from intersection_adapt.analysis.family import HEADLINE_REGIME
@@ -56,6 +58,9 @@ class PowerRules:
     # steps to hold (docs/statistics.md, rule 1): the lower bound held for the evaluations
     # covering this many env steps, ending at the event
     hold_steps: int = 100_000
+    # rule 2: the permutation test's design and the power the detectable effect is for
+    permutation: clustered.Permutation = field(default_factory=clustered.Permutation)
+    power: float = 0.8
 
 
 @dataclass(frozen=True)
@@ -262,6 +267,9 @@ class Judged:
     measured: str
     verdict: Verdict
     old: Verdict | None = None  # the verdict by the rule this one replaced (docs/statistics.md)
+    # rule 2's base-level test: (side a's groups of runs, side b's, the statistic, the
+    # contrast's bootstrap CI); None: no test (too few runs, or claim 1)
+    test: tuple | None = field(default=None, repr=False, compare=False)
 
     def verdict_text(self) -> str:
         """The verdict, bold, with the old one beside it where there is one."""
@@ -322,7 +330,26 @@ def settles_sooner(
         return Judged(SETTLES, where(cell), text, verdict)
     old = settles_sooner(runs, cell, cfg, rules, "steps_to_settle")
     text += f"; old, from the end of the budget: {old.measured}"
-    return Judged(SETTLES, where(cell), text, verdict, old.verdict)
+    test = (by_base(dqn), by_base(bc), _logrank_statistic, share)
+    return Judged(SETTLES, where(cell), text, verdict, old.verdict, test)
+
+
+def _logrank_statistic(a: list[PowerRun], b: list[PowerRun]) -> float:
+    """The log-rank statistic of steps to hold, side a against side b (0: no events)."""
+    ta, tb = times(a, "steps_to_hold"), times(b, "steps_to_hold")
+    if not ta.observed.any() and not tb.observed.any():
+        return 0.0
+    with np.errstate(all="ignore"):
+        value = float(stats.logrank(x=ta.censored_data(), y=tb.censored_data()).statistic)
+    return 0.0 if np.isnan(value) else value
+
+
+def by_base(runs: list[PowerRun]) -> list[list[PowerRun]]:
+    """The runs as rule 2's units: one group per base, a scratch run a group of its own."""
+    out: dict[object, list[PowerRun]] = {}
+    for i, r in enumerate(runs):
+        out.setdefault(r.base if r.base is not None else (BaseKind.SCRATCH, i), []).append(r)
+    return list(out.values())
 
 
 def less_stable(
@@ -357,7 +384,12 @@ def less_stable(
         f"runs), dqn {np.mean(dqn):.3f} ({len(dqn)}); bc - dqn {ci_text(ci, 3)}; "
         f"old: {old_text}"
     )
-    return Judged(STABLE, where(cell), text, ci_verdict(ci), old)
+
+    def difference(a: list[PowerRun], b: list[PowerRun]) -> float:
+        return float(np.mean([rate(r) for r in a]) - np.mean([rate(r) for r in b]))
+
+    test = (by_base(exposed[BaseKind.BC]), by_base(exposed[BaseKind.DQN]), difference, ci)
+    return Judged(STABLE, where(cell), text, ci_verdict(ci), old, test)
 
 
 def _relapses_per_run(both: dict, cfg: ReportConfig, rules: PowerRules) -> tuple[str, Verdict]:
@@ -401,7 +433,13 @@ def beats_scratch(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> Judge
         )
         if bc:
             text += f", bc vs scratch {logrank_p(times(bc, event), ts):.3g}"
-    return Judged(BEATS, where(cell), text, ci_verdict(ci))
+
+    def difference(a: list[PowerRun], b: list[PowerRun]) -> float:
+        return float(np.mean([_auc(r) for r in a]) - np.mean([_auc(r) for r in b]))
+
+    test = (by_base(dqn), by_base(scratch), difference, ci)
+    verdict = ci_verdict(ci)
+    return Judged(BEATS, where(cell), text, verdict, verdict, test)
 
 
 @dataclass(frozen=True)
@@ -529,13 +567,54 @@ def judge(
     out = []
     for flags, source in sorted({(b.flags, b.source_px) for b in bases}):
         out.append(learns_far_faster(bases, flags, source, rules))
+    family = []
     for cell in cells(runs):
-        out += [
+        family += [
             settles_sooner(runs, cell, cfg, rules),
             less_stable(runs, cell, cfg, rules),
             beats_scratch(runs, cell, cfg),
         ]
-    return [j for j in out if j is not None]
+    family = [j for j in family if j is not None]
+    return [j for j in out if j is not None] + with_bases_as_units(family, rules)
+
+
+def with_bases_as_units(family: list[Judged], rules: PowerRules) -> list[Judged]:
+    """Rule 2 (docs/statistics.md) over one family of claims: each claim's base-level
+    permutation p (1 for a claim without a test), Holm's step-down at ``rules.alpha``; a
+    "holds" or "does not hold" stands only where Holm rejects, else the claim is
+    inconclusive with its reason; every claim's text gains its base-level p, Holm's
+    threshold, the smallest p its design can give and its minimum detectable effect."""
+    design = rules.permutation
+    ps = [
+        1.0 if j.test is None else clustered.permutation_p(j.test[0], j.test[1], j.test[2], design)
+        for j in family
+    ]
+    rejected = clustered.holm(ps, rules.alpha)
+    first = rules.alpha / max(len(family), 1)
+    out = []
+    for i, (j, p, reject) in enumerate(zip(family, ps, rejected, strict=True)):
+        if j.test is None:
+            out.append(j)
+            continue
+        a, b, _, ci = j.test
+        least = clustered.smallest_p(len(a), len(b), design)
+        threshold = clustered.holm_threshold(ps, rules.alpha, i)
+        se = (ci[2] - ci[1]) / (2 * 1.959963984540054)
+        effect = clustered.detectable(se, first, rules.power)
+        shown = f"{effect:.3g}" if se > 0 else "undefined (no spread)"
+        text = (
+            f"{j.measured}; bases as the unit ({len(a)} against {len(b)}): p = {p:.3g}, "
+            f"Holm's threshold {threshold:.3g}, smallest attainable p {least:.3g}, "
+            f"detectable effect {shown}"
+        )
+        verdict = j.verdict
+        if verdict in (Verdict.HOLDS, Verdict.FAILS) and not reject:
+            verdict = Verdict.INCONCLUSIVE
+        if verdict is Verdict.INCONCLUSIVE and not reject:
+            why = "cannot decide at this design" if least > first else "not rejected by Holm"
+            text += f" ({why})"
+        out.append(replace(j, measured=text, verdict=verdict))
+    return out
 
 
 def _forgetting(r: PowerRun) -> float:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from intersection_adapt.analysis import power
+from intersection_adapt.analysis import clustered, power
 from intersection_adapt.analysis.claims import ReportConfig, relapse_rate
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, to_csv
@@ -467,3 +467,79 @@ def test_a_cell_flags_the_bases_that_have_not_learnt_their_rule(tmp_path: Path) 
     assert "Flagged" in text
     assert "| dqn | paper | 80 px | 0.950 / 0.850* | 1 of 2 |" in text
     assert "| bc | paper | 80 px | 0.950 / 0.910 | 2 of 2 |" in text
+
+
+def test_holm_steps_down_as_worked_by_hand() -> None:
+    """m = 4, alpha 0.05: 0.01 <= 0.0125, 0.015 <= 0.0167, 0.03 > 0.025 stops; 0.04 kept."""
+    assert clustered.holm([0.03, 0.01, 0.04, 0.015], 0.05) == [False, True, False, True]
+    assert clustered.holm_threshold([0.03, 0.01, 0.04, 0.015], 0.05, 0) == pytest.approx(0.025)
+    assert clustered.holm([0.2], 0.05) == [False]
+
+
+def test_the_permutation_test_moves_whole_groups_and_counts_every_split() -> None:
+    """Sides of 2 groups against 2: 6 splits; the observed one and its mirror are the most
+    extreme, so p = 2/6; moving runs one by one (4 against 4 single runs) gives 2/70."""
+    a, b = [[3.0, 3.0], [3.0, 3.0]], [[0.0, 0.0], [0.0, 0.0]]
+
+    def mean_difference(x, y):
+        return float(np.mean(x) - np.mean(y))
+
+    assert clustered.permutation_p(a, b, mean_difference) == pytest.approx(2 / 6)
+    singles = [[v] for g in a for v in g], [[v] for g in b for v in g]
+    assert clustered.permutation_p(*singles, mean_difference) == pytest.approx(2 / 70)
+    assert clustered.smallest_p(2, 2) == pytest.approx(2 / 6)
+    assert clustered.smallest_p(5, 5) == pytest.approx(2 / 252)
+    assert clustered.smallest_p(5, 20) == pytest.approx(1 / 20_001)  # random splits
+    random = clustered.Permutation(max_exact=1, draws=999)
+    assert clustered.permutation_p(*singles, mean_difference, random) == pytest.approx(
+        2 / 70, abs=0.012
+    )
+
+
+def test_a_planted_base_effect_is_small_over_runs_and_not_over_bases() -> None:
+    """Two of five DQN bases are good (their 4 seeds each at 0.9), the rest and every BC
+    base at 0.5: over runs moved one by one (20 against 20) p = 0.0033; with the bases as
+    units 2 of 10 groups are high, p = 2 * C(8, 3) / C(10, 5) = 0.44; a "holds" by the
+    run-level reading becomes inconclusive, not rejected by Holm even in a family of one."""
+
+    def mean_difference(x, y):
+        return float(np.mean(x) - np.mean(y))
+
+    dqn = [[0.9] * 4] * 2 + [[0.5] * 4] * 3
+    bc = [[0.5] * 4] * 5
+    runs_dqn, runs_bc = [[v] for g in dqn for v in g], [[v] for g in bc for v in g]
+    assert clustered.permutation_p(runs_dqn, runs_bc, mean_difference) < 0.005
+    assert clustered.permutation_p(dqn, bc, mean_difference) == pytest.approx(2 * 56 / 252)
+    claim = power.Judged(
+        "planted",
+        "x",
+        "run-level: holds",
+        Verdict.HOLDS,
+        Verdict.HOLDS,
+        (dqn, bc, mean_difference, (0.16, 0.05, 0.27)),
+    )
+    (judged,) = power.with_bases_as_units([claim], RULES)
+    assert (judged.verdict, judged.old) == (Verdict.INCONCLUSIVE, Verdict.HOLDS)
+    assert "p = 0.444" in judged.measured and "(not rejected by Holm)" in judged.measured
+
+
+def test_a_design_of_5_bases_against_5_cannot_decide_18_claims_before_any_run() -> None:
+    """The power study's claims 2 and 3: 252 splits, smallest p 0.0079 above Holm's first
+    threshold 0.05 / 18; 7 bases against 7 could (5.8e-4)."""
+    first = RULES.alpha / 18
+    assert clustered.smallest_p(5, 5) > first
+    assert clustered.smallest_p(7, 7) < first
+
+
+def test_claims_of_an_undecidable_design_say_so_whatever_the_runs_show(tmp_path: Path) -> None:
+    """DQN's curves hold and BC's never do in every run (claim 2 holds by rule 1), but
+    with 5 bases against 5 in a family of 18 the verdict is "cannot decide at this design"."""
+    _cell(tmp_path, {"accuracies": (0.5, *([0.95] * 10))}, {"accuracies": (0.5,) * 11}, {})
+    claim = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES)
+    assert claim.verdict == Verdict.HOLDS
+    filler = [power.Judged("other", "x", "y", Verdict.INCONCLUSIVE)] * 17
+    judged = power.with_bases_as_units([claim, *filler], RULES)[0]
+    assert judged.verdict == Verdict.INCONCLUSIVE
+    assert "p = 0.00794" in judged.measured and "(cannot decide at this design)" in judged.measured
+    alone = power.with_bases_as_units([claim], RULES)[0]  # a family of one: 0.0079 < 0.05
+    assert alone.verdict == Verdict.HOLDS

@@ -288,7 +288,10 @@ def power_section(request: ReportRequest, inputs: ReportInputs, figures: dict, r
         "hold (the lower bound at or above 0.85 for the evaluations covering 100k steps, "
         "ending there: an event that does not look past the budget; docs/statistics.md, "
         "rule 1), with the old reading, steps to settle (from the end of the budget), beside "
-        'it, labelled "old". Times to reach, hold and settle at 90% are '
+        'it, labelled "old". Claims 2-4 are one family of 18: each is tested with the '
+        "bases as the unit (a permutation of whole bases) and Holm's correction decides "
+        "whether its verdict stands (rule 2); the old verdict, by the rules as first "
+        "written, is beside each. Times to reach, hold and settle at 90% are "
         "Kaplan-Meier medians with 95% CIs (events / runs; a run that never got there is "
         'censored at its budget; "beyond": past the data); the tables\' CIs are two-level '
         "bootstrap CIs (bases, then retraining seeds within each base). Claim 1 reads the "

@@ -212,6 +212,7 @@ class Batch:
     rewards: th.Tensor
     dones: th.Tensor
     discounts: th.Tensor | None = None  # (K, B, 1): gamma**steps of n-step returns
+    demo: th.Tensor | None = None  # (K, B, 1): 1 where an expert episode collected it
 
 
 class StackedReplay:
@@ -229,15 +230,18 @@ class StackedReplay:
         self.actions = np.zeros((k, capacity), np.int64)
         self.rewards = np.zeros((k, capacity), np.float32)
         self.dones = np.zeros((k, capacity), np.float32)
+        self.demo = np.zeros((k, capacity), np.float32)
         self.pos, self.size = 0, 0
 
-    def add(self, obs, next_obs, actions, rewards, dones) -> None:
-        """Store ``n`` transitions per member (arrays ``(K, n, ...)``), overwriting the oldest."""
+    def add(self, obs, next_obs, actions, rewards, dones, demo=None) -> None:
+        """Store ``n`` transitions per member (arrays ``(K, n, ...)``), overwriting the oldest;
+        ``demo`` ``(K, n)``: which an expert episode collected (None: none)."""
         n = obs.shape[1]
         self.per_add = n
         rows = (self.pos + np.arange(n)) % self.capacity
         self.obs[:, rows], self.next_obs[:, rows] = obs, next_obs
         self.actions[:, rows], self.rewards[:, rows], self.dones[:, rows] = actions, rewards, dones
+        self.demo[:, rows] = 0.0 if demo is None else demo
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.capacity, self.size + n)
 
@@ -277,6 +281,7 @@ class StackedReplay:
             rewards=th.from_numpy(np.ascontiguousarray(rewards, np.float32)[..., None]),
             dones=th.from_numpy(self.dones[rows, last][..., None]),
             discounts=discounts,
+            demo=th.from_numpy(self.demo[rows, idx][..., None]),
         )
 
 
@@ -364,6 +369,7 @@ class EnsembleDQN:
         # the network evaluated and saved (``DQNConfig.evaluate_target``)
         self.evaluated = self.target if dqn.evaluate_target else self.q
         self.n_steps = dqn.n_steps
+        self.margin_weight, self.margin = float(dqn.margin_weight), float(dqn.margin)
         if dqn.dueling and any(m.policy.optimizer.state for m in models):
             raise EnsembleMismatch("a dueling head trains from a fresh network (no Adam state)")
         self.adam = _adam_of(models, self.q.parameters())
@@ -457,10 +463,26 @@ class EnsembleDQN:
             else:
                 losses, slope = error.square(), 2 * error
             grad_q = th.zeros_like(acts[-1]).scatter_(1, index, slope / b)
+            if self.margin_weight and batch.demo is not None:
+                losses = losses + self._margin(acts[-1], index, batch.demo, grad_q, b)
         self.q.gradients(acts, grad_q)
         clip_per_member(self.q.parameters(), self.models[0].max_grad_norm)
         self.adam.step()
         return losses.sum() / (b * self.k)
+
+    def _margin(self, q, index, demo, grad_q, b: int) -> th.Tensor:
+        """DQfD's large-margin loss of each transition, ``(K, 1, B)`` (0 off demonstrations),
+        its gradient in ``q^T`` ``(K, A, B)`` added into ``grad_q``: ``+w / B`` at the
+        action with the largest margin-raised value, ``-w / B`` at the expert's."""
+        demo = demo.transpose(1, 2)  # (K, 1, B)
+        raised = q + self.margin
+        raised.scatter_(1, index, q.gather(1, index))  # no margin on the expert's action
+        top = raised.argmax(dim=1, keepdim=True)
+        loss = (raised.gather(1, top) - q.gather(1, index)) * demo * self.margin_weight
+        weight = demo * (self.margin_weight / b)
+        grad_q.scatter_add_(1, top, weight)
+        grad_q.scatter_add_(1, index, -weight)
+        return loss
 
     def train(self, gradient_steps: int) -> None:
         """``gradient_steps`` updates of every member, each on a fresh sample of its buffer."""
@@ -489,7 +511,9 @@ class EnsembleDQN:
         every = max(first.target_update_interval // self.n, 1)
         scale = self.scenario.rewards.scale
         k, n = self.k, self.n
+        expert = BEHAVIOURS.index(Behaviour.EXPERT)
         while self.num_timesteps < total_steps:
+            demo = (self.behaviours() == expert).astype(np.float32)  # (K, n), before any end
             actions = self.act()
             out = self.sim.step(actions)
             self.num_timesteps += n
@@ -503,6 +527,7 @@ class EnsembleDQN:
                 actions.reshape(k, n),
                 rewards.reshape(k, n),
                 dones.reshape(k, n).astype(np.float32),
+                demo,
             )
             if dones.any():
                 self._episodes_ended(np.flatnonzero(dones), out["outcome"])

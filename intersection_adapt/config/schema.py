@@ -261,6 +261,12 @@ class DQNConfig(Checked):
     # saved Q-network: with ``tau`` < 1, an exponential average of the online network)
     dueling: bool = False
     evaluate_target: bool = False
+    # DQfD's large-margin loss on demonstrations (Hester et al., AAAI 2018; ensemble path
+    # only): on every replayed transition an expert episode collected, ``margin_weight``
+    # times ``max_a [Q(s, a) + margin * (a != a_E)] - Q(s, a_E)`` is added to the TD loss
+    # (0: off), so the expert's action is pushed ``margin`` above the other one
+    margin_weight: float = checked(0.0, at_least(0))
+    margin: float = checked(0.8, positive)
     fused_adam: bool = True  # torch's fused CPU Adam kernel (the same update, one pass)
 
     def check(self) -> None:
@@ -268,8 +274,10 @@ class DQNConfig(Checked):
             raise ValueError(f"'net_arch' must list positive layer sizes, not {self.net_arch}")
 
     def ensemble_only(self) -> list[str]:
-        """The settings on that SB3's own loop cannot train (``dueling``, ``evaluate_target``)."""
-        return [name for name in ("dueling", "evaluate_target") if getattr(self, name)]
+        """The settings on that SB3's own loop cannot train (``dueling``, ``evaluate_target``,
+        ``margin_weight``)."""
+        names = ("dueling", "evaluate_target", "margin_weight")
+        return [name for name in names if getattr(self, name)]
 
 
 @dataclass(frozen=True)

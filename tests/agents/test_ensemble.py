@@ -443,3 +443,52 @@ def test_evaluate_target_saves_the_averaged_network_and_the_sb3_loop_refuses_it(
         single.set_regime("policy", sc.rule.gap_px, sc)
         with pytest.raises(UsageError, match="ensemble path only"):
             single.learn(100)
+
+
+def test_the_demonstration_margin_is_autograds_dqfd_loss_on_expert_transitions_only() -> None:
+    """One update's gradients with ``margin_weight`` 0.5 equal autograd's of the TD loss plus
+    0.5 * mean over the batch of ``demo * (max_a [Q + 0.8 (a != a_E)] - Q(s, a_E))``; without
+    demonstrations in the batch the update is the plain one, and the replay remembers which
+    transitions expert episodes collected."""
+    import copy
+
+    sc = _with_dqn(SMOKE, margin_weight=0.5)
+    m = new_dqn(make_vec_env(sc), sc, 0, stream="dqn_train")
+    m.set_regime("random+expert", sc.rule.gap_px, sc)
+    ens = EnsembleDQN([m], sc, [0], "dqn_train")
+    (batch,) = _batches(1, 1, reward_scale=0.2)
+    batch.demo = (th.arange(64) % 3 == 0).float().reshape(1, 64, 1)
+    plain = copy.deepcopy(ens)
+    params = [p.detach().clone().requires_grad_() for p in ens.q.parameters()]
+    ens.adam.step = plain.adam.step = lambda: None
+    ens.update(batch)
+
+    def q_of(p, obs):
+        w0, b0, w1, b1 = p
+        h = th.relu(th.bmm(obs, w0.transpose(1, 2)) + b0.transpose(1, 2))
+        return th.bmm(h, w1.transpose(1, 2)) + b1.transpose(1, 2)
+
+    with th.no_grad():
+        nxt = q_of([p.detach() for p in ens.target.parameters()], batch.next_obs)
+        target = batch.rewards + (1 - batch.dones) * 0.99 * nxt.max(2, keepdim=True).values
+    q = q_of(params, batch.obs)
+    chosen = q.gather(2, batch.actions)
+    raised = q + 0.8 * (1 - th.nn.functional.one_hot(batch.actions[..., 0], 2).float())
+    margin = (raised.max(2, keepdim=True).values - chosen) * batch.demo
+    loss = th.nn.functional.smooth_l1_loss(chosen, target) + 0.5 * margin.mean()
+    loss.backward()
+    th.nn.utils.clip_grad_norm_(params, SMOKE.dqn.max_grad_norm)
+    for mine, theirs in zip(ens.q.parameters(), params, strict=True):
+        th.testing.assert_close(mine.grad, theirs.grad, atol=1e-6, rtol=1e-5)
+    plain.margin_weight = 0.0
+    plain.update(batch)
+    assert not th.allclose(plain.q.parameters()[0].grad, ens.q.parameters()[0].grad)
+    batch.demo = th.zeros_like(batch.demo)
+    again = copy.deepcopy(plain)
+    again.margin_weight = 0.5
+    again.update(batch), plain.update(batch)
+    for a, b in zip(again.q.parameters(), plain.q.parameters(), strict=True):
+        th.testing.assert_close(a.grad, b.grad)
+    ens.learn(600)  # random+expert: every other episode is the expert's
+    stored = ens.replay.demo[0, : ens.replay.size]
+    assert 0 < stored.mean() < 1 and set(np.unique(stored)) == {0.0, 1.0}

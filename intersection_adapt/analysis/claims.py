@@ -25,6 +25,7 @@ from intersection_adapt.analysis.stats import (
     prob_improvement_ci,
     spearman_ci,
 )
+from intersection_adapt.analysis.survival import Times, total_time_text
 from intersection_adapt.errors import UsageError
 from intersection_adapt.harness.curves import CurvePoint, from_csv
 from intersection_adapt.harness.records import read_record
@@ -429,6 +430,22 @@ def crossing_dqn_beats_scratch(c: CrossingResults, cfg: ReportConfig) -> Measure
     return fewer_is_better(
         what, ("DQN base", a), (str(BaseKind.SCRATCH), b), iqm, 0, "DQN sooner", cfg
     )
+
+
+def crossing_total_time(c: CrossingResults) -> str:
+    """Rule 7 (docs/statistics.md) beside "starting from the trained DQN helps": the DQN
+    base's training steps plus its adaptations' median steps to settle, against scratch's."""
+    seeds, budget = c.adapt_seeds(), c.budget()
+
+    def event_times(base: str) -> Times:
+        events = [c.runs[f"adapt-{base}"][s]["curve"]["steps_to_settle"] for s in seeds]
+        return Times.of(events, [budget] * len(events))
+
+    steps = float(np.median([c.runs["adapt-dqn"][s]["transfer"]["base_env_steps"] for s in seeds]))
+    text = total_time_text(
+        steps, event_times(BaseKind.DQN), event_times(BaseKind.SCRATCH), "settle"
+    )
+    return f'Beside "starting from the trained DQN helps" (docs/statistics.md, rule 7): {text}.\n'
 
 
 def q_error_pairs(c: CrossingResults) -> tuple[np.ndarray, np.ndarray, list[str]]:

@@ -29,6 +29,7 @@ from intersection_adapt.analysis.survival import (
     Times,
     kaplan_meier,
     logrank_p,
+    total_time_text,
     two_level_bootstrap,
     two_level_means,
 )
@@ -437,6 +438,9 @@ def beats_scratch(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> Judge
     def difference(a: list[PowerRun], b: list[PowerRun]) -> float:
         return float(np.mean([_auc(r) for r in a]) - np.mean([_auc(r) for r in b]))
 
+    steps = float(np.median([float(r.transfer["base_env_steps"]) for r in dqn]))
+    hold = ("steps_to_hold", "hold")
+    text += "; " + total_time_text(steps, times(dqn, hold[0]), times(scratch, hold[0]), hold[1])
     test = (by_base(dqn), by_base(scratch), difference, ci)
     verdict = ci_verdict(ci)
     return Judged(BEATS, where(cell), text, verdict, verdict, test)

@@ -144,3 +144,24 @@ def two_level_bootstrap(
     a = (1 - level) / 2
     pooled = float(np.concatenate([np.asarray(g, dtype=float) for g in groups]).mean())
     return pooled, float(np.quantile(boots, a)), float(np.quantile(boots, 1 - a))
+
+
+def total_time_text(
+    base_steps: float, base: Times, scratch: Times, event: str, names=("DQN base", "scratch")
+) -> str:
+    """Total time (docs/statistics.md, rule 7): the base's own training steps plus its
+    adaptations' Kaplan-Meier median steps to ``event``, against scratch's median; which is
+    sooner, or why it cannot tell."""
+    km_b, km_s = kaplan_meier(base), kaplan_meier(scratch)
+    head = f"total time to {event} (the base's {base_steps:,.0f} training steps counted): "
+    if km_b.median is None:
+        return head + f"{names[0]} beyond its data: cannot tell"
+    total = base_steps + km_b.median
+    text = head + f"{names[0]} {total:,.0f}, {names[1]} "
+    if km_s.median is not None:
+        sooner = names[1] if km_s.median < total else names[0]
+        return text + f"{km_s.median:,.0f}: {sooner} sooner"
+    budget = float(scratch.steps.max())
+    if budget >= total:
+        return text + f"beyond {budget:,.0f}: {names[0]} sooner"
+    return text + f"beyond its {budget:,.0f} steps, which end before that: cannot tell"

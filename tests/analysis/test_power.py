@@ -53,6 +53,7 @@ def _run(
     transfer = {
         "source_gap_px": source,
         "adapt_env_steps": BUDGET,
+        "base_env_steps": None if kind == "scratch" else 50_000,
         "steps_to_reach": reach,
         "steps_to_settle": settle,
         "auc": auc,

@@ -106,3 +106,25 @@ def test_the_two_level_mean_of_curves_is_the_mean_of_each_point() -> None:
     np.testing.assert_allclose(curves[:, 1] - curves[:, 0], 1.0)
     with pytest.raises(ValueError, match="one shape"):
         two_level_means([np.zeros((1, 2)), np.zeros((1, 3))], np.random.default_rng(0), 10)
+
+
+def test_total_time_counts_the_bases_training_and_says_when_it_cannot_tell() -> None:
+    """Rule 7: base 100 training steps + its median 30 = 130 against scratch's median; a
+    scratch median beyond a budget that covers the base's total is later; a budget that
+    ends before it, or a base beyond its data, cannot tell."""
+    from intersection_adapt.analysis.survival import Times, total_time_text
+
+    base = Times.of([20, 30, 40], [200] * 3)
+    assert total_time_text(100, base, Times.of([50, 60, 70], [200] * 3), "hold").endswith(
+        "DQN base 130, scratch 60: scratch sooner"
+    )
+    assert total_time_text(100, base, Times.of([150, 160, 170], [200] * 3), "hold").endswith(
+        "scratch 160: DQN base sooner"
+    )
+    never = Times.of([None] * 3, [200] * 3)
+    assert total_time_text(100, base, never, "hold").endswith("scratch beyond 200: DQN base sooner")
+    short = Times.of([None] * 3, [120] * 3)
+    assert "which end before that: cannot tell" in total_time_text(100, base, short, "hold")
+    assert total_time_text(100, never, short, "hold").endswith(
+        "DQN base beyond its data: cannot tell"
+    )

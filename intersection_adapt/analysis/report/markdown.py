@@ -8,7 +8,13 @@ from pathlib import Path
 
 from intersection_adapt import provenance
 from intersection_adapt.analysis import family, power
-from intersection_adapt.analysis.claims import ADAPT_BASES, Claim, Measurement, ci_text
+from intersection_adapt.analysis.claims import (
+    ADAPT_BASES,
+    Claim,
+    Measurement,
+    ci_text,
+    crossing_total_time,
+)
 from intersection_adapt.analysis.dose import combined_verdict
 from intersection_adapt.analysis.report.inputs import ONE_COMMIT, ReportInputs, ReportRequest
 from intersection_adapt.analysis.report.measure import (
@@ -246,6 +252,7 @@ def render(
         claims_table(measured.claims),
         "## The crossing, in numbers\n",
         crossing_tables(measured.crossing, inputs),
+        crossing_total_time(inputs.crossing),
         *(f"![{name}]({rel}/{name})\n" for name in figures["crossing"]),
         "The grid's tables and figures are in `results/grid/` (see docs/grid.md).\n",
         *dose_section(request, inputs, figures["dose"], rel),

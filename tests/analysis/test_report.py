@@ -385,3 +385,45 @@ def test_the_header_names_each_folder_read_and_the_power_study_only_once_it_has_
     after = markdown.sources(request, SimpleNamespace(power_runs=("a run",)))
     assert before == [folders["grid"], folders["crossing_dose"]]
     assert after == before + [folders[n] for n in ("power", "power_bases", "power_calibration")]
+
+
+def test_the_readmes_caveat_says_what_the_shipped_results_say() -> None:
+    """Every number and count in README's caveat paragraph is recomputed from the shipped
+    results (issue 41, item 8): the power study's runs, bases per kind, the cells where the
+    DQN base beats scratch and where DQN settles sooner than BC, whether scratch is sooner in
+    total time somewhere, the dose study's bases per direction and its truth's states, and
+    that no base learnt the 160 px rule."""
+    import re
+
+    from intersection_adapt.analysis import power
+    from intersection_adapt.analysis.claims import ReportConfig
+    from intersection_adapt.vocab import BaseKind, Verdict
+
+    root = Path(__file__).resolve().parents[2]
+    readme = (root / "README.md").read_text()
+    caveat = readme[readme.index("Three caveats.") :].split("\n\n")[0].replace("\n", " ")
+    runs = power.load_power(root / "results" / "family")
+    bases = power.load_bases(root / "checkpoints" / "family-v2" / "bases")
+    judged = power.judge(runs, bases, ReportConfig(resamples=200), power.PowerRules())
+    beats = [j for j in judged if j.claim == power.BEATS]
+    sooner = [j for j in judged if j.claim == power.SETTLES]
+    per_kind = {  # distinct bases of a kind in a headline cell
+        len({r.base for r in power.cell_runs(runs, cell, k)})
+        for cell in power.cells(runs)
+        for k in (BaseKind.DQN, BaseKind.BC)
+    }
+    words = {6: "six"}
+    assert f"{len(runs)} runs" in caveat and per_kind == {5} and "5 bases a kind" in caveat
+    all_hold = all(j.verdict == Verdict.HOLDS for j in beats)
+    assert all_hold and f"in all {words[len(beats)]} cells" in caveat
+    assert any("scratch sooner" in j.measured for j in beats) and "not in total time" in caveat
+    assert not any(j.verdict == Verdict.HOLDS for j in sooner)
+    assert "settles no sooner than BC in any" in caveat
+    assert not any(b.learnt for b in bases if b.source_px == 160)
+    assert "no base learnt the 160 px rule" in caveat
+    dose = root / "results" / "crossing-dose"
+    count = int(re.search(r"(\d+) crossing bases a direction", caveat).group(1))
+    for cell in json.loads((dose / "dose.json").read_text())["results"].values():
+        assert sum(cell["mse_q"]["n_per_kind"].values()) == count
+    truth = json.loads((dose / "80-160" / "ground-truth" / "summary.json").read_text())
+    assert f"{truth['states']}-state Monte-Carlo truth" in caveat

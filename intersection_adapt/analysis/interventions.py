@@ -98,6 +98,54 @@ def effect_ci(
     return _bca(value, samples, statistic, seed, resamples)
 
 
+def per_base_effect(cell_cost: np.ndarray, cell_base: np.ndarray, cell_dose: np.ndarray):
+    """Rule 4 (docs/statistics.md): the mean over bases of each base's own effect, the
+    least-squares slope of its cells' costs on their doses times its own dose range
+    (``cell_cost`` ``(..., n_cells)``; bases whose doses do not vary are left out; NaN if
+    none vary)."""
+    c = np.asarray(cell_cost, dtype=float)
+    effects = []
+    for b in dict.fromkeys(cell_base.tolist()):
+        m = cell_base == b
+        d = cell_dose[m].astype(float)
+        centred = d - d.mean()
+        if not (centred**2).sum():
+            continue
+        own = c[..., m] - c[..., m].mean(axis=-1, keepdims=True)
+        slope = (own * centred).sum(axis=-1) / (centred**2).sum()
+        effects.append(slope * (d.max() - d.min()))
+    return np.mean(effects, axis=0) if effects else np.full(c.shape[:-1], np.nan)
+
+
+def per_base_effect_ci(
+    dose, cost, base, budget: float, seed: int = 0, resamples: int = 2000
+) -> tuple[float, float, float]:
+    """(effect, low, high) of rule 4 as a share of the budget: ``per_base_effect`` with its
+    two-level bootstrap 95% percentile CI (bases drawn with replacement, then the runs of
+    each drawn (base, dose) cell with replacement)."""
+    dose, cost, base = np.asarray(dose, float), np.asarray(cost, float), np.asarray(base)
+    run_cell, cell_base, cell_dose = _cells(base, dose)
+    means = _cell_means(cost, run_cell, len(cell_base))
+    value = float(per_base_effect(means, cell_base, cell_dose) / budget)
+    bases = list(dict.fromkeys(cell_base.tolist()))
+    cells_of = {b: np.flatnonzero(cell_base == b) for b in bases}
+    runs_of = [cost[run_cell == k] for k in range(len(cell_base))]
+    rng = np.random.default_rng(seed)
+    draws = np.empty(resamples)
+    for i in range(resamples):
+        picked = rng.integers(0, len(bases), len(bases))
+        costs, owners, doses = [], [], []
+        for j, g in enumerate(picked):
+            for k in cells_of[bases[g]]:
+                runs = runs_of[k]
+                costs.append(runs[rng.integers(0, len(runs), len(runs))].mean())
+                owners.append(j)  # a base drawn twice counts as two bases
+                doses.append(cell_dose[k])
+        draws[i] = per_base_effect(np.array(costs), np.array(owners), np.array(doses)) / budget
+    low, high = np.nanquantile(draws, [0.025, 0.975])
+    return value, float(low), float(high)
+
+
 def _bca(value: float, samples, statistic, seed: int, resamples: int) -> tuple[float, float, float]:
     """(value, low, high): ``statistic``'s 95% BCa CI over runs resampled within each of
     ``samples`` (one sample per cell); ``value`` itself when no cell has run-to-run spread
@@ -171,11 +219,13 @@ class LadderResult:
     mean_dose: list[float]
     mean_cost: list[float]  # share of the budget
     base_censored: float  # share of the untouched base's runs that never settled
-    effect: tuple[float, float, float]  # share of the budget over the ladder, with its CI
+    effect: tuple[float, float, float]  # rule 4: the mean base's own effect, two-level CI
     permutation_p: float
     verdict: Verdict
     n_bases: int
     runs_per_level: int
+    old_effect: tuple[float, float, float] = (np.nan, np.nan, np.nan)  # the pooled-range one
+    old_verdict: Verdict | None = None
 
 
 def analyse_ladder(
@@ -187,7 +237,8 @@ def analyse_ladder(
     at_base = level == BASE_LEVEL[Ladder(ladder)]
     base_censored = float(np.asarray(censored, bool)[at_base].mean())
     direction = DIRECTION[Ladder(ladder)]
-    effect = effect_ci(dose, cost, base, budget, seed, resamples)
+    old = effect_ci(dose, cost, base, budget, seed, resamples)
+    effect = per_base_effect_ci(dose, cost, base, budget, seed, resamples)
     p = within_base_permutation(dose, cost, base, direction, seed, max(resamples, 999) * 5)
     levels = sorted(set(level.tolist()))
     return LadderResult(
@@ -202,6 +253,8 @@ def analyse_ladder(
         ladder_verdict(effect, p, direction, base_censored),
         len(set(np.asarray(base).tolist())),
         int(at_base.sum()) // len(set(np.asarray(base).tolist())),
+        old,
+        ladder_verdict(old, p, direction, base_censored),
     )
 
 
@@ -426,16 +479,19 @@ def to_markdown(results: InterventionResults, source: str) -> str:
         f'Interventions on the Q error of `{source}` (rules: docs/dose.md, "Interventions").',
         "",
         "| cell | ladder | levels | mean dose per level | mean cost per level (share of the "
-        "budget) | effect over the ladder [95% BCa] | permutation p | verdict |",
-        "|---|---|---|---|---|---|---:|---|",
+        "budget) | effect per base over its own ladder [95% two-level] | old: effect over the "
+        "pooled dose range [95% BCa] | permutation p | verdict |",
+        "|---|---|---|---|---|---|---|---:|---|",
     ]
     for r in results.ladders:
         effect = f"{r.effect[0]:+.3f} [{r.effect[1]:+.3f}, {r.effect[2]:+.3f}]"
+        old = f"{r.old_effect[0]:+.3f} [{r.old_effect[1]:+.3f}, {r.old_effect[2]:+.3f}]"
+        was = "" if r.old_verdict is None else f" (old: {r.old_verdict})"
         lines.append(
             f"| {r.cell} | {r.ladder} | {' / '.join(_num(v) for v in r.levels)} | "
             f"{' / '.join(_num(v) for v in r.mean_dose)} | "
-            f"{' / '.join(f'{v:.3f}' for v in r.mean_cost)} | {effect} | "
-            f"{r.permutation_p:.4f} | **{r.verdict}** |"
+            f"{' / '.join(f'{v:.3f}' for v in r.mean_cost)} | {effect} | {old} | "
+            f"{r.permutation_p:.4f} | **{r.verdict}**{was} |"
         )
     lines += ["", "| cell | head reset minus base (share of the budget) [95% BCa] |", "|---|---|"]
     lines += [

@@ -264,3 +264,20 @@ def test_the_dose_response_gives_each_bases_mean_per_level_by_hand(tmp_path) -> 
     assert np.mean([c[0] for c in curves.values()], axis=0) == pytest.approx(value.mean_dose)
     halved = iv.dose_response(runs, "160-80", Ladder.VALUE, 2.0)["base1"][1]
     assert halved == pytest.approx([c / 2 for c in costs])  # costs are shares of the budget
+
+
+def test_the_effect_is_each_bases_own_change_averaged_not_the_pooled_range() -> None:
+    """Rule 4 (docs/statistics.md): base A's doses 0 and 1 raise the cost by 1, base B's 0
+    and 3 by 3: each base's own effect is 1 and 3, their mean 2; the pooled-range effect is
+    the common slope 1 times the range over both, 3. The two-level CI resamples bases: it
+    spans the two bases' own effects."""
+    from intersection_adapt.analysis.interventions import effect_ci, per_base_effect_ci
+
+    dose = [0, 0, 1, 1, 0, 0, 3, 3]
+    cost = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 3.0, 3.0]
+    base = ["a", "a", "a", "a", "b", "b", "b", "b"]
+    value, low, high = per_base_effect_ci(dose, cost, base, budget=1.0, resamples=400)
+    assert value == pytest.approx(2.0) and low == pytest.approx(1.0) and high == pytest.approx(3.0)
+    assert effect_ci(dose, cost, base, budget=1.0)[0] == pytest.approx(3.0)
+    flat = per_base_effect_ci([0, 0, 0, 0], [1.0, 2.0, 3.0, 4.0], ["a"] * 4, 1.0, resamples=50)
+    assert np.isnan(flat[0])  # no base whose dose varies: no effect

@@ -7,7 +7,8 @@ truth's states (``harness/study/learnability.build_truth``), once, into
 ``STUDY/truth/gapG-MODE.npz`` with its record ``gapG.json``; then measures every finished
 run's Q error against its rule's truth in its mode (``STUDY/q_errors.csv``) and writes the
 table with them (``STUDY/learnability.md``, ``learnability.csv``). Rerun it as runs finish:
-the truth is kept, the rest is recomputed.
+the truth is kept, the rest is recomputed (a run whose ``model.zip`` is gone, as in a packed
+study under ``results/``, keeps the row it had).
 """
 
 from __future__ import annotations
@@ -57,7 +58,14 @@ def main(argv: list[str] | None = None) -> int:
             write_atomic(record, run_record(command, as_dict(scenario), **summary))
             print(f"truth of the {gap:g} px rule: {summary['states']} states")
         names = {Path(v).stem: v for v in (*cfg.variants, *cfg.bc_variants)}
-        rows = [ln.q_error_row(r, root, names[r.variant]) for r in runs]
+        before = ln.read_q_errors(root)
+        rows = []
+        for r in runs:  # a run whose model is gone keeps the row measured while it was there
+            label = ln.run_label(names[r.variant], r.flags, r.gap_px, r.base, r.seed)
+            if (root / label / "model.zip").is_file():
+                rows.append(ln.q_error_row(r, root, names[r.variant]))
+            elif label in before:
+                rows.append(before[label])
         text = io.StringIO()
         writer = csv.DictWriter(text, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()

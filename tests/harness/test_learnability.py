@@ -125,6 +125,10 @@ def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere
         "gap100.json",
     }
     assert "| Q error (MSE) | agreement |" in (out / ln.TABLE).read_text()
+    gone = out / "today/paper/gap80/dqn/seed0/model.zip"
+    gone.unlink()  # as in a packed study: its row stays
+    assert command.main([str(out), "--scenario", str(study)]) == 0
+    assert (out / ln.Q_ERRORS).read_text().splitlines() == q_rows
 
 
 SMALL_TRUTH = ln.TruthDesign(states_per_source=10, rollouts=2, max_rollouts=4)

@@ -306,3 +306,12 @@ def q_error_row(run: LearnRun, root: Path, variant: str) -> dict[str, object]:
     tag = f"r{run.gap_px:g}"
     keep = ("mse", "mse_expert", "value", "advantage", "agreement")
     return {"run": str(folder.relative_to(root)), **{k: errors[f"{k}_{tag}"] for k in keep}}
+
+
+def read_q_errors(root: Path) -> dict[str, dict[str, object]]:
+    """The rows of ``root``'s ``Q_ERRORS`` by run folder, numbers as floats ({} if none)."""
+    path = root / Q_ERRORS
+    if not path.is_file():
+        return {}
+    rows = csv.DictReader(io.StringIO(path.read_text()))
+    return {r["run"]: {k: (v if k == "run" else float(v)) for k, v in r.items()} for r in rows}

@@ -169,7 +169,8 @@ def to_markdown(
     """The learnability table: per variant, rule and mode, the event count and median steps,
     the test accuracy (median, range) and how many seeds reach the bar, the median frozen and
     collision shares, and with ``q_errors`` (``{run folder: q_error_row}``) the median Q error
-    (MSE over both actions, scaled rewards) and greedy agreement against the truth."""
+    (MSE over both actions, scaled rewards; DQN only: a BC network's outputs are no Q-values,
+    its row in ``Q_ERRORS`` is kept but not shown) and greedy agreement against the truth."""
     bar = cfg.event_accuracy
     q_cols = " | Q error (MSE) | agreement" if q_errors else ""
     lines = [
@@ -200,7 +201,7 @@ def to_markdown(
         if q_errors:
             found = [q_errors.get(run_label(variant, flags, gap, base, r.seed)) for r in group]
             found = [f for f in found if f is not None]
-            mse = f"{np.median([f['mse'] for f in found]):.3f}" if found else "-"
+            mse = f"{np.median([f['mse'] for f in found]):.3f}" if found and dqn else "-"
             agree = f"{np.nanmedian([f['agreement'] for f in found]):.3f}" if found else "-"
             row += f" {mse} | {agree} |"
         lines.append(row)

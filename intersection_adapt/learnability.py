@@ -57,15 +57,7 @@ def main(argv: list[str] | None = None) -> int:
             record = ln.truth_path(root, gap, "x").with_name(f"gap{gap:g}.json")
             write_atomic(record, run_record(command, as_dict(scenario), **summary))
             print(f"truth of the {gap:g} px rule: {summary['states']} states")
-        names = {Path(v).stem: v for v in (*cfg.variants, *cfg.bc_variants)}
-        before = ln.read_q_errors(root)
-        rows = []
-        for r in runs:  # a run whose model is gone keeps the row measured while it was there
-            label = ln.run_label(names[r.variant], r.flags, r.gap_px, r.base, r.seed)
-            if (root / label / "model.zip").is_file():
-                rows.append(ln.q_error_row(r, root, names[r.variant]))
-            elif label in before:
-                rows.append(before[label])
+        rows = ln.measure_q_errors(root, cfg, runs)
         text = io.StringIO()
         writer = csv.DictWriter(text, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from intersection_adapt.vocab import BaseKind
+
 CI_METHOD = "log-log"  # the survival curve's pointwise CI (bounded in [0, 1])
 
 
@@ -147,11 +149,12 @@ def two_level_bootstrap(
 
 
 def total_time_text(
-    base_steps: float, base: Times, scratch: Times, event: str, names=("DQN base", "scratch")
+    base_steps: float, base: Times, scratch: Times, event: str, names=("DQN base", None)
 ) -> str:
     """Total time (docs/statistics.md, rule 7): the base's own training steps plus its
     adaptations' Kaplan-Meier median steps to ``event``, against scratch's median; which is
     sooner, or why it cannot tell."""
+    names = (names[0], names[1] or str(BaseKind.SCRATCH))
     km_b, km_s = kaplan_meier(base), kaplan_meier(scratch)
     head = f"total time to {event} (the base's {base_steps:,.0f} training steps counted): "
     if km_b.median is None:

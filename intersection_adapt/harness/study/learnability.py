@@ -316,3 +316,17 @@ def read_q_errors(root: Path) -> dict[str, dict[str, object]]:
         return {}
     rows = csv.DictReader(io.StringIO(path.read_text()))
     return {r["run"]: {k: (v if k == "run" else float(v)) for k, v in r.items()} for r in rows}
+
+
+def measure_q_errors(root: Path, cfg: LearnabilityStudyConfig, runs: Sequence[LearnRun]):
+    """Every run's ``q_error_row``; a run whose ``model.zip`` is gone (a packed study) keeps
+    the row ``Q_ERRORS`` had for it, and one with neither is left out."""
+    names = {Path(v).stem: v for v in (*cfg.variants, *cfg.bc_variants)}
+    before, rows = read_q_errors(root), []
+    for r in runs:
+        label = run_label(names[r.variant], r.flags, r.gap_px, r.base, r.seed)
+        if (root / label / "model.zip").is_file():
+            rows.append(q_error_row(r, root, names[r.variant]))
+        elif label in before:
+            rows.append(before[label])
+    return rows

@@ -34,7 +34,13 @@ from intersection_adapt.analysis.survival import (
     two_level_means,
 )
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.curves import CurvePoint, from_csv, hold_window, robust_hold
+from intersection_adapt.harness.curves import (
+    Z_95,
+    CurvePoint,
+    from_csv,
+    hold_window,
+    robust_hold,
+)
 from intersection_adapt.harness.records import (
     BaseRecord,
     RunKey,
@@ -603,7 +609,7 @@ def with_bases_as_units(family: list[Judged], rules: PowerRules) -> list[Judged]
         a, b, _, ci = j.test
         least = clustered.smallest_p(len(a), len(b), design)
         threshold = clustered.holm_threshold(ps, rules.alpha, i)
-        se = (ci[2] - ci[1]) / (2 * 1.959963984540054)
+        se = (ci[2] - ci[1]) / (2 * Z_95)
         effect = clustered.detectable(se, first, rules.power)
         shown = f"{effect:.3g}" if se > 0 else "undefined (no spread)"
         text = (

@@ -149,12 +149,12 @@ def two_level_bootstrap(
 
 
 def total_time_text(
-    base_steps: float, base: Times, scratch: Times, event: str, names=("DQN base", None)
+    base_steps: float, base: Times, scratch: Times, event: str, names: tuple[str, str] | None = None
 ) -> str:
     """Total time (docs/statistics.md, rule 7): the base's own training steps plus its
     adaptations' Kaplan-Meier median steps to ``event``, against scratch's median; which is
     sooner, or why it cannot tell."""
-    names = (names[0], names[1] or str(BaseKind.SCRATCH))
+    names = names or ("DQN base", str(BaseKind.SCRATCH))
     km_b, km_s = kaplan_meier(base), kaplan_meier(scratch)
     head = f"total time to {event} (the base's {base_steps:,.0f} training steps counted): "
     if km_b.median is None:

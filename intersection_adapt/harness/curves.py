@@ -184,16 +184,22 @@ def lower_bounds(points: list[CurvePoint], episodes: int) -> np.ndarray:
     return np.array([wilson(round(p.accuracy * episodes), episodes)[0] for p in points])
 
 
-def robust_hold(points: list[CurvePoint], episodes: int, bound: float, window: int) -> int | None:
-    """Env steps at the first evaluation ending ``window`` consecutive ones whose Wilson
-    lower bounds are at least ``bound`` (docs/statistics.md, rule 1): a stopping time, known
-    from the curve up to it; None if there is no such run of evaluations."""
+def streak_end(points, ok, window: int) -> int | None:
+    """Env steps at the first of ``points`` that ends ``window`` consecutive ones whose
+    ``ok`` (one flag per point) holds: a stopping time, known from the curve up to it; None
+    if there is no such run of points."""
     streak = 0
-    for p, ok in zip(points, lower_bounds(points, episodes) >= bound, strict=True):
-        streak = streak + 1 if ok else 0
+    for p, good in zip(points, ok, strict=True):
+        streak = streak + 1 if good else 0
         if streak >= window:
             return int(p.steps)
     return None
+
+
+def robust_hold(points: list[CurvePoint], episodes: int, bound: float, window: int) -> int | None:
+    """Env steps at the first evaluation ending ``window`` consecutive ones whose Wilson
+    lower bounds are at least ``bound`` (docs/statistics.md, rule 1); None if none does."""
+    return streak_end(points, lower_bounds(points, episodes) >= bound, window)
 
 
 def hold_window(points: list[CurvePoint], hold_steps: int) -> int:

@@ -178,7 +178,7 @@ def train_bcq(scenario: Scenario, seed: int, root: Path, command: str) -> dict:
         states,
         gap,
         scenario.dqn.gamma,
-        _seed_fn(BCQ_SEED + seed),
+        gt.rollout_seeds(BCQ_SEED + seed),
         cfg.bcq_rollouts,
         cfg.bcq_rollouts,
         1.0,
@@ -214,11 +214,6 @@ def train_bcq(scenario: Scenario, seed: int, root: Path, command: str) -> dict:
     return summary
 
 
-def _seed_fn(mc_seed: int):
-    """Roll-out index -> its traffic seed in stream ``monte_carlo`` of run ``mc_seed``."""
-    return lambda idx: np.array([stream_seed("monte_carlo", mc_seed, int(i)) for i in idx])
-
-
 def source_policy(name: str, scenario: Scenario, root: Path, rng: np.random.Generator):
     """The policy of a ground-truth source: ``expert``, ``target-expert``, ``random`` or a
     base's label (its greedy policy)."""
@@ -252,7 +247,7 @@ def build_ground_truth(scenario: Scenario, root: Path, out: RunDir, command: str
     gamma = scenario.dqn.gamma
     budget = (cfg.gt_rollouts, cfg.gt_max_rollouts, cfg.gt_se_share)
     estimates = [
-        gt.estimate(states, gap, gamma, _seed_fn(GT_SEED + j), *budget)
+        gt.estimate(states, gap, gamma, gt.rollout_seeds(GT_SEED + j), *budget)
         for j, gap in enumerate(rules)
     ]
     table = gt.GroundTruth(

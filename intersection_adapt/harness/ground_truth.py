@@ -25,10 +25,17 @@ from pathlib import Path
 import numpy as np
 
 from intersection_adapt.config import Scenario
+from intersection_adapt.seeds import stream_seed
 from intersection_adapt.world.batched import BatchedCrossing
 
 Policy = Callable[[BatchedCrossing, np.ndarray], np.ndarray]  # (scenes, observations) -> actions
 CHUNK_ROWS = 4096  # roll-outs simulated together (bounds memory; larger batches run slower)
+
+
+def rollout_seeds(mc_seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    """Roll-out index -> its traffic seed in stream ``monte_carlo`` of run ``mc_seed``
+    (``estimate``'s ``seed_of``)."""
+    return lambda idx: np.array([stream_seed("monte_carlo", mc_seed, int(i)) for i in idx])
 
 
 def expert_policy(gap_px: float) -> Policy:

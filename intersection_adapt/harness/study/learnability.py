@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from intersection_adapt.config import LearnabilityStudyConfig
-from intersection_adapt.harness.curves import CurvePoint, from_csv
+from intersection_adapt.harness.curves import CurvePoint, from_csv, streak_end
 from intersection_adapt.harness.records import read_record
 from intersection_adapt.harness.train import base_label
 from intersection_adapt.vocab import BaseKind
@@ -38,12 +38,7 @@ def event_step(points: Sequence[CurvePoint], accuracy: float, evaluations: int) 
     """The steps of the first evaluation ending ``evaluations`` consecutive ones at or above
     ``accuracy`` (None: no such run of evaluations) [env steps]. The evaluation at step 0
     (the untrained network) counts like any other."""
-    streak = 0
-    for p in points:
-        streak = streak + 1 if p.accuracy >= accuracy else 0
-        if streak >= evaluations:
-            return p.steps
-    return None
+    return streak_end(points, [p.accuracy >= accuracy for p in points], evaluations)
 
 
 @dataclass(frozen=True)
@@ -212,7 +207,9 @@ def to_markdown(
 
 TRUTH_DIR, Q_ERRORS = "truth", "q_errors.csv"  # in the study's folder
 TRUTH_SOURCES = ("expert", "perturbed", "random")  # whose episodes give the states
-TRUTH_SEED = 300  # Monte-Carlo run seeds (stream ``monte_carlo``): rule j's roll-outs use 300 + j
+#: Monte-Carlo run seeds (stream ``monte_carlo``): source j's sampling uses run 299, index j;
+#: every rule's roll-outs use run 303 (``TRUTH_SEED + len(TRUTH_SOURCES)``)
+TRUTH_SEED = 300
 
 
 @dataclass(frozen=True)
@@ -265,8 +262,7 @@ def build_truth(scenario, modes, design: TruthDesign = TruthDesign()):
         parts.append(part)
         names += [name] * part.n
     states = BatchedCrossing.concat(parts)
-    roll_seed = TRUTH_SEED + len(TRUTH_SOURCES)
-    seed_of = lambda idx: np.array([stream_seed("monte_carlo", roll_seed, int(i)) for i in idx])  # noqa: E731
+    seed_of = gt.rollout_seeds(TRUTH_SEED + len(TRUTH_SOURCES))
     est = gt.estimate(
         states, gap, gamma, seed_of, design.rollouts, design.max_rollouts, design.se_share
     )

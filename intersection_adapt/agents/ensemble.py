@@ -230,7 +230,7 @@ class StackedReplay:
         self.actions = np.zeros((k, capacity), np.int64)
         self.rewards = np.zeros((k, capacity), np.float32)
         self.dones = np.zeros((k, capacity), np.float32)
-        self.demo = np.zeros((k, capacity), np.float32)
+        self.demo: np.ndarray | None = None  # allocated by the first add that brings flags
         self.pos, self.size = 0, 0
 
     def add(self, obs, next_obs, actions, rewards, dones, demo=None) -> None:
@@ -241,7 +241,10 @@ class StackedReplay:
         rows = (self.pos + np.arange(n)) % self.capacity
         self.obs[:, rows], self.next_obs[:, rows] = obs, next_obs
         self.actions[:, rows], self.rewards[:, rows], self.dones[:, rows] = actions, rewards, dones
-        self.demo[:, rows] = 0.0 if demo is None else demo
+        if demo is not None:
+            if self.demo is None:
+                self.demo = np.zeros_like(self.rewards)
+            self.demo[:, rows] = demo
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.capacity, self.size + n)
 
@@ -281,7 +284,7 @@ class StackedReplay:
             rewards=th.from_numpy(np.ascontiguousarray(rewards, np.float32)[..., None]),
             dones=th.from_numpy(self.dones[rows, last][..., None]),
             discounts=discounts,
-            demo=th.from_numpy(self.demo[rows, idx][..., None]),
+            demo=None if self.demo is None else th.from_numpy(self.demo[rows, idx][..., None]),
         )
 
 
@@ -513,7 +516,8 @@ class EnsembleDQN:
         k, n = self.k, self.n
         expert = BEHAVIOURS.index(Behaviour.EXPERT)
         while self.num_timesteps < total_steps:
-            demo = (self.behaviours() == expert).astype(np.float32)  # (K, n), before any end
+            # which scenes an expert episode collects (K, n), read only by the margin loss
+            demo = (self.behaviours() == expert).astype(np.float32) if self.margin_weight else None
             actions = self.act()
             out = self.sim.step(actions)
             self.num_timesteps += n

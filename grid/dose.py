@@ -8,7 +8,7 @@ under each of ``retrain_regimes`` for ``retrain_seeds`` seeds, all in one batche
 adaptation cost of a run is its episodes to settle at 100% (the paper's EPI; a run that never
 settles counts as the whole budget) and ``1 - AUC`` of its accuracy curve.
 
-The kind of a base is its training regime; ``intersection_adapt.analysis.dose`` (via
+The kind of a base is its training regime; ``intersection_adapt.analysis.dose_response`` (via
 ``python -m intersection_adapt.dose``) tests the within-kind association. Phases 4 and 5 of
 ``network_seed`` keep every stream disjoint from the Table study's phases 1-3.
 """

@@ -12,8 +12,8 @@ to a base's flat parameter row (``grid.network``'s layout):
 
 Each variant is retrained on the swapped task. A base's retraining seed ``t`` draws the same
 streams for every variant of the base, so variants of one base differ only by the intervention.
-The rules that judge the runs are in docs/dose.md; ``intersection_adapt.analysis.interventions``
-applies them.
+The rules that judge the runs are in docs/dose.md;
+``intersection_adapt.analysis.intervention_effects`` applies them.
 """
 
 from __future__ import annotations

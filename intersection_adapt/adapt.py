@@ -9,7 +9,7 @@
 80: ``checkpoints/BASE-gap80.zip``; a scenario's bases in ``checkpoints/FOLDER/BASE-gapG-FLAGS``)
 unless ``--base-checkpoint`` names another; ``scratch`` starts from a fresh network (the control
 the paper lacks). Outputs go to ``--out`` (default ``runs/adapt-BASE-gapG-seedS``); ``--resume``
-continues an interrupted run exactly. What is retrained and how: ``harness/adapt.py``.
+continues an interrupted run exactly. What is retrained and how: ``run/adapt.py``.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ from pathlib import Path
 import torch
 
 from intersection_adapt import cli
-from intersection_adapt.harness import adapt
-from intersection_adapt.harness.curves import plot_run
 from intersection_adapt.locks import folder_lock
+from intersection_adapt.records.curves import plot_run
+from intersection_adapt.run import adapt
 from intersection_adapt.vocab import BaseKind, choices
 
 FLAGS = {

@@ -12,7 +12,7 @@ alone and the limit it sets, the speedup, and the env alone. ``--ensemble``: the
 batched path against ensembles of 1, 4, 8 and 16 members (aggregate env steps/s on one core),
 ms per member-update, the speedup, the FLOP floor and RSS at 16 members. ``--memory``:
 resident memory through a long adaptation; exits 1 unless it stays flat once the replay buffer
-is full. What each measures: ``harness/bench.py``.
+is full. What each measures: ``studies/bench.py``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import torch
 
 from intersection_adapt import cli
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness import bench
+from intersection_adapt.studies import bench
 from intersection_adapt.vocab import FlagMode, choices
 
 FLAGS = {

@@ -6,7 +6,7 @@
 Prints and saves (``calibration.json``, ``calibration.md``) how the expert, the source rule's
 expert, a random policy, "go iff the 120-px paper input" and the best single-input policy of
 each observation mode fare under each rule, and whether the family's bounds are met
-(``harness/calibration.py``). It measures: it exits 0 whether or not a bound is met.
+(``studies/calibration.py``). It measures: it exits 0 whether or not a bound is met.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 from intersection_adapt import cli
 from intersection_adapt.atomic import write_atomic
 from intersection_adapt.config import as_dict, check_gap, load_scenario
-from intersection_adapt.harness.calibration import calibrate, to_markdown
+from intersection_adapt.studies.calibration import calibrate, to_markdown
 
 FLAGS = {
     "--scenario": {"default": "family", "help": "scenario name or path (default family)"},

@@ -5,7 +5,7 @@
 
 For every rule and observation mode given, rolls out a labelled data set (the true-state
 expert's actions; every other roll-out perturbed, every fifth held out), trains the
-classifiers of ``harness/ceiling.py`` with one seed each, and judges them on the held-out
+classifiers of ``studies/ceiling.py`` with one seed each, and judges them on the held-out
 decision states and, as policies, on the scenario's final evaluation episodes. Writes
 ``DIR/gapG-MODE.json`` per cell (command, settings, versions, commit) and ``DIR/ceiling.md``,
 the table of every cell in DIR; a cell already there is kept (the same command resumes) unless
@@ -24,9 +24,9 @@ import torch
 from intersection_adapt import cli
 from intersection_adapt.atomic import write_atomic
 from intersection_adapt.config import as_dict, check_gap, load_scenario
-from intersection_adapt.harness.ceiling import CeilingDesign, ceiling, input_stats, markdown
 from intersection_adapt.locks import folder_lock
 from intersection_adapt.provenance import run_record
+from intersection_adapt.studies.ceiling import CeilingDesign, ceiling, input_stats, markdown
 from intersection_adapt.vocab import FlagMode, choices
 
 FLAGS = {

@@ -2,7 +2,7 @@
 
 Figures are drawn on demand from ``curve.csv`` (a study's runs keep no PNG): accuracy and the
 collision, unsafe and frozen rates against env steps, with the run's threshold
-(``harness/curves.plot_run``). Writes ``RUN_FOLDER/curve.png`` unless ``--out`` names a file.
+(``records/curves.plot_run``). Writes ``RUN_FOLDER/curve.png`` unless ``--out`` names a file.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from intersection_adapt import cli
-from intersection_adapt.harness.curves import plot_run
+from intersection_adapt.records.curves import plot_run
 
 
 def main(argv: list[str] | None = None) -> int:

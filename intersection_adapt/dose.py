@@ -5,8 +5,8 @@
 
 Reads ``python -m grid --dose``'s, ``study --design dose``'s, ``python -m grid --interventions``'s
 and ``study --design interventions``' folders (any of them; ``--resamples 2000``), applies
-``analysis/dose.py``'s within-kind rule per cell, or ``analysis/interventions.py``'s (docs/
-dose.md), and writes ``dose.json`` and ``dose.md`` (``interventions.*``) and figures into each.
+``analysis/dose_response.py``'s within-kind rule per cell, or ``intervention_effects.py``'s
+(docs/dose.md), and writes ``dose.json``, ``dose.md`` (``interventions.*``) and figures there.
 """
 
 from __future__ import annotations
@@ -17,29 +17,29 @@ import sys
 from pathlib import Path
 
 from intersection_adapt import cli
-from intersection_adapt.analysis import dose, interventions
+from intersection_adapt.analysis import dose_response, intervention_effects
 from intersection_adapt.atomic import write_atomic
 
 #: Per flag: the files it needs, the command that makes them, the output stem, the analysis.
 STUDIES = {
-    "grid": (("bases.csv", "runs.csv"), "python -m grid --dose", "dose", dose.summarise),
+    "grid": (("bases.csv", "runs.csv"), "python -m grid --dose", "dose", dose_response.summarise),
     "crossing": (  # one study, or one per direction: its reader checks them (crossing_folders)
         (),
         "study --design dose",
         "dose",
-        functools.partial(dose.summarise, crossing=True),
+        functools.partial(dose_response.summarise, crossing=True),
     ),
     "grid_interventions": (
         ("variants.csv", "runs.csv", "run.json"),
         "python -m grid --interventions",
         "interventions",
-        interventions.summarise,
+        intervention_effects.summarise,
     ),
     "crossing_interventions": (
         ("ground-truth/summary.json",),
         "study --design interventions",
         "interventions",
-        functools.partial(interventions.summarise, crossing=True),
+        functools.partial(intervention_effects.summarise, crossing=True),
     ),
 }
 

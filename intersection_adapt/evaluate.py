@@ -16,7 +16,7 @@ from dataclasses import asdict
 
 from intersection_adapt.cli import Parser, add_policy_arguments, run_cli, shown
 from intersection_adapt.config import check_gap, load_scenario
-from intersection_adapt.harness.evaluate import EvalRequest, evaluate_policy
+from intersection_adapt.run.evaluate import EvalRequest, evaluate_policy
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,7 +3,7 @@
     python -m intersection_adapt.learnability runs/learnability [--scenario family-learn]
 
 For every rule the study's finished runs learnt, builds the expert's Monte-Carlo Q at the
-truth's states (``harness/study/learnability.build_truth``), once, into
+truth's states (``studies/learnability.build_truth``), once, into
 ``STUDY/truth/gapG-MODE.npz`` with its record ``gapG.json``; then measures every finished
 run's Q error against its rule's truth in its mode (``STUDY/q_errors.csv``) and writes the
 table with them (``STUDY/learnability.md``, ``learnability.csv``). Rerun it as runs finish:
@@ -22,9 +22,9 @@ from intersection_adapt import cli
 from intersection_adapt.atomic import atomic_path, write_atomic
 from intersection_adapt.config import as_dict, load_scenario
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.study import learnability as ln
 from intersection_adapt.locks import folder_lock
 from intersection_adapt.provenance import run_record
+from intersection_adapt.studies import learnability as ln
 
 
 def main(argv: list[str] | None = None) -> int:

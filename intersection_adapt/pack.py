@@ -3,7 +3,7 @@
 Stores each distinct resolved scenario of a study's records once, as
 ``STUDY/scenarios/SHA.json`` (named by the sha256 of its canonical JSON), rewrites each
 ``summary.json`` to reference it (``"settings": {"sha256": SHA}``) and removes each run's
-``scenario.json`` that repeats its record's settings (``harness/records.pack``). Every reader
+``scenario.json`` that repeats its record's settings (``records/summaries.pack``). Every reader
 loads a packed record as the unpacked one (``read_record``); ``report`` reads the same numbers.
 Run it on a study's folder once the study has finished, before committing it.
 """
@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 
 from intersection_adapt import cli
-from intersection_adapt.harness.records import pack
 from intersection_adapt.locks import folder_lock
+from intersection_adapt.records.summaries import pack
 
 
 def main(argv: list[str] | None = None) -> int:

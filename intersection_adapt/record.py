@@ -9,7 +9,7 @@
 Each video carries a small overlay (rule, observation flags, step, action, gap at entry,
 outcome) unless ``--no-hud``; ``--study``: one per cell and kind of a study's adapted policies
 and the manifest the report links; ``--rerun``: reruns (laid out by ``--prepare-rerun``) whose
-models stand in for chosen runs that lost theirs (``harness/videos.py``, docs/family.md).
+models stand in for chosen runs that lost theirs (``studies/videos.py``, docs/family.md).
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from intersection_adapt import cli
 from intersection_adapt.agents.checkpoints import check_checkpoint_file
 from intersection_adapt.config import check_gap, load_scenario
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.record import record
-from intersection_adapt.harness.videos import study_videos
 from intersection_adapt.provenance import command_line
+from intersection_adapt.run.recorder import record
+from intersection_adapt.studies.videos import study_videos
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,7 @@
 
 Reads the run's ``summary.json``, rebuilds the study its command names (``--out`` set to where
 the run lies now), reruns that one task alone into ``--out``/TASK on the path the study ran it
-(``harness/study/rerun.py``), and compares the two field by field (every measured key of the
+(``studies/rerun.py``), and compares the two field by field (every measured key of the
 record, every curve row but wall time; ``compare --identical``). Prints one line: identical,
 or what differs (exit 1); and one more line when the record was made on another host or
 commit, where bit-for-bit equality is not promised (``docs/reliability.md``).
@@ -19,7 +19,7 @@ from pathlib import Path
 
 from intersection_adapt import cli
 from intersection_adapt.analysis.compare import identical
-from intersection_adapt.harness.study import rerun
+from intersection_adapt.studies import rerun
 from intersection_adapt.study import study_run
 
 

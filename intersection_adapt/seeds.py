@@ -40,7 +40,7 @@ STREAMS = {
     "bc_rollout": 3,
     "monte_carlo": 4,
     "intervention": 5,
-    "ceiling": 6,  # the supervised ceiling's labelled roll-outs (harness/ceiling.py)
+    "ceiling": 6,  # the supervised ceiling's labelled roll-outs (studies/ceiling.py)
 }
 
 

@@ -5,7 +5,7 @@
 Per kind, mode and source rule of the scenario's ``[base_study]``, copies the lowest seed that
 has learnt its rule to ``checkpoints/BASES_FOLDER/BASE-gapG-MODE.zip`` (with its record), where
 ``adapt --source-gap G`` finds it, and writes ``bases.csv`` (every base, learnt or not) into
-STUDY (``harness/shipping.py``). It refuses to replace shipped bases without ``--force``.
+STUDY (``studies/shipping.py``). It refuses to replace shipped bases without ``--force``.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from pathlib import Path
 
 from intersection_adapt import cli
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.records import relative_path
-from intersection_adapt.harness.shipping import ship_bases
+from intersection_adapt.records.summaries import relative_path
+from intersection_adapt.studies.shipping import ship_bases
 
 FLAGS = {
     "study": {"type": Path, "help": "the bases study's --out folder"},

@@ -6,7 +6,7 @@
     python -m intersection_adapt.study --design transfer --seeds 3 --out results/family
     python -m intersection_adapt.study --design interventions --out runs/family-interventions
 
-Runs every task (``harness/study/``) on a local pool or Ray (``--address``: a running cluster);
+Runs every task (``studies/``) on a local pool or Ray (``--address``: a running cluster);
 designs but the reproduction read their scenario's study table (``DEFAULT_SCENARIOS``). Runs of
 one configuration train as ensembles of up to ``--ensemble`` (default ``[sim] ensemble_size``;
 a member's numbers do not depend on K >= 2; 1: SB3's own loop). Refuses a dirty tree or another
@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from intersection_adapt import cli
-from intersection_adapt.harness import study as runner
-from intersection_adapt.harness.study import DEFAULT_SCENARIOS, Design, Executor
+from intersection_adapt import studies as runner
 from intersection_adapt.locks import folder_lock
+from intersection_adapt.studies import DEFAULT_SCENARIOS, Design, Executor
 from intersection_adapt.vocab import Backend, FlagMode, choices
 
 FLAGS = {

@@ -5,7 +5,7 @@
 
 ``dqn``: Q-learning with the scenario's ``[train]`` regime (default ``random+expert``, the
 paper's); ``bc``: behaviour cloning (``[bc]``). Both write an SB3 DQN checkpoint with its curve
-and record (``intersection_adapt.harness.train``); ``--ship`` also copies it to
+and record (``intersection_adapt.run.train``); ``--ship`` also copies it to
 ``checkpoints/BASE-gapG.zip``.
 """
 
@@ -20,10 +20,10 @@ import torch
 
 from intersection_adapt import cli
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.curves import plot_run
-from intersection_adapt.harness.runs import RunDir
-from intersection_adapt.harness.train import BASES, CHECKPOINT_DIR, TrainRun, train_base
 from intersection_adapt.locks import folder_lock
+from intersection_adapt.records.curves import plot_run
+from intersection_adapt.run.folder import RunDir
+from intersection_adapt.run.train import BASES, CHECKPOINT_DIR, TrainRun, train_base
 
 
 def main(argv: list[str] | None = None) -> int:

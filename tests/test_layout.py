@@ -6,6 +6,7 @@ thin and answer --help, and ruff alone owns the layout (no format-skip markers).
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -23,13 +24,15 @@ LAYERS = {
     "locks": 0,
     "provenance": 0,
     "config": 1,
+    "records": 1,
     "world": 2,
     "agents": 3,
-    "harness": 4,
-    "analysis": 5,
-    "cli": 6,
+    "run": 4,
+    "studies": 5,
+    "analysis": 6,
+    "cli": 7,
 }
-COMMAND_LAYER = 7
+COMMAND_LAYER = 8
 MAX_COMMAND_LINES = 80
 
 
@@ -109,22 +112,29 @@ def test_no_domain_module_imports_the_command_plumbing() -> None:
     assert checked >= 45
 
 
-def test_the_world_has_no_sb3_and_analysis_runs_no_simulator() -> None:
-    simulators = ("intersection_adapt.world", "highway_env", "gymnasium", "stable_baselines3")
+#: What the analysis never imports: the simulator, the learners, runs and studies. It reads
+#: what they wrote, through ``records``.
+NOT_IN_ANALYSIS = (
+    *(f"intersection_adapt.{room}" for room in ("world", "agents", "run", "studies")),
+    *("highway_env", "gymnasium", "stable_baselines3", "torch"),
+)
+#: What the records never import: anything that simulates, trains or plans.
+NOT_IN_RECORDS = (*NOT_IN_ANALYSIS, "intersection_adapt.config", "intersection_adapt.analysis")
+
+
+def test_the_world_has_no_sb3_and_analysis_and_records_run_nothing() -> None:
+    checked = {"analysis": 0, "records": 0}
     for path in _modules():
         room = _room(path)
+        forbidden = {"analysis": NOT_IN_ANALYSIS, "records": NOT_IN_RECORDS}.get(room, ())
+        checked[room] = checked.get(room, 0) + 1
         for module in _imports(path):
             if room == "world":
                 assert not module.startswith("stable_baselines3"), (path, module)
-            if room == "analysis":
-                assert not module.startswith(simulators), (path, module)
-                if module.startswith("intersection_adapt.harness"):
-                    # the records training writes and the figure helper; nothing that simulates
-                    assert module.startswith(READABLE), (path, module)
+            assert not module.startswith(forbidden), (path, module)
+    assert checked["analysis"] >= 10 and checked["records"] >= 3
 
 
-#: What ``analysis`` may import from ``harness``: records and figures, no simulator.
-READABLE = tuple(f"intersection_adapt.harness.{m}" for m in ("curves", "figures", "records"))
 SPELLINGS = {m.value for enum in (FlagMode, Backend, BaseKind, Verdict) for m in enum}
 SPELLINGS.add(Verdict.INCONCLUSIVE.phrase)
 
@@ -176,6 +186,46 @@ def test_commands_are_thin_and_answer_help(command, capsys) -> None:
         module.main(["--help"])
     assert exit_.value.code == 0
     assert capsys.readouterr().out.startswith(f"usage: python -m intersection_adapt.{command}")
+
+
+def _design_rows() -> dict[str, str]:
+    """docs/design.md's layer table: each row's modules cell, by its room (``world`` for a
+    row starting `` `world/` ``, ``foundation`` for layer 0, ``commands`` for the commands)."""
+    text = (ROOT / "docs" / "design.md").read_text()
+    table = text[text.index("| layer | modules |") : text.index("\n\n", text.index("| layer |"))]
+    rows = {}
+    for line in table.splitlines()[2:]:
+        cells = line.split(" | ")
+        modules = cells[1]
+        if modules.startswith("commands:"):
+            rows["commands"] = modules
+        elif modules.startswith("`errors.py`"):
+            rows["foundation"] = modules
+        else:
+            rows[modules.split("`")[1].rstrip("/").removesuffix(".py")] = modules
+    return rows
+
+
+def test_the_design_docs_package_map_lists_every_module_and_nothing_else() -> None:
+    rows = _design_rows()
+    listed_commands = set(re.findall(r"`(\w+)`", rows["commands"]))
+    assert listed_commands == set(COMMANDS)
+    for path in _modules():
+        rel = path.relative_to(PACKAGE)
+        if _is_command(path) or path.name == "__init__.py":
+            continue
+        row = (
+            rows["foundation"]
+            if len(rel.parts) == 1 and _room(path) != "cli"
+            else rows.get(rel.parts[0].removesuffix(".py"), "")
+        )
+        for part in rel.parts[1:-1]:
+            assert f"`{part}/`" in row, f"{rel}: docs/design.md does not list {part}/"
+        assert f"`{rel.name}`" in row, f"{rel} is missing from docs/design.md's package map"
+    for room, row in rows.items():
+        folder = PACKAGE if room in ("foundation", "commands", "cli") else PACKAGE / room
+        for name in re.findall(r"`(\w+\.py)`", row):
+            assert list(folder.rglob(name)), f"docs/design.md lists {room}: {name}, which is gone"
 
 
 def test_ruff_owns_the_layout() -> None:

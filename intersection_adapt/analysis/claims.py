@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from intersection_adapt.analysis.dose import combined_verdict, deciding_cells
+from intersection_adapt.analysis.dose_response import combined_verdict, deciding_cells
 from intersection_adapt.analysis.stats import (
     bootstrap_ci,
     iqm,
@@ -27,8 +27,8 @@ from intersection_adapt.analysis.stats import (
 )
 from intersection_adapt.analysis.survival import Times, total_time_text
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.curves import CurvePoint, from_csv
-from intersection_adapt.harness.records import read_record
+from intersection_adapt.records.curves import CurvePoint, from_csv
+from intersection_adapt.records.summaries import read_record
 from intersection_adapt.vocab import BaseKind, Cause, Verdict
 
 HOLDS, PARTLY, FAILS = Verdict.HOLDS, Verdict.PARTLY, Verdict.FAILS

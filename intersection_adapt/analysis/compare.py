@@ -28,8 +28,8 @@ from scipy import stats
 from intersection_adapt.analysis.claims import CrossingResults, ReportConfig, ci_text, load_crossing
 from intersection_adapt.analysis.stats import bootstrap_ci, iqm
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.records import read_record
 from intersection_adapt.provenance import ROOT
+from intersection_adapt.records.summaries import read_record
 from intersection_adapt.vocab import BaseKind
 
 METRICS = {

@@ -1,6 +1,6 @@
 """The task family's transfer study, from its saved run folders: claims, tables and figures.
 
-Reads ``results/family/FLAGS/gapG/REGIME/seedS/BASE/summary.json`` (``harness/study/``,
+Reads ``results/family/FLAGS/gapG/REGIME/seedS/BASE/summary.json`` (``studies/``,
 ``--design transfer``) and each run's ``curve.csv``. Per observation mode and target rule the
 report states, with a bootstrap CI over seeds, whether starting from a base adapts faster than
 a fresh network and whether the DQN base adapts faster than the BC one; "faster" is a larger
@@ -25,9 +25,9 @@ import numpy as np
 from intersection_adapt import provenance
 from intersection_adapt.analysis.claims import ReportConfig, ci_text, verdict_from_p
 from intersection_adapt.analysis.stats import bootstrap_ci, prob_improvement_ci
-from intersection_adapt.harness.curves import CurvePoint, from_csv
-from intersection_adapt.harness.figures import pyplot, save_figure
-from intersection_adapt.harness.records import RunKey, read_record
+from intersection_adapt.records.curves import CurvePoint, from_csv
+from intersection_adapt.records.plotting import pyplot, save_figure
+from intersection_adapt.records.summaries import RunKey, read_record
 from intersection_adapt.vocab import BaseKind
 
 HEADLINE_REGIME = "policy+expert"

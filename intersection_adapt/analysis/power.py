@@ -22,7 +22,7 @@ from scipy import stats
 
 from intersection_adapt.analysis import clustered
 from intersection_adapt.analysis.claims import ReportConfig, ci_text, relapse_rate, relapses
-from intersection_adapt.analysis.dose import verdict as ci_verdict
+from intersection_adapt.analysis.dose_response import verdict as ci_verdict
 from intersection_adapt.analysis.family import HEADLINE_REGIME
 from intersection_adapt.analysis.survival import (
     KaplanMeier,
@@ -34,14 +34,14 @@ from intersection_adapt.analysis.survival import (
     two_level_means,
 )
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.curves import (
+from intersection_adapt.records.curves import (
     Z_95,
     CurvePoint,
     from_csv,
     hold_window,
     robust_hold,
 )
-from intersection_adapt.harness.records import (
+from intersection_adapt.records.summaries import (
     BaseRecord,
     RunKey,
     file_sha256,

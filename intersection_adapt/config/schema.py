@@ -383,7 +383,7 @@ class StudyConfig(Checked):
 
 @dataclass(frozen=True)
 class TransferStudyConfig(Checked):
-    """The transfer study of a task family (``harness/study``, ``--design transfer``).
+    """The transfer study of a task family (``studies``, ``--design transfer``).
 
     Headline: every base of ``bases`` x every mode of ``modes`` x every target of
     ``targets_px``, retrained with ``regime``, for every seed. Ablation: the bases of
@@ -407,7 +407,7 @@ class TransferStudyConfig(Checked):
 
 @dataclass(frozen=True)
 class BaseStudyConfig(Checked):
-    """The family's bases (``harness/study``, ``--design bases``): for every mode of
+    """The family's bases (``studies``, ``--design bases``): for every mode of
     ``modes``, source rule of ``sources_px`` and kind of ``kinds``, one base per study seed,
     trained on the source rule as ``train`` trains a base (DQN: ``[train]``, members of one
     cell in ensembles; BC: ``[bc]``). A base below ``evaluation.target_accuracy`` stays in
@@ -539,7 +539,7 @@ class LearnabilityStudyConfig(Checked):
     that breaks ties). The screen trains every variant on ``screen_gap_px`` in
     ``screen_mode`` with the study's first ``screen_seeds`` seeds, beside BC bases of every
     ``bc_variants`` scenario; then the first variant and the ``carried`` best of the screen
-    (``harness/study/learnability.choose``) train on every rule of ``gaps_px`` and mode of
+    (``studies/learnability.choose``) train on every rule of ``gaps_px`` and mode of
     ``modes`` with every study seed, beside BC bases of the first of ``bc_variants`` (the
     others are measured on the screen's cell only). "Learnt at t": the curve (the validation block,
     ``evaluation.curve_block``) is at least ``event_accuracy`` at ``event_evaluations``
@@ -559,7 +559,7 @@ class LearnabilityStudyConfig(Checked):
 
 @dataclass(frozen=True)
 class DoseStudyConfig(Checked):
-    """The crossing's dose-response study (``harness/study``, ``--design dose``;
+    """The crossing's dose-response study (``studies``, ``--design dose``;
     docs/dose.md): bases of three kinds, their Q error against a Monte-Carlo ground truth, and
     their adaptation to ``target_px`` with ``[adapt]``, once per study seed.
 

@@ -6,7 +6,7 @@ import pytest
 from intersection_adapt.agents.checkpoints import load_dqn
 from intersection_adapt.agents.dqn import RegimeDQN, new_dqn
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.adapt import retrain_overrides
+from intersection_adapt.run.adapt import retrain_overrides
 from intersection_adapt.world.env import make_env
 from intersection_adapt.world.expert import expert_from_obs
 

@@ -9,7 +9,7 @@ import torch as th
 from intersection_adapt.agents.bc import balanced_weights, bc_loss, collect, train_bc
 from intersection_adapt.agents.dqn import new_dqn
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.evaluate import evaluate, greedy
+from intersection_adapt.run.evaluate import evaluate, greedy
 from intersection_adapt.seeds import eval_seeds, stream_seeds
 from intersection_adapt.world.env import make_env
 from intersection_adapt.world.expert import GapExpert

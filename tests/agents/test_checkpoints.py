@@ -23,7 +23,7 @@ from intersection_adapt.agents.checkpoints import (
 )
 from intersection_adapt.config import load_scenario
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.vecenv import BatchedVecEnv, make_vec_env
+from intersection_adapt.run.vecenv import BatchedVecEnv, make_vec_env
 
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = REPO / "checkpoints" / "dqn-gap80.zip"

@@ -17,7 +17,7 @@ from intersection_adapt.agents.ensemble import (
     clip_per_member,
 )
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.vecenv import make_vec_env
+from intersection_adapt.run.vecenv import make_vec_env
 
 SMOKE = load_scenario("smoke")
 
@@ -240,8 +240,8 @@ def test_epsilon_follows_sb3s_linear_schedule_after_each_step() -> None:
 
 def test_loaded_bases_bring_their_adam_moments_and_close_step_counts_are_accepted() -> None:
     from intersection_adapt.agents.ensemble import EnsembleMismatch
-    from intersection_adapt.harness.adapt import load_base
-    from intersection_adapt.harness.train import CHECKPOINT_DIR
+    from intersection_adapt.run.adapt import load_base
+    from intersection_adapt.run.train import CHECKPOINT_DIR
 
     path = CHECKPOINT_DIR / "dqn-gap80.zip"
 

@@ -12,7 +12,7 @@ import torch as th
 from intersection_adapt.agents import interventions as iv
 from intersection_adapt.agents.dqn import new_dqn
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.vecenv import make_vec_env
+from intersection_adapt.run.vecenv import make_vec_env
 
 SMOKE = load_scenario("smoke")
 OBS = np.random.default_rng(0).uniform(-1, 1, (300, 16)).astype(np.float32)
@@ -96,7 +96,7 @@ def test_the_shipped_value_shifts_keep_every_greedy_action_of_their_base() -> No
     level: its Q errors are its record's (so it is the study's variant), and at every state of
     the study's ground truth its greedy action is its base's."""
     from intersection_adapt.agents.checkpoints import load_dqn
-    from intersection_adapt.harness import ground_truth as gt
+    from intersection_adapt.studies import ground_truth as gt
 
     truth = gt.GroundTruth.load(SHIPPED / "ground-truth" / "ground_truth.npz")
     records = sorted(SHIPPED.glob("variants/*/*/*/value-*/summary.json"))

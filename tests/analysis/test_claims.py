@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from intersection_adapt.analysis import claims as C
-from intersection_adapt.harness.curves import CurvePoint
+from intersection_adapt.records.curves import CurvePoint
 
 CFG = C.ReportConfig(resamples=500)
 REGIMES = (

@@ -8,7 +8,7 @@ import pytest
 
 from intersection_adapt.analysis import family
 from intersection_adapt.analysis.claims import FAILS, HOLDS, INCONCLUSIVE, ReportConfig
-from intersection_adapt.harness.curves import CurvePoint, to_csv
+from intersection_adapt.records.curves import CurvePoint, to_csv
 
 
 def _run(root: Path, flags: str, gap: float, regime: str, seed: int, base: str, auc: float):

@@ -13,8 +13,8 @@ import pytest
 from intersection_adapt.analysis import clustered, power
 from intersection_adapt.analysis.claims import ReportConfig, relapse_rate
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.curves import CurvePoint, to_csv
-from intersection_adapt.harness.records import file_sha256
+from intersection_adapt.records.curves import CurvePoint, to_csv
+from intersection_adapt.records.summaries import file_sha256
 from intersection_adapt.vocab import BaseKind, Verdict
 
 CFG = ReportConfig(resamples=400)

@@ -12,8 +12,8 @@ import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from intersection_adapt.config import load_scenario
-from intersection_adapt.harness.evaluate import evaluate, evaluate_batched, expert_batch
-from intersection_adapt.harness.vecenv import BatchedVecEnv
+from intersection_adapt.run.evaluate import evaluate, evaluate_batched, expert_batch
+from intersection_adapt.run.vecenv import BatchedVecEnv
 from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 from intersection_adapt.world.env import make_env

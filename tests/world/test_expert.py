@@ -3,7 +3,7 @@
 import pytest
 
 from intersection_adapt.agents.policies import make_policy
-from intersection_adapt.harness.evaluate import evaluate
+from intersection_adapt.run.evaluate import evaluate
 from intersection_adapt.seeds import eval_seeds
 from intersection_adapt.world.env import FIRST_FLAG, IN_CROSSING, make_env
 from intersection_adapt.world.expert import GapExpert

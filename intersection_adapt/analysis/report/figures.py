@@ -10,7 +10,7 @@ import numpy as np
 from intersection_adapt.analysis import family, power
 from intersection_adapt.analysis.claims import ADAPT_BASES, CrossingResults, q_error_pairs
 from intersection_adapt.analysis.report.inputs import Labels, ReportInputs, ReportRequest
-from intersection_adapt.harness.figures import pyplot, save_figure
+from intersection_adapt.records.plotting import pyplot, save_figure
 from intersection_adapt.vocab import BaseKind
 
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from intersection_adapt import provenance
-from intersection_adapt.analysis import dose, family, power
+from intersection_adapt.analysis import dose_response, family, power
 from intersection_adapt.analysis.claims import (
     CrossingResults,
     DoseResults,
@@ -18,7 +18,7 @@ from intersection_adapt.analysis.claims import (
     load_grid,
 )
 from intersection_adapt.errors import UsageError
-from intersection_adapt.harness.records import VIDEO_MANIFEST, relative_path
+from intersection_adapt.records.summaries import VIDEO_MANIFEST, relative_path
 
 
 @dataclass(frozen=True)
@@ -228,7 +228,7 @@ def ground_truths(folder: Path) -> tuple[tuple[str, dict], ...]:
     as (direction, record): the folder's own (direction ``""``), or one per direction
     subfolder (``80-160/``, ...), sorted; none for the grid."""
     try:
-        studies = dose.crossing_folders(folder)
+        studies = dose_response.crossing_folders(folder)
     except ValueError:  # no study with a ground truth: the grid's folder
         return ()
     return tuple(

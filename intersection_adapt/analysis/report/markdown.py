@@ -15,7 +15,7 @@ from intersection_adapt.analysis.claims import (
     ci_text,
     crossing_total_time,
 )
-from intersection_adapt.analysis.dose import combined_verdict
+from intersection_adapt.analysis.dose_response import combined_verdict
 from intersection_adapt.analysis.report.inputs import ONE_COMMIT, ReportInputs, ReportRequest
 from intersection_adapt.analysis.report.measure import (
     ADAPT_COLUMNS,

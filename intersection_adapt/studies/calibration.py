@@ -1,0 +1,485 @@
+"""Calibration of a task family: is every rule meaningful, and does none leak its answer?
+
+For a scenario and a list of rules (gap thresholds in px), on evaluation episodes of the
+batched simulator:
+
+- ``expert``: the true-state expert of each rule, judged by that rule (it should be ~1);
+- ``expertG``: the G-px expert judged by every rule (wider rules should fail a bold expert;
+  with patience, laxer rules should fail a cautious one);
+- ``observedG``: the G-px rule computed from the observation alone (``observation_expert``),
+  judged by every rule: the observation carries a rule when it meets it;
+- ``random``: uniform stop/go actions, judged by every rule;
+- ``paper120``: under ``paper`` flags, "go iff the 120-px input", judged by every rule;
+- ``single_input``: per observation mode and rule, the best policy "before the ego has moved,
+  go iff input ``k`` is above ``t``", chosen over every input and a grid of thresholds on
+  ``search_episodes`` of one block and scored on ``episodes`` of another.
+
+The threshold policies keep going once the ego has moved (as the expert does), which only
+makes them stronger than the literal "go iff input k > t" (that one stops inside the ado lane
+whenever the input drops, and is hit). A policy's episodes do not depend on the rule, only
+their judgement does: each policy is simulated once, without patience, counting every rule's
+acceptable gaps let pass, and judged under every rule from the gap it crossed through and, with
+the scenario's patience k, the gaps it let pass (``Played.judge``: patience only ends an episode
+early, at the k-th rejection). Beside each accuracy the table keeps the frozen share, the mean
+rejected gaps and the median delay behind the rule's own expert on the same traffic.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from intersection_adapt.config import Scenario, ScenarioError, check_gap
+from intersection_adapt.run.evaluate import step_batched
+from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.vocab import FlagMode
+from intersection_adapt.world.batched import BatchedCrossing, predict_go_batch
+from intersection_adapt.world.env import FIRST_FLAG, GO
+from intersection_adapt.world.gaps import Geometry
+from intersection_adapt.world.observation import EGO_X, IN_CROSSING, ego_column
+
+#: (observations ``(n, d)``, the simulator, step index) -> actions ``(n,)``.
+SimPolicy = Callable[[np.ndarray, BatchedCrossing, int], np.ndarray]
+#: The policy of the scenes ``rows`` (indices into the seeds played): rebuilt when ``play``
+#: cuts its simulator down to the scenes still running.
+PolicyFactory = Callable[[np.ndarray], SimPolicy]
+
+CALIBRATION_BLOCK = 3  # held-out episodes (evaluation block; see intersection_adapt.seeds)
+SEARCH_BLOCK = 4  # episodes on which the best single-input policy is chosen
+THRESHOLDS = tuple(np.round(np.linspace(-0.9, 0.9, 19), 2))  # position inputs (fractions of range)
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """What a calibrated family must show (issue 11's four bounds, the single-input one, issue
+    21's pairs, and that the observation carries each rule)."""
+
+    expert_min: float = 0.99  # each rule's expert under its own rule
+    # the rule computed from the observation alone (``observation_expert``), under its rule: a
+    # learner of this observation can meet the 0.90 bar only where this is above it
+    observed_min: float = 0.95
+    source_expert_max: float = 0.60  # the source expert under the wider target rules
+    random_max: float = 0.20  # a uniformly random policy under every rule
+    rewired_max: float = 0.60  # "go iff the 120-px paper input" under the widest rule
+    single_input_max: float = 0.60  # the best single-input policy, paper and none, every rule
+    # issue 21: each expert of a pair under the other's rule (both directions)
+    far_pair: tuple[float, float] = (80.0, 160.0)
+    far_pair_max: float = 0.60  # the 160-px expert under 80 is the over-caution bound
+    adjacent_pairs: tuple[tuple[float, float], ...] = ((80.0, 120.0), (120.0, 160.0))
+    adjacent_pair_max: float = 0.80
+
+
+@dataclass(frozen=True)
+class Played:
+    """One row per episode of ``play``, judged afterwards under any of its rules.
+
+    Attributes:
+        rules_px: the rules whose acceptable gaps were counted.
+        crossed: crossed without a collision ``(n,)`` bool.
+        gap: the gap crossed through [px] ``(n,)``, NaN where the ego did not cross.
+        timed_out: ran out the time limit ``(n,)`` bool.
+        rejected: acceptable gaps of each rule let pass before the ego went ``(n, m)``.
+        wait_s: time waited at the line [s] ``(n,)``.
+    """
+
+    rules_px: tuple[float, ...]
+    crossed: np.ndarray
+    gap: np.ndarray
+    timed_out: np.ndarray
+    rejected: np.ndarray
+    wait_s: np.ndarray
+
+    def judge(self, rule_px: float, patience_gaps: int) -> tuple[np.ndarray, np.ndarray]:
+        """(safe ``(n,)``, frozen ``(n,)``) under ``rule_px`` with that patience: exactly the
+        episodes the rule would have played, since the policy sees nothing of the rule, and
+        patience only ends an episode at its k-th rejection, before the ego went."""
+        j = self.rules_px.index(rule_px)
+        impatient = (
+            self.rejected[:, j] >= patience_gaps
+            if patience_gaps > 0
+            else np.zeros_like(self.crossed)
+        )
+        safe = self.crossed & (np.nan_to_num(self.gap, nan=-1.0) >= rule_px) & ~impatient
+        return safe, self.timed_out | impatient
+
+    def outcomes(
+        self, rule_px: float, patience_gaps: int, reference_wait_s: np.ndarray
+    ) -> dict[str, float | None]:
+        """Accuracy, frozen share, mean rejected gaps (at most k) and the median delay behind
+        the rule's expert (``reference_wait_s``) over the crossings, under ``rule_px``."""
+        safe, frozen = self.judge(rule_px, patience_gaps)
+        rejected = self.rejected[:, self.rules_px.index(rule_px)]
+        if patience_gaps > 0:
+            rejected = np.minimum(rejected, patience_gaps)
+        crossed = self.crossed & ~frozen
+        delay = (self.wait_s - reference_wait_s)[crossed]
+        return {
+            "accuracy": float(safe.mean()),
+            "frozen_share": float(frozen.mean()),
+            "rejected_gaps_mean": float(rejected.mean()),
+            "median_delay_s": float(np.median(delay)) if delay.size else None,
+        }
+
+
+def play(
+    scenario: Scenario,
+    policy: PolicyFactory,
+    seeds: list[int],
+    rules_px: tuple[float, ...] = (),
+    compact_below: float = 0.5,
+) -> Played:
+    """One episode per seed, all in one simulator, without patience (``Played.judge`` applies
+    it afterwards); the acceptable gaps of each rule ``rules_px`` are counted as ``GapRule``
+    counts its own. Once fewer than ``compact_below`` of its scenes are still running, the
+    simulator is cut down to those (``BatchedCrossing.take``; 0 never cuts), so that a few
+    long episodes do not cost the whole batch.
+
+    Args:
+        policy: ``rows -> SimPolicy`` for the scenes ``rows`` (indices into ``seeds``).
+    """
+    n, rules_px = len(seeds), tuple(float(r) for r in rules_px)
+    crossed, gap = np.zeros(n, bool), np.full(n, np.nan)
+    timed_out, wait = np.zeros(n, bool), np.zeros(n)
+    rejected = np.zeros((n, len(rules_px)), np.int64)
+    current = {"rows": None, "policy": None, "step": 0}  # the scenes' policy, the step index
+
+    def act(
+        obs: np.ndarray, sim: BatchedCrossing, active: np.ndarray, rows: np.ndarray
+    ) -> np.ndarray:
+        if rows is not current["rows"]:  # the first step, or the simulator was cut down
+            current["rows"], current["policy"] = rows, policy(rows)
+        step, current["step"] = current["step"], current["step"] + 1
+        return current["policy"](obs, sim, step)
+
+    windows = functools.partial(_windows, rules_px=rules_px)
+    scenes = step_batched(scenario.with_patience(0), seeds, act, compact_below, probe=windows)
+    for st in scenes:
+        rows, active, ended, out, sim = st.rows, st.active, st.ended, st.out, st.sim
+        closed = st.before & ~windows(sim) & sim.waiting()[:, None]
+        rejected[rows] += closed & active[:, None]
+        crossed[rows[ended]] = (out["crossed"] & ~out["crashed"])[ended]
+        gap[rows[ended]] = out["gap_px"][ended]
+        timed_out[rows[ended]] = out["frozen"][ended]
+        wait[rows[ended]] = out["wait_s"][ended]
+    return Played(rules_px, crossed, np.where(crossed, gap, np.nan), timed_out, rejected, wait)
+
+
+def _windows(sim: BatchedCrossing, rules_px: tuple[float, ...]) -> np.ndarray:
+    """Per scene and rule: the ego waits and the rule's expert would go, ``(n, m)`` bool."""
+    waiting = sim.waiting()
+    return np.stack([waiting & sim.gap_open(r) for r in rules_px], axis=1).reshape(sim.n, -1)
+
+
+def accuracy(played: Played, rule_px: float, patience_gaps: int = 0) -> float:
+    """The fraction of episodes crossing safely under the rule ``rule_px``."""
+    return float(played.judge(rule_px, patience_gaps)[0].mean())
+
+
+def expert_policy(gap_px: float) -> PolicyFactory:
+    return lambda rows: lambda obs, sim, step: sim.expert_actions(gap_px)
+
+
+def observation_expert(scenario: Scenario, gap_px: float) -> PolicyFactory:
+    """The rule's expert computed from the observation alone: the ``observed_ado`` nearest ado
+    positions and the ego's (a clipped or absent entry is no car), every ado car assumed at
+    the scene's ado speed without acceleration, since the observation has no speeds. Goes once
+    the observed ego has moved, as the expert does. What it scores under a rule is a lower
+    bound on what a learner of this observation can score there."""
+    scene, g = scenario.scene, Geometry.from_scene(scenario.scene)
+    k, r = scene.observed_ado, scene.observation_range_m
+    x_col, in_col = ego_column(scenario, EGO_X), ego_column(scenario, IN_CROSSING)
+
+    def act(obs: np.ndarray, sim: BatchedCrossing, step: int) -> np.ndarray:
+        ado = obs[:, :k].astype(float)
+        alive = np.abs(ado) < 1.0
+        y = np.where(alive, ado * r, 0.0)
+        ego_x = obs[:, x_col].astype(float) * r
+        speed = np.full_like(y, scene.ado_speed_mps)
+        gap, fits = predict_go_batch(ego_x, y, speed, np.zeros_like(y), alive, scenario, g)
+        moved = ego_x > g.ego_start_x_m + 1e-4
+        go = moved | (obs[:, in_col] > 0.5) | (fits & (gap * scene.px_per_m >= gap_px))
+        return go.astype(np.int64) * GO
+
+    return lambda rows: act
+
+
+def random_policy(seed: int, n: int, max_steps: int) -> PolicyFactory:
+    """Uniform stop/go: scene ``j``'s action at step ``t`` is entry ``(j, t)`` of one table
+    drawn up front from ``seed``, so a scene's actions never depend on the others."""
+    table = np.random.default_rng(seed).integers(0, 2, (n, max_steps)) * GO
+    return lambda rows: lambda obs, sim, step: table[rows, step]
+
+
+def max_steps(scenario: Scenario) -> int:
+    """The policy steps of the longest episode (one that ends frozen)."""
+    return int(np.ceil(scenario.scene.max_duration_s * scenario.scene.policy_hz)) + 1
+
+
+def threshold_policy(inputs: np.ndarray, thresholds: np.ndarray) -> PolicyFactory:
+    """Scene ``j`` goes iff ``obs[j, inputs[j]] > thresholds[j]``, or once its ego has moved."""
+
+    def factory(rows: np.ndarray) -> SimPolicy:
+        k, t, idx = inputs[rows], thresholds[rows], np.arange(len(rows))
+
+        def act(obs: np.ndarray, sim: BatchedCrossing, step: int) -> np.ndarray:
+            moved = sim.ego_x > sim.g.ego_start_x_m + 1e-6
+            return ((obs[idx, k] > t) | moved).astype(np.int64) * GO
+
+        return act
+
+    return factory
+
+
+def _candidates(scenario: Scenario) -> dict[str, list[tuple[int, float]]]:
+    """Every (input, threshold) per observation mode: the ado positions on ``THRESHOLDS`` (the
+    same in every mode), each mode's flag inputs at 0.5. The four ego inputs are left out: they
+    are constant until the ego moves, so they only give "always go" or "never go", which the
+    ado inputs' extreme thresholds already give."""
+    k = scenario.scene.observed_ado
+    positions = [(i, t) for i in range(k) for t in THRESHOLDS]
+    flags = [(k + FIRST_FLAG + j, 0.5) for j in range(len(scenario.flag_gaps_px))]
+    return {
+        FlagMode.NONE: positions,
+        FlagMode.PAPER: positions + flags,
+        FlagMode.ORACLE: positions + flags,
+    }
+
+
+def _play_candidates(scenario: Scenario, mode: str, cands, seeds, rules) -> Played:
+    """Every candidate on every seed in one simulator, candidate-major (``c * e`` rows)."""
+    e = len(seeds)
+    inputs = np.repeat([i for i, _ in cands], e)
+    thresholds = np.repeat([t for _, t in cands], e)
+    return play(
+        scenario.with_flags(mode),
+        threshold_policy(inputs, thresholds),
+        list(seeds) * len(cands),
+        rules,
+    )
+
+
+def best_single_input(
+    scenario: Scenario, rules: list[float], search: list[int], held_out: list[int]
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Per mode and rule: the best (input, threshold) on ``search``, scored on ``held_out``,
+    both judged with the scenario's patience."""
+    cands = _candidates(scenario)
+    k, patience, e = scenario.scene.observed_ado, scenario.rule.patience_gaps, len(search)
+    flag_cands = cands[FlagMode.PAPER][len(cands[FlagMode.NONE]) :]
+    played = {
+        "positions": _play_candidates(scenario, FlagMode.NONE, cands[FlagMode.NONE], search, rules)
+    }
+    for mode in (FlagMode.PAPER, FlagMode.ORACLE):
+        played[mode] = _play_candidates(scenario, mode, flag_cands, search, rules)
+    held: dict[tuple[str, int, float], Played] = {}
+
+    def held_out_play(mode: str, i: int, t: float) -> Played:
+        """The held-out episodes of "go iff input i > t", played once: a position input's
+        episodes are the same in every mode (only the flag inputs differ)."""
+        key = ("positions" if i < k else mode, i, t)
+        if key not in held:
+            policy = threshold_policy(np.full(len(held_out), i), np.full(len(held_out), t))
+            held[key] = play(scenario.with_flags(mode), policy, held_out, rules)
+        return held[key]
+
+    def scores(p: Played, rule: float) -> np.ndarray:
+        return p.judge(rule, patience)[0].reshape(-1, e).mean(axis=1)
+
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for mode in (FlagMode.ORACLE, FlagMode.PAPER, FlagMode.NONE):  # the threshold modes
+        out[mode] = {}
+        for rule in rules:
+            score = scores(played["positions"], rule)
+            if mode != FlagMode.NONE:
+                score = np.concatenate([score, scores(played[mode], rule)])
+            best = int(np.argmax(score))
+            i, t = cands[mode][best]
+            out[mode][f"{rule:g}"] = {
+                "input": int(i),
+                "input_name": input_name(i, k, scenario.flag_gaps_px),
+                "threshold": float(t),
+                "search_accuracy": float(score[best]),
+                "accuracy": accuracy(held_out_play(mode, i, t), rule, patience),
+            }
+    return out
+
+
+def input_name(i: int, observed_ado: int, flag_gaps_px) -> str:
+    """A readable name of observation input ``i``."""
+    if i < observed_ado:
+        return f"ado y #{i}"
+    names = ["ego x", "ego y", "to far side", "in crossing"]
+    names += [f"flag {g:g} px" for g in flag_gaps_px]
+    return names[i - observed_ado]
+
+
+def calibrate(
+    scenario: Scenario,
+    rules: list[float],
+    episodes: int = 500,
+    search_episodes: int = 200,
+    source_px: float = 80.0,
+    rewired_input_px: float = 120.0,
+    bounds: Bounds | None = None,
+) -> dict[str, object]:
+    """The calibration table of ``scenario`` under ``rules`` (see the module docstring), every
+    episode judged with the scenario's patience (``rule.patience_gaps``).
+
+    Raises:
+        ScenarioError: a rule wider than any gap the scenario spawns.
+    """
+    for rule in rules:
+        check_gap(scenario, rule, "rule")
+    rules = [float(r) for r in rules]
+    if source_px not in rules:
+        raise ScenarioError(f"the source rule {source_px:g} px must be one of the rules")
+    bounds = bounds or Bounds()
+    patience = scenario.rule.patience_gaps
+    ev = scenario.evaluation
+    held_out = eval_seeds(ev.seed_offset, CALIBRATION_BLOCK, episodes)
+    search = eval_seeds(ev.seed_offset, SEARCH_BLOCK, search_episodes)
+    policies: dict[str, tuple[Scenario, PolicyFactory]] = {
+        f"expert{rule:g}": (scenario, expert_policy(rule)) for rule in rules
+    }
+    policies |= {f"observed{r:g}": (scenario, observation_expert(scenario, r)) for r in rules}
+    policies["random"] = (scenario, random_policy(CALIBRATION_BLOCK, episodes, max_steps(scenario)))
+    if rewired_input_px in scenario.flag_gaps_px:
+        flag = scenario.flag_gaps_px.index(rewired_input_px)
+        k = scenario.scene.observed_ado + FIRST_FLAG + flag
+        policies[f"{FlagMode.PAPER}{rewired_input_px:g}"] = (
+            scenario.with_flags(FlagMode.PAPER),
+            threshold_policy(np.full(episodes, k), np.full(episodes, 0.5)),
+        )
+    played = {name: play(sc, policy, held_out, rules) for name, (sc, policy) in policies.items()}
+    reference = {f"{r:g}": played[f"expert{r:g}"].wait_s for r in rules}
+    outcomes = {
+        name: {f"{r:g}": p.outcomes(r, patience, reference[f"{r:g}"]) for r in rules}
+        for name, p in played.items()
+    }
+    rows = {"expert": {f"{r:g}": outcomes[f"expert{r:g}"][f"{r:g}"]["accuracy"] for r in rules}}
+    for name, by_rule in outcomes.items():
+        rows[name] = {rule: o["accuracy"] for rule, o in by_rule.items()}
+    single = best_single_input(scenario, rules, search, held_out)
+    return {
+        "scenario": scenario.name,
+        "rules_px": rules,
+        "patience_gaps": patience,
+        "episodes": episodes,
+        "search_episodes": search_episodes,
+        "blocks": {"held_out": CALIBRATION_BLOCK, "search": SEARCH_BLOCK},
+        "thresholds": [float(t) for t in THRESHOLDS],
+        "rows": rows,
+        "outcomes": outcomes,
+        "single_input": single,
+        "checks": checks(rows, single, rules, source_px, rewired_input_px, bounds),
+    }
+
+
+def checks(rows, single, rules, source_px, rewired_px, bounds: Bounds) -> list[dict[str, object]]:
+    """Each bound, its measured value and whether it is met."""
+    names = [f"{r:g}" for r in rules]
+    widest = f"{max(rules):g}"
+    wider = [f"{r:g}" for r in rules if r > rewired_px - 1e-9]
+    out = []
+
+    def check(what: str, value: float, limit: float, at_least: bool) -> None:
+        ok = value >= limit if at_least else value <= limit
+        sign = ">=" if at_least else "<="
+        bound = f"{sign} {limit:g}"
+        if any(c["check"] == what and c["bound"] == bound for c in out):
+            return  # one check stated by two bounds (the source expert under the widest rule)
+        out.append({"check": what, "value": value, "bound": bound, "met": bool(ok)})
+
+    for rule, acc in rows["expert"].items():
+        check(f"expert {rule} under rule {rule}", acc, bounds.expert_min, True)
+    for rule in names:
+        if f"observed{rule}" in rows:
+            acc = rows[f"observed{rule}"][rule]
+            check(f"observation expert {rule} under rule {rule}", acc, bounds.observed_min, True)
+    for rule in wider:
+        acc = rows[f"expert{source_px:g}"][rule]
+        check(f"expert {source_px:g} under rule {rule}", acc, bounds.source_expert_max, False)
+    pairs = [(p, bounds.far_pair_max) for p in [bounds.far_pair]]
+    pairs += [(p, bounds.adjacent_pair_max) for p in bounds.adjacent_pairs]
+    for (a, b), limit in pairs:
+        a, b = f"{a:g}", f"{b:g}"
+        if a in names and b in names:
+            check(f"expert {a} under rule {b}", rows[f"expert{a}"][b], limit, False)
+            check(f"expert {b} under rule {a}", rows[f"expert{b}"][a], limit, False)
+    for rule, acc in rows["random"].items():
+        check(f"random under rule {rule}", acc, bounds.random_max, False)
+    if f"{FlagMode.PAPER}{rewired_px:g}" in rows:
+        acc = rows[f"{FlagMode.PAPER}{rewired_px:g}"][widest]
+        check(
+            f"paper: go iff the {rewired_px:g}-px input, rule {widest}",
+            acc,
+            bounds.rewired_max,
+            False,
+        )
+    for mode in (FlagMode.PAPER, FlagMode.NONE):
+        for rule in names:
+            acc = single[mode][rule]["accuracy"]
+            check(
+                f"{mode}: best single-input policy, rule {rule}",
+                acc,
+                bounds.single_input_max,
+                False,
+            )
+    return out
+
+
+def to_markdown(table: dict[str, object]) -> str:
+    """The calibration as Markdown tables."""
+    rules = [f"{r:g}" for r in table["rules_px"]]
+    head = "| policy | " + " | ".join(f"rule {r} px" for r in rules) + " |\n"
+    head += "|---|" + "---:|" * len(rules) + "\n"
+    patience = table.get("patience_gaps", 0)
+    judged = (
+        f"with patience {patience} (an episode ends frozen once its ego has let {patience} "
+        "acceptable gap(s) of the rule pass)"
+        if patience
+        else "without patience"
+    )
+    lines = [
+        f"Calibration of scenario `{table['scenario']}`: {table['episodes']} held-out episodes "
+        f"per cell (evaluation block {table['blocks']['held_out']}); single-input policies "
+        f"chosen on {table['search_episodes']} episodes of block {table['blocks']['search']}; "
+        f"judged {judged}.",
+        "",
+        head.rstrip("\n"),
+    ]
+    names = {"expert": "the rule's own expert"}
+    for name, row in table["rows"].items():
+        cells = " | ".join(f"{row[r]:.3f}" for r in rules)
+        lines.append(f"| {names.get(name, name)} | {cells} |")
+    for mode, by_rule in table["single_input"].items():
+        cells = " | ".join(
+            f"{c['accuracy']:.3f} ({c['input_name']} > {c['threshold']:g})"
+            for c in (by_rule[r] for r in rules)
+        )
+        lines.append(f"| best single input, {mode} | {cells} |")
+    if "outcomes" in table:
+        lines += [
+            "",
+            "Frozen share / acceptable gaps let pass per episode / median delay behind the "
+            "rule's own expert on the same traffic [s] (over the crossings):",
+            "",
+            head.rstrip("\n"),
+        ]
+        for name, by_rule in table["outcomes"].items():
+            cells = " | ".join(_outcome_cell(by_rule[r]) for r in rules)
+            lines.append(f"| {name} | {cells} |")
+    lines += ["", "| check | value | bound | met |", "|---|---:|---|---|"]
+    for c in table["checks"]:
+        lines.append(
+            f"| {c['check']} | {c['value']:.3f} | {c['bound']} | {'yes' if c['met'] else 'NO'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _outcome_cell(o: dict[str, float | None]) -> str:
+    delay = "-" if o["median_delay_s"] is None else f"{o['median_delay_s']:.1f}"
+    return f"{o['frozen_share']:.2f} / {o['rejected_gaps_mean']:.2f} / {delay}"

@@ -1,0 +1,646 @@
+"""A study's plan: its tasks in phases, one plan function per design (``PLANS``).
+
+``reproduction``: per seed, train the DQN and BC bases on the original rule and estimate the
+expert's Monte-Carlo Q; then adapt each base and a fresh network (``scratch``) to the target
+rule and measure each base's Q error. ``transfer``: the task family's ``[transfer_study]``.
+``dose``: the crossing's ``[dose_study]``. ``bases``: the family's ``[base_study]``.
+``pilot`` and ``power``: the budget pilot and the transfer study at power (``[power_study]``).
+``interventions``: the crossing's interventions on the Q error (``[intervention_study]``).
+``learnability``: DQN learners from scratch, screened, then on every rule and mode
+(``[learnability_study]``, ``learnability.py``): its second phase is planned from the
+screen's records once they are all there (``run_study`` plans again after each pass).
+A phase starts once the one before it has ended.
+Adding a design means one plan function here and, if it runs something new, one task kind
+(``tasks.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+
+from intersection_adapt.agents.checkpoints import check_spaces
+from intersection_adapt.config import check_gap, direction, load_scenario
+from intersection_adapt.errors import UsageError, require_module, writable_dir
+from intersection_adapt.provenance import ROOT
+from intersection_adapt.records.summaries import relative_path
+from intersection_adapt.run.adapt import BASE_GAP_PX
+from intersection_adapt.run.train import base_label, shipped_checkpoint
+from intersection_adapt.run.vecenv import BatchedVecEnv
+from intersection_adapt.seeds import MAX_SEED
+from intersection_adapt.studies import dose_bases, learnability
+from intersection_adapt.studies.tasks import (
+    AdaptTask,
+    BaseTask,
+    DoseBcqTask,
+    DoseLadderTask,
+    DoseQErrorTask,
+    DoseRegimeTask,
+    GroundTruthTask,
+    InterveneTask,
+    McqTask,
+    QErrorTask,
+    SeededTask,
+    Task,
+    TrainTask,
+    TransferTask,
+)
+from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Ladder
+
+Phases = list[list[Task]]
+
+
+class Design(StrEnum):
+    REPRODUCTION = "reproduction"
+    TRANSFER = "transfer"
+    DOSE = "dose"
+    BASES = "bases"
+    PILOT = "pilot"
+    POWER = "power"
+    INTERVENTIONS = "interventions"
+    LEARNABILITY = "learnability"
+
+
+class Executor(StrEnum):
+    LOCAL = "local"  # a process pool on this machine
+    RAY = "ray"  # Ray tasks (a local cluster, or one joined by ``address``)
+
+
+#: The scenario each design reads when none is given.
+DEFAULT_SCENARIOS = {
+    Design.REPRODUCTION: "gap80",
+    Design.TRANSFER: "family",
+    Design.DOSE: "family-dose",
+    Design.BASES: "family",
+    Design.PILOT: "family",
+    Design.POWER: "family",
+    Design.INTERVENTIONS: "family-interventions",
+    Design.LEARNABILITY: "family-learn",
+}
+
+
+@dataclass(frozen=True)
+class StudyRun:
+    """A whole study: its seeds, folder, scenarios, executor and ensemble size."""
+
+    seeds: list[int]
+    out: Path
+    scenario: str = "gap80"
+    target_scenario: str = "gap120"
+    executor: Executor = Executor.LOCAL
+    workers: int = 1
+    address: str | None = None
+    command: str = ""
+    sim: Backend | None = None
+    flags: FlagMode | None = None
+    design: Design = Design.REPRODUCTION
+    ensemble: int | None = None  # members per ensemble (None: the scenario's sim.ensemble_size)
+
+    def ensemble_size(self) -> int:
+        """Members per ensemble: the study's, or its scenario's ``[sim] ensemble_size``."""
+        if self.ensemble is not None:
+            return self.ensemble
+        return load_scenario(self.scenario).sim.ensemble_size
+
+    def common(self) -> dict[str, object]:
+        """The fields every task of this study shares, but its folder."""
+        return {
+            "scenario": self.scenario,
+            "command": self.command,
+            "sim": self.sim,
+            "flags": self.flags,
+        }
+
+
+def reproduction_plan(study: StudyRun) -> Phases:
+    """Bases and the Q estimate, then adaptations and base Q errors."""
+    c = study.common()
+
+    def seeded(cls: type[SeededTask], bases, **extra) -> list[Task]:
+        return [
+            cls(str(study.out / cls.label_of(s, b)), **c, seed=s, base=b, **extra)
+            for s in study.seeds
+            for b in bases
+        ]
+
+    first = [*seeded(TrainTask, BaseKind.trained()), McqTask(str(study.out / "mc-q"), **c)]
+    second = seeded(AdaptTask, BaseKind, target_scenario=study.target_scenario)
+    second += seeded(QErrorTask, BaseKind.trained())
+    return [first, second]
+
+
+def transfer_label(flags: str, gap: float, regime: str, seed: int, base: str) -> str:
+    """A transfer task's name and folder: ``FLAGS/gapG/REGIME/seedS/BASE``."""
+    return f"{flags}/gap{gap:g}/{regime}/seed{seed}/{base}"
+
+
+def transfer_plan(study: StudyRun) -> Phases:
+    """The family's transfer study (``[transfer_study]``): scratch runs first, then the bases'
+    (each pointed at the scratch run of its seed, mode and target, for its transfer ratio)."""
+    cfg = load_scenario(study.scenario).transfer_study
+    c = study.common()
+    paired = BaseKind.SCRATCH in cfg.bases
+
+    def task(flags: FlagMode, gap: float, regime: str, seed: int, base: BaseKind) -> Task:
+        label = transfer_label(flags, gap, regime, seed, base)
+        scratch = study.out / transfer_label(flags, gap, cfg.regime, seed, BaseKind.SCRATCH)
+        reference = None if base == BaseKind.SCRATCH or not paired else str(scratch)
+        return TransferTask(
+            str(study.out / label),
+            **{**c, "flags": flags},
+            label=label,
+            seed=seed,
+            base=base,
+            gap=gap,
+            regime=regime,
+            scratch=reference,
+        )
+
+    headline = [
+        task(m, g, cfg.regime, s, b)
+        for m in cfg.modes
+        for g in cfg.targets_px
+        for s in study.seeds
+        for b in cfg.bases
+    ]
+    ablation = [
+        task(cfg.ablation_mode, cfg.ablation_target_px, r, s, b)
+        for r in cfg.ablation_regimes
+        for s in study.seeds[: cfg.ablation_seeds]
+        for b in cfg.ablation_bases
+    ]
+    first = [t for t in headline if t.base == BaseKind.SCRATCH]
+    return [first, [t for t in headline if t.base != BaseKind.SCRATCH] + ablation]
+
+
+def dose_plan(study: StudyRun) -> Phases:
+    """The crossing's dose-response study (``[dose_study]``, ``studies/dose_bases.py``): the bases
+    (longest runs first), then the ground truth and every base's adaptation to the target
+    (one per study seed), then every base's Q error."""
+    scenario = load_scenario(study.scenario)
+    cfg = scenario.dose_study
+    root = study.out / "bases"
+    c = {**study.common(), "root": str(root)}
+
+    def at(label: str) -> dict[str, str]:
+        return {"out": str(study.out / label), "label": label}
+
+    first: list[Task] = [
+        DoseLadderTask(**at(f"bases/dqn-budget/seed{s}"), **c, seed=s) for s in cfg.ladder_seeds
+    ]
+    first += [
+        DoseRegimeTask(**at(f"bases/{dose_bases.regime_label(r, s)}"), **c, seed=s, regime=r)
+        for r in cfg.regimes
+        for s in cfg.regime_seeds
+    ]
+    first += [DoseBcqTask(**at(f"bases/bc-q/seed{s}"), **c, seed=s) for s in cfg.bcq_seeds]
+    second: list[Task] = [GroundTruthTask(**at("ground-truth"), **c)]
+    for label in dose_bases.base_labels(scenario):
+        base = BaseKind.BC if dose_bases.kind_of(label) == "bc-q" else BaseKind.DQN
+        for s in study.seeds:
+            second.append(
+                TransferTask(
+                    **at(f"adapt/{label}/seed{s}"),
+                    **study.common(),
+                    seed=s,
+                    base=base,
+                    gap=cfg.target_px,
+                    checkpoint=str(root / label / "model.zip"),
+                )
+            )
+    return [first, second, [DoseQErrorTask(**at("q-errors"), **c)]]
+
+
+def bases_plan(study: StudyRun) -> Phases:
+    """The family's bases (``[base_study]``): one phase, the DQN cells first (an ensemble
+    each, the long runs; the first source rule's cells before the next), then BC (minutes
+    each, one at a time), so that an interrupted study loses a short unit."""
+    cfg = load_scenario(study.scenario).base_study
+    c = study.common()
+    kinds = sorted(cfg.kinds, key=lambda k: k != BaseKind.DQN)
+    tasks: list[Task] = []
+    for base in kinds:
+        for gap in cfg.sources_px:
+            for flags in cfg.modes:
+                for s in study.seeds:
+                    label = base_label(flags, gap, base, s)
+                    tasks.append(
+                        BaseTask(
+                            str(study.out / label),
+                            **{**c, "flags": flags},
+                            label=label,
+                            seed=s,
+                            base=base,
+                            gap=gap,
+                        )
+                    )
+    return [tasks]
+
+
+def power_label(flags: str, source: float, target: float, regime: str, kind: str) -> str:
+    """A power-study cell's folder: ``FLAGS/SOURCE-TARGET/REGIME/KIND``."""
+    return f"{flags}/{source:g}-{target:g}/{regime}/{kind}"
+
+
+def pilot_plan(study: StudyRun) -> Phases:
+    """The budget pilot (``[power_study]``): scratch for ``pilot_steps`` on every direction's
+    target, per mode, ``pilot_seeds`` seeds (``pilot/FLAGS/SOURCE-TARGET/...``). ``--seeds``
+    is not used: the design is data."""
+    cfg = load_scenario(study.scenario).power_study
+    tasks: list[Task] = []
+    for text in cfg.directions:
+        source, target = direction(text)
+        for flags in cfg.modes:
+            for s in range(cfg.pilot_seeds):
+                label = (
+                    f"{power_label(flags, source, target, cfg.regime, BaseKind.SCRATCH)}/seed{s}"
+                )
+                tasks.append(
+                    TransferTask(
+                        str(study.out / label),
+                        **{**study.common(), "flags": flags},
+                        label=label,
+                        seed=s,
+                        base=BaseKind.SCRATCH,
+                        gap=target,
+                        regime=cfg.regime,
+                        source_gap=source,
+                        steps=cfg.pilot_steps,
+                    )
+                )
+    return [tasks]
+
+
+def _in_repository(folder: str) -> Path:
+    """``folder`` relative to the repository root unless absolute."""
+    path = Path(folder)
+    return path if path.is_absolute() else ROOT / path
+
+
+def power_bases(study: StudyRun) -> dict[tuple, Path]:
+    """Every base checkpoint the power plan retrains: (kind, flags, source, base seed) ->
+    ``bases_dir/FLAGS/gapG/KIND/seedS/model.zip`` (``bases_dir`` relative to the repository
+    root unless absolute)."""
+    cfg = load_scenario(study.scenario).power_study
+    root = _in_repository(cfg.bases_dir)
+    out = {}
+    for text in (*cfg.directions, *cfg.middle):
+        source, _ = direction(text)
+        for kind in {*cfg.kinds, *cfg.ablation_kinds} - {BaseKind.SCRATCH}:
+            for flags in cfg.modes:
+                for b in cfg.base_seeds:
+                    path = root / base_label(flags, source, kind, b) / "model.zip"
+                    out[(kind, flags, source, b)] = path
+    return out
+
+
+def power_plan(study: StudyRun) -> Phases:
+    """The transfer study at power (``[power_study]``): per direction (headline and middle),
+    mode and kind, every base retrained ``seeds_per_base`` times (run seed ``i * n + r`` for
+    the i-th base), scratch with as many seeds. Four phases, so that an interrupted study has
+    finished the headline first: the headline's scratch runs (each base run is paired with the
+    scratch run of its seed), the headline's base runs, the middle direction's scratch runs,
+    then its base runs and the regime ablation. ``--seeds`` is not used: the design is data."""
+    cfg = load_scenario(study.scenario).power_study
+    bases = power_bases(study)
+    phases: list[list[Task]] = [[], [], [], []]
+
+    def cell(text: str, flags, regime: str, kinds, per_base: int, paired: bool, part: int):
+        """The cell's runs: its scratch runs into phase ``2 * part``, the rest after it."""
+        scratch_first, rest = phases[2 * part], phases[2 * part + 1]
+        source, target = direction(text)
+        n = len(cfg.base_seeds) * per_base
+        scratch_dir = study.out / power_label(flags, source, target, cfg.regime, BaseKind.SCRATCH)
+        common = {**study.common(), "flags": flags}
+        extra = {"gap": target, "regime": regime, "source_gap": source}
+
+        def task(label: str, seed: int, kind: BaseKind, **more) -> TransferTask:
+            return TransferTask(
+                str(study.out / label),
+                **common,
+                label=label,
+                seed=seed,
+                base=kind,
+                **extra,
+                **more,
+            )
+
+        for kind in kinds:
+            folder = power_label(flags, source, target, regime, kind)
+            if kind == BaseKind.SCRATCH:
+                scratch_first.extend(task(f"{folder}/seed{s}", s, kind) for s in range(n))
+                continue
+            for i, b in enumerate(cfg.base_seeds):
+                for r in range(per_base):
+                    s = i * per_base + r
+                    reference = str(scratch_dir / f"seed{s}") if paired else None
+                    checkpoint = str(bases[(kind, flags, source, b)])
+                    rest.append(
+                        task(
+                            f"{folder}/base{b}/seed{s}",
+                            s,
+                            kind,
+                            checkpoint=checkpoint,
+                            scratch=reference,
+                        )
+                    )
+
+    has_scratch = BaseKind.SCRATCH in cfg.kinds
+    for text in cfg.directions:
+        for flags in cfg.modes:
+            cell(text, flags, cfg.regime, cfg.kinds, cfg.seeds_per_base, has_scratch, 0)
+    for text in cfg.middle:
+        for flags in cfg.modes:
+            cell(text, flags, cfg.regime, cfg.kinds, cfg.middle_seeds_per_base, has_scratch, 1)
+    for text in cfg.directions:
+        for regime in cfg.ablation_regimes:
+            if regime == cfg.regime:
+                continue  # the headline's own runs serve (their first seeds)
+            cell(
+                text,
+                cfg.ablation_mode,
+                regime,
+                cfg.ablation_kinds,
+                cfg.ablation_seeds_per_base,
+                has_scratch,
+                1,
+            )
+    return [phase for phase in phases if phase]
+
+
+def variant_label(ladder: str, level: float) -> str:
+    """A variant's folder name: ``base``, ``head``, or ``LADDER-LEVEL`` (``value-2``)."""
+    return str(ladder) if ladder in (Ladder.BASE, Ladder.HEAD) else f"{ladder}-{level:g}"
+
+
+def intervention_bases(study: StudyRun) -> dict[tuple[float, int], Path]:
+    """Every base the intervention plan changes: (source, base seed) ->
+    ``bases_dir/MODE/gapSOURCE/dqn/seedB/model.zip`` (relative to the repository root unless
+    absolute)."""
+    cfg = load_scenario(study.scenario).intervention_study
+    root = _in_repository(cfg.bases_dir)
+    out = {}
+    for text in cfg.directions:
+        source, _ = direction(text)
+        for b in cfg.base_seeds:
+            out[(source, b)] = root / base_label(cfg.mode, source, BaseKind.DQN, b) / "model.zip"
+    return out
+
+
+def interventions_plan(study: StudyRun) -> Phases:
+    """The crossing's interventions (``[intervention_study]``): the ground truth of both rules
+    (``[dose_study]``'s sources), then every base's variants (``variants/...``), then every
+    variant retrained ``seeds`` times (``MODE/SOURCE-TARGET/baseB/VARIANT/seedS``; the i-th
+    base's variants share run seeds ``i * seeds + r``). ``--seeds`` is not used."""
+    cfg = load_scenario(study.scenario).intervention_study
+    c = {**study.common(), "flags": cfg.mode}
+    truth = f"{study.out / 'ground-truth'}/ground_truth.npz"
+    phases: Phases = [[GroundTruthTask(str(study.out / "ground-truth"), **c, label="ground-truth")]]
+    variants: list[Task] = []
+    runs: list[Task] = []
+    bases = intervention_bases(study)
+    for text in cfg.directions:
+        source, target = direction(text)
+        for i, b in enumerate(cfg.base_seeds):
+            for ladder, level in cfg.variants():
+                cell = f"{cfg.mode}/{source:g}-{target:g}/base{b}/{variant_label(ladder, level)}"
+                folder = study.out / "variants" / cell
+                variants.append(
+                    InterveneTask(
+                        str(folder),
+                        **c,
+                        label=f"variants/{cell}",
+                        checkpoint=str(bases[(source, b)]),
+                        table=truth,
+                        ladder=ladder,
+                        level=level,
+                        base_seed=b,
+                        noise=cfg.shrink_noise,
+                    )
+                )
+                for r in range(cfg.seeds):
+                    s = i * cfg.seeds + r
+                    runs.append(
+                        TransferTask(
+                            str(study.out / cell / f"seed{s}"),
+                            **c,
+                            label=f"{cell}/seed{s}",
+                            seed=s,
+                            base=BaseKind.DQN,
+                            gap=target,
+                            regime=cfg.regime,
+                            checkpoint=str(folder / "model.zip"),
+                            source_gap=source,
+                        )
+                    )
+    return [*phases, variants, runs]
+
+
+def learnability_plan(study: StudyRun) -> Phases:
+    """The screen (every variant on one rule and mode, the first seeds); once it is finished,
+    today's learner and the screen's choice on every rule and mode with every seed, then the
+    BC bases (``[learnability_study]``)."""
+    cfg = load_scenario(study.scenario).learnability_study
+    c = study.common()
+
+    def task(variant: str, flags: FlagMode, gap: float, base: BaseKind, seed: int) -> Task:
+        label = learnability.run_label(variant, flags, gap, base, seed)
+        fields = {**c, "scenario": variant, "flags": flags}
+        return BaseTask(
+            str(study.out / label), **fields, label=label, seed=seed, base=base, gap=gap
+        )
+
+    first = study.seeds[: cfg.screen_seeds]
+    cell = (cfg.screen_mode, cfg.screen_gap_px)
+    screen = [task(v, *cell, BaseKind.DQN, s) for v in cfg.variants for s in first]
+    screen += [task(v, *cell, BaseKind.BC, s) for v in cfg.bc_variants for s in first]
+    runs = learnability.screen_runs(study.out, cfg, study.seeds)
+    if runs is None:
+        return [screen]
+    chosen = [cfg.variants[0], *learnability.choose(runs, cfg)]
+    cells = [(m, g) for g in cfg.gaps_px for m in cfg.modes]
+    rest = [task(v, *c, BaseKind.DQN, s) for v in chosen for c in cells for s in study.seeds]
+    for v in cfg.bc_variants[:1]:
+        rest += [task(v, *c, BaseKind.BC, s) for c in cells for s in study.seeds]
+    return [screen, rest]
+
+
+PLANS: dict[Design, Callable[[StudyRun], Phases]] = {
+    Design.REPRODUCTION: reproduction_plan,
+    Design.TRANSFER: transfer_plan,
+    Design.DOSE: dose_plan,
+    Design.BASES: bases_plan,
+    Design.PILOT: pilot_plan,
+    Design.POWER: power_plan,
+    Design.INTERVENTIONS: interventions_plan,
+    Design.LEARNABILITY: learnability_plan,
+}
+
+
+def plan(study: StudyRun) -> Phases:
+    """The study's tasks, in phases."""
+    return PLANS[study.design](study)
+
+
+def validate(study: StudyRun) -> None:
+    """Check seeds, scenarios, executor and output folder before any work.
+
+    Raises:
+        UsageError, ScenarioError: bad input.
+    """
+    if max(study.seeds) >= MAX_SEED:
+        raise UsageError(f"--first-seed + --seeds must not exceed {MAX_SEED}")
+    for name in (study.scenario, study.target_scenario):
+        load_scenario(name)
+    CHECKS.get(study.design, lambda s: None)(study)
+    if study.executor == Executor.RAY:
+        require_module("ray", "--executor ray needs the [ray] extra (pip install ray)")
+    elif study.address:
+        raise UsageError("--address is for --executor ray")
+    writable_dir(study.out, "--out")
+
+
+def _check_transfer_bases(study: StudyRun) -> None:
+    """Every shipped base and target the transfer plan needs exists and fits, before any work.
+
+    Raises:
+        UsageError, ScenarioError: a missing base, a target no gap reaches, or a bad mode.
+    """
+    base = load_scenario(study.scenario)
+    needed = {(t.flags, t.gap, t.base) for phase in transfer_plan(study) for t in phase}
+    for flags, gap, kind in sorted(needed):
+        scenario = base.with_flags(flags).with_gap(gap)
+        if kind != BaseKind.SCRATCH:
+            path = shipped_checkpoint(kind, BASE_GAP_PX, scenario)
+            check_spaces(path, *BatchedVecEnv.spaces_of(scenario))
+
+
+def _check_dose(study: StudyRun) -> None:
+    """The dose design's target can be met and its ground-truth sources exist.
+
+    Raises:
+        UsageError, ScenarioError: a target no gap reaches, or an unknown source.
+    """
+    scenario = load_scenario(study.scenario)
+    cfg = scenario.dose_study
+    check_gap(scenario, cfg.target_px, "dose_study target")
+    labels = set(dose_bases.base_labels(scenario))
+    for source in cfg.gt_sources:
+        if source not in (*dose_bases.POLICY_SOURCES, *labels):
+            raise UsageError(
+                f"dose_study.gt_sources: {source!r} is neither one of "
+                f"{', '.join(dose_bases.POLICY_SOURCES)} nor a base of the study"
+            )
+
+
+def _check_bases(study: StudyRun) -> None:
+    """Every source rule of ``[base_study]`` can be met in the scenario.
+
+    Raises:
+        ScenarioError: a source no gap of the ado stream reaches.
+    """
+    scenario = load_scenario(study.scenario)
+    for gap in scenario.base_study.sources_px:
+        check_gap(scenario, gap, "base_study source")
+
+
+def _check_directions(study: StudyRun) -> None:
+    """Every rule of ``[power_study]``'s directions can be met in the scenario.
+
+    Raises:
+        ScenarioError: a rule no gap of the ado stream reaches.
+    """
+    scenario = load_scenario(study.scenario)
+    cfg = scenario.power_study
+    for text in (*cfg.directions, *cfg.middle):
+        for gap in direction(text):
+            check_gap(scenario, gap, f"power_study direction {text}")
+
+
+def _require_bases(paths: dict[tuple, Path], what: str, hint: str) -> None:
+    """Raise ``UsageError`` naming the first missing base checkpoint of ``paths``.
+
+    Args:
+        what: what the study does with them ("the power study retrains").
+        hint: how to get them: "train them with HINT.bases_dir".
+    """
+    missing = [p for p in paths.values() if not p.is_file()]
+    if missing:
+        raise UsageError(
+            f"{len(missing)} of the {len(paths)} bases {what} are missing, first "
+            f"{relative_path(missing[0])} (train them with {hint}.bases_dir)"
+        )
+
+
+def _check_power(study: StudyRun) -> None:
+    """The directions can be met, and every base the power plan retrains exists and fits.
+
+    Raises:
+        UsageError, ScenarioError: a rule no gap reaches, or missing or unfit bases.
+    """
+    _check_directions(study)
+    base = load_scenario(study.scenario)
+    paths = power_bases(study)
+    _require_bases(paths, "the power study retrains", "--design bases, or set power_study")
+    for (_, flags, source, _), path in paths.items():
+        check_spaces(path, *BatchedVecEnv.spaces_of(base.with_flags(flags).with_gap(source)))
+
+
+def _check_interventions(study: StudyRun) -> None:
+    """The directions can be met, the ground truth's two rules are theirs, and every base the
+    plan changes exists and fits.
+
+    Raises:
+        UsageError, ScenarioError: a rule no gap reaches, other rules, or missing or unfit bases.
+    """
+    scenario = load_scenario(study.scenario)
+    cfg = scenario.intervention_study
+    rules = {scenario.rule.gap_px, scenario.dose_study.target_px}
+    for text in cfg.directions:
+        if set(direction(text)) != rules:
+            raise UsageError(
+                f"intervention_study direction {text}: the ground truth's rules are "
+                f"{' and '.join(f'{g:g}' for g in sorted(rules))} px ([rule] gap_px and "
+                "[dose_study] target_px)"
+            )
+        for gap in direction(text):
+            check_gap(scenario, gap, f"intervention_study direction {text}")
+    paths = intervention_bases(study)
+    hint = "--design bases and ship them, or set intervention_study"
+    _require_bases(paths, "the intervention study changes", hint)
+    for (source, _), path in paths.items():
+        check_spaces(path, *BatchedVecEnv.spaces_of(scenario.with_flags(cfg.mode).with_gap(source)))
+
+
+#: What each design checks before any work, beyond seeds, scenarios and the output folder.
+def _check_learnability(study: StudyRun) -> None:
+    """Variants that load and meet every rule, enough seeds for the screen, and the ensemble
+    path (the study's learners are trained there, even a lone run).
+
+    Raises:
+        UsageError, ScenarioError: bad input.
+    """
+    cfg = load_scenario(study.scenario).learnability_study
+    if not cfg.variants:
+        raise UsageError(f"{study.scenario}: [learnability_study] variants is empty")
+    if len(study.seeds) < cfg.screen_seeds:
+        raise UsageError(f"--seeds must be at least the screen's {cfg.screen_seeds}")
+    if study.ensemble_size() < 2:
+        raise UsageError("--design learnability trains on the ensemble path: --ensemble >= 2")
+    for name in dict.fromkeys([*cfg.variants, *cfg.bc_variants]):
+        scenario = load_scenario(name)
+        for gap in dict.fromkeys((cfg.screen_gap_px, *cfg.gaps_px)):
+            check_gap(scenario, gap, f"learnability rule of {name}")
+
+
+CHECKS: dict[Design, Callable[[StudyRun], None]] = {
+    Design.TRANSFER: _check_transfer_bases,
+    Design.DOSE: _check_dose,
+    Design.BASES: _check_bases,
+    Design.PILOT: _check_directions,
+    Design.POWER: _check_power,
+    Design.INTERVENTIONS: _check_interventions,
+    Design.LEARNABILITY: _check_learnability,
+}

@@ -1,0 +1,283 @@
+"""The intervention statistics (analysis/intervention_effects.py): planted effects, and none."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from intersection_adapt.analysis import intervention_effects as iv
+from intersection_adapt.vocab import Cause, Ladder, Verdict
+
+BUDGET = 1000.0
+
+
+def _ladder(effect_share: float, noise: float, seed: int = 0, bases: int = 5, seeds: int = 20):
+    """Runs of one ladder: levels 0..4 (dose = level), base intercepts, a planted effect of
+    ``effect_share`` of the budget over the whole ladder."""
+    rng = np.random.default_rng(seed)
+    level = np.tile(np.repeat(np.arange(5.0), seeds), bases)
+    base = np.repeat(np.arange(bases), 5 * seeds)
+    intercept = rng.uniform(200, 500, bases)[base]
+    cost = intercept + effect_share * BUDGET * level / 4 + rng.normal(0, noise, level.size)
+    return level, level.copy(), cost, base
+
+
+def test_the_fixed_effect_slope_is_least_squares_with_one_intercept_per_base() -> None:
+    rng = np.random.default_rng(3)
+    base = np.repeat(np.arange(4), 6)
+    dose, cost = rng.normal(size=24), rng.normal(size=24)
+    design = np.column_stack([dose, (base[:, None] == np.arange(4)).astype(float)])
+    expected = np.linalg.lstsq(design, cost, rcond=None)[0][0]
+    assert iv.fixed_effect_slope(cost, base, dose) == pytest.approx(expected)
+    # a slope shared by every base, whatever the intercepts
+    assert iv.fixed_effect_slope(3.0 * dose + 10 * base, base, dose) == pytest.approx(3.0)
+
+
+def test_a_planted_rise_holds_and_its_effect_is_recovered() -> None:
+    level, dose, cost, base = _ladder(0.20, noise=40.0)
+    res = iv.analyse_ladder(
+        Ladder.VALUE, "c", level, dose, cost, base, [False] * cost.size, BUDGET, resamples=500
+    )
+    assert res.verdict == Verdict.HOLDS
+    assert res.effect[1] < 0.20 < res.effect[2]
+    assert res.permutation_p < 0.01
+
+
+def test_no_effect_does_not_hold_and_a_noisy_null_is_not_holds() -> None:
+    level, dose, cost, base = _ladder(0.0, noise=10.0)
+    none = np.zeros(cost.size, bool)
+    tight = iv.analyse_ladder(
+        Ladder.ADVANTAGE, "c", level, dose, cost, base, none, BUDGET, resamples=500
+    )
+    assert tight.verdict == Verdict.FAILS
+    assert tight.permutation_p > 0.05
+    level, dose, cost, base = _ladder(0.0, noise=400.0, seed=1)
+    noisy = iv.analyse_ladder(
+        Ladder.ADVANTAGE, "c", level, dose, cost, base, none, BUDGET, resamples=500
+    )
+    assert noisy.verdict == Verdict.INCONCLUSIVE
+
+
+def test_a_falling_cost_does_not_hold_for_a_rise_and_holds_for_shrinking() -> None:
+    level, dose, cost, base = _ladder(-0.20, noise=40.0)
+    none = np.zeros(cost.size, bool)
+    rise = iv.analyse_ladder(
+        Ladder.VALUE, "c", level, dose, cost, base, none, BUDGET, resamples=500
+    )
+    assert rise.verdict == Verdict.FAILS
+    shrink = iv.analyse_ladder(
+        Ladder.SHRINK, "c", 1.0 - level / 5, dose, cost, base, none, BUDGET, resamples=500
+    )
+    assert shrink.verdict == Verdict.HOLDS
+    assert shrink.permutation_p < 0.01
+
+
+def test_a_censored_base_cannot_fail_a_rise() -> None:
+    level, dose, cost, base = _ladder(0.0, noise=10.0)
+    censored = level == 0
+    res = iv.analyse_ladder(
+        Ladder.VALUE, "c", level, dose, cost, base, censored, BUDGET, resamples=500
+    )
+    assert res.base_censored == 1.0
+    assert res.verdict == Verdict.INCONCLUSIVE
+
+
+def test_the_contrast_recovers_a_planted_difference() -> None:
+    rng = np.random.default_rng(5)
+    base = np.repeat(np.arange(5), 20)
+    a = 300 + 50 * base + rng.normal(0, 20, base.size)
+    b = a - 100 + rng.normal(0, 20, base.size)
+    v, lo, hi = iv.contrast_ci(a, b, base, base, BUDGET, resamples=500)
+    assert lo < 0.1 < hi and v == pytest.approx(0.1, abs=0.02)
+
+
+@pytest.mark.parametrize(
+    ("value", "advantage", "cause"),
+    [
+        (Verdict.HOLDS, Verdict.HOLDS, Cause.HOLDS),
+        (Verdict.FAILS, Verdict.HOLDS, Cause.ACTION_GAP),
+        (Verdict.HOLDS, Verdict.FAILS, Cause.VALUE),
+        (Verdict.FAILS, Verdict.FAILS, Cause.FAILS),
+        (Verdict.INCONCLUSIVE, Verdict.HOLDS, Cause.INCONCLUSIVE),
+        (Verdict.FAILS, Verdict.INCONCLUSIVE, Cause.INCONCLUSIVE),
+    ],
+)
+def test_the_causal_verdict_table(value, advantage, cause) -> None:
+    assert iv.causal_verdict(value, advantage) == cause
+
+
+def test_a_ladder_over_cells_needs_every_cell_to_agree() -> None:
+    assert iv.ladder_over_cells([Verdict.HOLDS, Verdict.HOLDS]) == Verdict.HOLDS
+    assert iv.ladder_over_cells([Verdict.FAILS, Verdict.FAILS]) == Verdict.FAILS
+    assert iv.ladder_over_cells([Verdict.HOLDS, Verdict.FAILS]) == Verdict.INCONCLUSIVE
+    assert iv.ladder_over_cells([]) == Verdict.INCONCLUSIVE
+
+
+def _write_study(folder, advantage_effect: float) -> None:
+    """A study folder whose advantage ladder has a planted effect and whose value ladder none."""
+    rng = np.random.default_rng(11)
+    variants, runs = [], []
+    ladders = [
+        ("base", 0.0),
+        *(("value", c) for c in (10, 20, 40)),
+        *(("advantage", e) for e in (10, 20, 40)),
+        ("head", 0.0),
+        *(("shrink", lam) for lam in (0.8, 0.5)),
+    ]
+    for b in range(4):
+        for ladder, level in ladders:
+            i = len(variants)
+            value = level**2 if ladder == "value" else 0.0
+            adv = level**2 if ladder == "advantage" else 0.0
+            variants.append(f"{i},{b},{ladder},{level},{value},{adv}")
+            for t in range(12):
+                cost = 300 + 40 * b + rng.normal(0, 10)
+                if ladder == "advantage":
+                    cost += advantage_effect * BUDGET * level / 40
+                runs.append(f"{i},policy+expert,{t},{cost:.0f},{cost:.0f},1.0,0.5")
+    (folder / "variants.csv").write_text(
+        "variant,base,ladder,level,original_value,original_advantage\n" + "\n".join(variants)
+    )
+    (folder / "runs.csv").write_text(
+        "variant,regime,retrain_seed,epi,epi_censored,final_accuracy,auc\n" + "\n".join(runs)
+    )
+    (folder / "run.json").write_text(json.dumps({"settings": {"learner": {"episodes": BUDGET}}}))
+
+
+@pytest.mark.parametrize(("effect", "cause"), [(0.3, Cause.ACTION_GAP), (0.0, Cause.FAILS)])
+def test_a_study_folder_is_judged_by_its_ladders(tmp_path, effect, cause) -> None:
+    _write_study(tmp_path, effect)
+    res = iv.grid_interventions(tmp_path, resamples=300)
+    by = {r.ladder: r for r in res.ladders}
+    assert by[Ladder.VALUE].mean_dose == pytest.approx([0, 10, 20, 40])
+    assert by[Ladder.SHRINK].levels == [0.5, 0.8, 1.0]
+    assert res.verdict == cause
+    assert iv.to_markdown(res, "x").rstrip().endswith(f"central claim: {cause}.**")
+
+
+def _write_crossing_study(folder, value_effect: float, never_settle: bool = False) -> None:
+    """A ``study --design interventions`` folder, by hand: 2 directions x 3 bases x 6 variants
+    x 8 seeds, the value ladder's cost planted, every other ladder flat."""
+    rng = np.random.default_rng(5)
+    ladders = [
+        ("base", 0.0, "base"),
+        *(("value", c, f"value-{c:g}") for c in (1.0, 2.0, 4.0)),
+        ("advantage", 2.0, "advantage-2"),
+        ("head", 0.0, "head"),
+    ]
+    for cell, source in (("80-160", "80"), ("160-80", "160")):
+        for b in range(3):
+            for ladder, level, name in ladders:
+                variant = folder / "variants" / "paper" / cell / f"base{b}" / name
+                variant.mkdir(parents=True)
+                value = (0.5 + level) ** 2 if ladder == "value" else 0.25  # RMS 0.5 + c
+                adv = (0.1 + level) ** 2 if ladder == "advantage" else 0.01  # RMS 0.1 + e
+                errors = {f"value_r{source}": value, f"advantage_r{source}": adv}
+                errors[f"value_r{'160' if source == '80' else '80'}"] = 99.0  # the other rule
+                record = {"settings": {"ladder": ladder, "level": level}, "q_errors": errors}
+                (variant / "summary.json").write_text(json.dumps(record))
+                for s in range(8):
+                    run = folder / "paper" / cell / f"base{b}" / name / f"seed{s}"
+                    run.mkdir(parents=True)
+                    cost = 0.4 + 0.05 * b + rng.normal(0, 0.01)
+                    if ladder == "value":
+                        cost += value_effect * level / 4
+                    settle = None if never_settle else 20000
+                    transfer = {"auc": 1.0 - cost, "steps_to_settle": settle}
+                    (run / "summary.json").write_text(json.dumps({"transfer": transfer}))
+
+
+def test_a_crossing_study_folder_is_read_by_direction_with_source_rule_doses(tmp_path) -> None:
+    _write_crossing_study(tmp_path, 0.2)
+    res = iv.crossing_interventions(tmp_path, resamples=300)
+    assert [(r.cell, r.ladder) for r in res.ladders] == [
+        ("80-160", "value"),
+        ("80-160", "advantage"),
+        ("80-160", "shrink"),
+        ("160-80", "value"),
+        ("160-80", "advantage"),
+        ("160-80", "shrink"),
+    ]
+    value = res.ladders[0]
+    assert value.levels == [0.0, 1.0, 2.0, 4.0]
+    assert value.mean_dose == pytest.approx([0.5, 1.5, 2.5, 4.5])  # RMS under the source rule
+    assert value.mean_cost[0] == pytest.approx(0.45, abs=0.01)  # 1 - AUC, bases 0-2
+    assert value.effect[0] == pytest.approx(0.2, abs=0.02)
+    assert value.verdict == Verdict.HOLDS and res.ladders[1].verdict == Verdict.FAILS
+    assert res.verdict == Cause.VALUE
+    assert set(res.head_reset) == {"80-160", "160-80"}
+    assert abs(res.head_reset["80-160"][0]) < 0.02
+
+
+def test_a_flat_crossing_ladder_fails_unless_its_base_runs_never_settle(tmp_path) -> None:
+    settled, censored = tmp_path / "settled", tmp_path / "censored"
+    _write_crossing_study(settled, 0.0)
+    _write_crossing_study(censored, 0.0, never_settle=True)
+    res = iv.crossing_interventions(settled, resamples=300)
+    assert res.ladders[0].verdict == Verdict.FAILS and res.verdict == Cause.FAILS
+    res = iv.crossing_interventions(censored, resamples=300)
+    assert res.ladders[0].base_censored == 1.0
+    assert res.ladders[0].verdict == Verdict.INCONCLUSIVE and res.verdict == Cause.INCONCLUSIVE
+    with pytest.raises(ValueError, match="no finished run"):
+        iv.crossing_interventions(tmp_path / "variants", resamples=300)
+
+
+def test_the_dose_command_judges_a_crossing_intervention_folder(tmp_path, capsys) -> None:
+    from intersection_adapt import dose as dose_cli
+    from intersection_adapt.cli import run_cli
+
+    _write_crossing_study(tmp_path, 0.2)
+    argv = ["--crossing-interventions", str(tmp_path), "--resamples", "200"]
+    assert run_cli(dose_cli.main, argv) == 2  # no ground truth: not a study folder
+    assert "no ground-truth/summary.json (run study --design interventions)" in (
+        capsys.readouterr().err
+    )
+    (tmp_path / "ground-truth").mkdir()
+    (tmp_path / "ground-truth" / "summary.json").write_text("{}")
+    assert run_cli(dose_cli.main, argv) == 0
+    table = (tmp_path / "interventions.md").read_text()
+    assert "| 160-80 | value |" in table and table.rstrip().endswith(
+        f"central claim: {Cause.VALUE}.**"
+    )
+    record = json.loads((tmp_path / "interventions.json").read_text())
+    assert record["results"]["verdict"] == Cause.VALUE
+    for cell in ("80-160", "160-80"):  # one dose-response figure per direction
+        assert (tmp_path / f"interventions_{cell}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_dose_response_gives_each_bases_mean_per_level_by_hand(tmp_path) -> None:
+    _write_crossing_study(tmp_path, 0.2)
+    runs, budget = iv.crossing_runs(tmp_path)
+    curves = iv.dose_response(runs, "160-80", Ladder.VALUE, budget)
+    assert list(curves) == ["base0", "base1", "base2"]
+    doses, costs = curves["base1"]
+    assert doses == pytest.approx([0.5, 1.5, 2.5, 4.5])  # RMS 0.5 + c under the source rule
+    # 0.4 + 0.05 b + 0.2 c / 4 for c = 0, 1, 2, 4, and noise of SD 0.01 / sqrt(8)
+    assert costs == pytest.approx([0.45, 0.50, 0.55, 0.65], abs=0.012)
+    assert iv.dose_response(runs, "160-80", Ladder.SHRINK, budget)["base0"][0] == [0.0]
+    # the bases' curves average to the ladder's level means (every base has the same seeds)
+    res = iv.crossing_interventions(tmp_path, resamples=200)
+    value = next(r for r in res.ladders if r.cell == "160-80" and r.ladder == Ladder.VALUE)
+    assert np.mean([c[1] for c in curves.values()], axis=0) == pytest.approx(value.mean_cost)
+    assert np.mean([c[0] for c in curves.values()], axis=0) == pytest.approx(value.mean_dose)
+    halved = iv.dose_response(runs, "160-80", Ladder.VALUE, 2.0)["base1"][1]
+    assert halved == pytest.approx([c / 2 for c in costs])  # costs are shares of the budget
+
+
+def test_the_effect_is_each_bases_own_change_averaged_not_the_pooled_range() -> None:
+    """Rule 4 (docs/statistics.md): base A's doses 0 and 1 raise the cost by 1, base B's 0
+    and 3 by 3: each base's own effect is 1 and 3, their mean 2; the pooled-range effect is
+    the common slope 1 times the range over both, 3. The two-level CI resamples bases: it
+    spans the two bases' own effects."""
+    from intersection_adapt.analysis.intervention_effects import effect_ci, per_base_effect_ci
+
+    dose = [0, 0, 1, 1, 0, 0, 3, 3]
+    cost = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 3.0, 3.0]
+    base = ["a", "a", "a", "a", "b", "b", "b", "b"]
+    value, low, high = per_base_effect_ci(dose, cost, base, budget=1.0, resamples=400)
+    assert value == pytest.approx(2.0) and low == pytest.approx(1.0) and high == pytest.approx(3.0)
+    assert effect_ci(dose, cost, base, budget=1.0)[0] == pytest.approx(3.0)
+    flat = per_base_effect_ci([0, 0, 0, 0], [1.0, 2.0, 3.0, 4.0], ["a"] * 4, 1.0, resamples=50)
+    assert np.isnan(flat[0])  # no base whose dose varies: no effect

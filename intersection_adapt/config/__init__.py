@@ -1,37 +1,44 @@
 """Scenario files -> frozen dataclasses: the one path by which settings enter the study.
 
 ``loader`` is the generic part (TOML, ``extends``, deep merge, types, the field checks);
-``schema`` is the study's settings. Import either from here.
+``fields`` the checks the tables share; ``world``, ``learners`` and ``studies`` the tables by
+concern; ``schema`` the one frozen ``Scenario`` that holds them. Import any from here.
 """
 
-from intersection_adapt.config.loader import deep_merge
-from intersection_adapt.config.schema import (
-    SCENARIO_DIR,
+from intersection_adapt.config.fields import SCENARIO_DIR
+from intersection_adapt.config.learners import (
     AdaptConfig,
-    BaseStudyConfig,
     BCConfig,
-    DoseStudyConfig,
     DQNConfig,
     EvalConfig,
-    ExpertConfig,
+    TrainConfig,
+)
+from intersection_adapt.config.loader import deep_merge
+from intersection_adapt.config.schema import (
+    Scenario,
+    as_dict,
+    check_gap,
+    load_scenario,
+    scenario_path,
+)
+from intersection_adapt.config.studies import (
+    BaseStudyConfig,
+    DoseStudyConfig,
     InterventionStudyConfig,
     LearnabilityStudyConfig,
-    ObservationConfig,
+    MonteCarloQConfig,
     PowerStudyConfig,
+    TransferStudyConfig,
+    direction,
+)
+from intersection_adapt.config.world import (
+    ExpertConfig,
+    ObservationConfig,
     RenderConfig,
     RewardConfig,
     RuleConfig,
-    Scenario,
     SceneConfig,
     SimConfig,
-    StudyConfig,
-    TrainConfig,
-    TransferStudyConfig,
-    as_dict,
-    check_gap,
-    direction,
-    load_scenario,
-    scenario_path,
 )
 from intersection_adapt.errors import ScenarioError
 
@@ -46,6 +53,7 @@ __all__ = [
     "ExpertConfig",
     "InterventionStudyConfig",
     "LearnabilityStudyConfig",
+    "MonteCarloQConfig",
     "ObservationConfig",
     "PowerStudyConfig",
     "RenderConfig",
@@ -55,7 +63,6 @@ __all__ = [
     "ScenarioError",
     "SceneConfig",
     "SimConfig",
-    "StudyConfig",
     "TrainConfig",
     "TransferStudyConfig",
     "as_dict",

@@ -273,7 +273,7 @@ class McqTask(Task):
 
     def run(self) -> None:
         scenario = load_scenario(self.scenario).with_flags(self.flags)
-        cfg = scenario.study
+        cfg = scenario.monte_carlo_q
         run = self.run_dir()
         seeds = eval_seeds(scenario.evaluation.seed_offset, cfg.q_block, cfg.q_episodes)
         env = make_env(scenario)

@@ -69,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result))
     else:
         for key, value in rows.items():
-            print(f"{key:<40} {value}")
+            print(f"{key:<40} {cli.shown(value)}")
         print(f"(medians of {args.repeats} alternating runs)" if not args.memory else "")
     return 0 if result.get("flat", True) else 1
 

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from intersection_adapt import provenance
 from intersection_adapt.errors import (
     ScenarioError,
     UsageError,
@@ -104,6 +105,7 @@ def positive_float(text: str) -> float:
 def run_cli(main: Callable[[list[str] | None], int], argv: list[str] | None = None) -> int:
     """Run a ``main`` so that bad input is one line on stderr and exit status 2."""
     prog = Path(sys.argv[0]).stem if argv is None else "command"
+    provenance.remember_start()
     try:
         return main(argv)
     except (UsageError, ScenarioError) as err:

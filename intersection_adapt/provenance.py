@@ -29,12 +29,13 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 
 
-#: the checkout when this process imported the package (``remember_start``): the code it runs
+#: the checkout when this process started its work (``remember_start``): the code it runs
 _START: dict[str, Any] | None = None
 
 
 def remember_start() -> None:
-    """Note the checkout as the process starts (run when the package is imported, once)."""
+    """Note the checkout as this process starts its work, once: every command does through
+    ``cli.run_cli``, and a study's worker as it starts a unit (``studies.executors``)."""
     global _START
     if _START is None:
         _START = _checkout()
@@ -42,7 +43,8 @@ def remember_start() -> None:
 
 def provenance() -> dict[str, Any]:
     """``{"commit": SHA or "unknown", "dirty": bool}`` of the code this process runs: the
-    checkout when it imported the package (``remember_start``).
+    checkout when it started its work (``remember_start``; the checkout now if it never noted
+    one).
 
     Dirty means tracked files differ from the commit (the shipped checkpoints and results are
     outputs, not code, and are ignored), then or now; a checkout that has moved to another

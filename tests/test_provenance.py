@@ -93,7 +93,14 @@ def test_a_checkout_that_moves_under_a_run_makes_its_record_dirty(monkeypatch) -
     assert provenance.provenance()["dirty"] is True  # edited since, as before
 
 
-def test_the_start_is_noted_when_the_package_is_imported() -> None:
-    code = "from intersection_adapt import provenance as p\n"
-    code += "print(p._START == p._checkout(), p.provenance() == p._START)"
-    assert _python(code) == "True True"
+def test_importing_the_package_asks_git_nothing_and_a_command_notes_its_start() -> None:
+    code = "import subprocess\n"
+    code += "real = subprocess.run\n"
+    code += "asked = []\n"
+    code += "subprocess.run = lambda *a, **k: asked.append(a) or real(*a, **k)\n"
+    code += "import intersection_adapt.study, intersection_adapt.train\n"
+    code += "from intersection_adapt import cli, provenance as p\n"
+    code += "print(len(asked), p._START is None, end=' ')\n"
+    code += "cli.run_cli(lambda argv: 0, [])\n"
+    code += "print(p._START == p._checkout(), len(asked) > 0)"
+    assert _python(code) == "0 True True True"

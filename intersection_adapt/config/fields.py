@@ -42,8 +42,10 @@ def block_size(name: str, value: Any) -> None:
 
 
 def valid_offset(name: str, value: Any) -> None:
-    """Evaluation seeds start here, below every training stream."""
-    low, high = 0, (1 << seeds.STREAM_BITS) - seeds.SEEDS_PER_BLOCK * seeds.MAX_SEED
+    """Evaluation seeds start here: every block's seeds (``seeds.eval_interval``) stay below
+    every training stream's (``seeds.stream_interval``)."""
+    lowest_stream = min(seeds.stream_interval(s)[0] for s in seeds.STREAMS)
+    low, high = 0, lowest_stream - seeds.eval_interval(0)[1]
     if not low <= value <= high:
         raise ValueError(
             f"'{name}' must be in [{low}, {high}] (below every training stream), not {value}"

@@ -5,7 +5,6 @@ task kind (each knows how to run itself), ``executors.py`` runs them.
 """
 
 from intersection_adapt.studies.executors import (
-    KILL_NODE_ENV,
     RAY_TASK_RETRIES,
     check_provenance,
     execute,
@@ -25,7 +24,6 @@ from intersection_adapt.studies.tasks import TASKS, Task, TaskKind
 
 __all__ = [
     "DEFAULT_SCENARIOS",
-    "KILL_NODE_ENV",
     "RAY_TASK_RETRIES",
     "TASKS",
     "Design",

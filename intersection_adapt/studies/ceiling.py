@@ -35,6 +35,7 @@ from intersection_adapt.config import Scenario
 from intersection_adapt.run.evaluate import (
     EvalResult,
     evaluate_batched,
+    expert_batch,
     play_batched,
     step_batched,
     tally,
@@ -224,9 +225,7 @@ def ceiling(scenario: Scenario, design: CeilingDesign = CeilingDesign()) -> dict
     train, held = split(states, design.held_out_every)
     episodes = final_episodes(scenario)
     gap = scenario.rule.gap_px
-    expert = evaluate_batched(
-        lambda obs, sim, active: sim.expert_actions(gap)[active], scenario, episodes
-    )
+    expert = evaluate_batched(expert_batch(gap), scenario, episodes)
     rows = []
     for c in design.classifiers:
         nets = [fit(train, c, design, seed) for seed in design.seeds]

@@ -17,8 +17,6 @@ commits.
 from __future__ import annotations
 
 import json
-import os
-import signal
 import time
 import traceback
 from collections.abc import Callable
@@ -37,9 +35,6 @@ RAY_TASK_RETRIES = 3  # a task whose worker or node dies is run again, up to thi
 #: training processes, 2.7 s at 0. A cluster this process starts gives its workers the local
 #: pool's priority; one joined with ``--address`` keeps its own setting.
 RAY_WORKER_NICENESS = 0
-#: Test hook (``tests/studies/test_study_ray.py``): a worker that sees this variable kills its
-#: own Ray node (its raylet) the first time a task starts there; the value is a marker file.
-KILL_NODE_ENV = "INTERSECTION_ADAPT_TEST_KILL_NODE"
 
 
 def check_provenance(study: StudyRun, allow_mixed: bool) -> dict[str, object]:
@@ -93,6 +88,7 @@ def run_group(group: list[Task], together: bool = True) -> list[dict[str, object
     K (``agents/ensemble.py``), so a unit left with one member by a resume, or a rerun of one
     task, gives the numbers it would have given in any ensemble. Without it (``--ensemble 1``)
     each task runs SB3's single-run loop (``run_task``), the reproduction's path."""
+    provenance.remember_start()
     first = group[0]
     finished = (Path(first.out) / "summary.json").is_file()
     if len(group) == 1 and (not together or finished or first.ensemble_key() is None):
@@ -102,7 +98,6 @@ def run_group(group: list[Task], together: bool = True) -> list[dict[str, object
     from intersection_adapt.agents.ensemble import EnsembleMismatch
 
     torch.set_num_threads(1)
-    _maybe_kill_own_node()
     start = time.perf_counter()
     try:
         type(group[0]).run_together(group)
@@ -146,11 +141,11 @@ def run_task(task: Task) -> dict[str, object]:
     """Run one task in this process; returns its status (never raises)."""
     import torch
 
+    provenance.remember_start()
     torch.set_num_threads(1)
     out = Path(task.out)
     if (out / "summary.json").is_file():
         return {"task": task.name, "status": "skipped", "provenance": _task_provenance(task)}
-    _maybe_kill_own_node()
     start = time.perf_counter()
     try:
         task.run()
@@ -169,21 +164,6 @@ def run_task(task: Task) -> dict[str, object]:
 
 def _task_provenance(task: Task) -> str:
     return provenance.of_file(Path(task.out) / "summary.json")
-
-
-def _maybe_kill_own_node() -> None:
-    """The fault-injection hook (``KILL_NODE_ENV``): SIGKILL this worker's raylet, once."""
-    marker = os.environ.get(KILL_NODE_ENV)
-    if not marker:
-        return
-    try:
-        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        return
-    os.write(fd, f"{os.getpid()} {os.getppid()}\n".encode())
-    os.close(fd)
-    os.kill(os.getppid(), signal.SIGKILL)  # the raylet that started this worker
-    os._exit(1)
 
 
 def run_local(

@@ -1,9 +1,11 @@
 """The study on a real multi-node Ray cluster survives a lost node (slow: ``make test-slow``).
 
 ``ray.cluster_utils.Cluster`` starts a head node and a worker node on this machine. The worker
-node is started with ``KILL_NODE_ENV`` set, so the first task that starts there kills that
-node's raylet from inside (no timing involved): every task then running on it is lost and Ray
-retries it on the head node. The study must still finish with every run present exactly once
+node is started with ``KILL_NODE_ENV`` set, and Ray's worker set-up hook (``_kill_hook``, run in
+every worker process as it starts) replaces ``run_group`` in the workers of that node only, so
+that the first unit started there kills the node's raylet from inside (no timing involved):
+every unit then running on it is lost and Ray retries it on the head node. The package holds
+no fault-injection code. The study must still finish with every run present exactly once
 and with the same numbers as the local process pool.
 """
 
@@ -11,15 +13,17 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 from pathlib import Path
 
 import pytest
 
-from intersection_adapt.studies import KILL_NODE_ENV
 from intersection_adapt.study import main
 
 pytestmark = pytest.mark.slow
 
+#: Set in the environment of the worker node only: its workers' set-up hook arms the fault.
+KILL_NODE_ENV = "INTERSECTION_ADAPT_TEST_KILL_NODE"
 ARGS = ["--seeds", "2", "--scenario", "smoke", "--target-scenario", "smoke", "--allow-mixed"]
 
 
@@ -30,6 +34,33 @@ def _summaries(root: Path) -> dict[str, dict]:
         data = json.loads(path.read_text())
         out[str(path.relative_to(root))] = {k: data[k] for k in keep if k in data}
     return out
+
+
+def _kill_hook(marker: str):
+    """Ray's ``worker_process_setup_hook`` (pickled by value: a closure): in a worker of the
+    node started with ``KILL_NODE_ENV``, the first unit to start SIGKILLs that node's raylet,
+    once over the whole cluster (``marker`` is created exclusively)."""
+
+    def hook() -> None:
+        if os.environ.get(KILL_NODE_ENV) is None:
+            return
+        from intersection_adapt.studies import executors
+
+        real = executors.run_group
+
+        def killing(group, together=True):
+            try:
+                fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                return real(group, together)
+            os.write(fd, f"{os.getpid()} {os.getppid()}\n".encode())
+            os.close(fd)
+            os.kill(os.getppid(), signal.SIGKILL)  # the raylet that started this worker
+            os._exit(1)
+
+        executors.run_group = killing
+
+    return hook
 
 
 def test_study_survives_a_killed_worker_node(tmp_path, monkeypatch) -> None:
@@ -43,7 +74,11 @@ def test_study_survives_a_killed_worker_node(tmp_path, monkeypatch) -> None:
         cluster.add_node(num_cpus=1)
         monkeypatch.delenv(KILL_NODE_ENV)
         cluster.wait_for_nodes()
-        ray.init(address=cluster.address, log_to_driver=False)
+        ray.init(
+            address=cluster.address,
+            log_to_driver=False,
+            runtime_env={"worker_process_setup_hook": _kill_hook(str(marker))},
+        )
         assert len([n for n in ray.nodes() if n["Alive"]]) == 2
         out = tmp_path / "ray"
         assert main([*ARGS, "--out", str(out), "--executor", "ray", "--workers", "2"]) == 0

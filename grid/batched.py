@@ -221,6 +221,31 @@ def _train_kernel(
                 )
 
 
+def _behaviour_table(regimes: list[Regime]) -> tuple[np.ndarray, np.ndarray]:
+    """Each regime's behaviour codes, ``(n, 3)`` int64 padded with 0, and their counts ``(n,)``."""
+    behaviours = np.zeros((len(regimes), 3), dtype=np.int64)
+    n_behaviours = np.zeros(len(regimes), dtype=np.int64)
+    for i, regime in enumerate(regimes):
+        codes = regime.behaviour_codes()
+        behaviours[i, : len(codes)] = codes
+        n_behaviours[i] = len(codes)
+    return behaviours, n_behaviours
+
+
+def _snapshot_every(snapshots: np.ndarray, n: int, episodes: int) -> int:
+    """Episodes between snapshots for a ``(n, k, N_PARAMS)`` array (0: none taken).
+
+    Raises:
+        ValueError: the wrong shape, or ``k`` does not divide ``episodes``.
+    """
+    k = snapshots.shape[1]
+    if not k:
+        return 0
+    if snapshots.shape != (n, k, N_PARAMS) or episodes % k:
+        raise ValueError("snapshots must be (n, k, N_PARAMS) with k dividing the episodes")
+    return episodes // k
+
+
 def train_batch(
     rows: np.ndarray,
     regimes: list[Regime],
@@ -253,12 +278,7 @@ def train_batch(
     if not (len(regimes) == len(streams) == n):
         raise ValueError("rows, regimes and streams must have one entry per network")
     params = np.ascontiguousarray(rows, dtype=np.float32).copy()
-    behaviours = np.zeros((n, 3), dtype=np.int64)
-    n_behaviours = np.zeros(n, dtype=np.int64)
-    for i, regime in enumerate(regimes):
-        codes = regime.behaviour_codes()
-        behaviours[i, : len(codes)] = codes
-        n_behaviours[i] = len(codes)
+    behaviours, n_behaviours = _behaviour_table(regimes)
     supervised = np.array([r.target == "supervised" for r in regimes])
     stream_starts = np.stack([s.starts[: cfg.episodes] for s in streams]).astype(np.int64)
     stream_actions = np.stack([s.actions[: cfg.episodes] for s in streams]).astype(np.int64)
@@ -268,16 +288,9 @@ def train_batch(
         progress = np.zeros(n, dtype=np.int64)
     if updates is None:
         updates = np.zeros(n, dtype=np.int64)
-    snap_every = 0
     if snapshots is None:
         snapshots = np.zeros((n, 0, N_PARAMS), dtype=np.float32)
-    elif snapshots.shape[1]:
-        if (
-            snapshots.shape != (n, snapshots.shape[1], N_PARAMS)
-            or cfg.episodes % snapshots.shape[1]
-        ):
-            raise ValueError("snapshots must be (n, k, N_PARAMS) with k dividing the episodes")
-        snap_every = cfg.episodes // snapshots.shape[1]
+    snap_every = _snapshot_every(snapshots, n, cfg.episodes)
     f32 = np.float32
     _train_kernel(
         params,

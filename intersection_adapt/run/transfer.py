@@ -57,6 +57,14 @@ def base_env_steps(base_path: Path | None) -> int | None:
     return None
 
 
+def outcome_totals(safety: dict[str, dict[str, int]]) -> dict[str, int]:
+    """The training episodes' outcome counts over every behaviour."""
+    return {
+        kind: int(sum(counts.get(kind, 0) for counts in safety.values()))
+        for kind in ("safe", "unsafe", "collision", "frozen")
+    }
+
+
 def transfer_metrics(
     *,
     points: list[CurvePoint],
@@ -86,10 +94,6 @@ def transfer_metrics(
     k = round(final["accuracy"] * final["episodes"])
     area = auc(points)
     scratch_auc = None if scratch is None else scratch.transfer.auc
-    totals = {
-        kind: int(sum(counts.get(kind, 0) for counts in safety.values()))
-        for kind in ("safe", "unsafe", "collision", "frozen")
-    }
     before, after = source.get("before"), source["after"]
     adapt_steps = int(points[-1].steps)
     return TransferMetrics(
@@ -108,7 +112,7 @@ def transfer_metrics(
         base_env_steps=base_steps,
         adapt_env_steps=adapt_steps,
         total_env_steps=None if base_steps is None else base_steps + adapt_steps,
-        training_outcomes=totals,
+        training_outcomes=outcome_totals(safety),
         training_outcomes_by_behaviour=safety,
         source_gap_px=source["gap_px"],
         source_accuracy_before=before,

@@ -22,7 +22,7 @@ from enum import StrEnum
 from pathlib import Path
 
 from intersection_adapt.agents.checkpoints import check_spaces
-from intersection_adapt.config import check_gap, direction, load_scenario
+from intersection_adapt.config import PowerStudyConfig, check_gap, direction, load_scenario
 from intersection_adapt.errors import UsageError, require_module, writable_dir
 from intersection_adapt.provenance import ROOT
 from intersection_adapt.records.summaries import relative_path
@@ -296,6 +296,95 @@ def power_bases(study: StudyRun) -> dict[tuple, Path]:
     return out
 
 
+@dataclass(frozen=True)
+class PowerCell:
+    """One cell of the power study: a direction (``"SOURCE->TARGET"``), a mode, the regime
+    the bases are retrained with, the kinds it runs and each base's retraining seeds."""
+
+    direction: str
+    flags: FlagMode
+    regime: str
+    kinds: tuple[BaseKind, ...]
+    per_base: int
+
+
+def power_cells(cfg: PowerStudyConfig) -> tuple[list[PowerCell], list[PowerCell]]:
+    """The headline's cells (every direction and mode), then the rest: the middle direction's
+    and the regime ablation's (a regime other than the headline's, in the ablation's mode)."""
+    headline = [
+        PowerCell(text, flags, cfg.regime, cfg.kinds, cfg.seeds_per_base)
+        for text in cfg.directions
+        for flags in cfg.modes
+    ]
+    middle = [
+        PowerCell(text, flags, cfg.regime, cfg.kinds, cfg.middle_seeds_per_base)
+        for text in cfg.middle
+        for flags in cfg.modes
+    ]
+    ablation = [  # the headline's own runs serve its regime (their first seeds)
+        PowerCell(text, cfg.ablation_mode, regime, cfg.ablation_kinds, cfg.ablation_seeds_per_base)
+        for text in cfg.directions
+        for regime in cfg.ablation_regimes
+        if regime != cfg.regime
+    ]
+    return headline, middle + ablation
+
+
+def _power_task(study: StudyRun, cell: PowerCell, label: str, seed: int, kind: BaseKind, **more):
+    source, target = direction(cell.direction)
+    return TransferTask(
+        str(study.out / label),
+        **{**study.common(), "flags": cell.flags},
+        label=label,
+        seed=seed,
+        base=kind,
+        gap=target,
+        regime=cell.regime,
+        source_gap=source,
+        **more,
+    )
+
+
+def power_scratch_tasks(study: StudyRun, cfg: PowerStudyConfig, cell: PowerCell) -> list[Task]:
+    """The cell's scratch runs: as many seeds as its base runs (``base_seeds`` x
+    ``per_base``), none if scratch is not among its kinds."""
+    if BaseKind.SCRATCH not in cell.kinds:
+        return []
+    source, target = direction(cell.direction)
+    folder = power_label(cell.flags, source, target, cell.regime, BaseKind.SCRATCH)
+    n = len(cfg.base_seeds) * cell.per_base
+    return [_power_task(study, cell, f"{folder}/seed{s}", s, BaseKind.SCRATCH) for s in range(n)]
+
+
+def power_base_tasks(
+    study: StudyRun, cfg: PowerStudyConfig, cell: PowerCell, bases: dict[tuple, Path]
+) -> list[Task]:
+    """The cell's base runs, kind by kind: the i-th base retrained ``per_base`` times with run
+    seeds ``i * per_base + r``, each paired with the headline regime's scratch run of its seed
+    when the study runs scratch."""
+    source, target = direction(cell.direction)
+    scratch = study.out / power_label(cell.flags, source, target, cfg.regime, BaseKind.SCRATCH)
+    paired = BaseKind.SCRATCH in cfg.kinds
+    tasks: list[Task] = []
+    for kind in (k for k in cell.kinds if k != BaseKind.SCRATCH):
+        folder = power_label(cell.flags, source, target, cell.regime, kind)
+        for i, b in enumerate(cfg.base_seeds):
+            for r in range(cell.per_base):
+                s = i * cell.per_base + r
+                tasks.append(
+                    _power_task(
+                        study,
+                        cell,
+                        f"{folder}/base{b}/seed{s}",
+                        s,
+                        kind,
+                        checkpoint=str(bases[(kind, cell.flags, source, b)]),
+                        scratch=str(scratch / f"seed{s}") if paired else None,
+                    )
+                )
+    return tasks
+
+
 def power_plan(study: StudyRun) -> Phases:
     """The transfer study at power (``[power_study]``): per direction (headline and middle),
     mode and kind, every base retrained ``seeds_per_base`` times (run seed ``i * n + r`` for
@@ -305,68 +394,10 @@ def power_plan(study: StudyRun) -> Phases:
     then its base runs and the regime ablation. ``--seeds`` is not used: the design is data."""
     cfg = load_scenario(study.scenario).power_study
     bases = power_bases(study)
-    phases: list[list[Task]] = [[], [], [], []]
-
-    def cell(text: str, flags, regime: str, kinds, per_base: int, paired: bool, part: int):
-        """The cell's runs: its scratch runs into phase ``2 * part``, the rest after it."""
-        scratch_first, rest = phases[2 * part], phases[2 * part + 1]
-        source, target = direction(text)
-        n = len(cfg.base_seeds) * per_base
-        scratch_dir = study.out / power_label(flags, source, target, cfg.regime, BaseKind.SCRATCH)
-        common = {**study.common(), "flags": flags}
-        extra = {"gap": target, "regime": regime, "source_gap": source}
-
-        def task(label: str, seed: int, kind: BaseKind, **more) -> TransferTask:
-            return TransferTask(
-                str(study.out / label),
-                **common,
-                label=label,
-                seed=seed,
-                base=kind,
-                **extra,
-                **more,
-            )
-
-        for kind in kinds:
-            folder = power_label(flags, source, target, regime, kind)
-            if kind == BaseKind.SCRATCH:
-                scratch_first.extend(task(f"{folder}/seed{s}", s, kind) for s in range(n))
-                continue
-            for i, b in enumerate(cfg.base_seeds):
-                for r in range(per_base):
-                    s = i * per_base + r
-                    reference = str(scratch_dir / f"seed{s}") if paired else None
-                    checkpoint = str(bases[(kind, flags, source, b)])
-                    rest.append(
-                        task(
-                            f"{folder}/base{b}/seed{s}",
-                            s,
-                            kind,
-                            checkpoint=checkpoint,
-                            scratch=reference,
-                        )
-                    )
-
-    has_scratch = BaseKind.SCRATCH in cfg.kinds
-    for text in cfg.directions:
-        for flags in cfg.modes:
-            cell(text, flags, cfg.regime, cfg.kinds, cfg.seeds_per_base, has_scratch, 0)
-    for text in cfg.middle:
-        for flags in cfg.modes:
-            cell(text, flags, cfg.regime, cfg.kinds, cfg.middle_seeds_per_base, has_scratch, 1)
-    for text in cfg.directions:
-        for regime in cfg.ablation_regimes:
-            if regime == cfg.regime:
-                continue  # the headline's own runs serve (their first seeds)
-            cell(
-                text,
-                cfg.ablation_mode,
-                regime,
-                cfg.ablation_kinds,
-                cfg.ablation_seeds_per_base,
-                has_scratch,
-                1,
-            )
+    phases = []
+    for cells in power_cells(cfg):
+        phases.append([t for c in cells for t in power_scratch_tasks(study, cfg, c)])
+        phases.append([t for c in cells for t in power_base_tasks(study, cfg, c, bases)])
     return [phase for phase in phases if phase]
 
 

@@ -8,10 +8,8 @@ import json
 import os
 import platform
 import shlex
-import subprocess
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +27,9 @@ from grid.tables import (
     to_csv,
 )
 from grid.world import ACTIONS, ORIGINAL, SWAPPED, TASKS
+from intersection_adapt.argtypes import Parser, positive_int, seed_below
+from intersection_adapt.atomic import atomic_path, write_atomic
+from intersection_adapt.provenance import provenance, versions
 
 OUTPUTS = (
     "table1.md",
@@ -48,47 +49,22 @@ QUICK = {"seeds": 3, "episodes": 2000}
 RUN_KEYS = ("base", "regime", "retrain_seed", "epi", "epi_censored", "final_accuracy", "auc")
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {value}")
-    return value
-
-
-def _non_negative(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if not 0 <= value < 2**31:
-        raise argparse.ArgumentTypeError(f"expected a seed in [0, 2**31), got {value}")
-    return value
-
-
-class _Parser(argparse.ArgumentParser):
-    """Errors are one line (no usage block), exit status 2."""
-
-    def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+#: the grid's study seeds: numpy's seed range
+GRID_SEED = seed_below(2**31)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    p = _Parser(
+    p = Parser(
         prog="python -m grid",
         description="The paper's grid study: Tables 1 and 2 over seeds, with figures.",
     )
     p.add_argument("--out", type=Path, default=None, help="output folder (default results/grid)")
     p.add_argument("--quick", action="store_true", help="a first look: 3 seeds, 2000 episodes")
-    p.add_argument("--seeds", type=_positive, default=None, help="number of seeds (default 10)")
-    p.add_argument(
-        "--first-seed", type=_non_negative, default=0, help="first study seed (default 0)"
-    )
+    p.add_argument("--seeds", type=positive_int, default=None, help="number of seeds (default 10)")
+    p.add_argument("--first-seed", type=GRID_SEED, default=0, help="first study seed (default 0)")
     p.add_argument(
         "--episodes",
-        type=_positive,
+        type=positive_int,
         default=None,
         help="training episodes per network (default 20000)",
     )
@@ -105,7 +81,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="exact over the 7 starts, or random roll-outs",
     )
     p.add_argument(
-        "--rollouts", type=_positive, default=250, help="roll-outs per evaluation (default 250)"
+        "--rollouts", type=positive_int, default=250, help="roll-outs per evaluation (default 250)"
     )
     p.add_argument(
         "--dose",
@@ -136,52 +112,8 @@ def config_from_args(args: argparse.Namespace) -> StudyConfig:
     )
 
 
-def _write(path: Path, text: str) -> None:
-    """Write atomically: a temporary file, then rename (the grid's own small copy of
-    ``intersection_adapt.atomic``; the package imports nothing from ``intersection_adapt``)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for pkg in ("numpy", "torch", "numba", "matplotlib"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
-
-
-def _provenance() -> dict[str, object]:
-    """The commit and dirty flag of the checkout (the grid keeps its own small copy of
-    ``intersection_adapt.provenance``: it imports nothing from the crossing package)."""
-    root = Path(__file__).resolve().parent.parent
-    git = ["git", "-c", "safe.directory=*"]
-    try:
-        sha = subprocess.run(
-            [*git, "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
-        ).stdout.strip()
-        changes = subprocess.run(
-            [
-                *git,
-                "status",
-                "--porcelain",
-                "--untracked-files=no",
-                "--",
-                ".",
-                ":!checkpoints",
-                ":!results",
-            ],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return {"commit": "unknown", "dirty": True}
-    return {"commit": sha, "dirty": bool(changes)}
+#: the packages whose versions shape the grid's results
+PACKAGES = ("numpy", "torch", "numba", "matplotlib")
 
 
 def _true_q_csv() -> str:
@@ -211,17 +143,16 @@ def write_outputs(result: StudyResult, out: Path, command: list[str], wall: floa
     cfg = result.config
     t1, t2 = table1_rows(result), table2_rows(result)
     eps = cfg.learner.episodes
-    _write(out / "table1.md", table1_markdown(t1, cfg.seeds, eps))
-    _write(out / "table1.csv", to_csv(t1))
-    _write(out / "table2.md", table2_markdown(t2, cfg.seeds, eps))
-    _write(out / "table2.csv", to_csv(t2))
-    _write(out / "per_seed.csv", _per_seed_csv(result))
-    _write(out / "true_q.csv", _true_q_csv())
+    write_atomic(out / "table1.md", table1_markdown(t1, cfg.seeds, eps))
+    write_atomic(out / "table1.csv", to_csv(t1))
+    write_atomic(out / "table2.md", table2_markdown(t2, cfg.seeds, eps))
+    write_atomic(out / "table2.csv", to_csv(t2))
+    write_atomic(out / "per_seed.csv", _per_seed_csv(result))
+    write_atomic(out / "true_q.csv", _true_q_csv())
     curves = {f"table1/{g.regime.name}": g.curves for g in result.table1}
     curves |= {f"table2/{g.base}/{g.regime.name}": g.curves for g in result.table2}
-    tmp = out / "curves.tmp.npz"
-    np.savez_compressed(tmp, **curves)
-    os.replace(tmp, out / "curves.npz")
+    with atomic_path(out / "curves.npz") as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **curves)
 
     q0, q1 = true_q(ORIGINAL), true_q(SWAPPED)
     figure_q_tables(
@@ -258,13 +189,13 @@ def write_outputs(result: StudyResult, out: Path, command: list[str], wall: floa
         "command": command,
         "settings": dataclasses.asdict(cfg),
         "seeds": cfg.seed_list,
-        "versions": _versions(),
+        "versions": versions(PACKAGES),
         "wall_seconds": {"total": wall, **result.wall_seconds},
         "training_episodes": total_episodes(cfg),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
-        **_provenance(),
+        **provenance(),
     }
-    _write(out / "run.json", json.dumps(record, indent=2) + "\n")
+    write_atomic(out / "run.json", json.dumps(record, indent=2) + "\n")
 
 
 def _csv(keys: tuple[str, ...], rows: list[dict[str, object]]) -> str:
@@ -284,17 +215,17 @@ def write_tables(
 ) -> None:
     """A study's CSV tables (file name -> (columns, rows)) and its ``run.json`` record."""
     for name, (keys, rows) in tables.items():
-        _write(out / name, _csv(keys, rows))
+        write_atomic(out / name, _csv(keys, rows))
     record = {
         "command": command,
         "settings": dataclasses.asdict(cfg),
         **{name.removesuffix(".csv"): len(rows) for name, (_, rows) in tables.items()},
-        "versions": _versions(),
+        "versions": versions(PACKAGES),
         "wall_seconds": {"total": wall, **wall_parts},
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
-        **_provenance(),
+        **provenance(),
     }
-    _write(out / "run.json", json.dumps(record, indent=2) + "\n")
+    write_atomic(out / "run.json", json.dumps(record, indent=2) + "\n")
 
 
 def write_dose_outputs(result: dict, cfg, out: Path, command: str, wall: float) -> None:

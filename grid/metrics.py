@@ -130,7 +130,7 @@ def bootstrap_ci(
     """Mean and percentile-bootstrap confidence interval of ``values`` (shape ``(n,)``).
 
     The grid keeps this small copy of ``intersection_adapt.analysis.stats.bootstrap_ci`` on
-    purpose: the package imports nothing from ``intersection_adapt``.
+    purpose: it shares only the foundation of ``intersection_adapt``, not its analysis.
 
     Returns:
         (mean, low, high); NaNs for an empty input.

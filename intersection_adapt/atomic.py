@@ -3,7 +3,7 @@
 Every output goes to a temporary sibling (``.NAME.tmp`` plus the suffix, so tools that pick
 the format from the suffix still work) and is renamed over the target only once complete; if
 writing fails or is interrupted, the temporary file is removed and the target is untouched.
-(``grid/`` keeps its own small copy: it imports nothing from this package.)
+``grid/`` writes through it too (the small base it shares with the package).
 """
 
 from __future__ import annotations

@@ -20,6 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from intersection_adapt import provenance
+from intersection_adapt.argtypes import (
+    Parser,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    seed_below,
+)
 from intersection_adapt.errors import (
     ScenarioError,
     UsageError,
@@ -33,9 +40,13 @@ from intersection_adapt.seeds import MAX_SEED, SEEDS_PER_BLOCK
 from intersection_adapt.vocab import Backend, FlagMode, choices, parse_regime
 
 __all__ = [
+    "Parser",
     "ScenarioError",
     "UsageError",
     "command_line",
+    "non_negative_int",
+    "positive_float",
+    "positive_int",
     "replaced",
     "require_module",
     "run_record",
@@ -45,41 +56,8 @@ __all__ = [
 ]
 
 
-class Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line (no usage block) with exit status 2."""
-
-    def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def _whole_number(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-
-
-def positive_int(text: str) -> int:
-    value = _whole_number(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {value}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    """A count that may be 0 (``--patience``)."""
-    value = _whole_number(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value}")
-    return value
-
-
-def seed_int(text: str) -> int:
-    """A run seed: a whole number in ``[0, MAX_SEED)`` (``intersection_adapt.seeds``)."""
-    value = _whole_number(text)
-    if not 0 <= value < MAX_SEED:
-        raise argparse.ArgumentTypeError(f"expected a seed in [0, {MAX_SEED - 1}], got {value}")
-    return value
+#: A run seed: a whole number in ``[0, MAX_SEED)`` (``intersection_adapt.seeds``).
+seed_int = seed_below(MAX_SEED)
 
 
 def block_episodes(text: str) -> int:
@@ -89,16 +67,6 @@ def block_episodes(text: str) -> int:
         raise argparse.ArgumentTypeError(
             f"expected at most {SEEDS_PER_BLOCK} episodes (one evaluation block), got {value}"
         )
-    return value
-
-
-def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value != value or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
     return value
 
 

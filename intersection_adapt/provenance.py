@@ -155,12 +155,16 @@ def cpu() -> str:
     return f"{fields.get('model name', 'unknown')} ({' '.join(f for f in ISA_FLAGS if f in flags)})"
 
 
-def versions() -> dict[str, str]:
-    """Versions of Python and the packages that shape results, and the numeric code paths:
-    each ``NUMERIC_PATHS`` variable as set, ATen's CPU capability in use (if torch is loaded:
-    recording it never imports torch) and the host's CPU."""
+#: the packages whose versions shape the crossing's results (the grid names its own)
+PACKAGES = ("highway-env", "gymnasium", "stable-baselines3", "torch", "numpy")
+
+
+def versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:
+    """Versions of Python and ``packages`` (those that shape results), and the numeric code
+    paths: each ``NUMERIC_PATHS`` variable as set, ATen's CPU capability in use (if torch is
+    loaded: recording it never imports torch) and the host's CPU."""
     out = {"python": platform.python_version()}
-    for pkg in ("highway-env", "gymnasium", "stable-baselines3", "torch", "numpy"):
+    for pkg in packages:
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:

@@ -17,24 +17,16 @@ markers. Results from several commits or a dirty tree are refused unless ``--all
 from __future__ import annotations
 
 import sys
+from dataclasses import fields
 from pathlib import Path
 
 from intersection_adapt import cli
 from intersection_adapt.analysis.report import ReportRequest, build_report
 
+#: One ``--FOLDER`` flag per results folder of the request (its default is the request's).
+FOLDERS = [f.name for f in fields(ReportRequest) if f.type == "Path" and f.name != "out"]
 FLAGS = {
-    "--grid": {"type": Path, "default": Path("results/grid")},
-    "--intersection": {"type": Path, "default": Path("results/intersection")},
-    "--family": {"type": Path, "default": Path("results/family-v1")},
-    "--calibration": {"type": Path, "default": Path("results/family-v1/calibration")},
-    "--grid-dose": {"type": Path, "default": Path("results/grid-dose")},
-    "--crossing-dose": {"type": Path, "default": Path("results/crossing-dose")},
-    "--grid-interventions": {"type": Path, "default": Path("results/grid-interventions")},
-    "--crossing-interventions": {"type": Path, "default": Path("results/crossing-interventions")},
-    "--power": {"type": Path, "default": Path("results/family")},
-    "--power-bases": {"type": Path, "default": Path("checkpoints/family-v2/bases")},
-    "--power-calibration": {"type": Path, "default": Path("results/calibration")},
-    "--out": {"type": Path, "default": Path("results/REPORT.md")},
+    "--out": {"type": Path, "default": ReportRequest().out},
     "--readme": {"type": Path, "default": Path("README.md"), "help": "README to update"},
     "--no-readme": {"action": "store_true", "help": "leave the README alone"},
     "--allow-mixed": {"action": "store_true", "help": "combine results of several commits"},
@@ -43,27 +35,16 @@ FLAGS = {
 
 def main(argv: list[str] | None = None) -> int:
     p = cli.Parser(prog="python -m intersection_adapt.report", description=__doc__.split("\n")[0])
+    defaults = ReportRequest()
+    for name in FOLDERS:
+        p.add_argument(f"--{name.replace('_', '-')}", type=Path, default=getattr(defaults, name))
     for flag, options in FLAGS.items():
         p.add_argument(flag, **options)
     cli.add_wait_argument(p)
     args = p.parse_args(argv)
     readme = None if args.no_readme else args.readme
-    request = ReportRequest(
-        args.grid,
-        args.intersection,
-        args.out,
-        readme,
-        args.allow_mixed,
-        family=args.family,
-        calibration=args.calibration,
-        grid_dose=args.grid_dose,
-        crossing_dose=args.crossing_dose,
-        grid_interventions=args.grid_interventions,
-        crossing_interventions=args.crossing_interventions,
-        power=args.power,
-        power_bases=args.power_bases,
-        power_calibration=args.power_calibration,
-    )
+    folders = {name: getattr(args, name) for name in FOLDERS}
+    request = ReportRequest(out=args.out, readme=readme, allow_mixed=args.allow_mixed, **folders)
     command = cli.command_line("intersection_adapt.report", argv)
 
     hold = cli.holding(args.out.parent, command, args.wait, what="report folder")

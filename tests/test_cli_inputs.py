@@ -464,10 +464,10 @@ MESSAGES = {
     "report --grid {under_file} --intersection {under_file}": (
         "no run records under {path} or {path} run the studies first"
     ),
-    "grid --seeds 0": "argument --seeds: expected a positive number, got 0",
-    "grid --first-seed -1": "argument --first-seed: expected a seed in [0, 2**31), got -1",
-    "grid --episodes 0": "argument --episodes: expected a positive number, got 0",
-    "grid --rollouts 0": "argument --rollouts: expected a positive number, got 0",
+    "grid --seeds 0": "argument --seeds: expected a positive whole number, got 0",
+    "grid --first-seed -1": "argument --first-seed: expected a seed in [0, 2147483647], got -1",
+    "grid --episodes 0": "argument --episodes: expected a positive whole number, got 0",
+    "grid --rollouts 0": "argument --rollouts: expected a positive whole number, got 0",
     "grid --target-entry biggest": (
         "argument --target-entry: invalid choice: 'biggest' (choose from 'taken', 'max')"
     ),

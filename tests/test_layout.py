@@ -23,6 +23,7 @@ LAYERS = {
     "atomic": 0,
     "locks": 0,
     "provenance": 0,
+    "argtypes": 0,
     "config": 1,
     "records": 1,
     "world": 2,
@@ -226,6 +227,21 @@ def test_the_design_docs_package_map_lists_every_module_and_nothing_else() -> No
         folder = PACKAGE if room in ("foundation", "commands", "cli") else PACKAGE / room
         for name in re.findall(r"`(\w+\.py)`", row):
             assert list(folder.rglob(name)), f"docs/design.md lists {room}: {name}, which is gone"
+
+
+#: What ``grid/`` may import from the package: the small base the two share.
+GRID_BASE = {"intersection_adapt." + m for m in ("argtypes", "atomic", "provenance")}
+
+
+def test_the_grid_shares_only_the_small_base() -> None:
+    shared = set()
+    for path in (ROOT / "grid").rglob("*.py"):
+        for module in _imports(path):
+            if module.split(".")[0] == "intersection_adapt":
+                base = ".".join(module.split(".")[:2])
+                assert base in GRID_BASE, f"{path.relative_to(ROOT)} imports {module}"
+                shared.add(base)
+    assert shared == GRID_BASE
 
 
 def test_ruff_owns_the_layout() -> None:

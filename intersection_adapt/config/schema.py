@@ -16,18 +16,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from intersection_adapt.config import learners, studies, world
 from intersection_adapt.config.fields import (
     SCENARIO_DIR,
     Checked,
     folder_name,
     valid_gap,
-)
-from intersection_adapt.config.learners import (
-    AdaptConfig,
-    BCConfig,
-    DQNConfig,
-    EvalConfig,
-    TrainConfig,
 )
 from intersection_adapt.config.loader import (
     build,
@@ -35,24 +29,6 @@ from intersection_adapt.config.loader import (
     each,
     read,
     shown,
-)
-from intersection_adapt.config.studies import (
-    BaseStudyConfig,
-    DoseStudyConfig,
-    InterventionStudyConfig,
-    LearnabilityStudyConfig,
-    MonteCarloQConfig,
-    PowerStudyConfig,
-    TransferStudyConfig,
-)
-from intersection_adapt.config.world import (
-    ExpertConfig,
-    ObservationConfig,
-    RenderConfig,
-    RewardConfig,
-    RuleConfig,
-    SceneConfig,
-    SimConfig,
 )
 from intersection_adapt.errors import ScenarioError
 from intersection_adapt.vocab import Backend, FlagMode
@@ -64,25 +40,29 @@ class Scenario(Checked):
 
     name: str = "default"
     description: str = ""
-    scene: SceneConfig = field(default_factory=SceneConfig)
-    rule: RuleConfig = field(default_factory=RuleConfig)
-    rewards: RewardConfig = field(default_factory=RewardConfig)
-    expert: ExpertConfig = field(default_factory=ExpertConfig)
-    render: RenderConfig = field(default_factory=RenderConfig)
-    evaluation: EvalConfig = field(default_factory=EvalConfig)
-    dqn: DQNConfig = field(default_factory=DQNConfig)
-    train: TrainConfig = field(default_factory=TrainConfig)
-    bc: BCConfig = field(default_factory=BCConfig)
-    adapt: AdaptConfig = field(default_factory=AdaptConfig)
-    monte_carlo_q: MonteCarloQConfig = field(default_factory=MonteCarloQConfig)
-    transfer_study: TransferStudyConfig = field(default_factory=TransferStudyConfig)
-    base_study: BaseStudyConfig = field(default_factory=BaseStudyConfig)
-    power_study: PowerStudyConfig = field(default_factory=PowerStudyConfig)
-    intervention_study: InterventionStudyConfig = field(default_factory=InterventionStudyConfig)
-    dose_study: DoseStudyConfig = field(default_factory=DoseStudyConfig)
-    learnability_study: LearnabilityStudyConfig = field(default_factory=LearnabilityStudyConfig)
-    sim: SimConfig = field(default_factory=SimConfig)
-    observation: ObservationConfig = field(default_factory=ObservationConfig)
+    scene: world.SceneConfig = field(default_factory=world.SceneConfig)
+    rule: world.RuleConfig = field(default_factory=world.RuleConfig)
+    rewards: world.RewardConfig = field(default_factory=world.RewardConfig)
+    expert: world.ExpertConfig = field(default_factory=world.ExpertConfig)
+    render: world.RenderConfig = field(default_factory=world.RenderConfig)
+    evaluation: learners.EvalConfig = field(default_factory=learners.EvalConfig)
+    dqn: learners.DQNConfig = field(default_factory=learners.DQNConfig)
+    train: learners.TrainConfig = field(default_factory=learners.TrainConfig)
+    bc: learners.BCConfig = field(default_factory=learners.BCConfig)
+    adapt: learners.AdaptConfig = field(default_factory=learners.AdaptConfig)
+    monte_carlo_q: studies.MonteCarloQConfig = field(default_factory=studies.MonteCarloQConfig)
+    transfer_study: studies.TransferStudyConfig = field(default_factory=studies.TransferStudyConfig)
+    base_study: studies.BaseStudyConfig = field(default_factory=studies.BaseStudyConfig)
+    power_study: studies.PowerStudyConfig = field(default_factory=studies.PowerStudyConfig)
+    intervention_study: studies.InterventionStudyConfig = field(
+        default_factory=studies.InterventionStudyConfig
+    )
+    dose_study: studies.DoseStudyConfig = field(default_factory=studies.DoseStudyConfig)
+    learnability_study: studies.LearnabilityStudyConfig = field(
+        default_factory=studies.LearnabilityStudyConfig
+    )
+    sim: world.SimConfig = field(default_factory=world.SimConfig)
+    observation: world.ObservationConfig = field(default_factory=world.ObservationConfig)
     # the observation's "gap of at least" flags
     flag_gaps_px: tuple[float, ...] = checked((80.0, 120.0), each(valid_gap))
     # the shipped bases of this world: checkpoints/<bases_folder>/
@@ -107,7 +87,7 @@ class Scenario(Checked):
         return dataclasses.replace(self, rule=dataclasses.replace(self.rule, gap_px=float(gap_px)))
 
     def with_patience(self, patience_gaps: int) -> Scenario:
-        """The same scenario with another patience (``RuleConfig.patience_gaps``; 0: off).
+        """The same scenario with another patience (``world.RuleConfig.patience_gaps``; 0: off).
 
         Raises:
             ScenarioError: not an integer >= 0.

@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from intersection_adapt.agents.dqn import new_dqn
+from intersection_adapt.config import Scenario
 from intersection_adapt.run.adapt import BASE_GAP_PX, AdaptRun, load_base, run_adaptation
 from intersection_adapt.run.folder import RunDir
 from intersection_adapt.run.train import shipped_checkpoint
@@ -132,6 +133,18 @@ def env_alone_rates(scenario, steps: int, seed: int, n: int = 64) -> dict[str, f
     }
 
 
+def _rates_header(scenario: Scenario, steps: int, repeats: int, med: dict, rates: dict) -> dict:
+    """The keys every throughput result opens with: its size, the batched scenes, the median
+    env steps/s per path (``med``) and every run's (``rates``)."""
+    return {
+        "steps": steps,
+        "repeats": repeats,
+        "n_envs": n_envs(scenario.with_sim(Backend.BATCHED)),
+        "env_steps_per_s": med,
+        "all_runs": rates,
+    }
+
+
 def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[str, object]:
     """Everything ``bench --training`` reports, measured side by side in alternating repeats
     (medians): both paths for base training and for adaptation, the gradient step alone, the
@@ -159,11 +172,7 @@ def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
     limit = per_gradient / (ms["train"] / 1e3)
     speedups = {k: med[f"{k}_batched"] / med[f"{k}_highway"] for k in ("base", "adapt")}
     return {
-        "steps": steps,
-        "repeats": repeats,
-        "n_envs": n_envs(scenario.with_sim(Backend.BATCHED)),
-        "env_steps_per_s": med,
-        "all_runs": rates,
+        **_rates_header(scenario, steps, repeats, med, rates),
         "ms_per_gradient_step": ms,
         "limit_env_steps_per_s": limit,
         "speedups": speedups,
@@ -303,11 +312,7 @@ def bench_ensemble(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
     floor_ms = update_mflop(scenario) / gflops  # MFLOP / (GFLOP/s) = ms
     best_ms = min(ms_med[f"member_k{k}"] for k in ENSEMBLE_SIZES)
     return {
-        "steps": steps,
-        "repeats": repeats,
-        "n_envs": n_envs(scenario.with_sim(Backend.BATCHED)),
-        "env_steps_per_s": med,
-        "all_runs": rates,
+        **_rates_header(scenario, steps, repeats, med, rates),
         "ms_per_update": ms_med,
         "speedup_by_k": by_k,
         "best_k": best,

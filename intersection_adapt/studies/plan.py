@@ -136,26 +136,26 @@ def transfer_label(flags: str, gap: float, regime: str, seed: int, base: str) ->
     return f"{flags}/gap{gap:g}/{regime}/seed{seed}/{base}"
 
 
+def transfer_task(study: StudyRun, label: str, flags: FlagMode, **fields) -> TransferTask:
+    """One adaptation of a transfer design, into ``study.out / label`` (its name too), with
+    the study's common settings in mode ``flags``."""
+    return TransferTask(
+        str(study.out / label), **{**study.common(), "flags": flags}, label=label, **fields
+    )
+
+
 def transfer_plan(study: StudyRun) -> Phases:
     """The family's transfer study (``[transfer_study]``): scratch runs first, then the bases'
     (each pointed at the scratch run of its seed, mode and target, for its transfer ratio)."""
     cfg = load_scenario(study.scenario).transfer_study
-    c = study.common()
     paired = BaseKind.SCRATCH in cfg.bases
 
     def task(flags: FlagMode, gap: float, regime: str, seed: int, base: BaseKind) -> Task:
         label = transfer_label(flags, gap, regime, seed, base)
         scratch = study.out / transfer_label(flags, gap, cfg.regime, seed, BaseKind.SCRATCH)
         reference = None if base == BaseKind.SCRATCH or not paired else str(scratch)
-        return TransferTask(
-            str(study.out / label),
-            **{**c, "flags": flags},
-            label=label,
-            seed=seed,
-            base=base,
-            gap=gap,
-            regime=regime,
-            scratch=reference,
+        return transfer_task(
+            study, label, flags, seed=seed, base=base, gap=gap, regime=regime, scratch=reference
         )
 
     headline = [
@@ -258,10 +258,10 @@ def pilot_plan(study: StudyRun) -> Phases:
                     f"{power_label(flags, source, target, cfg.regime, BaseKind.SCRATCH)}/seed{s}"
                 )
                 tasks.append(
-                    TransferTask(
-                        str(study.out / label),
-                        **{**study.common(), "flags": flags},
-                        label=label,
+                    transfer_task(
+                        study,
+                        label,
+                        flags,
                         seed=s,
                         base=BaseKind.SCRATCH,
                         gap=target,
@@ -332,10 +332,10 @@ def power_cells(cfg: PowerStudyConfig) -> tuple[list[PowerCell], list[PowerCell]
 
 def _power_task(study: StudyRun, cell: PowerCell, label: str, seed: int, kind: BaseKind, **more):
     source, target = direction(cell.direction)
-    return TransferTask(
-        str(study.out / label),
-        **{**study.common(), "flags": cell.flags},
-        label=label,
+    return transfer_task(
+        study,
+        label,
+        cell.flags,
         seed=seed,
         base=kind,
         gap=target,

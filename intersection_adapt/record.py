@@ -9,7 +9,7 @@
 Each video carries a small overlay (rule, observation flags, step, action, gap at entry,
 outcome) unless ``--no-hud``; ``--study``: one per cell and kind of a study's adapted policies
 and the manifest the report links; ``--rerun``: reruns (laid out by ``--prepare-rerun``) whose
-models stand in for chosen runs that lost theirs (``studies/videos.py``, docs/family.md).
+models stand in for chosen runs that lost theirs (``studies/videos.py``; docs/journal/).
 """
 
 from __future__ import annotations

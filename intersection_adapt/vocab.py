@@ -57,23 +57,30 @@ class Ladder(StrEnum):
     SHRINK = "shrink"  # shrink-and-perturb
 
 
-class Cause(StrEnum):
-    """What the interventions say of "closer to the true Q-values adapts faster" (docs/dose.md)."""
+class Loss(StrEnum):
+    """The DQN's TD loss (``[dqn] loss``)."""
 
-    HOLDS = "holds"
-    ACTION_GAP = "holds only for the action-gap part"
-    VALUE = "holds only for the value part"
-    FAILS = "does not hold"
-    INCONCLUSIVE = "inconclusive"
+    HUBER = "huber"  # SB3's smooth L1
+    MSE = "mse"  # the paper's
+
+
+class BCTarget(StrEnum):
+    """What behaviour cloning regresses the network on (``[bc] target``)."""
+
+    ONEHOT = "onehot"  # MSE on the one-hot expert action, the paper's
+    CE = "ce"  # cross-entropy on the expert's action
 
 
 class Verdict(StrEnum):
-    """A claim's verdict, one vocabulary for every claim and study."""
+    """A verdict, one vocabulary for every claim and study. The interventions' reading of the
+    central claim (docs/dose.md) may also hold for one part of the Q error only."""
 
     HOLDS = "holds"
     PARTLY = "partly"
     FAILS = "does not hold"
     INCONCLUSIVE = "inconclusive"
+    ACTION_GAP = "holds only for the action-gap part"
+    VALUE_PART = "holds only for the value part"
 
     @property
     def phrase(self) -> str:

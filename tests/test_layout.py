@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from intersection_adapt.vocab import Backend, BaseKind, FlagMode, Verdict
+from intersection_adapt.vocab import Backend, BaseKind, BCTarget, Behaviour, FlagMode, Loss, Verdict
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = ROOT / "intersection_adapt"
@@ -140,21 +140,35 @@ SPELLINGS = {m.value for enum in (FlagMode, Backend, BaseKind, Verdict) for m in
 SPELLINGS.add(Verdict.INCONCLUSIVE.phrase)
 
 
-def _stray(path: Path) -> list[str]:
+#: The learners' vocabularies: spelled through their enums in the learners and their settings
+#: (``agents/``, ``config/learners.py``). Elsewhere "expert" and "random" also name policies
+#: and the ground truth's state sources, a study's regime tuple may hold the one-behaviour
+#: regime "policy", and "mse" names a measure: these enums do not cover those.
+LEARNER_SPELLINGS = {m.value for enum in (Behaviour, Loss, BCTarget) for m in enum}
+
+
+def _stray(path: Path, spellings: set[str] = SPELLINGS) -> list[str]:
+    """String literals of ``path`` that spell a vocabulary's member, docstrings left out and
+    keys of a foreign format too (a subscript's or ``.get``'s key: SB3's zip names its
+    parameters "policy")."""
     tree = ast.parse(path.read_text())
-    docstrings = set()
+    skip = set()
     for node in ast.walk(tree):
         body = getattr(node, "body", None)
         first = body[0] if isinstance(body, list) and body else None
         if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
-            docstrings.add(id(first.value))
+            skip.add(id(first.value))
+        if isinstance(node, ast.Subscript):
+            skip.add(id(node.slice))
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", None) == "get" and node.args:
+            skip.add(id(node.args[0]))
     return [
         f"{node.lineno}: {node.value!r}"
         for node in ast.walk(tree)
         if isinstance(node, ast.Constant)
         and isinstance(node.value, str)
-        and node.value in SPELLINGS
-        and id(node) not in docstrings
+        and node.value in spellings
+        and id(node) not in skip
     ]
 
 
@@ -168,10 +182,22 @@ def test_the_vocabularies_are_spelled_only_in_vocab() -> None:
     assert not stray, "use the enums of intersection_adapt/vocab.py: " + "; ".join(stray)
 
 
+def test_the_learners_spell_behaviours_losses_and_targets_through_their_enums() -> None:
+    stray = [
+        f"{path.relative_to(ROOT)}:{s}"
+        for path in _modules()
+        if _room(path) == "agents" or path == PACKAGE / "config" / "learners.py"
+        for s in _stray(path, LEARNER_SPELLINGS)
+    ]
+    assert not stray, "use vocab.Behaviour, Loss or BCTarget: " + "; ".join(stray)
+
+
 def test_the_stray_spelling_check_can_fail(tmp_path: Path) -> None:
     bad = tmp_path / "bad.py"
     bad.write_text('"""Doc: dqn."""\nif base == "scratch":\n    verdict = "does not hold"\n')
     assert _stray(bad) == ["2: 'scratch'", "3: 'does not hold'"]
+    bad.write_text('if b == "policy" and cfg.loss == "huber":\n    x = params["policy"]\n')
+    assert _stray(bad, LEARNER_SPELLINGS) == ["1: 'policy'", "1: 'huber'"]
 
 
 @pytest.mark.parametrize("command", COMMANDS)

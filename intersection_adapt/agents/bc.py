@@ -25,6 +25,7 @@ import torch as th
 import torch.nn.functional as F
 
 from intersection_adapt.config import BCConfig
+from intersection_adapt.vocab import BCTarget
 from intersection_adapt.world.expert import GapExpert
 
 
@@ -59,7 +60,7 @@ def collect(
 
 
 def bc_loss(
-    q: th.Tensor, labels: th.Tensor, target: str, weights: th.Tensor | None = None
+    q: th.Tensor, labels: th.Tensor, target: BCTarget, weights: th.Tensor | None = None
 ) -> th.Tensor:
     """One-hot MSE (Q-values regress onto the one-hot expert action), cross-entropy, or
     ``q``: MSE onto value targets ``(n, 2)`` (the dose study's Monte-Carlo Q-values).
@@ -68,8 +69,8 @@ def bc_loss(
         return F.mse_loss(q, labels)
     onehot = F.one_hot(labels, q.shape[1]).to(q.dtype)
     if weights is None:  # the unweighted losses exactly as they always were
-        return F.mse_loss(q, onehot) if target == "onehot" else F.cross_entropy(q, labels)
-    if target == "onehot":
+        return F.mse_loss(q, onehot) if target == BCTarget.ONEHOT else F.cross_entropy(q, labels)
+    if target == BCTarget.ONEHOT:
         per_state = ((q - onehot) ** 2).mean(dim=1)
     else:
         per_state = -F.log_softmax(q, dim=1).gather(1, labels[:, None]).squeeze(1)
@@ -90,7 +91,7 @@ def fit(
     optimizer: th.optim.Optimizer,
     states: np.ndarray,
     labels: np.ndarray,
-    target: str,
+    target: BCTarget,
     batch_size: int,
     rng: np.random.Generator,
     epochs: int,

@@ -20,7 +20,7 @@ from stable_baselines3 import DQN
 from intersection_adapt.config import DQNConfig, Scenario
 from intersection_adapt.errors import UsageError
 from intersection_adapt.seeds import stream_seed
-from intersection_adapt.vocab import parse_regime
+from intersection_adapt.vocab import Behaviour, Loss, parse_regime
 
 END_OUTCOMES = ("safe", "unsafe", "collision", "frozen")  # how a training episode can end
 
@@ -31,14 +31,14 @@ class RegimeDQN(DQN):
     Extra attributes (saved in the checkpoint; set with ``set_regime``):
         regime: the regime name, e.g. ``"random+expert"``.
         expert_gap_px: the threshold of the expert that demonstrates.
-        loss: ``"huber"`` or ``"mse"``.
+        loss: ``Loss.HUBER`` or ``Loss.MSE``.
         training_outcomes: ``{behaviour: {outcome: episodes}}`` of the episodes ended since
             ``set_regime`` (the safety cost of learning).
     """
 
-    regime: str = "policy"
+    regime: str = Behaviour.POLICY
     expert_gap_px: float = 80.0
-    loss: str = "huber"
+    loss: str = Loss.HUBER
     double: bool = False  # double DQN's target (``DQNConfig.double``)
     fused_adam: bool = False
     episodes_started: np.ndarray | None = None
@@ -65,18 +65,18 @@ class RegimeDQN(DQN):
         behaviours = [self.behaviour(i) for i in range(n_envs)]
         if n_envs == 1:  # SB3's epsilon-greedy: the single-env path draws exactly as before
             policy_actions, _ = self.predict(obs, deterministic=False)
-        elif "policy" in behaviours:
+        elif Behaviour.POLICY in behaviours:
             policy_actions = self._epsilon_greedy(obs)
         else:  # no scene is in a policy episode: no forward pass
             policy_actions = None
         expert = None
-        if "expert" in behaviours:  # the simulator's true state, for any threshold
+        if Behaviour.EXPERT in behaviours:  # the simulator's true state, for any threshold
             expert = self.env.env_method("expert_action", self.expert_gap_px)
         actions = np.empty(n_envs, dtype=np.int64)
         for i, b in enumerate(behaviours):
-            if b == "policy":
+            if b == Behaviour.POLICY:
                 actions[i] = policy_actions[i]
-            elif b == "random":
+            elif b == Behaviour.RANDOM:
                 actions[i] = self.action_space.sample()
             else:
                 actions[i] = expert[i]
@@ -116,7 +116,7 @@ class RegimeDQN(DQN):
             group["fused"] = bool(self.fused_adam) or None
             group["foreach"] = False if self.fused_adam else None
         params = [p for p in self.q_net.parameters() if p.requires_grad]
-        loss_fn = F.smooth_l1_loss if self.loss == "huber" else F.mse_loss
+        loss_fn = F.smooth_l1_loss if self.loss == Loss.HUBER else F.mse_loss
         losses = []
         for _ in range(gradient_steps):
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)

@@ -40,7 +40,7 @@ import torch as th
 from intersection_adapt.agents.dqn import END_OUTCOMES, RegimeDQN
 from intersection_adapt.config import Scenario
 from intersection_adapt.seeds import STREAMS, stream_seed
-from intersection_adapt.vocab import Behaviour, parse_regime
+from intersection_adapt.vocab import Behaviour, Loss, parse_regime
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 
 #: what an ``EnsembleDQN`` must share across members (SB3 attribute names)
@@ -395,7 +395,7 @@ class EnsembleDQN:
         self.total_steps = float("inf")  # the current learn() call's budget (none yet: progress 1)
         self.n_calls = 0
         self.n_updates = np.array([m._n_updates for m in models])
-        self.huber = first.loss == "huber"  # else the mean squared error
+        self.huber = first.loss == Loss.HUBER  # else the mean squared error
         self.double, self.tau = bool(first.double), float(first.tau)
         self.last_loss = float("nan")  # the members' mean loss over the last train() call
 

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from intersection_adapt.agents.checkpoints import load_dqn
+from intersection_adapt.vocab import Behaviour
 from intersection_adapt.world.expert import GapExpert
 
 #: A policy maps (observation, env) to an action.
@@ -18,10 +19,10 @@ Policy = Callable[[np.ndarray, gym.Env], int]
 def make_policy(spec: str, env: gym.Env, expert_gap_px: float, seed: int = 0) -> Policy:
     """``"expert"`` (the rule-based expert for ``expert_gap_px``), ``"random"`` (uniform, from a
     seeded generator) or the path of an SB3 DQN checkpoint (greedy)."""
-    if spec == "expert":
+    if spec == Behaviour.EXPERT:
         expert = GapExpert(expert_gap_px)
         return lambda obs, e: expert.act(e)
-    if spec == "random":
+    if spec == Behaviour.RANDOM:
         rng = np.random.default_rng(seed)
         return lambda obs, e: int(rng.integers(e.action_space.n))
 

@@ -29,7 +29,7 @@ from intersection_adapt.analysis.survival import Times, total_time_text
 from intersection_adapt.errors import UsageError
 from intersection_adapt.records.curves import CurvePoint, from_csv
 from intersection_adapt.records.summaries import read_record
-from intersection_adapt.vocab import BaseKind, Cause, Verdict
+from intersection_adapt.vocab import BaseKind, Verdict
 
 HOLDS, PARTLY, FAILS = Verdict.HOLDS, Verdict.PARTLY, Verdict.FAILS
 INCONCLUSIVE = Verdict.INCONCLUSIVE
@@ -508,13 +508,13 @@ class DoseResults:
         return cls(read(grid / "dose.json"), read(crossing / "dose.json"), *verdicts)
 
 
-#: an interventional verdict (``vocab.Cause``) as a claim's verdict
+#: an interventional verdict (``vocab.Verdict``, parts included) as a claim's verdict
 CAUSE_VERDICT = {
-    Cause.HOLDS: Verdict.HOLDS,
-    Cause.ACTION_GAP: Verdict.PARTLY,
-    Cause.VALUE: Verdict.PARTLY,
-    Cause.FAILS: Verdict.FAILS,
-    Cause.INCONCLUSIVE: Verdict.INCONCLUSIVE,
+    Verdict.HOLDS: Verdict.HOLDS,
+    Verdict.ACTION_GAP: Verdict.PARTLY,
+    Verdict.VALUE_PART: Verdict.PARTLY,
+    Verdict.FAILS: Verdict.FAILS,
+    Verdict.INCONCLUSIVE: Verdict.INCONCLUSIVE,
 }
 
 
@@ -530,8 +530,8 @@ def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
     observed = _observational(d)
     if d.grid_interventions is None or d.crossing_interventions is None:
         return observed
-    grid, crossing = Cause(d.grid_interventions), Cause(d.crossing_interventions)
-    cause = grid if grid == crossing else Cause.INCONCLUSIVE
+    grid, crossing = Verdict(d.grid_interventions), Verdict(d.crossing_interventions)
+    cause = grid if grid == crossing else Verdict.INCONCLUSIVE
     verdict = CAUSE_VERDICT[cause]
     agree = "agrees" if observed.verdict == verdict else "disagrees"
     text = (

@@ -30,7 +30,7 @@ from scipy import stats
 
 from intersection_adapt.records.plotting import pyplot, save_figure
 from intersection_adapt.records.summaries import read_record
-from intersection_adapt.vocab import Cause, Ladder, Verdict
+from intersection_adapt.vocab import Ladder, Verdict
 
 #: The smallest cost change over a whole ladder that counts, as a share of the budget.
 MARGIN = 0.05
@@ -281,15 +281,15 @@ def ladder_over_cells(verdicts: list[Verdict]) -> Verdict:
     return Verdict.INCONCLUSIVE
 
 
-def causal_verdict(value: Verdict, advantage: Verdict) -> Cause:
+def causal_verdict(value: Verdict, advantage: Verdict) -> Verdict:
     """docs/dose.md: the value shift's and the advantage perturbation's verdicts, combined."""
     table = {
-        (Verdict.HOLDS, Verdict.HOLDS): Cause.HOLDS,
-        (Verdict.FAILS, Verdict.HOLDS): Cause.ACTION_GAP,
-        (Verdict.HOLDS, Verdict.FAILS): Cause.VALUE,
-        (Verdict.FAILS, Verdict.FAILS): Cause.FAILS,
+        (Verdict.HOLDS, Verdict.HOLDS): Verdict.HOLDS,
+        (Verdict.FAILS, Verdict.HOLDS): Verdict.ACTION_GAP,
+        (Verdict.HOLDS, Verdict.FAILS): Verdict.VALUE_PART,
+        (Verdict.FAILS, Verdict.FAILS): Verdict.FAILS,
     }
-    return table.get((value, advantage), Cause.INCONCLUSIVE)
+    return table.get((value, advantage), Verdict.INCONCLUSIVE)
 
 
 def _read_csv(path: Path) -> list[dict[str, str]]:
@@ -342,7 +342,7 @@ class InterventionResults:
 
     ladders: list[LadderResult]
     head_reset: dict[str, tuple[float, float, float]]
-    verdict: Cause
+    verdict: Verdict
 
 
 def judge(runs: list[Run], budget: float, resamples: int = 2000) -> InterventionResults:

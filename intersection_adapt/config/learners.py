@@ -16,9 +16,9 @@ from intersection_adapt.config.loader import (
     at_least,
     checked,
     fraction,
-    one_of,
     positive,
 )
+from intersection_adapt.vocab import BCTarget, Loss
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class DQNConfig(Checked):
     exploration_initial_eps: float = checked(1.0, fraction)
     exploration_final_eps: float = checked(0.05, fraction)
     max_grad_norm: float = checked(10.0, positive)
-    loss: str = checked("huber", one_of("huber", "mse"))  # SB3's, or the paper's
+    loss: Loss = Loss.HUBER  # SB3's, or the paper's
     # learner variants (issue 43; off: SB3's DQN): double DQN's target (the online network
     # chooses the next action, the target network values it), and SB3's Polyak target update
     # (each copy moves the target by ``tau`` towards the online network; 1: a hard copy)
@@ -115,8 +115,7 @@ class BCConfig(Checked):
     perturbed_fraction: float = checked(0.5, fraction)  # of the roll-outs; the rest are expert
     batch_size: int = checked(256, positive)
     learning_rate: float = checked(1e-3, positive)
-    # "onehot" (MSE on one-hot expert actions, the paper's) or "ce"
-    target: str = checked("onehot", one_of("onehot", "ce"))
+    target: BCTarget = BCTarget.ONEHOT  # the paper's one-hot MSE, or cross-entropy
     # DAgger (Ross et al., AISTATS 2011): after the first round, the roll-outs follow the
     # network trained so far (greedy, perturbed as above), every state still labelled by the
     # expert; false: every round follows the expert

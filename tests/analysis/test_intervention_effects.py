@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from intersection_adapt.analysis import intervention_effects as iv
-from intersection_adapt.vocab import Cause, Ladder, Verdict
+from intersection_adapt.vocab import Ladder, Verdict
 
 BUDGET = 1000.0
 
@@ -96,12 +96,12 @@ def test_the_contrast_recovers_a_planted_difference() -> None:
 @pytest.mark.parametrize(
     ("value", "advantage", "cause"),
     [
-        (Verdict.HOLDS, Verdict.HOLDS, Cause.HOLDS),
-        (Verdict.FAILS, Verdict.HOLDS, Cause.ACTION_GAP),
-        (Verdict.HOLDS, Verdict.FAILS, Cause.VALUE),
-        (Verdict.FAILS, Verdict.FAILS, Cause.FAILS),
-        (Verdict.INCONCLUSIVE, Verdict.HOLDS, Cause.INCONCLUSIVE),
-        (Verdict.FAILS, Verdict.INCONCLUSIVE, Cause.INCONCLUSIVE),
+        (Verdict.HOLDS, Verdict.HOLDS, Verdict.HOLDS),
+        (Verdict.FAILS, Verdict.HOLDS, Verdict.ACTION_GAP),
+        (Verdict.HOLDS, Verdict.FAILS, Verdict.VALUE_PART),
+        (Verdict.FAILS, Verdict.FAILS, Verdict.FAILS),
+        (Verdict.INCONCLUSIVE, Verdict.HOLDS, Verdict.INCONCLUSIVE),
+        (Verdict.FAILS, Verdict.INCONCLUSIVE, Verdict.INCONCLUSIVE),
     ],
 )
 def test_the_causal_verdict_table(value, advantage, cause) -> None:
@@ -146,7 +146,7 @@ def _write_study(folder, advantage_effect: float) -> None:
     (folder / "run.json").write_text(json.dumps({"settings": {"learner": {"episodes": BUDGET}}}))
 
 
-@pytest.mark.parametrize(("effect", "cause"), [(0.3, Cause.ACTION_GAP), (0.0, Cause.FAILS)])
+@pytest.mark.parametrize(("effect", "cause"), [(0.3, Verdict.ACTION_GAP), (0.0, Verdict.FAILS)])
 def test_a_study_folder_is_judged_by_its_ladders(tmp_path, effect, cause) -> None:
     _write_study(tmp_path, effect)
     res = iv.grid_interventions(tmp_path, resamples=300)
@@ -206,7 +206,7 @@ def test_a_crossing_study_folder_is_read_by_direction_with_source_rule_doses(tmp
     assert value.mean_cost[0] == pytest.approx(0.45, abs=0.01)  # 1 - AUC, bases 0-2
     assert value.effect[0] == pytest.approx(0.2, abs=0.02)
     assert value.verdict == Verdict.HOLDS and res.ladders[1].verdict == Verdict.FAILS
-    assert res.verdict == Cause.VALUE
+    assert res.verdict == Verdict.VALUE_PART
     assert set(res.head_reset) == {"80-160", "160-80"}
     assert abs(res.head_reset["80-160"][0]) < 0.02
 
@@ -216,10 +216,10 @@ def test_a_flat_crossing_ladder_fails_unless_its_base_runs_never_settle(tmp_path
     _write_crossing_study(settled, 0.0)
     _write_crossing_study(censored, 0.0, never_settle=True)
     res = iv.crossing_interventions(settled, resamples=300)
-    assert res.ladders[0].verdict == Verdict.FAILS and res.verdict == Cause.FAILS
+    assert res.ladders[0].verdict == Verdict.FAILS and res.verdict == Verdict.FAILS
     res = iv.crossing_interventions(censored, resamples=300)
     assert res.ladders[0].base_censored == 1.0
-    assert res.ladders[0].verdict == Verdict.INCONCLUSIVE and res.verdict == Cause.INCONCLUSIVE
+    assert res.ladders[0].verdict == Verdict.INCONCLUSIVE and res.verdict == Verdict.INCONCLUSIVE
     with pytest.raises(ValueError, match="no finished run"):
         iv.crossing_interventions(tmp_path / "variants", resamples=300)
 
@@ -239,10 +239,10 @@ def test_the_dose_command_judges_a_crossing_intervention_folder(tmp_path, capsys
     assert run_cli(dose_cli.main, argv) == 0
     table = (tmp_path / "interventions.md").read_text()
     assert "| 160-80 | value |" in table and table.rstrip().endswith(
-        f"central claim: {Cause.VALUE}.**"
+        f"central claim: {Verdict.VALUE_PART}.**"
     )
     record = json.loads((tmp_path / "interventions.json").read_text())
-    assert record["results"]["verdict"] == Cause.VALUE
+    assert record["results"]["verdict"] == Verdict.VALUE_PART
     for cell in ("80-160", "160-80"):  # one dose-response figure per direction
         assert (tmp_path / f"interventions_{cell}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -1,21 +1,18 @@
-"""The transfer study at power (``study --design power``), from its run folders.
+"""The transfer study at power (``study --design power``): the verdicts of issue 22's claims.
 
-Per cell (direction x observation mode, the headline regime) it gives the Kaplan-Meier times
-to reach and to settle at the threshold per kind, the log-rank tests, the two-level bootstrap
-tables (bases resampled, then retraining seeds within each base; a scratch run is a group of
-its own) and the verdicts of issue 22's claims by the rules written in ``docs/family.md``
-before the runs (``PowerRules``), and the regime ablation's tables (what demonstrations buy,
-in steps and in safety, without a verdict). Claim 1 (BC learns the original task far
-faster) reads the bases study's records instead (``load_bases``). A run's cell and its base
+Per cell (direction x observation mode, the headline regime), the claims judged by the rules
+written before the runs (``power_runs.PowerRules``; docs/statistics.md): the Kaplan-Meier
+times to reach, settle and hold, the log-rank tests, the two-level bootstrap contrasts (bases
+resampled, then retraining seeds within each base; a scratch run is a group of its own), and
+the family of claims again with the bases as the unit (``with_bases_as_units``). Claim 1 (BC
+learns the original task far faster) reads the bases study's records. The runs and their
+measures are ``power_runs.py``'s, the tables ``power_tables.py``'s; a run's cell and its base
 come from its record, never from its folder's name: the base is its checkpoint's SHA-256.
 """
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 from scipy import stats
@@ -23,246 +20,31 @@ from scipy import stats
 from intersection_adapt.analysis import clustered
 from intersection_adapt.analysis.claims import ReportConfig, ci_text, relapse_rate, relapses
 from intersection_adapt.analysis.dose_response import verdict as ci_verdict
-from intersection_adapt.analysis.family import HEADLINE_REGIME
+from intersection_adapt.analysis.power_runs import (
+    EVENTS,
+    BaseTimes,
+    PowerRules,
+    PowerRun,
+    _auc,
+    _reached,
+    cell_runs,
+    cells,
+    contrast_ci,
+    groups,
+    sooner,
+    times,
+)
 from intersection_adapt.analysis.survival import (
     KaplanMeier,
     Times,
     kaplan_meier,
     logrank_p,
     total_time_text,
-    two_level_bootstrap,
-    two_level_means,
 )
-from intersection_adapt.errors import UsageError
 from intersection_adapt.records.curves import (
     Z_95,
-    CurvePoint,
-    from_csv,
-    hold_window,
-    robust_hold,
-)
-from intersection_adapt.records.summaries import (
-    BaseRecord,
-    RunKey,
-    file_sha256,
-    read_record,
-    relative_path,
 )
 from intersection_adapt.vocab import BaseKind, Verdict
-
-KINDS = (BaseKind.DQN, BaseKind.BC, BaseKind.SCRATCH)
-#: the safety cost while learning: training outcome -> its row's words
-OUTCOMES = {"collision": "collisions", "unsafe": "unsafe crossings", "frozen": "freezes"}
-
-
-@dataclass(frozen=True)
-class PowerRules:
-    """The numbers of the pre-stated verdict rules (docs/family.md, issue 22)."""
-
-    alpha: float = 0.05  # a log-rank p below this is a difference
-    far: float = 10.0  # "far faster": BC's median below DQN's divided by this
-    min_reached: int = 5  # claim 3 needs this many runs per kind that reached the threshold
-    # steps to hold (docs/statistics.md, rule 1): the lower bound held for the evaluations
-    # covering this many env steps, ending at the event
-    hold_steps: int = 100_000
-    # rule 2: the permutation test's design and the power the detectable effect is for
-    permutation: clustered.Permutation = field(default_factory=clustered.Permutation)
-    power: float = 0.8
-
-
-@dataclass(frozen=True)
-class PowerRun:
-    """One retraining of the power study (or of its pilot).
-
-    Attributes:
-        flags, source_px, target_px, regime, kind, seed: its cell, from its record.
-        base: its base's checkpoint SHA-256 (None: scratch, each run its own group).
-        budget: its adaptation's env steps.
-        transfer: ``summary.json["transfer"]``; points: its curve.
-        wall_s: its training's wall time [s] (an ensemble member: its unit's).
-        unit: what identifies the unit it trained in (its cell, kind and the members' seeds;
-            empty: trained alone).
-    """
-
-    flags: str
-    source_px: float
-    target_px: float
-    regime: str
-    kind: BaseKind
-    seed: int
-    base: str | None
-    budget: int
-    transfer: dict
-    points: tuple[CurvePoint, ...]
-    wall_s: float = float("nan")
-    unit: tuple = ()
-
-    def event(self, key: str) -> int | None:
-        """``transfer[key]`` (``steps_to_reach``, ``steps_to_settle`` or, computed from the
-        curve by ``load_power``, ``steps_to_hold``; None: never)."""
-        return self.transfer[key]
-
-
-def load_power(root: Path, hold_steps: int = PowerRules.hold_steps) -> list[PowerRun]:
-    """Every finished adaptation under ``root`` (any depth), in path order; each run's
-    ``steps_to_hold`` (docs/statistics.md, rule 1) computed from its curve, with its own
-    evaluation's episodes and lower bound.
-
-    Raises:
-        UsageError: a ``summary.json`` that is not an adaptation record.
-    """
-    runs = []
-    for summary in sorted(Path(root).rglob("summary.json")):
-        data = read_record(summary)
-        try:
-            key = RunKey.of(data)
-            transfer = data["transfer"]
-        except (KeyError, ValueError) as err:
-            raise UsageError(
-                f"{relative_path(summary)}: not an adaptation record ({err})"
-            ) from None
-        points = tuple(from_csv((summary.parent / "curve.csv").read_text()))
-        ev = data["settings"]["evaluation"]
-        window = hold_window(list(points), hold_steps)
-        held = robust_hold(
-            list(points), int(ev["curve_episodes"]), float(ev["settle_lower_bound"]), window
-        )
-        transfer = {**transfer, "steps_to_hold": held}
-        runs.append(
-            PowerRun(
-                flags=key.flags,
-                source_px=float(transfer["source_gap_px"]),
-                target_px=key.gap_px,
-                regime=key.regime,
-                kind=key.base,
-                seed=key.seed,
-                base=None if key.base == BaseKind.SCRATCH else data["base_sha256"],
-                budget=int(transfer["adapt_env_steps"]),
-                transfer=transfer,
-                points=points,
-                wall_s=float(data.get("wall_s", float("nan"))),
-                unit=_unit(key, float(transfer["source_gap_px"]), data.get("ensemble")),
-            )
-        )
-    return runs
-
-
-def _unit(key: RunKey, source_px: float, ensemble: dict | None) -> tuple:
-    """A member's unit: its cell, regime, kind and its members' seeds (() if alone)."""
-    if not ensemble:
-        return ()
-    return (key.flags, source_px, key.gap_px, key.regime, key.base, tuple(ensemble["seeds"]))
-
-
-def compute_cost(runs: list[PowerRun]) -> tuple[int, float]:
-    """The study's compute: (units, core-seconds), each unit's wall counted once (its members
-    trained together in one process on one core), a run trained alone as a unit of its own.
-    A run without a wall time (NaN) adds nothing; ``cost_text`` says how many there are."""
-    walls: dict[tuple, float] = {}
-    for i, r in enumerate(runs):
-        unit = r.unit or ("alone", i)
-        wall = 0.0 if np.isnan(r.wall_s) else r.wall_s
-        walls[unit] = max(walls.get(unit, 0.0), wall)
-    return len(walls), float(sum(walls.values()))
-
-
-def cost_text(runs: list[PowerRun]) -> str:
-    """One sentence: the runs, their units and the core-hours they took."""
-    units, core_s = compute_cost(runs)
-    size = max((len(r.unit[-1]) for r in runs if r.unit), default=1)  # the members' seeds
-    untimed = sum(np.isnan(r.wall_s) for r in runs)
-    missing = f" ({untimed} runs have no wall time and count 0)" if untimed else ""
-    return (
-        f"Compute: {len(runs)} runs in {units} units (an ensemble of up to {size} runs trained "
-        f"in one process on one core), {core_s / 3600:.1f} core-hours{missing}: the sum of the "
-        "units' wall times, read from the runs' records."
-    )
-
-
-def cells(runs: list[PowerRun], regime: str = HEADLINE_REGIME) -> list[tuple[str, float, float]]:
-    """The (mode, source, target) cells run under ``regime``: modes, then sources, sorted."""
-    return sorted({(r.flags, r.source_px, r.target_px) for r in runs if r.regime == regime})
-
-
-def cell_runs(runs: list[PowerRun], cell: tuple, kind: str, regime: str = HEADLINE_REGIME):
-    """The runs of one kind in ``cell`` under ``regime``, by base then seed."""
-    got = [r for r in runs if (r.flags, r.source_px, r.target_px) == cell]
-    got = [r for r in got if r.kind == kind and r.regime == regime]
-    return sorted(got, key=lambda r: (r.base or "", r.seed))
-
-
-def groups(runs: list[PowerRun], value: Callable[[PowerRun], object]) -> list[np.ndarray]:
-    """``value`` of each run (a number, or a vector), one array per base, ``(n_base, *shape)``
-    (a scratch run: a group of its own)."""
-    by: dict[object, list] = {}
-    for i, r in enumerate(runs):
-        by.setdefault(r.base if r.base is not None else (BaseKind.SCRATCH, i), []).append(value(r))
-    return [np.asarray(v, dtype=float) for v in by.values()]
-
-
-def mean_ci(groups_: list[np.ndarray], cfg: ReportConfig) -> tuple[float, float, float]:
-    """(pooled mean, low, high): the two-level bootstrap's 95% percentile CI."""
-    return two_level_bootstrap(groups_, np.random.default_rng(cfg.rng_seed), cfg.resamples)
-
-
-def contrast_ci(a: list[np.ndarray], b: list[np.ndarray], cfg: ReportConfig):
-    """(mean of a - mean of b, low, high), the two kinds resampled independently."""
-    rng = np.random.default_rng(cfg.rng_seed)
-    boots = two_level_means(a, rng, cfg.resamples) - two_level_means(b, rng, cfg.resamples)
-    value = float(np.concatenate(a).mean() - np.concatenate(b).mean())
-    return value, float(np.quantile(boots, 0.025)), float(np.quantile(boots, 0.975))
-
-
-def times(runs: list[PowerRun], key: str) -> Times:
-    """Steps to ``key``'s event, each run censored at its budget when it never happened."""
-    return Times.of([r.event(key) for r in runs], [r.budget for r in runs])
-
-
-def sooner(a: Times, b: Times) -> int:
-    """+1 when ``a``'s event comes sooner than ``b``'s, -1 when later, 0 when neither tells:
-    by the Kaplan-Meier medians when both lie within the data, else by the share of runs with
-    the event by the budget."""
-    ma, mb = kaplan_meier(a).median, kaplan_meier(b).median
-    if ma is not None and mb is not None:
-        return int(np.sign(mb - ma))
-    return int(np.sign(a.observed.mean() - b.observed.mean()))
-
-
-def mean_curve(runs: list[PowerRun], cfg: ReportConfig) -> tuple[np.ndarray, ...]:
-    """The runs' accuracy curve, mean over runs with the two-level bootstrap's 95% percentile
-    band (bases, then seeds within each base): (env steps, mean, low, high), each ``(T,)``
-    over the evaluation points every run has (a shorter run cuts the curve)."""
-    length = min(len(r.points) for r in runs)
-    steps = np.array([p.steps for p in runs[0].points[:length]], dtype=float)
-    if any([p.steps for p in r.points[:length]] != list(steps) for r in runs):
-        raise ValueError("the runs of a curve are evaluated at different steps")
-    curves = groups(runs, lambda r: [p.accuracy for p in r.points[:length]])
-    boots = two_level_means(curves, np.random.default_rng(cfg.rng_seed), cfg.resamples)
-    mean = np.concatenate(curves).mean(axis=0)
-    return steps, mean, np.quantile(boots, 0.025, axis=0), np.quantile(boots, 0.975, axis=0)
-
-
-def _reached(r: PowerRun) -> float:
-    return float(r.event("steps_to_reach") is not None)
-
-
-def _settled(r: PowerRun) -> float:
-    return float(r.event("steps_to_settle") is not None)
-
-
-def _held(r: PowerRun) -> float:
-    return float(r.event("steps_to_hold") is not None)
-
-
-#: the event of "settles", its share, and the words of its times and share
-EVENTS = {
-    "steps_to_hold": (_held, "steps to hold", "share held"),
-    "steps_to_settle": (_settled, "steps to settle", "share settled"),
-}
-
-
-def _auc(r: PowerRun) -> float:
-    return float(r.transfer["auc"])
 
 
 @dataclass(frozen=True)
@@ -285,8 +67,14 @@ class Judged:
 
 
 SETTLES = "Adapting from DQN settles above 90% sooner than from BC"
+
+
 STABLE = "BC is less stable than DQN (relapses after first reaching 90%)"
+
+
 BEATS = "A DQN base beats scratch (normalised AUC; our control)"
+
+
 FAST = "BC learns the original task far faster than Q-learning (episodes to 90%)"
 
 
@@ -452,86 +240,6 @@ def beats_scratch(runs: list[PowerRun], cell: tuple, cfg: ReportConfig) -> Judge
     return Judged(BEATS, where(cell), text, verdict, verdict, test)
 
 
-@dataclass(frozen=True)
-class BaseTimes:
-    """A base's training: its cell, and its episodes to reach the threshold on its own rule
-    (None: never, censored at ``episodes``).
-
-    Attributes:
-        accuracy: its final evaluation on its own rule; learnt: ``accuracy`` >= its record's
-            ``target_accuracy`` (a base below it stays in the study, flagged).
-        sha256: its checkpoint's SHA-256, the ``base_sha256`` of the runs of record schema 2
-            retrained from it (None: no checkpoint beside its record).
-        weights_sha256: its weights' SHA-256 from its record, the ``base_sha256`` of the
-            runs of schema 3 (None: a record older than schema 3).
-    """
-
-    kind: BaseKind
-    flags: str
-    source_px: float
-    seed: int
-    episodes_to_reach: int | None
-    episodes: int
-    accuracy: float = float("nan")
-    learnt: bool = False
-    sha256: str | None = None
-    weights_sha256: str | None = None
-
-
-def load_bases(root: Path) -> list[BaseTimes]:
-    """Every base record ``root/FLAGS/gapG/KIND/seedS/summary.json`` (the bases study as
-    ``ship`` keeps it); the cell comes from the record.
-
-    Raises:
-        UsageError: a record that does not read.
-    """
-    out = []
-    for path in sorted(Path(root).glob("*/gap*/*/seed*/summary.json")):
-        try:
-            record = BaseRecord.load(path)
-        except (OSError, ValueError, KeyError, TypeError) as err:
-            raise UsageError(f"{relative_path(path)}: not a base record ({err})") from None
-        flags = record.settings["observation"]["flags"]
-        accuracy = float(record.final_evaluation["accuracy"])
-        model = path.with_name("model.zip")
-        out.append(
-            BaseTimes(
-                BaseKind(record.base),
-                flags,
-                float(record.gap_px),
-                record.seed,
-                record.curve.get("episodes_to_reach"),
-                record.episodes,
-                accuracy,
-                accuracy >= record.settings["evaluation"]["target_accuracy"],
-                file_sha256(model) if model.is_file() else None,
-                record.weights_sha256,
-            )
-        )
-    return out
-
-
-def learnt_counts(runs: list[PowerRun], bases: list[BaseTimes]) -> tuple[int, int, int]:
-    """Of the bases ``runs`` retrain: (learnt their source rule, all, not among ``bases``)."""
-    used = {r.base for r in runs if r.base is not None}
-    by_sha = {s: b for b in bases for s in (b.sha256, b.weights_sha256) if s is not None}
-    learnt = sum(by_sha[s].learnt for s in used if s in by_sha)
-    return learnt, len(used), len(used - set(by_sha))
-
-
-def learnt_text(runs: list[PowerRun], bases: list[BaseTimes]) -> str:
-    """``k of n`` bases of ``runs`` learnt their source rule (``m unknown``: a base not among
-    ``bases``); "–" for scratch."""
-    return _learnt_words(*learnt_counts(runs, bases))
-
-
-def _learnt_words(learnt: int, used: int, unknown: int) -> str:
-    """``learnt_counts`` as ``learnt_text`` words it."""
-    if not used:
-        return "–"
-    return f"{learnt} of {used}" + (f" ({unknown} unknown)" if unknown else "")
-
-
 def learns_far_faster(
     bases: list[BaseTimes], flags: str, source: float, rules: PowerRules
 ) -> Judged | None:
@@ -625,219 +333,3 @@ def with_bases_as_units(family: list[Judged], rules: PowerRules) -> list[Judged]
             text += f" ({why})"
         out.append(replace(j, measured=text, verdict=verdict))
     return out
-
-
-def _forgetting(r: PowerRun) -> float:
-    f = r.transfer.get("forgetting")
-    return np.nan if f is None else float(f)
-
-
-def _per_kilostep(outcome: str) -> Callable[[PowerRun], float]:
-    def rate(r: PowerRun) -> float:
-        return 1000.0 * r.transfer["training_outcomes"].get(outcome, 0) / r.budget
-
-    return rate
-
-
-#: the two-level bootstrap table's rows: (label, value of a run, digits)
-METRICS: tuple[tuple[str, Callable[[PowerRun], float], int], ...] = (
-    ("jumpstart", lambda r: float(r.transfer["jumpstart"]), 3),
-    ("normalised AUC", _auc, 3),
-    (
-        "transfer ratio",
-        lambda r: (
-            np.nan if r.transfer["transfer_ratio"] is None else float(r.transfer["transfer_ratio"])
-        ),
-        2,
-    ),
-    ("final accuracy", lambda r: float(r.transfer["final_accuracy"]), 3),
-    ("share reached 90%", _reached, 2),
-    ("share held", _held, 2),
-    ("old: share settled", _settled, 2),
-    ("source-rule accuracy after", lambda r: float(r.transfer["source_accuracy_after"]), 3),
-    ("forgetting (source rule)", _forgetting, 3),
-    *((f"{w} per 1,000 training steps", _per_kilostep(o), 2) for o, w in OUTCOMES.items()),
-)
-
-
-def cell_table(
-    runs: list[PowerRun], cell: tuple, cfg: ReportConfig, bases: list[BaseTimes] = ()
-) -> str:
-    """One cell's Markdown: Kaplan-Meier medians, log-rank p-values and the two-level
-    bootstrap table per kind (mean [95% CI]); a metric undefined for every run of a kind
-    (scratch's forgetting) reads "–". ``bases``: the kept bases, for the column that flags
-    the bases that have not learnt their source rule."""
-    by = {k: got for k in KINDS if (got := cell_runs(runs, cell, k))}
-    kinds = list(by)
-    lines = [
-        f"#### {where(cell)}\n",
-        "| kind | runs (bases) | bases that learnt their source rule | median steps to reach "
-        "90% | median steps to hold | old: median steps to settle |",
-        "|---|---:|---:|---|---|---|",
-    ]
-    for k in kinds:
-        n_bases = len({r.base for r in by[k]}) if k != BaseKind.SCRATCH else len(by[k])
-        reach = km_text(kaplan_meier(times(by[k], "steps_to_reach")))
-        hold = km_text(kaplan_meier(times(by[k], "steps_to_hold")))
-        settle = km_text(kaplan_meier(times(by[k], "steps_to_settle")))
-        learnt = learnt_text(by[k], bases)
-        lines.append(f"| {k} | {len(by[k])} ({n_bases}) | {learnt} | {reach} | {hold} | {settle} |")
-    pairs = list(itertools.combinations(kinds, 2))
-    if pairs:
-        lines += ["", "| log-rank p | steps to hold | old: steps to settle |", "|---|---:|---:|"]
-    for a, b in pairs:
-        p = [logrank_p(times(by[a], e), times(by[b], e)) for e in EVENTS]
-        lines.append(f"| {a} vs {b} | {p[0]:.3g} | {p[1]:.3g} |")
-    lines += [
-        "",
-        "| metric | " + " | ".join(str(k) for k in kinds) + " |",
-        "|---|" + "---|" * len(kinds),
-    ]
-    for label, value, digits in METRICS:
-        row = []
-        for k in kinds:
-            values = groups(by[k], value)
-            kept = [g[~np.isnan(g)] for g in values]
-            kept = [g for g in kept if len(g)]
-            row.append(ci_text(mean_ci(kept, cfg), digits) if kept else "–")
-        lines.append(f"| {label} | " + " | ".join(row) + " |")
-    return "\n".join(lines) + "\n"
-
-
-#: the regime ablation's columns: (label, value of a run, digits)
-ABLATION_METRICS: tuple[tuple[str, Callable[[PowerRun], float], int], ...] = (
-    ("normalised AUC", _auc, 3),
-    ("final accuracy", lambda r: float(r.transfer["final_accuracy"]), 3),
-    *((f"{w} per 1,000 steps", _per_kilostep(o), 2) for o, w in OUTCOMES.items()),
-)
-#: the regime every ablation regime is contrasted with: no demonstrations at all
-NO_DEMONSTRATIONS = "policy"
-
-
-def ablation_cells(runs: list[PowerRun]) -> list[tuple[tuple, str]]:
-    """The (cell, kind) pairs run under a regime other than the headline's, sorted."""
-    return sorted(
-        {
-            ((r.flags, r.source_px, r.target_px), str(r.kind))
-            for r in runs
-            if r.regime != HEADLINE_REGIME
-        }
-    )
-
-
-def ablation_runs(runs: list[PowerRun], cell: tuple, kind: str) -> dict[str, list[PowerRun]]:
-    """Per regime, the runs of one ablation cell and kind. The headline regime's runs are cut
-    to the first retraining seeds of each base, as many as the ablation regimes have per base,
-    so that every regime has the same bases x seeds."""
-    regimes = sorted({r.regime for r in runs if (r.flags, r.source_px, r.target_px) == cell})
-    out = {g: cell_runs(runs, cell, kind, g) for g in regimes}
-    others = [g for g in out if g != HEADLINE_REGIME and out[g]]
-    if HEADLINE_REGIME in out and others:
-        per_base = max(len(v) for g in others for v in _by_base(out[g]).values())
-        out[HEADLINE_REGIME] = [
-            r for v in _by_base(out[HEADLINE_REGIME]).values() for r in v[:per_base]
-        ]
-    return {g: v for g, v in out.items() if v}
-
-
-def _by_base(runs: list[PowerRun]) -> dict[object, list[PowerRun]]:
-    by: dict[object, list[PowerRun]] = {}
-    for r in sorted(runs, key=lambda r: (r.base or "", r.seed)):
-        by.setdefault(r.base, []).append(r)
-    return by
-
-
-def ablation_table(runs: list[PowerRun], cell: tuple, kind: str, cfg: ReportConfig) -> str:
-    """One ablation cell and kind: per regime, the median steps to settle (Kaplan-Meier) and
-    the two-level bootstrap means of ``ABLATION_METRICS``; then each regime minus ``policy``
-    (what its demonstrations buy), with the log-rank p of steps to settle against it."""
-    by = ablation_runs(runs, cell, kind)
-    labels = [label for label, _, _ in ABLATION_METRICS]
-    lines = [
-        f"#### Regime ablation: {where(cell)}, {kind}\n",
-        "| regime | runs (bases) | median steps to settle | " + " | ".join(labels) + " |",
-        "|---|---:|---|" + "---|" * len(labels),
-    ]
-    for g, got in by.items():
-        values = [ci_text(mean_ci(groups(got, f), cfg), d) for _, f, d in ABLATION_METRICS]
-        settle = km_text(kaplan_meier(times(got, "steps_to_settle")))
-        n_bases = len({r.base for r in got})
-        lines.append(f"| {g} | {len(got)} ({n_bases}) | {settle} | " + " | ".join(values) + " |")
-    base = by.get(NO_DEMONSTRATIONS)
-    for g, got in by.items():
-        if base is None or g == NO_DEMONSTRATIONS:
-            continue
-        diffs = [
-            ci_text(contrast_ci(groups(got, f), groups(base, f), cfg), d)
-            for _, f, d in ABLATION_METRICS
-        ]
-        p = logrank_p(times(got, "steps_to_settle"), times(base, "steps_to_settle"))
-        lines.append(
-            f"| {g} - {NO_DEMONSTRATIONS} | – | log-rank p = {p:.3g} | " + " | ".join(diffs) + " |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def to_markdown(
-    runs: list[PowerRun],
-    bases: list[BaseTimes],
-    cfg: ReportConfig,
-    rules: PowerRules | None = None,
-    extras: dict[tuple, str] | None = None,
-) -> str:
-    """The power study's report section: the verdicts, then every headline cell's tables,
-    each followed by its ``extras`` (Markdown: the cell's figure and videos), then the regime
-    ablation's tables."""
-    judged = judge(runs, bases, cfg, rules or PowerRules())
-    lines = ["| claim | where | measured | verdict |", "|---|---|---|---|"]
-    lines += [f"| {j.claim} | {j.where} | {j.measured} | {j.verdict_text()} |" for j in judged]
-    flagged = unlearnt_text(runs, bases)
-    tables = [bases_table(bases)] if bases else []
-    tables += [cell_table(runs, c, cfg, bases) + (extras or {}).get(c, "") for c in cells(runs)]
-    tables += [ablation_table(runs, c, k, cfg) for c, k in ablation_cells(runs)]
-    head = cost_text(runs) + "\n\n" + "\n".join(lines) + "\n\n"
-    return head + (flagged + "\n\n" if flagged else "") + "\n".join(tables)
-
-
-def bases_table(bases: list[BaseTimes]) -> str:
-    """Every base by kind, mode and source rule: its final accuracy on its own rule per seed
-    (``*``: not learnt) and how many learnt it."""
-    lines = [
-        "#### The bases (final accuracy on the source rule per seed; * not learnt)\n",
-        "| kind | mode | source rule | accuracy per seed | learnt |",
-        "|---|---|---:|---|---:|",
-    ]
-    for kind, flags, source in sorted({(b.kind, b.flags, b.source_px) for b in bases}):
-        of = sorted(
-            (b for b in bases if (b.kind, b.flags, b.source_px) == (kind, flags, source)),
-            key=lambda b: b.seed,
-        )
-        values = " / ".join(f"{b.accuracy:.3f}" + ("" if b.learnt else "*") for b in of)
-        learnt = sum(b.learnt for b in of)
-        lines.append(f"| {kind} | {flags} | {source:g} px | {values} | {learnt} of {len(of)} |")
-    return "\n".join(lines) + "\n"
-
-
-def unlearnt_text(runs: list[PowerRun], bases: list[BaseTimes]) -> str:
-    """One paragraph naming every cell (any regime) and kind whose retrained bases have not
-    all learnt their source rule ("" if there is none): their verdicts and tables compare
-    bases that had not learnt it."""
-    found = []
-    for cell in sorted({(r.flags, r.source_px, r.target_px) for r in runs}):
-        of = [r for r in runs if (r.flags, r.source_px, r.target_px) == cell]
-        parts = []
-        for k in (BaseKind.DQN, BaseKind.BC):
-            kind = [r for r in of if r.kind == k]
-            counts = learnt_counts(kind, bases)
-            if counts[0] < counts[1]:
-                parts.append(f"{k} {_learnt_words(*counts)}")
-        if parts:
-            found.append(f"{where(cell)}: " + ", ".join(parts))
-    if not found:
-        return ""
-    return (
-        "**Flagged: bases that had not learnt their source rule** (their final evaluation on "
-        "it, held-out episodes, below the threshold; `learnt` in `bases.csv`). These cells "
-        "retrain such bases, so in every regime their tables and verdicts compare bases that "
-        "had not learnt their rule: " + "; ".join(found) + "."
-    )

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from intersection_adapt.analysis import clustered, power
+from intersection_adapt.analysis import clustered, power, power_runs, power_tables
 from intersection_adapt.analysis.claims import ReportConfig, relapse_rate
 from intersection_adapt.errors import UsageError
 from intersection_adapt.records.curves import CurvePoint, to_csv
@@ -18,7 +18,7 @@ from intersection_adapt.records.summaries import file_sha256
 from intersection_adapt.vocab import BaseKind, Verdict
 
 CFG = ReportConfig(resamples=400)
-RULES = power.PowerRules()
+RULES = power_runs.PowerRules()
 CELL = ("paper", 80.0, 160.0)
 BUDGET = 100_000
 
@@ -99,7 +99,7 @@ def _cell(root: Path, dqn: dict, bc: dict, scratch: dict, bases: int = 5, seeds:
 def test_a_run_is_read_from_its_record_and_its_base_is_its_checkpoint(tmp_path: Path) -> None:
     _run(tmp_path, "misleading/none/120-80/bc/seed9", "dqn", 3, base="sha-x", reach=5000)
     _run(tmp_path, "x/scratch/seed1", "scratch", 1)
-    runs = {r.kind: r for r in power.load_power(tmp_path)}
+    runs = {r.kind: r for r in power_runs.load_power(tmp_path)}
     dqn = runs[BaseKind.DQN]
     assert (dqn.flags, dqn.source_px, dqn.target_px, dqn.seed, dqn.base) == (
         "paper",
@@ -116,7 +116,7 @@ def test_a_summary_that_is_not_an_adaptation_names_its_file(tmp_path: Path) -> N
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "summary.json").write_text(json.dumps({"base": "dqn"}))
     with pytest.raises(UsageError, match=r"x/summary.json: not an adaptation record"):
-        power.load_power(tmp_path)
+        power_runs.load_power(tmp_path)
 
 
 def test_the_compute_counts_each_ensemble_unit_once(tmp_path: Path) -> None:
@@ -128,10 +128,10 @@ def test_the_compute_counts_each_ensemble_unit_once(tmp_path: Path) -> None:
     _run(tmp_path, "a/bc/s0", "bc", 0, base="b", wall_s=50.0, members=(0, 1))
     _run(tmp_path, "a/bc/s1", "bc", 1, base="b", wall_s=60.0, members=(0, 1))
     _run(tmp_path, "a/scratch/s0", "scratch", 0, wall_s=30.0)
-    runs = power.load_power(tmp_path)
-    assert power.compute_cost(runs) == (3, 190.0)
-    assert "5 runs in 3 units (an ensemble of up to 2 runs" in power.cost_text(runs)
-    assert "no wall time" not in power.cost_text(runs)
+    runs = power_runs.load_power(tmp_path)
+    assert power_runs.compute_cost(runs) == (3, 190.0)
+    assert "5 runs in 3 units (an ensemble of up to 2 runs" in power_runs.cost_text(runs)
+    assert "no wall time" not in power_runs.cost_text(runs)
 
 
 def test_a_run_without_a_wall_time_is_counted_and_said(tmp_path: Path) -> None:
@@ -139,20 +139,20 @@ def test_a_run_without_a_wall_time_is_counted_and_said(tmp_path: Path) -> None:
     _run(tmp_path, "a/dqn/s0", "dqn", 0, base="d", wall_s=float("nan"), members=(0, 1))
     _run(tmp_path, "a/dqn/s1", "dqn", 1, base="d", wall_s=100.0, members=(0, 1))
     _run(tmp_path, "a/scratch/s0", "scratch", 0, wall_s=float("nan"))
-    runs = power.load_power(tmp_path)
-    assert power.compute_cost(runs) == (2, 100.0)
-    assert "0.0 core-hours (2 runs have no wall time and count 0)" in power.cost_text(runs)
+    runs = power_runs.load_power(tmp_path)
+    assert power_runs.compute_cost(runs) == (2, 100.0)
+    assert "0.0 core-hours (2 runs have no wall time and count 0)" in power_runs.cost_text(runs)
 
 
 def test_groups_are_bases_and_every_scratch_run_is_its_own() -> None:
     runs = [
-        power.PowerRun("paper", 80.0, 160.0, "p", BaseKind.DQN, s, b, 1, {"auc": a}, ())
+        power_runs.PowerRun("paper", 80.0, 160.0, "p", BaseKind.DQN, s, b, 1, {"auc": a}, ())
         for s, (b, a) in enumerate([("x", 1.0), ("y", 2.0), ("x", 3.0)])
     ]
-    got = power.groups(runs, lambda r: r.transfer["auc"])
+    got = power_runs.groups(runs, lambda r: r.transfer["auc"])
     assert [g.tolist() for g in got] == [[1.0, 3.0], [2.0]]
     scratch = [dataclasses.replace(r, kind=BaseKind.SCRATCH, base=None) for r in runs]
-    assert [g.tolist() for g in power.groups(scratch, lambda r: r.transfer["auc"])] == [
+    assert [g.tolist() for g in power_runs.groups(scratch, lambda r: r.transfer["auc"])] == [
         [1.0],
         [2.0],
         [3.0],
@@ -161,7 +161,7 @@ def test_groups_are_bases_and_every_scratch_run_is_its_own() -> None:
 
 def test_the_contrast_is_a_minus_b() -> None:
     a, b = [np.full(3, 0.8), np.full(3, 0.9)], [np.full(2, 0.5)] * 3
-    value, low, high = power.contrast_ci(a, b, CFG)
+    value, low, high = power_runs.contrast_ci(a, b, CFG)
     assert value == pytest.approx(0.35) and 0.3 - 1e-9 <= low <= value <= high <= 0.4 + 1e-9
 
 
@@ -176,7 +176,7 @@ def test_the_contrast_is_a_minus_b() -> None:
 )
 def test_dqn_settles_sooner_than_bc(tmp_path: Path, dqn: dict, bc: dict, expected) -> None:
     _cell(tmp_path, dqn, bc, {})
-    got = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES, "steps_to_settle")
+    got = power.settles_sooner(power_runs.load_power(tmp_path), CELL, CFG, RULES, "steps_to_settle")
     assert got.verdict == expected and got.where == "paper, 80 -> 160 px"
 
 
@@ -184,7 +184,7 @@ def test_settling_sooner_needs_the_share_too(tmp_path: Path) -> None:
     """Both kinds settle in every run, DQN at 20k and BC at 60k: the log-rank says DQN
     sooner but the shares settled by the budget are equal, so not "holds"."""
     _cell(tmp_path, {"settle": 20_000}, {"settle": 60_000}, {})
-    got = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES, "steps_to_settle")
+    got = power.settles_sooner(power_runs.load_power(tmp_path), CELL, CFG, RULES, "steps_to_settle")
     assert got.verdict == Verdict.INCONCLUSIVE and "log-rank p = " in got.measured
 
 
@@ -196,7 +196,7 @@ def test_claim_2_reads_steps_to_hold_from_the_curves_with_the_old_reading_beside
     opposite (BC settles at 100k, DQN never): the old verdict, beside, is "does not hold"."""
     high = {"accuracies": (0.5, *([0.95] * 10))}
     _cell(tmp_path, {**high}, {"accuracies": (0.5,) * 11, "settle": 100_000}, {})
-    runs = power.load_power(tmp_path)
+    runs = power_runs.load_power(tmp_path)
     assert {r.event("steps_to_hold") for r in runs if r.kind == BaseKind.DQN} == {100_000}
     assert {r.event("steps_to_hold") for r in runs if r.kind == BaseKind.BC} == {None}
     got = power.settles_sooner(runs, CELL, CFG, RULES)
@@ -211,18 +211,18 @@ def test_a_hold_needs_the_whole_window_where_one_last_evaluation_settled(tmp_pat
     not held (10 needed): a run stopped there has not shown it holds."""
     late = {"accuracies": (0.5, 0.5, *([0.95] * 9)), "settle": 20_000}
     _run(tmp_path, "a/dqn/seed0", "dqn", 0, base="d0", **late)
-    (run,) = power.load_power(tmp_path)
+    (run,) = power_runs.load_power(tmp_path)
     assert run.event("steps_to_settle") == 20_000 and run.event("steps_to_hold") is None
-    assert power.load_power(tmp_path, hold_steps=90_000)[0].event("steps_to_hold") == 100_000
+    assert power_runs.load_power(tmp_path, hold_steps=90_000)[0].event("steps_to_hold") == 100_000
 
 
 def test_the_direction_is_by_medians_or_by_the_share_beyond_them() -> None:
     early = power.Times.of([10, 20, 30], [100] * 3)
     late = power.Times.of([40, 50, 60], [100] * 3)
     few = power.Times.of([10, None, None], [100] * 3)
-    assert power.sooner(early, late) == 1 and power.sooner(late, early) == -1
-    assert power.sooner(few, power.Times.of([None] * 3, [100] * 3)) == 1
-    assert power.sooner(few, few) == 0
+    assert power_runs.sooner(early, late) == 1 and power_runs.sooner(late, early) == -1
+    assert power_runs.sooner(few, power.Times.of([None] * 3, [100] * 3)) == 1
+    assert power_runs.sooner(few, few) == 0
 
 
 @pytest.mark.parametrize(
@@ -240,14 +240,14 @@ def test_bc_is_less_stable(tmp_path: Path, bc_curve, dqn_curve, expected) -> Non
         {"reach": 0, "accuracies": bc_curve},
         {},
     )
-    assert power.less_stable(power.load_power(tmp_path), CELL, CFG, RULES).verdict == expected
+    assert power.less_stable(power_runs.load_power(tmp_path), CELL, CFG, RULES).verdict == expected
 
 
 def test_stability_with_too_few_runs_that_reached_is_inconclusive(tmp_path: Path) -> None:
     """4 BC runs reached (one base), the rule needs 5 per kind."""
     _cell(tmp_path, {"reach": 0, "accuracies": (0.95, 0.95)}, {}, {})
     _cell(tmp_path / "more", {}, {"reach": 0, "accuracies": (0.95, 0.5)}, {}, bases=1)
-    got = power.less_stable(power.load_power(tmp_path), CELL, CFG, RULES)
+    got = power.less_stable(power_runs.load_power(tmp_path), CELL, CFG, RULES)
     assert got.verdict == Verdict.INCONCLUSIVE and got.measured.startswith(
         "runs exposed after reaching 90%: bc 4, dqn 20 (too few); old: runs that reached 90%: "
         "bc 4, dqn 20 (too few)"
@@ -266,7 +266,7 @@ def test_relapses_are_read_per_evaluation_of_exposure_with_the_old_count_beside(
     assert relapse_rate(_points(list(bc)), 0.9) == pytest.approx(0.5)
     assert relapse_rate(_points([0.5, 0.95]), 0.9) is None  # reached at the last: no exposure
     _cell(tmp_path, {"reach": 0, "accuracies": dqn}, {"reach": 80_000, "accuracies": bc}, {})
-    got = power.less_stable(power.load_power(tmp_path), CELL, CFG, RULES)
+    got = power.less_stable(power_runs.load_power(tmp_path), CELL, CFG, RULES)
     assert (got.verdict, got.old) == (Verdict.HOLDS, Verdict.FAILS)
     assert "bc 0.500 (20 runs), dqn 0.200 (20); bc - dqn 0.300 [0.300, 0.300]" in got.measured
     assert "old: relapses per run that reached 90%: bc 1.00 (20 runs), dqn 2.00" in got.measured
@@ -278,14 +278,14 @@ def test_relapses_are_read_per_evaluation_of_exposure_with_the_old_count_beside(
 )
 def test_a_dqn_base_beats_scratch(tmp_path: Path, dqn_auc: float, expected) -> None:
     _cell(tmp_path, {"auc": dqn_auc}, {}, {"auc": 0.5})
-    got = power.beats_scratch(power.load_power(tmp_path), CELL, CFG)
+    got = power.beats_scratch(power_runs.load_power(tmp_path), CELL, CFG)
     assert got.verdict == expected
     assert got.measured.startswith(f"AUC dqn - scratch {dqn_auc - 0.5:.2f}")
 
 
 def _bases(bc: list, dqn: list, episodes: tuple[int, int] = (3200, 90_000)):
     return [
-        power.BaseTimes(BaseKind(kind), "paper", 80.0, s, e, budget)
+        power_runs.BaseTimes(BaseKind(kind), "paper", 80.0, s, e, budget)
         for kind, values, budget in (("bc", bc, episodes[0]), ("dqn", dqn, episodes[1]))
         for s, e in enumerate(values)
     ]
@@ -308,7 +308,7 @@ def test_bc_learns_the_original_task_far_faster(bc, dqn, expected) -> None:
 
 
 def test_the_kept_bases_read_as_censored_times() -> None:
-    bases = power.load_bases(Path("checkpoints/family-v2/bases"))
+    bases = power_runs.load_bases(Path("checkpoints/family-v2/bases"))
     assert len(bases) == 40
     cells = {(b.kind, b.flags, b.source_px) for b in bases}
     assert len(cells) == 8 and {b.seed for b in bases} == set(range(5))
@@ -325,7 +325,7 @@ def test_a_cell_table_gives_the_medians_log_ranks_and_bootstrap_rows(tmp_path: P
         bases=2,
         seeds=2,
     )
-    text = power.cell_table(power.load_power(tmp_path), CELL, CFG)
+    text = power_tables.cell_table(power_runs.load_power(tmp_path), CELL, CFG)
     assert "#### paper, 80 -> 160 px" in text
     # every run at one step: the survival's CI is undefined past it, so the median's upper
     # bound is "beyond" (survival.kaplan_meier bounds an undefined CI by [0, 1])
@@ -346,16 +346,16 @@ def test_a_cell_table_gives_the_medians_log_ranks_and_bootstrap_rows(tmp_path: P
 
 
 def test_the_pilot_reads_as_twenty_scratch_runs_in_four_cells() -> None:
-    runs = power.load_power(Path("results/family-pilot"))
+    runs = power_runs.load_power(Path("results/family-pilot"))
     assert len(runs) == 20 and {r.kind for r in runs} == {BaseKind.SCRATCH}
-    assert power.cells(runs) == [
+    assert power_runs.cells(runs) == [
         ("none", 80.0, 160.0),
         ("none", 160.0, 80.0),
         ("paper", 80.0, 160.0),
         ("paper", 160.0, 80.0),
     ]
     assert all(r.budget == 1_000_000 for r in runs)
-    text = power.to_markdown(runs, [], CFG)
+    text = power_tables.to_markdown(runs, [], CFG)
     assert text.count("#### ") == 4 and "| scratch | 5 (5) |" in text
 
 
@@ -369,17 +369,17 @@ def test_the_mean_curve_bands_resample_bases_then_seeds(tmp_path: Path) -> None:
             _run(
                 tmp_path, f"dqn/base{i}/seed{2 * i + r}", "dqn", 2 * i + r, f"d{i}", accuracies=accs
             )
-    runs = power.load_power(tmp_path)
-    steps, mean, low, high = power.mean_curve(runs, CFG)
+    runs = power_runs.load_power(tmp_path)
+    steps, mean, low, high = power_runs.mean_curve(runs, CFG)
     np.testing.assert_array_equal(steps, [0, 50_000, 100_000])
     np.testing.assert_allclose(mean, [0.4, 0.6, 0.6])
     np.testing.assert_allclose([low[0], high[0]], [0.2, 0.6])
     np.testing.assert_allclose(high - low, [0.4, 0.4, 0.4])
     cut = dataclasses.replace(runs[0], points=runs[0].points[:2])  # stopped at 50k
-    np.testing.assert_array_equal(power.mean_curve([cut, *runs[1:]], CFG)[0], [0, 50_000])
+    np.testing.assert_array_equal(power_runs.mean_curve([cut, *runs[1:]], CFG)[0], [0, 50_000])
     other = dataclasses.replace(runs[0], points=tuple(_points([0.1, 0.2, 0.3, 0.4])))
     with pytest.raises(ValueError, match="different steps"):  # 0, 33,333, ...
-        power.mean_curve([other, *runs[1:]], CFG)
+        power_runs.mean_curve([other, *runs[1:]], CFG)
 
 
 def test_the_regime_ablation_compares_each_regime_with_no_demonstrations(tmp_path: Path) -> None:
@@ -405,16 +405,16 @@ def test_the_regime_ablation_compares_each_regime_with_no_demonstrations(tmp_pat
             )
             _run(tmp_path, f"re/b{i}/s{r}", "dqn", s, f"d{i}", auc=0.6, regime="random+expert")
     _run(tmp_path, "scratch/s0", "scratch", 0)  # the headline's scratch: not in the ablation
-    runs = power.load_power(tmp_path)
-    assert power.ablation_cells(runs) == [(CELL, "dqn")]
-    by = power.ablation_runs(runs, CELL, "dqn")
+    runs = power_runs.load_power(tmp_path)
+    assert power_tables.ablation_cells(runs) == [(CELL, "dqn")]
+    by = power_tables.ablation_runs(runs, CELL, "dqn")
     assert {g: len(v) for g, v in by.items()} == {
         "policy": 4,
         "policy+expert": 4,
         "random+expert": 4,
     }
     assert sorted(r.seed for r in by["policy+expert"]) == [0, 1, 4, 5]
-    text = power.ablation_table(runs, CELL, "dqn", CFG)
+    text = power_tables.ablation_table(runs, CELL, "dqn", CFG)
     assert text.startswith("#### Regime ablation: paper, 80 -> 160 px, dqn")
     assert "| policy | 4 (2) | 40k [40k, beyond] (4/4) | 0.500 [0.500, 0.500] |" in text
     assert (
@@ -425,13 +425,13 @@ def test_the_regime_ablation_compares_each_regime_with_no_demonstrations(tmp_pat
     assert cells[1] == "–" and cells[2].startswith("log-rank p = ")
     assert cells[3] == "0.300 [0.300, 0.300]" and cells[5] == "-0.50 [-0.50, -0.50]"
     assert "| random+expert - policy |" in text and "| policy - policy" not in text
-    assert "#### Regime ablation" in power.to_markdown(runs, [], CFG)
+    assert "#### Regime ablation" in power_tables.to_markdown(runs, [], CFG)
 
 
 def test_the_kept_bases_carry_their_accuracy_learnt_flag_and_checkpoint() -> None:
     """The flag agrees with ``bases.csv``; the SHA-256 is the checkpoint's (runs name it)."""
     root = Path("checkpoints/family-v2/bases")
-    bases = power.load_bases(root)
+    bases = power_runs.load_bases(root)
     rows = (root / "bases.csv").read_text().splitlines()[1:]
     table = {}
     for row in rows:
@@ -447,24 +447,24 @@ def test_the_kept_bases_carry_their_accuracy_learnt_flag_and_checkpoint() -> Non
 
 def test_a_cell_flags_the_bases_that_have_not_learnt_their_rule(tmp_path: Path) -> None:
     _cell(tmp_path, {}, {}, {}, bases=2, seeds=2)
-    runs = power.load_power(tmp_path)
+    runs = power_runs.load_power(tmp_path)
     bases = [
-        power.BaseTimes(BaseKind.DQN, "paper", 80.0, 0, None, 1, 0.95, True, "d0"),
-        power.BaseTimes(BaseKind.DQN, "paper", 80.0, 1, None, 1, 0.85, False, "d1"),
-        power.BaseTimes(BaseKind.BC, "paper", 80.0, 0, None, 1, 0.95, True, "b0"),
-        power.BaseTimes(BaseKind.BC, "paper", 80.0, 1, None, 1, 0.91, True, "b1"),
+        power_runs.BaseTimes(BaseKind.DQN, "paper", 80.0, 0, None, 1, 0.95, True, "d0"),
+        power_runs.BaseTimes(BaseKind.DQN, "paper", 80.0, 1, None, 1, 0.85, False, "d1"),
+        power_runs.BaseTimes(BaseKind.BC, "paper", 80.0, 0, None, 1, 0.95, True, "b0"),
+        power_runs.BaseTimes(BaseKind.BC, "paper", 80.0, 1, None, 1, 0.91, True, "b1"),
     ]
-    text = power.cell_table(runs, CELL, CFG, bases)
+    text = power_tables.cell_table(runs, CELL, CFG, bases)
     assert "| dqn | 4 (2) | 1 of 2 | " in text and "| bc | 4 (2) | 2 of 2 | " in text
     assert "| scratch | 4 (4) | – | " in text
-    flagged = power.unlearnt_text(runs, bases)
+    flagged = power_tables.unlearnt_text(runs, bases)
     assert flagged.endswith("paper, 80 -> 160 px: dqn 1 of 2.")
-    assert power.unlearnt_text(runs, bases[:0]).endswith(
+    assert power_tables.unlearnt_text(runs, bases[:0]).endswith(
         "paper, 80 -> 160 px: dqn 0 of 2 (2 unknown), bc 0 of 2 (2 unknown)."
     )
     learnt = [dataclasses.replace(b, learnt=True) for b in bases]
-    assert power.unlearnt_text(runs, learnt) == ""
-    text = power.to_markdown(runs, bases, CFG)
+    assert power_tables.unlearnt_text(runs, learnt) == ""
+    text = power_tables.to_markdown(runs, bases, CFG)
     assert "Flagged" in text
     assert "| dqn | paper | 80 px | 0.950 / 0.850* | 1 of 2 |" in text
     assert "| bc | paper | 80 px | 0.950 / 0.910 | 2 of 2 |" in text
@@ -536,7 +536,7 @@ def test_claims_of_an_undecidable_design_say_so_whatever_the_runs_show(tmp_path:
     """DQN's curves hold and BC's never do in every run (claim 2 holds by rule 1), but
     with 5 bases against 5 in a family of 18 the verdict is "cannot decide at this design"."""
     _cell(tmp_path, {"accuracies": (0.5, *([0.95] * 10))}, {"accuracies": (0.5,) * 11}, {})
-    claim = power.settles_sooner(power.load_power(tmp_path), CELL, CFG, RULES)
+    claim = power.settles_sooner(power_runs.load_power(tmp_path), CELL, CFG, RULES)
     assert claim.verdict == Verdict.HOLDS
     filler = [power.Judged("other", "x", "y", Verdict.INCONCLUSIVE)] * 17
     judged = power.with_bases_as_units([claim, *filler], RULES)[0]

@@ -219,14 +219,14 @@ def test_the_power_section_shows_each_claim_and_cell_once_the_study_has_run() ->
     """On the pilot's scratch runs and the kept bases: claim 1 per mode and source rule, the
     pilot's four cells' tables, and nothing for claims that need base runs; nothing at all
     without runs."""
-    from intersection_adapt.analysis import power
+    from intersection_adapt.analysis import power, power_runs
     from intersection_adapt.analysis.report import markdown
     from intersection_adapt.analysis.report.inputs import ReportRequest
 
     request = ReportRequest(power=Path("results/family-pilot"))
     inputs = SimpleNamespace(
-        power_runs=tuple(power.load_power(request.power)),
-        power_bases=tuple(power.load_bases(request.power_bases)),
+        power_runs=tuple(power_runs.load_power(request.power)),
+        power_bases=tuple(power_runs.load_bases(request.power_bases)),
         power_videos=None,
         power_calibration_md="| the patient calibration |\n",
     )
@@ -249,12 +249,12 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
     cell where every run settled ends at a share of 1, of the one where none did at 0), and a
     manifest's videos, each linked under its own cell's table relative to the report, with
     the manifest's commit named."""
-    from intersection_adapt.analysis import power
+    from intersection_adapt.analysis import power_runs
     from intersection_adapt.analysis.claims import ReportConfig
     from intersection_adapt.analysis.report import figures, markdown
     from intersection_adapt.analysis.report.inputs import ReportRequest
 
-    runs = power.load_power(Path("results/family-pilot"))
+    runs = power_runs.load_power(Path("results/family-pilot"))
     drawn = []
     real_save = figures.save_figure
 
@@ -264,7 +264,7 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
 
     monkeypatch.setattr(figures, "save_figure", keep)
     names = figures.power_figures(runs, ReportConfig(resamples=200), tmp_path)
-    assert sorted(names) == power.cells(runs) and len(set(names.values())) == 4
+    assert sorted(names) == power_runs.cells(runs) and len(set(names.values())) == 4
     assert all((tmp_path / png).is_file() for png in names.values())
     ends = dict(drawn)
     assert ends[names[("paper", 160.0, 80.0)]] == [1.0]  # 5 of 5 settled
@@ -395,21 +395,21 @@ def test_the_readmes_caveat_says_what_the_shipped_results_say() -> None:
     that no base learnt the 160 px rule."""
     import re
 
-    from intersection_adapt.analysis import power
+    from intersection_adapt.analysis import power, power_runs
     from intersection_adapt.analysis.claims import ReportConfig
     from intersection_adapt.vocab import BaseKind, Verdict
 
     root = Path(__file__).resolve().parents[2]
     readme = (root / "README.md").read_text()
     caveat = readme[readme.index("Three caveats.") :].split("\n\n")[0].replace("\n", " ")
-    runs = power.load_power(root / "results" / "family")
-    bases = power.load_bases(root / "checkpoints" / "family-v2" / "bases")
-    judged = power.judge(runs, bases, ReportConfig(resamples=200), power.PowerRules())
+    runs = power_runs.load_power(root / "results" / "family")
+    bases = power_runs.load_bases(root / "checkpoints" / "family-v2" / "bases")
+    judged = power.judge(runs, bases, ReportConfig(resamples=200), power_runs.PowerRules())
     beats = [j for j in judged if j.claim == power.BEATS]
     sooner = [j for j in judged if j.claim == power.SETTLES]
     per_kind = {  # distinct bases of a kind in a headline cell
-        len({r.base for r in power.cell_runs(runs, cell, k)})
-        for cell in power.cells(runs)
+        len({r.base for r in power_runs.cell_runs(runs, cell, k)})
+        for cell in power_runs.cells(runs)
         for k in (BaseKind.DQN, BaseKind.BC)
     }
     words = {6: "six"}

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from intersection_adapt.analysis import family, power
+from intersection_adapt.analysis import family, power, power_runs
 from intersection_adapt.analysis.claims import ADAPT_BASES, CrossingResults, q_error_pairs
 from intersection_adapt.analysis.report.inputs import Labels, ReportInputs, ReportRequest
 from intersection_adapt.records.plotting import pyplot, save_figure
@@ -69,21 +69,21 @@ def draw(inputs: ReportInputs, request: ReportRequest, figdir: Path) -> dict[str
 EVENTS = (("steps_to_reach", "reached 90%"), ("steps_to_settle", "settled at 90%"))
 
 
-def power_figures(runs: list[power.PowerRun], cfg, figdir: Path) -> dict[tuple, str]:
+def power_figures(runs: list[power_runs.PowerRun], cfg, figdir: Path) -> dict[tuple, str]:
     """One figure per headline cell of the power study: the accuracy curves (mean with the
     two-level bootstrap's 95% band, per kind), then per event the Kaplan-Meier share of runs
     that have had it by t env steps (1 - survival, with the log-log 95% band); each cell's
     file name."""
     plt, out = pyplot(), {}
-    for cell in power.cells(runs):
-        by = {k: got for k in power.KINDS if (got := power.cell_runs(runs, cell, k))}
+    for cell in power_runs.cells(runs):
+        by = {k: got for k in power_runs.KINDS if (got := power_runs.cell_runs(runs, cell, k))}
         fig, axes = plt.subplots(1, 1 + len(EVENTS), figsize=(15, 4))
         for k, kind_runs in by.items():
-            steps, mean, low, high = power.mean_curve(kind_runs, cfg)
+            steps, mean, low, high = power_runs.mean_curve(kind_runs, cfg)
             (line,) = axes[0].plot(steps, mean, lw=1.5, label=f"{k} (n={len(kind_runs)})")
             axes[0].fill_between(steps, low, high, alpha=0.2, color=line.get_color(), lw=0)
             for ax, (key, _) in zip(axes[1:], EVENTS, strict=True):
-                km = power.kaplan_meier(power.times(kind_runs, key))
+                km = power.kaplan_meier(power_runs.times(kind_runs, key))
                 budget = max(r.budget for r in kind_runs)
                 xs = np.concatenate([[0.0], km.steps, [budget]])
                 share = 1 - np.concatenate([[1.0], km.survival, km.survival[-1:]])

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from intersection_adapt import provenance
-from intersection_adapt.analysis import dose_response, family, power
+from intersection_adapt.analysis import dose_response, family, power_runs
 from intersection_adapt.analysis.claims import (
     CrossingResults,
     DoseResults,
@@ -17,6 +17,7 @@ from intersection_adapt.analysis.claims import (
     load_crossing,
     load_grid,
 )
+from intersection_adapt.analysis.power_runs import BaseTimes, PowerRun
 from intersection_adapt.errors import UsageError
 from intersection_adapt.records.summaries import VIDEO_MANIFEST, relative_path
 
@@ -98,8 +99,8 @@ class ReportInputs:
     #: the crossing interventions' ``interventions.md`` and commit, if analysed
     crossing_interventions: tuple[str, str] | None = None
     #: the power study's runs and its bases' training times (empty: not run yet)
-    power_runs: tuple[power.PowerRun, ...] = ()
-    power_bases: tuple[power.BaseTimes, ...] = ()
+    power_runs: tuple[PowerRun, ...] = ()
+    power_bases: tuple[BaseTimes, ...] = ()
     #: the power study's videos' manifest (``POWER/videos/videos.json``; None: not recorded)
     power_videos: dict | None = None
     #: the patient family's calibration (``POWER_CALIBRATION/calibration.md``; None: none)
@@ -177,8 +178,8 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
             dose_md[folder.name] = (folder / "dose.md").read_text()
         truths[folder.name] = ground_truths(folder)
     interventions = _interventions(request.grid_interventions)
-    power_runs = power.load_power(request.power) if request.power.is_dir() else []
-    bases = power.load_bases(request.power_bases) if power_runs else []
+    runs = power_runs.load_power(request.power) if request.power.is_dir() else []
+    bases = power_runs.load_bases(request.power_bases) if runs else []
     return ReportInputs(
         origin=origin,
         grid=load_grid(request.grid),
@@ -192,9 +193,9 @@ def load_inputs(request: ReportRequest) -> ReportInputs:
         interventions=interventions,
         readme=readme,
         crossing_interventions=_interventions(request.crossing_interventions),
-        power_runs=tuple(power_runs),
+        power_runs=tuple(runs),
         power_bases=tuple(bases),
-        power_videos=_videos(request.power / "videos") if power_runs else None,
+        power_videos=_videos(request.power / "videos") if runs else None,
         power_calibration_md=_text(request.power_calibration / "calibration.md"),
     )
 

@@ -7,7 +7,7 @@ import os
 from pathlib import Path
 
 from intersection_adapt import provenance
-from intersection_adapt.analysis import family, power
+from intersection_adapt.analysis import family, power, power_tables
 from intersection_adapt.analysis.claims import (
     ADAPT_BASES,
     Claim,
@@ -307,7 +307,7 @@ def power_section(request: ReportRequest, inputs: ReportInputs, figures: dict, r
         "and that settled at 90% by each step (log-log 95% band).\n",
         *calibration,
         recorded,
-        power.to_markdown(
+        power_tables.to_markdown(
             list(inputs.power_runs), list(inputs.power_bases), request.config, extras=extras
         ),
     ]

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from intersection_adapt import cli
-from intersection_adapt.analysis.claims import ReportConfig
+from intersection_adapt.analysis.claim_inputs import ReportConfig
 from intersection_adapt.analysis.compare import compare, identical, load_study, markdown
 from intersection_adapt.atomic import write_atomic
 

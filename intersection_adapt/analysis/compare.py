@@ -25,7 +25,12 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from intersection_adapt.analysis.claims import CrossingResults, ReportConfig, ci_text, load_crossing
+from intersection_adapt.analysis.claim_inputs import (
+    CrossingResults,
+    ReportConfig,
+    ci_text,
+    load_crossing,
+)
 from intersection_adapt.analysis.stats import bootstrap_ci, iqm
 from intersection_adapt.errors import UsageError
 from intersection_adapt.provenance import ROOT

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from intersection_adapt import provenance
-from intersection_adapt.analysis.claims import ReportConfig, ci_text, verdict_from_p
+from intersection_adapt.analysis.claim_inputs import ReportConfig, ci_text, verdict_from_p
 from intersection_adapt.analysis.stats import bootstrap_ci, prob_improvement_ci
 from intersection_adapt.records.curves import CurvePoint, from_csv
 from intersection_adapt.records.plotting import pyplot, save_figure

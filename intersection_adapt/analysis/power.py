@@ -18,7 +18,7 @@ import numpy as np
 from scipy import stats
 
 from intersection_adapt.analysis import clustered
-from intersection_adapt.analysis.claims import ReportConfig, ci_text, relapse_rate, relapses
+from intersection_adapt.analysis.claim_inputs import ReportConfig, ci_text, relapse_rate, relapses
 from intersection_adapt.analysis.dose_response import verdict as ci_verdict
 from intersection_adapt.analysis.power_runs import (
     EVENTS,

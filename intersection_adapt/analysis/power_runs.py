@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from intersection_adapt.analysis import clustered
-from intersection_adapt.analysis.claims import ReportConfig
+from intersection_adapt.analysis.claim_inputs import ReportConfig
 from intersection_adapt.analysis.family import HEADLINE_REGIME
 from intersection_adapt.analysis.survival import (
     Times,

@@ -8,7 +8,7 @@ import itertools
 
 import numpy as np
 
-from intersection_adapt.analysis.claims import ReportConfig, ci_text
+from intersection_adapt.analysis.claim_inputs import ReportConfig, ci_text
 from intersection_adapt.analysis.family import HEADLINE_REGIME
 from intersection_adapt.analysis.power import judge, km_text, where
 from intersection_adapt.analysis.power_runs import (

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from intersection_adapt.analysis import claim_inputs as CI
 from intersection_adapt.analysis import claims as C
 from intersection_adapt.records.curves import CurvePoint
 
@@ -32,7 +33,7 @@ def grid(table1: dict | None = None, table2: dict | None = None, seeds: int = 4)
             values = {"final_acc": 0.5, "epi": None, "mse_star": 10.0, "mse_q": 100.0}
             for k, v in over.items():
                 values[k] = v[s] if isinstance(v, list) else v
-            rows.append(C.GridSeed(table, base, regime, s, **values))
+            rows.append(CI.GridSeed(table, base, regime, s, **values))
 
     for r in REGIMES:
         add(1, "", r, (table1 or {}).get(r, {}))
@@ -215,7 +216,7 @@ def test_dqn_settles_sooner(dqn, bc, verdict) -> None:
 
 
 def test_bc_learns_faster_treats_zero_episodes_as_a_value() -> None:
-    c = crossing({b: [1] * 4 for b in C.ADAPT_BASES}, {"bc": [0, 0, 0, 0], "dqn": [500] * 4})
+    c = crossing({b: [1] * 4 for b in CI.ADAPT_BASES}, {"bc": [0, 0, 0, 0], "dqn": [500] * 4})
     np.testing.assert_array_equal(C.base_episodes_to_reach(c, "bc"), np.zeros(4))
     assert C.crossing_bc_learns_faster(c, CFG).verdict == C.HOLDS
 
@@ -234,7 +235,7 @@ def test_bc_learns_faster_treats_zero_episodes_as_a_value() -> None:
     ],
 )
 def test_bc_learns_faster_treats_never_reaching_as_censored(bc, dqn, verdict, text) -> None:
-    c = crossing({b: [1] * 4 for b in C.ADAPT_BASES}, {"bc": bc, "dqn": dqn})
+    c = crossing({b: [1] * 4 for b in CI.ADAPT_BASES}, {"bc": bc, "dqn": dqn})
     m = C.crossing_bc_learns_faster(c, CFG)
     assert m.verdict == verdict, m.text
     assert text in m.text
@@ -251,13 +252,13 @@ def test_bc_learns_faster_treats_never_reaching_as_censored(bc, dqn, verdict, te
     ],
 )
 def test_the_probability_verdict_is_written_out(p, verdict) -> None:
-    assert C.verdict_from_p(p) == verdict
+    assert CI.verdict_from_p(p) == verdict
 
 
 def test_relapses_count_dips_after_first_reaching() -> None:
-    assert C.relapses(_points([0.5, 0.95, 0.8, 0.95, 0.85]), 0.9) == 2
-    assert C.relapses(_points([0.5, 0.6]), 0.9) == 0  # never reached: nothing to relapse from
-    assert C.relapses(_points([0.9, 0.9]), 0.9) == 0  # at the threshold is not below it
+    assert CI.relapses(_points([0.5, 0.95, 0.8, 0.95, 0.85]), 0.9) == 2
+    assert CI.relapses(_points([0.5, 0.6]), 0.9) == 0  # never reached: nothing to relapse from
+    assert CI.relapses(_points([0.9, 0.9]), 0.9) == 0  # at the threshold is not below it
     c = crossing(
         {"dqn": [1] * 5, "bc": [1] * 5, "scratch": [1] * 5},
         curves={"dqn": [0.95, 0.95, 0.95], "bc": [0.95, 0.5, 0.95]},
@@ -314,9 +315,9 @@ def test_every_claim_has_an_id_words_evidence_and_a_stated_rule() -> None:
 
 
 def test_verdict_rule_threshold_is_data() -> None:
-    assert C.verdict_from_p((0.9, 0.7, 1.0)) == C.HOLDS
-    assert C.verdict_from_p((0.9, 0.7, 1.0), threshold=0.8) == C.INCONCLUSIVE
-    assert C.verdict_from_p((0.1, 0.0, 0.3)) == C.FAILS
+    assert CI.verdict_from_p((0.9, 0.7, 1.0)) == C.HOLDS
+    assert CI.verdict_from_p((0.9, 0.7, 1.0), threshold=0.8) == C.INCONCLUSIVE
+    assert CI.verdict_from_p((0.1, 0.0, 0.3)) == C.FAILS
 
 
 # --- the readers, on folders written by hand ---------------------------------------------------
@@ -330,13 +331,13 @@ def test_the_grid_rows_are_read_with_never_settled_as_none(tmp_path) -> None:
         "1,,policy,0,0.857143,settles at 86%,50.5,3808.5\n"
         "2,supervised,policy+expert,3,1.0,1300,0.25,12.0\n"
     )
-    g = C.load_grid(tmp_path)
+    g = CI.load_grid(tmp_path)
     assert g.rows == (
-        C.GridSeed(1, "", "policy", 0, 0.857143, None, 50.5, 3808.5),
-        C.GridSeed(2, "supervised", "policy+expert", 3, 1.0, 1300, 0.25, 12.0),
+        CI.GridSeed(1, "", "policy", 0, 0.857143, None, 50.5, 3808.5),
+        CI.GridSeed(2, "supervised", "policy+expert", 3, 1.0, 1300, 0.25, 12.0),
     )
     with pytest.raises(UsageError, match=r"per_seed\.csv: run python -m grid first"):
-        C.load_grid(tmp_path / "nowhere")
+        CI.load_grid(tmp_path / "nowhere")
 
 
 def _crossing_run(root, seed: int, name: str, env_steps: int, curve: bool = True) -> None:
@@ -364,7 +365,7 @@ def test_the_crossing_runs_are_read_per_name_and_seed_with_their_curves(tmp_path
     _crossing_run(tmp_path, 0, "train-bc", 40, curve=False)
     (tmp_path / "seed0" / "empty").mkdir()  # a folder without a summary is no run
     (tmp_path / "study.json").write_text(json.dumps({"seeds": [0, 1, 2]}))
-    c = C.load_crossing(tmp_path)
+    c = CI.load_crossing(tmp_path)
     assert sorted(c.runs) == ["adapt-bc", "adapt-dqn", "adapt-scratch", "train-bc"]
     assert sorted(c.runs["adapt-dqn"]) == [0, 1, 2] and list(c.runs["train-bc"]) == [0]
     assert c.adapt_seeds() == [0, 2] and c.budget() == 600
@@ -374,14 +375,14 @@ def test_the_crossing_runs_are_read_per_name_and_seed_with_their_curves(tmp_path
     assert "points" not in c.runs["train-bc"][0]
     assert c.adapt("dqn", "k").tolist() == [0.0, 2.0]
     (tmp_path / "study.json").unlink()
-    assert C.load_crossing(tmp_path).study == {}
+    assert CI.load_crossing(tmp_path).study == {}
     for seed in (0, 2):
         for path in (tmp_path / f"seed{seed}" / "adapt-scratch").iterdir():
             path.unlink()
     with pytest.raises(UsageError, match="has no seed with all three adaptations finished"):
-        C.load_crossing(tmp_path)
+        CI.load_crossing(tmp_path)
     with pytest.raises(UsageError, match=r"no study results in .*: run python -m intersection"):
-        C.load_crossing(tmp_path / "nowhere")
+        CI.load_crossing(tmp_path / "nowhere")
 
 
 def test_the_dose_results_are_read_where_analysed(tmp_path) -> None:
@@ -487,8 +488,8 @@ def test_a_q_error_exactly_at_the_median_is_not_high() -> None:
 
 
 def test_the_tables_keep_their_own_regimes() -> None:
-    rows = [C.GridSeed(1, "", r, 0, 1.0, 10, 1.0, float(i)) for i, r in enumerate(REGIMES)]
-    rows += [C.GridSeed(2, "supervised", "policy", 0, 1.0, 10, 1.0, 1.0)]
+    rows = [CI.GridSeed(1, "", r, 0, 1.0, 10, 1.0, float(i)) for i, r in enumerate(REGIMES)]
+    rows += [CI.GridSeed(2, "supervised", "policy", 0, 1.0, 10, 1.0, 1.0)]
     g = C.GridResults(tuple(rows))
     assert g.regimes(1) == list(REGIMES) and g.regimes(2) == ["policy"]
     m = C.grid_full_accuracy(g, CFG)  # table 1's regimes, not table 2's
@@ -503,8 +504,8 @@ def test_the_tables_keep_their_own_regimes() -> None:
 def test_grid_cells_by_default_are_the_original_tables() -> None:
     import warnings
 
-    rows = (C.GridSeed(1, "", "policy", 0, 1.0, 30, 1.0, 1.0),)
-    rows += (C.GridSeed(1, "", "policy", 1, 1.0, 50, 1.0, 1.0),)
+    rows = (CI.GridSeed(1, "", "policy", 0, 1.0, 30, 1.0, 1.0),)
+    rows += (CI.GridSeed(1, "", "policy", 1, 1.0, 50, 1.0, 1.0),)
     g = C.GridResults(rows)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the mean of no settled seeds is NaN, without a warning
@@ -513,7 +514,7 @@ def test_grid_cells_by_default_are_the_original_tables() -> None:
 
 
 def test_relapses_start_at_the_first_evaluation_at_the_threshold() -> None:
-    assert C.relapses(_points([0.9, 0.8, 0.9, 0.7]), 0.9) == 2
+    assert CI.relapses(_points([0.9, 0.8, 0.9, 0.7]), 0.9) == 2
 
 
 def test_the_crossing_measurements_texts_by_hand() -> None:

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from intersection_adapt.analysis.claims import ReportConfig
+from intersection_adapt.analysis.claim_inputs import ReportConfig
 from intersection_adapt.analysis.compare import compare, holm_rejects, load_study, markdown
 from intersection_adapt.compare import main as compare_main
 from intersection_adapt.errors import UsageError

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from intersection_adapt.analysis import family
-from intersection_adapt.analysis.claims import FAILS, HOLDS, INCONCLUSIVE, ReportConfig
+from intersection_adapt.analysis.claim_inputs import INCONCLUSIVE, ReportConfig
+from intersection_adapt.analysis.claims import FAILS, HOLDS
 from intersection_adapt.records.curves import CurvePoint, to_csv
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from intersection_adapt.analysis import clustered, power, power_runs, power_tables
-from intersection_adapt.analysis.claims import ReportConfig, relapse_rate
+from intersection_adapt.analysis.claim_inputs import ReportConfig, relapse_rate
 from intersection_adapt.errors import UsageError
 from intersection_adapt.records.curves import CurvePoint, to_csv
 from intersection_adapt.records.summaries import file_sha256

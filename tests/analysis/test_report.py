@@ -7,7 +7,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from intersection_adapt.analysis.claims import verdict_from_p
+from intersection_adapt.analysis.claim_inputs import verdict_from_p
 from intersection_adapt.analysis.report import provenance_line
 from intersection_adapt.cli import UsageError
 
@@ -118,7 +118,7 @@ def test_the_family_study_and_calibration_count_towards_provenance(tmp_path) -> 
 def test_the_dose_studies_count_towards_provenance_and_decide_the_central_claim(tmp_path) -> None:
     """Both dose folders' records count; the section shows each study's table, figure and
     ground truth, and the central claim needs both studies."""
-    from intersection_adapt.analysis.claims import DoseResults
+    from intersection_adapt.analysis.claim_inputs import DoseResults
     from intersection_adapt.analysis.report import figures, markdown
     from intersection_adapt.analysis.report.inputs import ReportRequest
 
@@ -250,7 +250,7 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
     manifest's videos, each linked under its own cell's table relative to the report, with
     the manifest's commit named."""
     from intersection_adapt.analysis import power_runs
-    from intersection_adapt.analysis.claims import ReportConfig
+    from intersection_adapt.analysis.claim_inputs import ReportConfig
     from intersection_adapt.analysis.report import figures, markdown
     from intersection_adapt.analysis.report.inputs import ReportRequest
 
@@ -317,7 +317,7 @@ def test_each_power_cell_shows_its_own_figure_and_videos(tmp_path: Path, monkeyp
 def test_a_dose_folder_of_two_directions_shows_each_directions_ground_truth(tmp_path) -> None:
     """The dose study at power is one study per direction (``80-160/``, ``160-80/``): the
     report reads each one's ground truth and labels it; one study keeps its single paragraph."""
-    from intersection_adapt.analysis.claims import DoseResults
+    from intersection_adapt.analysis.claim_inputs import DoseResults
     from intersection_adapt.analysis.report import figures, markdown
     from intersection_adapt.analysis.report.inputs import ReportRequest, ground_truths
 
@@ -396,7 +396,7 @@ def test_the_readmes_caveat_says_what_the_shipped_results_say() -> None:
     import re
 
     from intersection_adapt.analysis import power, power_runs
-    from intersection_adapt.analysis.claims import ReportConfig
+    from intersection_adapt.analysis.claim_inputs import ReportConfig
     from intersection_adapt.vocab import BaseKind, Verdict
 
     root = Path(__file__).resolve().parents[2]

@@ -14,7 +14,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
 
-from intersection_adapt.analysis.claims import Claim, Measurement
+from intersection_adapt.analysis.claim_inputs import Measurement
+from intersection_adapt.analysis.claims import Claim
 from intersection_adapt.analysis.report import figures, markdown
 from intersection_adapt.analysis.report.inputs import ReportRequest, load_inputs, provenance_line
 from intersection_adapt.analysis.report.measure import measure

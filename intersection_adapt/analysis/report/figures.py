@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from intersection_adapt.analysis import family, power, power_runs
-from intersection_adapt.analysis.claims import ADAPT_BASES, CrossingResults, q_error_pairs
+from intersection_adapt.analysis.claim_inputs import ADAPT_BASES, CrossingResults
+from intersection_adapt.analysis.claims import q_error_pairs
 from intersection_adapt.analysis.report.inputs import Labels, ReportInputs, ReportRequest
 from intersection_adapt.records.plotting import pyplot, save_figure
 from intersection_adapt.vocab import BaseKind

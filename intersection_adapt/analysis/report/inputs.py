@@ -9,7 +9,7 @@ from pathlib import Path
 
 from intersection_adapt import provenance
 from intersection_adapt.analysis import dose_response, family, power_runs
-from intersection_adapt.analysis.claims import (
+from intersection_adapt.analysis.claim_inputs import (
     CrossingResults,
     DoseResults,
     GridResults,

@@ -8,13 +8,8 @@ from pathlib import Path
 
 from intersection_adapt import provenance
 from intersection_adapt.analysis import family, power, power_tables
-from intersection_adapt.analysis.claims import (
-    ADAPT_BASES,
-    Claim,
-    Measurement,
-    ci_text,
-    crossing_total_time,
-)
+from intersection_adapt.analysis.claim_inputs import ADAPT_BASES, Measurement, ci_text
+from intersection_adapt.analysis.claims import Claim, crossing_total_time
 from intersection_adapt.analysis.dose_response import combined_verdict
 from intersection_adapt.analysis.report.inputs import ONE_COMMIT, ReportInputs, ReportRequest
 from intersection_adapt.analysis.report.measure import (

@@ -8,15 +8,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from intersection_adapt.analysis import family
-from intersection_adapt.analysis.claims import (
+from intersection_adapt.analysis.claim_inputs import (
     ADAPT_BASES,
-    Claim,
     CrossingResults,
     Measurement,
     ReportConfig,
-    base_episodes_to_reach,
-    evaluate_claims,
 )
+from intersection_adapt.analysis.claims import Claim, base_episodes_to_reach, evaluate_claims
 from intersection_adapt.analysis.report.inputs import ReportInputs
 from intersection_adapt.analysis.stats import bootstrap_ci, iqm
 from intersection_adapt.vocab import BaseKind

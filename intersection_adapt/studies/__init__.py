@@ -11,16 +11,10 @@ from intersection_adapt.studies.executors import (
     run_study,
     run_task,
 )
-from intersection_adapt.studies.plan import (
-    DEFAULT_SCENARIOS,
-    Design,
-    Executor,
-    StudyRun,
-    plan,
-    transfer_label,
-    validate,
-)
+from intersection_adapt.studies.plan import plan, transfer_label
+from intersection_adapt.studies.study_run import DEFAULT_SCENARIOS, Design, Executor, StudyRun
 from intersection_adapt.studies.tasks import TASKS, Task, TaskKind
+from intersection_adapt.studies.validation import validate
 
 __all__ = [
     "DEFAULT_SCENARIOS",

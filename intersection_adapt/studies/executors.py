@@ -26,7 +26,8 @@ from pathlib import Path
 from intersection_adapt import provenance
 from intersection_adapt.atomic import write_atomic
 from intersection_adapt.errors import UsageError
-from intersection_adapt.studies.plan import Design, Executor, StudyRun, plan
+from intersection_adapt.studies.plan import plan
+from intersection_adapt.studies.study_run import Design, Executor, StudyRun
 from intersection_adapt.studies.tasks import Task
 
 RAY_TASK_RETRIES = 3  # a task whose worker or node dies is run again, up to this many times

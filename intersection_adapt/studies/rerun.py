@@ -21,7 +21,8 @@ from pathlib import Path
 from intersection_adapt import provenance
 from intersection_adapt.errors import UsageError
 from intersection_adapt.studies.executors import run_group
-from intersection_adapt.studies.plan import StudyRun, plan
+from intersection_adapt.studies.plan import plan
+from intersection_adapt.studies.study_run import StudyRun
 from intersection_adapt.studies.tasks import Task
 
 STUDY_COMMAND = re.compile(

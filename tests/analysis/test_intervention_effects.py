@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from intersection_adapt.analysis import intervention_effects as iv
+from intersection_adapt.analysis import intervention_stats as ivs
 from intersection_adapt.vocab import Ladder, Verdict
 
 BUDGET = 1000.0
@@ -30,9 +31,9 @@ def test_the_fixed_effect_slope_is_least_squares_with_one_intercept_per_base() -
     dose, cost = rng.normal(size=24), rng.normal(size=24)
     design = np.column_stack([dose, (base[:, None] == np.arange(4)).astype(float)])
     expected = np.linalg.lstsq(design, cost, rcond=None)[0][0]
-    assert iv.fixed_effect_slope(cost, base, dose) == pytest.approx(expected)
+    assert ivs.fixed_effect_slope(cost, base, dose) == pytest.approx(expected)
     # a slope shared by every base, whatever the intercepts
-    assert iv.fixed_effect_slope(3.0 * dose + 10 * base, base, dose) == pytest.approx(3.0)
+    assert ivs.fixed_effect_slope(3.0 * dose + 10 * base, base, dose) == pytest.approx(3.0)
 
 
 def test_a_planted_rise_holds_and_its_effect_is_recovered() -> None:
@@ -271,7 +272,7 @@ def test_the_effect_is_each_bases_own_change_averaged_not_the_pooled_range() -> 
     and 3 by 3: each base's own effect is 1 and 3, their mean 2; the pooled-range effect is
     the common slope 1 times the range over both, 3. The two-level CI resamples bases: it
     spans the two bases' own effects."""
-    from intersection_adapt.analysis.intervention_effects import effect_ci, per_base_effect_ci
+    from intersection_adapt.analysis.intervention_stats import effect_ci, per_base_effect_ci
 
     dose = [0, 0, 1, 1, 0, 0, 3, 3]
     cost = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 3.0, 3.0]

@@ -246,6 +246,34 @@ def _snapshot_every(snapshots: np.ndarray, n: int, episodes: int) -> int:
     return episodes // k
 
 
+def _world_arguments(world: GridWorld, starts: np.ndarray) -> tuple:
+    """The kernel's world arguments, in its order: features, start cells, the step and reward
+    tables, terminal cells, the expert's actions, the goal and brown cells, the two penalties
+    (float32) and the step limit."""
+    f32 = np.float32
+    return (
+        cell_features(),
+        starts,
+        world.next_cells(),
+        world.cell_rewards(),
+        world.terminal_cells(),
+        expert_actions(true_q(world)),
+        world.goal_cell,
+        world.brown_cell,
+        f32(world.out_of_bounds_reward),
+        f32(world.frozen_reward),
+        world.max_steps,
+    )
+
+
+def _learner_arguments(cfg: LearnerConfig) -> tuple:
+    """The kernel's learner arguments, in its order: gamma, the learning rate, Adam's betas
+    and epsilon (float32), and the evaluation interval."""
+    f32 = np.float32
+    b1, b2 = cfg.adam_betas
+    return f32(cfg.gamma), f32(cfg.lr), f32(b1), f32(b2), f32(cfg.adam_eps), cfg.eval_every
+
+
 def train_batch(
     rows: np.ndarray,
     regimes: list[Regime],
@@ -264,9 +292,9 @@ def train_batch(
         world: the task.
         cfg: learning settings (shared).
         streams: one ``Streams`` per network.
-        progress: optional int64 array ``(n,)``; the kernel writes each network's finished
-            episodes into it while it runs (it releases the GIL, so another thread can poll).
-        updates: optional int64 array ``(n,)``; receives each network's gradient-step count.
+        progress: optional int64 ``(n,)``: each network's finished episodes, written while the
+            kernel runs (it releases the GIL, so another thread can poll).
+        updates: optional int64 ``(n,)``: each network's gradient-step count.
         snapshots: optional float32 array ``(n, k, N_PARAMS)``; receives each network's
             parameters after every ``cfg.episodes // k`` episodes (the last one is the final
             network). Taken inside the run, so Adam's state is never reset.
@@ -284,14 +312,11 @@ def train_batch(
     stream_actions = np.stack([s.actions[: cfg.episodes] for s in streams]).astype(np.int64)
     starts = world.start_cells().astype(np.int64)
     success = np.zeros((n, cfg.n_evals, len(starts)), dtype=np.bool_)
-    if progress is None:
-        progress = np.zeros(n, dtype=np.int64)
-    if updates is None:
-        updates = np.zeros(n, dtype=np.int64)
+    progress = np.zeros(n, dtype=np.int64) if progress is None else progress
+    updates = np.zeros(n, dtype=np.int64) if updates is None else updates
     if snapshots is None:
         snapshots = np.zeros((n, 0, N_PARAMS), dtype=np.float32)
     snap_every = _snapshot_every(snapshots, n, cfg.episodes)
-    f32 = np.float32
     _train_kernel(
         params,
         behaviours,
@@ -300,23 +325,8 @@ def train_batch(
         cfg.target_entry == "max",
         stream_starts,
         stream_actions,
-        cell_features(),
-        starts,
-        world.next_cells(),
-        world.cell_rewards(),
-        world.terminal_cells(),
-        expert_actions(true_q(world)),
-        world.goal_cell,
-        world.brown_cell,
-        f32(world.out_of_bounds_reward),
-        f32(world.frozen_reward),
-        world.max_steps,
-        f32(cfg.gamma),
-        f32(cfg.lr),
-        f32(cfg.adam_betas[0]),
-        f32(cfg.adam_betas[1]),
-        f32(cfg.adam_eps),
-        cfg.eval_every,
+        *_world_arguments(world, starts),
+        *_learner_arguments(cfg),
         success,
         progress,
         updates,

@@ -17,7 +17,8 @@ from pathlib import Path
 from intersection_adapt import cli
 from intersection_adapt.atomic import write_atomic
 from intersection_adapt.config import as_dict, check_gap, load_scenario
-from intersection_adapt.studies.calibration import calibrate, to_markdown
+from intersection_adapt.studies.calibration import calibrate
+from intersection_adapt.studies.calibration_table import to_markdown
 
 FLAGS = {
     "--scenario": {"default": "family", "help": "scenario name or path (default family)"},

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import ast
 import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -308,3 +309,39 @@ def test_every_results_folder_the_report_reads_is_kept_by_git() -> None:
         probe = folder / "summary.json"
         ignored = subprocess.run(["git", "check-ignore", "-q", str(probe)], cwd=ROOT, check=False)
         assert ignored.returncode == 1, f"{folder} is ignored by .gitignore"
+
+
+MAX_MODULE_LINES = 450
+MAX_FUNCTION_LINES = 60
+
+
+def _long_functions(path: Path) -> list[str]:
+    """Functions of ``path`` over ``MAX_FUNCTION_LINES``, numba kernels (``@numba.njit``) aside."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            kernel = any("njit" in ast.unparse(d) for d in node.decorator_list)
+            lines = node.end_lineno - node.lineno + 1
+            if lines > MAX_FUNCTION_LINES and not kernel:
+                out.append(f"{path.relative_to(ROOT)}:{node.name} ({lines} lines)")
+    return out
+
+
+def test_no_module_or_function_is_too_long() -> None:
+    """Split a module by what it does, not by line count: these bounds only say when to."""
+    paths = [*_modules(), *(ROOT / "grid").rglob("*.py")]
+    long_modules = [
+        f"{p.relative_to(ROOT)} ({n} lines)"
+        for p in paths
+        if (n := p.read_text().count("\n")) > MAX_MODULE_LINES
+    ]
+    assert not long_modules
+    assert not [f for p in paths for f in _long_functions(p)]
+
+
+def test_the_length_check_can_fail(tmp_path: Path) -> None:
+    body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))
+    (tmp_path / "m.py").write_text(f"def long():\n{body}\n\n@numba.njit\ndef kernel():\n{body}")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(sys.modules[__name__], "ROOT", tmp_path)
+        assert _long_functions(tmp_path / "m.py") == [f"m.py:long ({MAX_FUNCTION_LINES + 1} lines)"]

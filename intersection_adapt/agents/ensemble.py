@@ -32,18 +32,18 @@ which ``tests/agents/test_ensemble.py`` checks to 1e-5.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import torch as th
 
 from intersection_adapt.agents.dqn import END_OUTCOMES, RegimeDQN
+from intersection_adapt.agents.replay import Batch, StackedReplay
+from intersection_adapt.agents.stacked import StackedQ, clip_per_member
 from intersection_adapt.config import Scenario
 from intersection_adapt.seeds import STREAMS, stream_seed
 from intersection_adapt.vocab import Behaviour, Loss, parse_regime
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 
-#: what an ``EnsembleDQN`` must share across members (SB3 attribute names)
 SHARED = (
     "n_envs",
     "batch_size",
@@ -58,8 +58,14 @@ SHARED = (
     "double",
     "tau",
 )
+
+
 EXPLORE, REPLAY = 1, 2  # the two generators of a member (``member_rngs``)
+
+
 ADAM_STEP_TOLERANCE = 1e-6  # members' bias corrections may differ by this much (``_adam_of``)
+
+
 BEHAVIOURS = tuple(Behaviour)
 
 
@@ -71,221 +77,6 @@ def member_rngs(stream: str, seed: int) -> tuple[np.random.Generator, np.random.
     """A member's exploration generator (epsilon draws and random actions) and its replay
     sampling generator, from its stream and run seed (``intersection_adapt.seeds``)."""
     return tuple(np.random.default_rng([STREAMS[stream], seed, tag]) for tag in (EXPLORE, REPLAY))
-
-
-class StackedQ:
-    """K multilayer perceptrons of one architecture with stacked parameters.
-
-    Layer ``l`` of member ``k`` is ``weights[l][k]`` ``(out, in)`` and ``biases[l][k]``
-    ``(out, 1)``: an SB3 ``QNetwork``'s ``Linear`` layers in their own layout, ReLU between
-    them. Activations run feature-major, ``(K, features, batch)``: with 2 actions the last
-    layer is then a ``(2, hidden) @ (hidden, batch)`` product per member, about 2.5 times
-    faster on this CPU than ``(batch, hidden) @ (hidden, 2)`` (``docs/crossing.md``).
-    """
-
-    def __init__(self, weights: list[th.Tensor], biases: list[th.Tensor], dueling: bool = False):
-        self.weights = [w.detach().clone().contiguous() for w in weights]
-        self.biases = [b.detach().clone().contiguous() for b in biases]
-        self.head: list[th.Tensor] | None = None
-        if dueling:  # value (K, 1, H), (K, 1, 1) and advantages (K, A, H), (K, A, 1)
-            w, b = self.weights[-1], self.biases[-1]
-            value = [w.mean(dim=1, keepdim=True), b.mean(dim=1, keepdim=True)]
-            self.head = [*value, w.clone(), b.clone()]  # folds back to the same last layer
-
-    @property
-    def k(self) -> int:
-        return self.weights[0].shape[0]
-
-    def parameters(self) -> list[th.Tensor]:
-        """What is trained, layer by layer: weights and biases (with a dueling head, the last
-        layer's are the value's weight and bias and the advantages' weight and bias)."""
-        pairs = zip(self.weights, self.biases, strict=True)
-        flat = [p for pair in pairs for p in pair]
-        return flat if self.head is None else flat[:-2] + self.head
-
-    def fold(self) -> None:
-        """With a dueling head, the last layer it equals: ``Q = V + A - mean_a A`` is linear
-        in the features, so its weight is ``w_V + w_A - mean_a w_A`` (bias alike)."""
-        if self.head is None:
-            return
-        wv, bv, wa, ba = self.head
-        with th.no_grad():
-            self.weights[-1] = wv + wa - wa.mean(dim=1, keepdim=True)
-            self.biases[-1] = bv + ba - ba.mean(dim=1, keepdim=True)
-
-    @staticmethod
-    def linears(q_net: th.nn.Module) -> list[th.nn.Linear]:
-        """The ``Linear`` layers of an SB3 ``QNetwork``, in order."""
-        return [m for m in q_net.modules() if isinstance(m, th.nn.Linear)]
-
-    @classmethod
-    def of(cls, q_nets: list[th.nn.Module], dueling: bool = False) -> StackedQ:
-        """The stack of ``q_nets`` (SB3 ``QNetwork`` instances of one architecture); with
-        ``dueling``, a dueling head that starts as their last layer."""
-        layers = [cls.linears(q) for q in q_nets]
-        depth = len(layers[0])
-        weights = [th.stack([m[i].weight.detach() for m in layers]) for i in range(depth)]
-        biases = [th.stack([m[i].bias.detach()[:, None] for m in layers]) for i in range(depth)]
-        return cls(weights, biases, dueling)
-
-    def activations(self, x: th.Tensor) -> list[th.Tensor]:
-        """Every layer's input and the output, feature-major: ``[x^T, h_1, ..., q^T]``, from
-        observations ``x`` ``(K, B, D)``; ``q^T`` is ``(K, A, B)``. No autograd graph."""
-        self.fold()
-        out = [x.transpose(1, 2)]
-        last = len(self.weights) - 1
-        with th.no_grad():
-            for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-                a = th.baddbmm(b, w, out[-1])
-                out.append(a.relu_() if i < last else a)  # in place: one tensor fewer
-        return out
-
-    def forward(self, x: th.Tensor) -> th.Tensor:
-        """Q-values ``(K, B, A)`` of observations ``(K, B, D)``, each member on its own rows."""
-        return self.activations(x)[-1].transpose(1, 2)
-
-    __call__ = forward
-
-    def gradients(self, acts: list[th.Tensor], grad_q: th.Tensor) -> None:
-        """Back-propagate ``grad_q`` ``(K, A, B)`` (the loss's gradient in ``q^T``) through the
-        layers whose ``activations`` are ``acts``, into each parameter's ``.grad``: what
-        autograd computes, written out (faster here, ``docs/crossing.md``)."""
-        g = grad_q
-        with th.no_grad():
-            for i in range(len(self.weights) - 1, -1, -1):
-                w, b = self.weights[i], self.biases[i]
-                w.grad = th.bmm(g, acts[i].transpose(1, 2))
-                b.grad = g.sum(dim=2, keepdim=True)
-                if i:
-                    g = th.bmm(w.transpose(1, 2), g)
-                    # ReLU's gradient, in place: zero where the layer's output was zero
-                    th.ops.aten.threshold_backward.grad_input(g, acts[i], 0, grad_input=g)
-            if self.head is not None:  # the folded layer's gradient, through the fold
-                for value, advantage, full in zip(
-                    self.head[:2], self.head[2:], (self.weights[-1], self.biases[-1]), strict=True
-                ):
-                    value.grad = full.grad.sum(dim=1, keepdim=True)
-                    advantage.grad = full.grad - full.grad.mean(dim=1, keepdim=True)
-
-    def copy_from(self, other: StackedQ, tau: float = 1.0) -> None:
-        """Move towards ``other`` by ``tau`` in place: a hard copy at 1 (exactly), else SB3's
-        ``polyak_update`` (``mine * (1 - tau) + theirs * tau``)."""
-        with th.no_grad():
-            for mine, theirs in zip(self.parameters(), other.parameters(), strict=True):
-                if tau == 1.0:
-                    mine.copy_(theirs)
-                else:
-                    mine.mul_(1 - tau)
-                    th.add(mine, theirs, alpha=tau, out=mine)
-
-    def write(self, k: int, q_net: th.nn.Module) -> None:
-        """Member ``k``'s values into ``q_net`` (an SB3 ``QNetwork`` of the architecture; a
-        dueling head folded into its last ``Linear``)."""
-        self.fold()
-        with th.no_grad():
-            for m, w, b in zip(self.linears(q_net), self.weights, self.biases, strict=True):
-                m.weight.copy_(w[k])
-                m.bias.copy_(b[k, :, 0])
-
-
-def clip_per_member(params: list[th.Tensor], max_norm: float) -> th.Tensor:
-    """``torch.nn.utils.clip_grad_norm_`` of each member over its own parameters: member
-    ``k``'s gradients (index ``k`` of the first axis) scaled by ``min(1, max_norm / (norm_k
-    + 1e-6))``. Returns the norms before clipping, ``(K,)``."""
-    k = params[0].shape[0]
-    squares = sum(p.grad.reshape(k, -1).square().sum(dim=1) for p in params)
-    norms = squares.sqrt()
-    coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-    for p in params:
-        p.grad.mul_(coef.view(k, *([1] * (p.dim() - 1))))
-    return norms
-
-
-@dataclass
-class Batch:
-    """One replay batch per member: ``obs``/``next_obs`` ``(K, B, D)`` float32, ``actions``
-    ``(K, B, 1)`` int64, ``rewards``/``dones`` ``(K, B, 1)`` float32."""
-
-    obs: th.Tensor
-    actions: th.Tensor
-    next_obs: th.Tensor
-    rewards: th.Tensor
-    dones: th.Tensor
-    discounts: th.Tensor | None = None  # (K, B, 1): gamma**steps of n-step returns
-    demo: th.Tensor | None = None  # (K, B, 1): 1 where an expert episode collected it
-
-
-class StackedReplay:
-    """K replay buffers of ``capacity`` transitions each, filled in lockstep (``n`` per add),
-    sampled uniformly over each member's stored transitions with its own generator.
-
-    Rows are written in order, so the next transition of the scene of row ``r`` is row
-    ``r + n`` (modulo ``capacity``): n-step returns follow it (``sample``)."""
-
-    def __init__(self, k: int, capacity: int, obs_size: int):
-        self.k, self.capacity = k, capacity
-        self.per_add = 1  # transitions per member of the last add (the scenes stepped)
-        self.obs = np.zeros((k, capacity, obs_size), np.float32)
-        self.next_obs = np.zeros((k, capacity, obs_size), np.float32)
-        self.actions = np.zeros((k, capacity), np.int64)
-        self.rewards = np.zeros((k, capacity), np.float32)
-        self.dones = np.zeros((k, capacity), np.float32)
-        self.demo: np.ndarray | None = None  # allocated by the first add that brings flags
-        self.pos, self.size = 0, 0
-
-    def add(self, obs, next_obs, actions, rewards, dones, demo=None) -> None:
-        """Store ``n`` transitions per member (arrays ``(K, n, ...)``), overwriting the oldest;
-        ``demo`` ``(K, n)``: which an expert episode collected (None: none)."""
-        n = obs.shape[1]
-        self.per_add = n
-        rows = (self.pos + np.arange(n)) % self.capacity
-        self.obs[:, rows], self.next_obs[:, rows] = obs, next_obs
-        self.actions[:, rows], self.rewards[:, rows], self.dones[:, rows] = actions, rewards, dones
-        if demo is not None:
-            if self.demo is None:
-                self.demo = np.zeros_like(self.rewards)
-            self.demo[:, rows] = demo
-        self.pos = int((self.pos + n) % self.capacity)
-        self.size = min(self.capacity, self.size + n)
-
-    def sample(
-        self, batch_size: int, rngs: list[np.random.Generator], n_steps: int = 1, gamma=0.99
-    ) -> Batch:
-        """``batch_size`` transitions per member, drawn with replacement by its generator.
-
-        With ``n_steps`` > 1, SB3's ``NStepReplayBuffer`` return: the discounted sum of up
-        to ``n_steps`` rewards of the scene, cut after the first episode end or at the newest
-        stored step (which bootstraps), with the next observation and done flag of the last
-        step used and ``discounts`` ``gamma**steps`` (float32)."""
-        idx = np.stack([rng.integers(0, self.size, batch_size) for rng in rngs])
-        return self.gather(idx, n_steps, gamma)
-
-    def gather(self, idx: np.ndarray, n_steps: int = 1, gamma=0.99) -> Batch:
-        """The batch of rows ``idx`` ``(K, B)`` (``sample``'s returns)."""
-        rows = np.arange(self.k)[:, None]
-        if n_steps == 1:
-            last, rewards, discounts = idx, self.rewards[rows, idx], None
-        else:
-            ahead = np.arange(n_steps)
-            seq = (idx[..., None] + ahead * self.per_add) % self.capacity  # (K, B, n)
-            newest = (self.pos - 1 - seq) % self.capacity < self.per_add
-            stop = (self.dones[rows[..., None], seq] > 0) | newest
-            first = np.where(stop.any(axis=2), stop.argmax(axis=2), n_steps - 1)
-            mask = ahead <= first[..., None]
-            powers = np.float32(gamma) ** ahead.astype(np.float32)
-            rewards = (self.rewards[rows[..., None], seq] * powers * mask).sum(axis=2)
-            last = np.take_along_axis(seq, first[..., None], axis=2)[..., 0]
-            steps = mask.sum(axis=2).astype(np.float32)
-            discounts = th.from_numpy((gamma**steps).astype(np.float32)[..., None])
-        return Batch(
-            obs=th.from_numpy(self.obs[rows, idx]),
-            actions=th.from_numpy(self.actions[rows, idx][..., None]),
-            next_obs=th.from_numpy(self.next_obs[rows, last]),
-            rewards=th.from_numpy(np.ascontiguousarray(rewards, np.float32)[..., None]),
-            dones=th.from_numpy(self.dones[rows, last][..., None]),
-            discounts=discounts,
-            demo=None if self.demo is None else th.from_numpy(self.demo[rows, idx][..., None]),
-        )
 
 
 def _adam_of(models: list[RegimeDQN], params: list[th.Tensor]) -> th.optim.Adam:

@@ -15,8 +15,8 @@ from intersection_adapt.studies.calibration import (
     play,
     random_policy,
     threshold_policy,
-    to_markdown,
 )
+from intersection_adapt.studies.calibration_table import to_markdown
 from intersection_adapt.world.batched import BatchedCrossing
 
 FAMILY = load_scenario("family-v1")  # no patience

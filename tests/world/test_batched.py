@@ -15,6 +15,7 @@ from intersection_adapt.config import load_scenario
 from intersection_adapt.run.evaluate import evaluate, evaluate_batched, expert_batch
 from intersection_adapt.run.vecenv import BatchedVecEnv
 from intersection_adapt.seeds import eval_seeds
+from intersection_adapt.world import kinematics
 from intersection_adapt.world.batched import OUTCOMES, BatchedCrossing
 from intersection_adapt.world.env import make_env
 from intersection_adapt.world.expert import GapExpert
@@ -222,16 +223,15 @@ def test_the_elementwise_helpers_equal_their_scalar_references_at_the_edges() ->
     before its stop, a car exactly at the crossing, a side with no car)."""
     from highway_env.utils import not_zero
 
-    from intersection_adapt.world import batched
     from intersection_adapt.world.gaps import extrapolate, gap_at_crossing
 
     xs = np.array([0.0, 1e-2, -1e-2, 5e-3, -5e-3, 0.5, -0.5, 1e-3, -1e-3])
-    assert batched._not_zero(xs).tolist() == [not_zero(float(x)) for x in xs]
+    assert kinematics._not_zero(xs).tolist() == [not_zero(float(x)) for x in xs]
     y, v = np.array([[-40.0, -20.0, 0.0, 5.0]]), np.array([[10.0, 8.0, 9.0, 0.0]])
     a = np.array([[-4.0, 0.0, 2.0, -1.0]])  # stops at 2.5 s; steady; speeding up; at rest
     for t in (0.5, 2.5, 4.0):
         np.testing.assert_allclose(
-            batched._extrapolate(y, v, a, np.array([[t]])),
+            kinematics._extrapolate(y, v, a, np.array([[t]])),
             [extrapolate(y[0], v[0], a[0], t)],
             atol=1e-12,
         )
@@ -241,7 +241,7 @@ def test_the_elementwise_helpers_equal_their_scalar_references_at_the_edges() ->
     alive = np.array(
         [[True, True, True, False], [True, True, True, True], [True, True, True, False]]
     )
-    got = batched._gap_at_crossing(rows, alive)
+    got = kinematics._gap_at_crossing(rows, alive)
     assert got.tolist() == [gap_at_crossing(r[m]) for r, m in zip(rows, alive, strict=True)]
     assert got[0] == 30.0  # the car at exactly 0 has reached the crossing
     assert got[2] == np.inf  # no car past the crossing

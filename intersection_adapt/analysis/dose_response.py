@@ -40,6 +40,7 @@ from intersection_adapt.analysis.dose_inputs import (
     load_crossing_dose,
     load_grid_dose,
 )
+from intersection_adapt.analysis.stats import bca_ci
 from intersection_adapt.records.plotting import pyplot, save_figure
 from intersection_adapt.vocab import Verdict
 
@@ -103,17 +104,7 @@ def within_kind_ci(statistic, q, cost, kinds, seed: int, resamples: int):
         i = np.concatenate(idx)
         return statistic(q[i], cost[i], kinds[i])
 
-    res = stats.bootstrap(
-        tuple(g for g in groups),
-        stat,
-        paired=False,
-        vectorized=False,
-        n_resamples=resamples,
-        method="BCa",
-        rng=np.random.default_rng(seed),
-    )
-    ci = res.confidence_interval
-    return float(value), float(ci.low), float(ci.high)
+    return (float(value), *bca_ci(groups, stat, seed, resamples, vectorized=False))
 
 
 def within_kind_permutation(q, cost, kinds, seed: int, resamples: int) -> float:

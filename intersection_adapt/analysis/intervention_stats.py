@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from intersection_adapt.analysis.stats import bca_ci
 from intersection_adapt.vocab import Ladder, Verdict
 
 #: The untouched base's level on each ladder (no shift, no perturbation, no shrinking).
@@ -138,16 +139,8 @@ def _bca(value: float, samples, statistic, seed: int, resamples: int) -> tuple[f
         return value, value, value
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        res = stats.bootstrap(
-            tuple(samples),
-            statistic,
-            paired=False,
-            vectorized=True,
-            n_resamples=resamples,
-            method="BCa",
-            rng=np.random.default_rng(seed),
-        )
-    return value, float(res.confidence_interval.low), float(res.confidence_interval.high)
+        low, high = bca_ci(samples, statistic, seed, resamples, vectorized=True)
+    return value, low, high
 
 
 def within_base_permutation(

@@ -7,6 +7,23 @@ float64 whatever the precision of the input (a float32 score gives the float64 a
 from __future__ import annotations
 
 import numpy as np
+from scipy import stats
+
+
+def bca_ci(samples, statistic, seed: int, resamples: int, vectorized: bool) -> tuple[float, float]:
+    """(low, high): the 95% BCa bootstrap interval of ``statistic`` over independent
+    ``samples`` (each resampled on its own: ``scipy.stats.bootstrap``, unpaired), drawn from
+    ``numpy.random.default_rng(seed)``."""
+    res = stats.bootstrap(
+        tuple(samples),
+        statistic,
+        paired=False,
+        vectorized=vectorized,
+        n_resamples=resamples,
+        method="BCa",
+        rng=np.random.default_rng(seed),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def iqm(x: np.ndarray) -> float:

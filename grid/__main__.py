@@ -94,6 +94,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="the Q-error interventions instead (grid/interventions.py; default out "
         "results/grid-interventions)",
     )
+    p.add_argument(
+        "--pilot",
+        action="store_true",
+        help="the budget pilot of the exact-Q bases under random+expert instead (grid/pilot.py; "
+        "default out results/grid-pilot)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite a finished run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p.parse_args(argv)
@@ -252,10 +258,35 @@ def write_intervention_outputs(result: dict, cfg, out: Path, command: str, wall:
     write_tables(tables, cfg, out, command, wall, result["wall_seconds"])
 
 
+def write_pilot_outputs(result: dict, cfg, out: Path, command: str, wall: float) -> None:
+    """The pilot's ``runs.csv`` (every run read at every budget), ``pilot.md`` (the settled
+    share per rate and budget, and the budget chosen) and ``run.json``."""
+    keys = ("lr", "base", "retrain_seed", "budget", "settled", "epi", "cost")
+    tables = {"runs.csv": (keys, result["runs"])}
+    write_tables(tables, cfg, out, command, wall, result["wall_seconds"])
+    chosen = result["chosen"]
+    lines = [
+        "| learning rate / budget (episodes) | settled share |",
+        "|---|---:|",
+        *(f"| {k} | {v:.2f} |" for k, v in result["shares"].items()),
+        "",
+        f"Chosen (docs/statistics.md, rule 6): learning rate {chosen['lr']:g}, budget "
+        f"{chosen['budget']:,} episodes"
+        + (" (no budget reached the share: censored)" if chosen["censored"] else "")
+        + ".",
+    ]
+    write_atomic(out / "pilot.md", "\n".join(lines) + "\n")
+
+
 def _side_study(args: argparse.Namespace, learner: LearnerConfig):
     """The dose or intervention study's name, config, runner and writer (None: Tables 1-2)."""
-    if args.dose and args.interventions:
-        raise ValueError("give --dose or --interventions, not both")
+    if sum((args.dose, args.interventions, args.pilot)) > 1:
+        raise ValueError("give one of --dose, --interventions and --pilot")
+    if args.pilot:
+        from grid.pilot import PilotConfig, run_pilot
+
+        cfg = PilotConfig(retrain_seeds=args.seeds or 20, learner=learner)
+        return "pilot", cfg, run_pilot, write_pilot_outputs
     if args.dose:
         from grid.dose import DoseConfig, run_dose
 

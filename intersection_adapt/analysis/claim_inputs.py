@@ -41,10 +41,20 @@ class ReportConfig:
 
 @dataclass(frozen=True)
 class Measurement:
-    """What a claim's function measured (``text``) and its verdict by the stated rule."""
+    """What a claim's function measured (``text``) and its verdict by the stated rule;
+    ``reason``: why an inconclusive verdict is one where more seeds cannot decide (the claims
+    table then says so instead of "at these seeds"; docs/statistics.md, rule 6)."""
 
     text: str
     verdict: Verdict
+    reason: str | None = None
+
+    @property
+    def phrase(self) -> str:
+        """The claims table's wording of the verdict."""
+        if self.reason and self.verdict == Verdict.INCONCLUSIVE:
+            return f"inconclusive ({self.reason})"
+        return Verdict(self.verdict).phrase
 
 
 @dataclass(frozen=True)

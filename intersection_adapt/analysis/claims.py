@@ -254,12 +254,12 @@ CAUSE_VERDICT = {
 def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
     """Rule (docs/dose.md, fixed before the crossing's numbers). Once both experiments'
     interventions have run, they decide: the interventional verdict the grid and the crossing
-    agree on (a part only: partly), inconclusive when they differ; the within-kind test is
-    shown beside it and never overrides it. Until then the observational rule decides: in each
-    experiment every cell (retraining regime x Q-error measure) must have its within-kind
-    Spearman's 95% BCa CI above 0; the claim holds only if it holds in both experiments, does
-    not hold if any cell's CI lies below 0, and is inconclusive otherwise (or if a study is
-    missing)."""
+    agree on (a part only: partly), inconclusive when they differ (and the row says so: more
+    seeds cannot decide that); the within-kind test is shown beside it and never overrides it.
+    Until then the observational rule decides: in each experiment every cell (retraining
+    regime x Q-error measure) must have its within-kind Spearman's 95% BCa CI above 0; the
+    claim holds only if it holds in both experiments, does not hold if any cell's CI lies
+    below 0, and is inconclusive otherwise (or if a study is missing)."""
     observed = _observational(d)
     if d.grid_interventions is None or d.crossing_interventions is None:
         return observed
@@ -271,7 +271,8 @@ def closer_q_adapts_faster(d: DoseResults, cfg: ReportConfig) -> Measurement:
         f"interventions on the Q error: grid {grid}, crossing {crossing} -> {cause} (the two "
         f"must agree); the within-kind test {agree} ({observed.verdict}): {observed.text}"
     )
-    return Measurement(text, verdict)
+    reason = "the experiments disagree" if grid != crossing else None
+    return Measurement(text, verdict, reason)
 
 
 def _observational(d: DoseResults) -> Measurement:

@@ -635,6 +635,9 @@ def test_both_experiments_interventions_decide_the_central_claim(
     observed = (_dose_study(["holds"], "holds"), _dose_study(["holds"], "holds"))
     m = C.closer_q_adapts_faster(C.DoseResults(*observed, grid_iv, crossing_iv), CFG)
     assert m.verdict == verdict
+    # an inconclusive row names its reason when more seeds cannot decide it (rule 6)
+    disagree = grid_iv != crossing_iv
+    assert m.phrase == ("inconclusive (the experiments disagree)" if disagree else verdict.phrase)
     assert m.text.startswith(
         f"interventions on the Q error: grid {grid_iv}, crossing {crossing_iv} -> {cause} "
         "(the two must agree); the within-kind test "

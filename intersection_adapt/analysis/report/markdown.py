@@ -29,10 +29,7 @@ ADAPT_DIGITS = dict(zip(ADAPT_COLUMNS, (0, 0, 0, 3, 3, 1), strict=True))
 def claims_table(measured: list[tuple[Claim, Measurement]]) -> str:
     """The headline table: one row per claim."""
     rows = ["| claim | the paper's evidence | our measurement | verdict |", "|---|---|---|---|"]
-    rows += [
-        f"| {c.words} | {c.evidence} | {m.text} | **{Verdict(m.verdict).phrase}** |"
-        for c, m in measured
-    ]
+    rows += [f"| {c.words} | {c.evidence} | {m.text} | **{m.phrase}** |" for c, m in measured]
     return "\n".join(rows) + "\n"
 
 

@@ -37,6 +37,8 @@ PHASE_BASE, PHASE_DIRECTION, PHASE_FRESH, PHASE_RETRAIN = 6, 7, 8, 9
 W2 = HIDDEN * N_INPUTS + HIDDEN
 B2 = W2 + N_OUTPUTS * HIDDEN
 LADDERS: tuple[str, ...] = ("base", "value", "advantage", "head", "shrink")
+#: how a run's adaptation cost is read (``InterventionConfig.cost``)
+COSTS: tuple[str, ...] = ("1-auc", "episodes")
 
 
 @dataclass(frozen=True)
@@ -47,25 +49,30 @@ class InterventionConfig:
         base_seeds: exact-Q bases, one per seed.
         fit_steps: full-batch Adam steps of the regression onto the exact Q.
         fit_lr: its learning rate.
-        value_levels: value shifts ``c`` (RMS value error of an exact base).
+        value_levels: value shifts ``c`` (RMS value error of an exact base), both signs
+            (docs/statistics.md, rule 5: each sign is read as its own ladder).
         advantage_levels: RMS of the added advantage direction.
         shrink_levels: shrink factors ``lam`` of shrink-and-perturb.
         shrink_noise: the weight of the fresh initialisation in shrink-and-perturb.
         retrain_seeds: retraining seeds per variant and regime.
         retrain_regimes: retraining regimes (the dose study's two cells).
         learner: the learner's settings (Table 1's).
+        cost: a run's adaptation cost as the analysis reads it: ``"1-auc"`` (rule 6: it moves
+            even when the run never settles) or ``"episodes"`` (episodes to settle, censored at
+            the budget: the study's records before rule 6, which carry no ``cost``).
     """
 
     base_seeds: int = 5
     fit_steps: int = 5000
     fit_lr: float = 3e-3
-    value_levels: tuple[float, ...] = (10.0, 20.0, 40.0, 80.0)
+    value_levels: tuple[float, ...] = (-80.0, -40.0, -20.0, -10.0, 10.0, 20.0, 40.0, 80.0)
     advantage_levels: tuple[float, ...] = (10.0, 20.0, 40.0, 80.0)
     shrink_levels: tuple[float, ...] = (0.8, 0.5, 0.2)
     shrink_noise: float = 0.1
     retrain_seeds: int = 20
     retrain_regimes: tuple[str, ...] = ("policy+expert", "random+expert")
     learner: LearnerConfig = field(default_factory=LearnerConfig)
+    cost: str = "1-auc"
 
     def __post_init__(self) -> None:
         unknown = [r for r in self.retrain_regimes if r not in BY_NAME]
@@ -75,8 +82,10 @@ class InterventionConfig:
             raise ValueError("base_seeds, fit_steps and retrain_seeds must be at least 1")
         if any(not 0.0 < lam < 1.0 for lam in self.shrink_levels):
             raise ValueError("shrink levels must lie strictly between 0 and 1")
-        if any(level <= 0 for level in (*self.value_levels, *self.advantage_levels)):
-            raise ValueError("value and advantage levels must be positive")
+        if any(level <= 0 for level in self.advantage_levels) or 0.0 in self.value_levels:
+            raise ValueError("advantage levels must be positive and value shifts non-zero")
+        if self.cost not in COSTS:
+            raise ValueError(f"cost must be one of {COSTS}, not {self.cost!r}")
 
     def variants(self) -> list[tuple[str, float]]:
         """Every (ladder, level) of one base; the untouched base first, at level 0."""

@@ -21,7 +21,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,7 @@ from intersection_adapt.analysis.intervention_stats import (
     causal_verdict,
     contrast_ci,
     ladder_over_cells,
+    symmetric_verdict,
 )
 from intersection_adapt.records.plotting import pyplot, save_figure
 from intersection_adapt.records.summaries import read_record
@@ -92,24 +93,17 @@ class InterventionResults:
 def judge(runs: list[Run], budget: float, resamples: int = 2000) -> InterventionResults:
     """Every ladder of every cell (cells in the order of ``runs``), the head-reset contrasts
     and the experiment's causal verdict, by the rules of docs/dose.md."""
-    ladders, heads = [], {}
+    ladders, heads, values = [], {}, []
     for cell in dict.fromkeys(r.cell for r in runs):
         mine = [r for r in runs if r.cell == cell]
         for ladder in (Ladder.VALUE, Ladder.ADVANTAGE, Ladder.SHRINK):
             rows = [r for r in mine if r.ladder in (Ladder.BASE, ladder)]
-            ladders.append(
-                analyse_ladder(
-                    ladder,
-                    cell,
-                    [r.level_on(ladder) for r in rows],
-                    [r.dose(ladder) for r in rows],
-                    [r.cost for r in rows],
-                    [r.base for r in rows],
-                    [r.censored for r in rows],
-                    budget,
-                    resamples=resamples,
-                )
-            )
+            parts = _signed(rows, cell) if ladder is Ladder.VALUE else [(cell, rows)]
+            found = [_ladder(ladder, label, part, budget, resamples) for label, part in parts]
+            ladders += found
+            if ladder is Ladder.VALUE:  # one verdict per cell, both signs read (rule 5)
+                verdicts = [r.verdict for r in found]
+                values.append(verdicts[0] if len(verdicts) == 1 else symmetric_verdict(*verdicts))
         head = [r for r in mine if r.ladder == Ladder.HEAD]
         base = [r for r in mine if r.ladder == Ladder.BASE]
         heads[cell] = contrast_ci(
@@ -120,20 +114,45 @@ def judge(runs: list[Run], budget: float, resamples: int = 2000) -> Intervention
             budget,
             resamples=resamples,
         )
-    by = {
-        lad: ladder_over_cells([r.verdict for r in ladders if r.ladder == lad])
-        for lad in (Ladder.VALUE, Ladder.ADVANTAGE)
-    }
-    return InterventionResults(
-        ladders, heads, causal_verdict(by[Ladder.VALUE], by[Ladder.ADVANTAGE])
+    value = ladder_over_cells(values)
+    advantage = ladder_over_cells([r.verdict for r in ladders if r.ladder == Ladder.ADVANTAGE])
+    return InterventionResults(ladders, heads, causal_verdict(value, advantage))
+
+
+def _signed(rows: list[Run], cell: str) -> list[tuple[str, list[Run]]]:
+    """A value ladder's runs as one ladder, or, when it shifts both ways (rule 5), as two from
+    the untouched base: ``CELL, -c`` (the negative shifts, at their magnitudes) and ``CELL, +c``."""
+    if all(r.level >= 0 for r in rows if r.ladder == Ladder.VALUE):
+        return [(cell, rows)]
+    base = [r for r in rows if r.ladder == Ladder.BASE]
+    down = [replace(r, level=-r.level) for r in rows if r.ladder == Ladder.VALUE and r.level < 0]
+    up = [r for r in rows if r.ladder == Ladder.VALUE and r.level > 0]
+    return [(f"{cell}, -c", base + down), (f"{cell}, +c", base + up)]
+
+
+def _ladder(ladder: Ladder, cell: str, rows: list[Run], budget: float, resamples: int):
+    return analyse_ladder(
+        ladder,
+        cell,
+        [r.level_on(ladder) for r in rows],
+        [r.dose(ladder) for r in rows],
+        [r.cost for r in rows],
+        [r.base for r in rows],
+        [r.censored for r in rows],
+        budget,
+        resamples=resamples,
     )
 
 
 def grid_runs(folder) -> tuple[list[Run], float]:
-    """``python -m grid --interventions``'s runs and its budget (episodes)."""
+    """``python -m grid --interventions``'s runs and its budget: each run's cost is ``1 - AUC``
+    (budget 1) when its record's settings say ``cost = "1-auc"`` (docs/statistics.md, rule 6),
+    else its episodes to settle censored at the budget (episodes), as the records before it."""
     folder = Path(folder)
     variants = {v["variant"]: v for v in _read_csv(folder / "variants.csv")}
-    budget = float(json.loads((folder / "run.json").read_text())["settings"]["learner"]["episodes"])
+    settings = json.loads((folder / "run.json").read_text())["settings"]
+    auc = settings.get("cost", "episodes") == "1-auc"
+    budget = 1.0 if auc else float(settings["learner"]["episodes"])
     runs = []
     for r in _read_csv(folder / "runs.csv"):
         v = variants[r["variant"]]
@@ -145,7 +164,7 @@ def grid_runs(folder) -> tuple[list[Run], float]:
                 float(v["level"]),
                 float(np.sqrt(float(v["original_value"]))),
                 float(np.sqrt(float(v["original_advantage"]))),
-                float(r["epi_censored"]),
+                1.0 - float(r["auc"]) if auc else float(r["epi_censored"]),
                 r["epi"] == "",
             )
         )

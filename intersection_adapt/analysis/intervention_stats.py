@@ -258,6 +258,16 @@ def ladder_over_cells(verdicts: list[Verdict]) -> Verdict:
     return Verdict.INCONCLUSIVE
 
 
+def symmetric_verdict(down: Verdict, up: Verdict) -> Verdict:
+    """A value ladder read for each sign (docs/statistics.md, rule 5): holds when both signs
+    hold, does not hold when either does not, else inconclusive."""
+    if down == up == Verdict.HOLDS:
+        return Verdict.HOLDS
+    if Verdict.FAILS in (down, up):
+        return Verdict.FAILS
+    return Verdict.INCONCLUSIVE
+
+
 def causal_verdict(value: Verdict, advantage: Verdict) -> Verdict:
     """docs/dose.md: the value shift's and the advantage perturbation's verdicts, combined."""
     table = {

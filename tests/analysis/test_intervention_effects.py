@@ -282,3 +282,66 @@ def test_the_effect_is_each_bases_own_change_averaged_not_the_pooled_range() -> 
     assert effect_ci(dose, cost, base, budget=1.0)[0] == pytest.approx(3.0)
     flat = per_base_effect_ci([0, 0, 0, 0], [1.0, 2.0, 3.0, 4.0], ["a"] * 4, 1.0, resamples=50)
     assert np.isnan(flat[0])  # no base whose dose varies: no effect
+
+
+def test_the_symmetric_verdict_needs_both_signs() -> None:
+    H, F, INC = Verdict.HOLDS, Verdict.FAILS, Verdict.INCONCLUSIVE
+    assert ivs.symmetric_verdict(H, H) == H
+    assert ivs.symmetric_verdict(H, F) == F and ivs.symmetric_verdict(F, H) == F
+    assert ivs.symmetric_verdict(H, INC) == INC and ivs.symmetric_verdict(INC, INC) == INC
+
+
+def _write_symmetric_study(folder, down_effect: float, up_effect: float) -> None:
+    """A grid folder with a value ladder both ways and costs read as 1 - AUC (rule 6): the
+    shifts below 0 raise the cost by ``down_effect`` over the ladder, those above by
+    ``up_effect``; advantage and shrink ladders flat."""
+    rng = np.random.default_rng(5)
+    variants, runs = [], []
+    ladders = [
+        ("base", 0.0),
+        *(("value", c) for c in (-40, -20, -10, 10, 20, 40)),
+        *(("advantage", e) for e in (10, 20, 40)),
+        ("head", 0.0),
+        *(("shrink", lam) for lam in (0.8, 0.5)),
+    ]
+    for b in range(4):
+        for ladder, level in ladders:
+            i = len(variants)
+            value = level**2 if ladder == "value" else 0.0
+            adv = level**2 if ladder == "advantage" else 0.0
+            variants.append(f"{i},{b},{ladder},{level},{value},{adv}")
+            for t in range(12):
+                cost = 0.3 + 0.02 * b + rng.normal(0, 0.01)
+                if ladder == "value":
+                    cost += (down_effect if level < 0 else up_effect) * abs(level) / 40
+                runs.append(f"{i},random+expert,{t},5000,5000,1.0,{1 - cost:.4f}")
+    (folder / "variants.csv").write_text(
+        "variant,base,ladder,level,original_value,original_advantage\n" + "\n".join(variants)
+    )
+    (folder / "runs.csv").write_text(
+        "variant,regime,retrain_seed,epi,epi_censored,final_accuracy,auc\n" + "\n".join(runs)
+    )
+    settings = {"learner": {"episodes": BUDGET}, "cost": "1-auc"}
+    (folder / "run.json").write_text(json.dumps({"settings": settings}))
+
+
+@pytest.mark.parametrize(
+    ("down", "up", "value"),
+    [(0.3, 0.3, Verdict.HOLDS), (0.0, 0.3, Verdict.FAILS), (0.3, 0.0, Verdict.FAILS)],
+)
+def test_a_symmetric_value_ladder_is_read_for_each_sign(tmp_path, down, up, value) -> None:
+    """Each sign is its own ladder from the untouched base, at the shifts' magnitudes, and the
+    value intervention holds only when both rise (docs/statistics.md, rule 5); the costs are
+    read as 1 - AUC, as the record's settings say (rule 6)."""
+    _write_symmetric_study(tmp_path, down, up)
+    res = iv.grid_interventions(tmp_path, resamples=300)
+    by = {(r.cell, r.ladder): r for r in res.ladders}
+    down_ladder = by[("random+expert, -c", Ladder.VALUE)]
+    up_ladder = by[("random+expert, +c", Ladder.VALUE)]
+    assert down_ladder.levels == up_ladder.levels == [0.0, 10.0, 20.0, 40.0]
+    assert down_ladder.mean_cost[-1] == pytest.approx(0.33 + down, abs=0.02)
+    assert up_ladder.mean_cost[-1] == pytest.approx(0.33 + up, abs=0.02)
+    assert ivs.symmetric_verdict(down_ladder.verdict, up_ladder.verdict) == value
+    # the advantage ladder is flat: its verdict fails, so the cause follows the value's
+    expected = {Verdict.HOLDS: Verdict.VALUE_PART, Verdict.FAILS: Verdict.FAILS}[value]
+    assert res.verdict == expected

@@ -106,3 +106,19 @@ def test_a_tiny_study_reports_each_variants_decomposed_errors() -> None:
     res = gi.run_interventions(cfg)
     assert [v["ladder"] for v in res["variants"]][:2] == ["base", "value"]
     assert {"original_value", "swapped_advantage", "original_agreement"} <= set(res["variants"][0])
+
+
+def test_the_value_ladder_shifts_both_ways_and_the_cost_is_named() -> None:
+    """Rule 5's symmetric ladder is the default, a zero shift is no variant, and a run's cost
+    is named in the record's settings (rule 6: 1 - AUC)."""
+    from grid.interventions import InterventionConfig
+
+    cfg = InterventionConfig()
+    assert sorted(cfg.value_levels) == [-80.0, -40.0, -20.0, -10.0, 10.0, 20.0, 40.0, 80.0]
+    assert cfg.cost == "1-auc"
+    assert [level for ladder, level in cfg.variants() if ladder == "value"] == list(
+        cfg.value_levels
+    )
+    for bad in ({"value_levels": (0.0, 10.0)}, {"advantage_levels": (-1.0,)}, {"cost": "time"}):
+        with pytest.raises(ValueError):
+            InterventionConfig(**bad)

@@ -116,13 +116,16 @@ def test_a_ladder_over_cells_needs_every_cell_to_agree() -> None:
     assert iv.ladder_over_cells([]) == Verdict.INCONCLUSIVE
 
 
-def _write_study(folder, advantage_effect: float) -> None:
-    """A study folder whose advantage ladder has a planted effect and whose value ladder none."""
-    rng = np.random.default_rng(11)
+def _write_grid_folder(folder, value_levels, extra_cost, run_row, settings, seed: int) -> None:
+    """A grid interventions folder: 4 bases, each with the untouched base, ``value_levels``,
+    advantage 10 / 20 / 40, a head reset and shrink 0.8 / 0.5, 12 runs per variant;
+    ``extra_cost(ladder, level)`` is the planted cost, ``run_row(i, t, cost)`` a run's CSV row,
+    ``settings`` the record's."""
+    rng = np.random.default_rng(seed)
     variants, runs = [], []
     ladders = [
         ("base", 0.0),
-        *(("value", c) for c in (10, 20, 40)),
+        *(("value", c) for c in value_levels),
         *(("advantage", e) for e in (10, 20, 40)),
         ("head", 0.0),
         *(("shrink", lam) for lam in (0.8, 0.5)),
@@ -134,17 +137,30 @@ def _write_study(folder, advantage_effect: float) -> None:
             adv = level**2 if ladder == "advantage" else 0.0
             variants.append(f"{i},{b},{ladder},{level},{value},{adv}")
             for t in range(12):
-                cost = 300 + 40 * b + rng.normal(0, 10)
-                if ladder == "advantage":
-                    cost += advantage_effect * BUDGET * level / 40
-                runs.append(f"{i},policy+expert,{t},{cost:.0f},{cost:.0f},1.0,0.5")
+                noise = rng.normal(0, 1)
+                runs.append(run_row(i, t, b, noise, extra_cost(ladder, level)))
     (folder / "variants.csv").write_text(
         "variant,base,ladder,level,original_value,original_advantage\n" + "\n".join(variants)
     )
     (folder / "runs.csv").write_text(
         "variant,regime,retrain_seed,epi,epi_censored,final_accuracy,auc\n" + "\n".join(runs)
     )
-    (folder / "run.json").write_text(json.dumps({"settings": {"learner": {"episodes": BUDGET}}}))
+    (folder / "run.json").write_text(json.dumps({"settings": settings}))
+
+
+def _write_study(folder, advantage_effect: float) -> None:
+    """A study folder whose advantage ladder has a planted effect and whose value ladder none
+    (costs: episodes to settle, as the records before rule 6)."""
+
+    def row(i, t, b, noise, extra):
+        cost = 300 + 40 * b + 10 * noise + extra
+        return f"{i},policy+expert,{t},{cost:.0f},{cost:.0f},1.0,0.5"
+
+    def extra(ladder, level):
+        return advantage_effect * BUDGET * level / 40 if ladder == "advantage" else 0.0
+
+    settings = {"learner": {"episodes": BUDGET}}
+    _write_grid_folder(folder, (10, 20, 40), extra, row, settings, seed=11)
 
 
 @pytest.mark.parametrize(("effect", "cause"), [(0.3, Verdict.ACTION_GAP), (0.0, Verdict.FAILS)])
@@ -295,34 +311,18 @@ def _write_symmetric_study(folder, down_effect: float, up_effect: float) -> None
     """A grid folder with a value ladder both ways and costs read as 1 - AUC (rule 6): the
     shifts below 0 raise the cost by ``down_effect`` over the ladder, those above by
     ``up_effect``; advantage and shrink ladders flat."""
-    rng = np.random.default_rng(5)
-    variants, runs = [], []
-    ladders = [
-        ("base", 0.0),
-        *(("value", c) for c in (-40, -20, -10, 10, 20, 40)),
-        *(("advantage", e) for e in (10, 20, 40)),
-        ("head", 0.0),
-        *(("shrink", lam) for lam in (0.8, 0.5)),
-    ]
-    for b in range(4):
-        for ladder, level in ladders:
-            i = len(variants)
-            value = level**2 if ladder == "value" else 0.0
-            adv = level**2 if ladder == "advantage" else 0.0
-            variants.append(f"{i},{b},{ladder},{level},{value},{adv}")
-            for t in range(12):
-                cost = 0.3 + 0.02 * b + rng.normal(0, 0.01)
-                if ladder == "value":
-                    cost += (down_effect if level < 0 else up_effect) * abs(level) / 40
-                runs.append(f"{i},random+expert,{t},5000,5000,1.0,{1 - cost:.4f}")
-    (folder / "variants.csv").write_text(
-        "variant,base,ladder,level,original_value,original_advantage\n" + "\n".join(variants)
-    )
-    (folder / "runs.csv").write_text(
-        "variant,regime,retrain_seed,epi,epi_censored,final_accuracy,auc\n" + "\n".join(runs)
-    )
+
+    def row(i, t, b, noise, extra):
+        cost = 0.3 + 0.02 * b + 0.01 * noise + extra
+        return f"{i},random+expert,{t},5000,5000,1.0,{1 - cost:.4f}"
+
+    def extra(ladder, level):
+        if ladder != "value":
+            return 0.0
+        return (down_effect if level < 0 else up_effect) * abs(level) / 40
+
     settings = {"learner": {"episodes": BUDGET}, "cost": "1-auc"}
-    (folder / "run.json").write_text(json.dumps({"settings": settings}))
+    _write_grid_folder(folder, (-40, -20, -10, 10, 20, 40), extra, row, settings, seed=5)
 
 
 @pytest.mark.parametrize(

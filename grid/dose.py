@@ -90,10 +90,17 @@ def train_bases(cfg: DoseConfig) -> tuple[list[Base], np.ndarray]:
     return bases, params
 
 
+#: the most memory one batched call's random streams may take [bytes]: a network's actions
+#: are drawn as int8 and copied to int64 for the kernel, 9 bytes per step of every episode
+STREAM_BYTES = 2 * 1024**3
+
+
 def retrain_rows(
     rows: np.ndarray, regimes: list[Regime], net_seeds: list[int], lc: LearnerConfig
 ) -> list[dict[str, object]]:
-    """Retrain networks on the swapped task, one batched call; each run's cost and curve.
+    """Retrain networks on the swapped task, in batched calls of as many networks as fit
+    ``STREAM_BYTES``; each run's cost and curve. Networks are independent in the kernel (own
+    streams, own Adam), so a run's numbers do not depend on how the networks are batched.
 
     Args:
         rows: start parameters, shape ``(n, N_PARAMS)``.
@@ -106,11 +113,17 @@ def retrain_rows(
         (the budget if never), ``final_accuracy`` and ``auc`` (the mean of its curve).
     """
     world = SWAPPED
-    streams = [draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds]
-    _, success = train_batch(rows, regimes, world, lc, streams)
+    size = max(1, STREAM_BYTES // (9 * lc.episodes * world.max_steps))
+    curves = []
+    for lo in range(0, len(rows), size):
+        streams = [
+            draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds[lo : lo + size]
+        ]
+        _, success = train_batch(rows[lo : lo + size], regimes[lo : lo + size], world, lc, streams)
+        curves += list(exact_accuracy(success))
     window = max(1, round(0.1 * lc.n_evals))
     out = []
-    for curve in exact_accuracy(success):
+    for curve in curves:
         settled = settling(curve, lc.eval_every, window)
         out.append(
             {

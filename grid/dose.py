@@ -95,6 +95,22 @@ def train_bases(cfg: DoseConfig) -> tuple[list[Base], np.ndarray]:
 STREAM_BYTES = 2 * 1024**3
 
 
+def retrain_curves(
+    rows: np.ndarray, regimes: list[Regime], net_seeds: list[int], lc: LearnerConfig
+) -> list[np.ndarray]:
+    """Each network's exact accuracy curve on the swapped task, ``(lc.n_evals,)``, trained in
+    batched calls of as many networks as ``STREAM_BYTES`` holds (see ``retrain_rows``)."""
+    world = SWAPPED
+    size = max(1, STREAM_BYTES // (9 * lc.episodes * world.max_steps))
+    curves: list[np.ndarray] = []
+    for lo in range(0, len(rows), size):
+        part = slice(lo, lo + size)
+        streams = [draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds[part]]
+        _, success = train_batch(rows[part], regimes[part], world, lc, streams)
+        curves += list(exact_accuracy(success))
+    return curves
+
+
 def retrain_rows(
     rows: np.ndarray, regimes: list[Regime], net_seeds: list[int], lc: LearnerConfig
 ) -> list[dict[str, object]]:
@@ -112,18 +128,9 @@ def retrain_rows(
         Per network: ``epi`` (episodes to settle at 100%, None if never), ``epi_censored``
         (the budget if never), ``final_accuracy`` and ``auc`` (the mean of its curve).
     """
-    world = SWAPPED
-    size = max(1, STREAM_BYTES // (9 * lc.episodes * world.max_steps))
-    curves = []
-    for lo in range(0, len(rows), size):
-        streams = [
-            draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds[lo : lo + size]
-        ]
-        _, success = train_batch(rows[lo : lo + size], regimes[lo : lo + size], world, lc, streams)
-        curves += list(exact_accuracy(success))
     window = max(1, round(0.1 * lc.n_evals))
     out = []
-    for curve in curves:
+    for curve in retrain_curves(rows, regimes, net_seeds, lc):
         settled = settling(curve, lc.eval_every, window)
         out.append(
             {

@@ -18,12 +18,11 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from grid.batched import train_batch
+from grid.dose import retrain_curves
 from grid.interventions import PHASE_BASE, PHASE_RETRAIN, fit_exact_q
-from grid.learning import LearnerConfig, draw_streams, network_seed
-from grid.metrics import exact_accuracy, settling
+from grid.learning import LearnerConfig, network_seed
+from grid.metrics import settling
 from grid.regimes import BY_NAME
-from grid.world import SWAPPED
 
 #: the budgets read, in episodes (each a cut of the longest run)
 BUDGETS: tuple[int, ...] = (20_000, 40_000, 80_000, 160_000)
@@ -69,13 +68,19 @@ def read_at(curve: np.ndarray, budget: int, eval_every: int) -> dict[str, object
     }
 
 
+def settled_share(rows: list[dict[str, object]], lr: float, budget: int) -> float | None:
+    """The share of the runs at learning rate ``lr`` that settled by ``budget`` (None: none ran)."""
+    cell = [r["settled"] for r in rows if r["lr"] == lr and r["budget"] == budget]
+    return float(np.mean(cell)) if cell else None
+
+
 def choose(rows: list[dict[str, object]], cfg: PilotConfig) -> dict[str, object]:
     """The rule: the first rate, then the smallest budget, whose settled share is at least
     ``cfg.share``; else the largest budget at the first rate, flagged ``censored``."""
     for lr in cfg.rates:
         for budget in cfg.budgets:
-            cell = [r for r in rows if r["lr"] == lr and r["budget"] == budget]
-            if cell and np.mean([r["settled"] for r in cell]) >= cfg.share:
+            share = settled_share(rows, lr, budget)
+            if share is not None and share >= cfg.share:
                 return {"lr": lr, "budget": budget, "censored": False}
     return {"lr": cfg.rates[0], "budget": cfg.budgets[-1], "censored": True}
 
@@ -91,13 +96,12 @@ def run_pilot(cfg: PilotConfig) -> dict[str, object]:
     regime = BY_NAME[REGIME]
     jobs = [(b, t) for b in range(cfg.base_seeds) for t in range(cfg.retrain_seeds)]
     seeds = [network_seed(b, PHASE_RETRAIN, regime.number, t) for b, t in jobs]
+    start = np.stack([bases[b] for b, _ in jobs])
     rows: list[dict[str, object]] = []
     for lr in cfg.rates:
         lc = replace(cfg.learner, episodes=cfg.budgets[-1], lr=lr)
-        streams = [draw_streams(n, lc.episodes, SWAPPED.max_steps, 7) for n in seeds]
-        start = np.stack([bases[b] for b, _ in jobs])
-        _, success = train_batch(start, [regime] * len(jobs), SWAPPED, lc, streams)
-        for (b, t), curve in zip(jobs, exact_accuracy(success), strict=True):
+        curves = retrain_curves(start, [regime] * len(jobs), seeds, lc)
+        for (b, t), curve in zip(jobs, curves, strict=True):
             for budget in cfg.budgets:
                 rows.append(
                     {"lr": lr, "base": b, "retrain_seed": t} | read_at(curve, budget, lc.eval_every)
@@ -105,9 +109,7 @@ def run_pilot(cfg: PilotConfig) -> dict[str, object]:
         if not choose(rows, cfg)["censored"]:
             break
     shares = {
-        f"{lr:g}/{budget}": float(
-            np.mean([r["settled"] for r in rows if (r["lr"], r["budget"]) == (lr, budget)])
-        )
+        f"{lr:g}/{budget}": settled_share(rows, lr, budget)
         for lr in sorted({r["lr"] for r in rows})
         for budget in cfg.budgets
     }

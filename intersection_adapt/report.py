@@ -24,7 +24,11 @@ from intersection_adapt import cli
 from intersection_adapt.analysis.report import ReportRequest, build_report
 
 #: One ``--FOLDER`` flag per results folder of the request (its default is the request's).
-FOLDERS = [f.name for f in fields(ReportRequest) if f.type == "Path" and f.name != "out"]
+FOLDERS = [
+    f.name
+    for f in fields(ReportRequest)
+    if isinstance(getattr(ReportRequest(), f.name), Path) and f.name != "out"
+]
 FLAGS = {
     "--out": {"type": Path, "default": ReportRequest().out},
     "--readme": {"type": Path, "default": Path("README.md"), "help": "README to update"},

@@ -8,6 +8,7 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -29,6 +30,8 @@ from grid.tables import (
 from grid.world import ACTIONS, ORIGINAL, SWAPPED, TASKS
 from intersection_adapt.argtypes import Parser, positive_int, seed_below
 from intersection_adapt.atomic import atomic_path, write_atomic
+from intersection_adapt.errors import UsageError
+from intersection_adapt.locks import folder_lock
 from intersection_adapt.provenance import provenance, versions
 
 OUTPUTS = (
@@ -45,6 +48,8 @@ OUTPUTS = (
     "curves_table2.png",
     "run.json",
 )
+#: where a side study keeps its finished batched calls until it ends (``grid.dose``)
+PARTS = ".parts"
 QUICK = {"seeds": 3, "episodes": 2000}
 RUN_KEYS = ("base", "regime", "retrain_seed", "epi", "epi_censored", "final_accuracy", "auc")
 
@@ -310,32 +315,28 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     default = f"results/grid-{side[0]}" if side else "results/grid"
     out = args.out or Path("results/grid-quick" if args.quick else default)
-    if out.exists() and not out.is_dir():
-        print(f"python -m grid: error: --out {out} exists and is not a folder", file=sys.stderr)
-        return 2
-    if (out / "run.json").exists() and not args.force:
-        print(
-            f"python -m grid: error: {out} already holds a finished run (use --force to overwrite)",
-            file=sys.stderr,
-        )
-        return 2
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / ".write-check").write_text("")
-        (out / ".write-check").unlink()
-    except OSError as err:
-        print(
-            f"python -m grid: error: --out {out} cannot be used ({err.strerror or err})",
-            file=sys.stderr,
-        )
-        return 2
     command = shlex.join(["python", "-m", "grid", *(argv if argv is not None else sys.argv[1:])])
+    try:
+        with folder_lock(out, command, what="--out"):
+            if (out / "run.json").exists() and not args.force:
+                raise UsageError(f"{out} already holds a finished run (use --force to overwrite)")
+            return _run(args, cfg, side, out, command)
+    except UsageError as err:
+        print(f"python -m grid: error: {err}", file=sys.stderr)
+        return 2
+
+
+def _run(args: argparse.Namespace, cfg: StudyConfig, side, out: Path, command: str) -> int:
+    """Run the study into ``out`` (held); a side study keeps its finished batched calls in
+    ``out/.parts`` until its outputs are written, so the same command resumes it."""
     start = time.perf_counter()
     if side:
         name, side_cfg, run, write = side
-        result = run(side_cfg)
+        parts = out / PARTS
+        result = run(side_cfg, parts=parts)
         wall = time.perf_counter() - start
         write(result, side_cfg, out, command, wall)
+        shutil.rmtree(parts, ignore_errors=True)
         counts = ", ".join(f"{len(v)} {k}" for k, v in result.items() if isinstance(v, list))
         print(f"grid {name} study: {counts} in {wall:.1f} s; outputs in {out}/")
         return 0

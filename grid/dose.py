@@ -15,8 +15,10 @@ The kind of a base is its training regime; ``intersection_adapt.analysis.dose_re
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -26,7 +28,8 @@ from grid.learning import LearnerConfig, draw_streams, network_seed
 from grid.metrics import exact_accuracy, mse_q, mse_star, settling
 from grid.network import N_PARAMS, init_rows, q_table
 from grid.regimes import BY_NAME, REGIMES, Regime
-from grid.world import ORIGINAL, SWAPPED, cell_features
+from grid.world import ORIGINAL, SWAPPED, GridWorld, cell_features
+from intersection_adapt.atomic import atomic_path
 
 PHASE_BASE, PHASE_RETRAIN = 4, 5
 
@@ -95,24 +98,72 @@ def train_bases(cfg: DoseConfig) -> tuple[list[Base], np.ndarray]:
 STREAM_BYTES = 2 * 1024**3
 
 
+def part_key(
+    rows: np.ndarray,
+    regimes: list[Regime],
+    net_seeds: list[int],
+    lc: LearnerConfig,
+    world: GridWorld,
+) -> str:
+    """A batched call's identity: its start rows, regimes, seeds, learner and world (sha256)."""
+    h = hashlib.sha256(np.ascontiguousarray(rows).tobytes())
+    h.update(repr((rows.dtype.str, rows.shape, [r.name for r in regimes], net_seeds)).encode())
+    h.update(repr((lc, world)).encode())
+    return h.hexdigest()
+
+
+def stored_part(parts: Path | None, key: str, shape: tuple[int, int]) -> np.ndarray | None:
+    """A finished call's curves, ``shape``, read from ``parts/KEY.npy`` (None: not there, or
+    not a plain float array of that shape: then the call is trained again)."""
+    if parts is None:
+        return None
+    try:
+        curves = np.load(parts / f"{key}.npy", allow_pickle=False)
+    except (OSError, ValueError):
+        return None
+    ok = curves.shape == shape and curves.dtype.kind == "f" and np.isfinite(curves).all()
+    return curves if ok else None
+
+
 def retrain_curves(
-    rows: np.ndarray, regimes: list[Regime], net_seeds: list[int], lc: LearnerConfig
+    rows: np.ndarray,
+    regimes: list[Regime],
+    net_seeds: list[int],
+    lc: LearnerConfig,
+    parts: Path | None = None,
 ) -> list[np.ndarray]:
     """Each network's exact accuracy curve on the swapped task, ``(lc.n_evals,)``, trained in
-    batched calls of as many networks as ``STREAM_BYTES`` holds (see ``retrain_rows``)."""
+    batched calls of as many networks as ``STREAM_BYTES`` holds (see ``retrain_rows``).
+
+    With ``parts``, each call's curves are kept in ``parts/KEY.npy`` (``part_key``) as it
+    ends, and a call already kept there is read instead of trained: an interrupted study
+    resumes where it stopped, with the same numbers (runs do not depend on the batching).
+    """
     world = SWAPPED
     size = max(1, STREAM_BYTES // (9 * lc.episodes * world.max_steps))
     curves: list[np.ndarray] = []
     for lo in range(0, len(rows), size):
         part = slice(lo, lo + size)
-        streams = [draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds[part]]
-        _, success = train_batch(rows[part], regimes[part], world, lc, streams)
-        curves += list(exact_accuracy(success))
+        key = part_key(rows[part], regimes[part], net_seeds[part], lc, world)
+        done = stored_part(parts, key, (len(rows[part]), lc.n_evals))
+        if done is None:
+            streams = [draw_streams(n, lc.episodes, world.max_steps, 7) for n in net_seeds[part]]
+            _, success = train_batch(rows[part], regimes[part], world, lc, streams)
+            done = exact_accuracy(success)
+            if parts is not None:
+                parts.mkdir(parents=True, exist_ok=True)
+                with atomic_path(parts / f"{key}.npy") as tmp:
+                    np.save(tmp, done, allow_pickle=False)
+        curves += list(done)
     return curves
 
 
 def retrain_rows(
-    rows: np.ndarray, regimes: list[Regime], net_seeds: list[int], lc: LearnerConfig
+    rows: np.ndarray,
+    regimes: list[Regime],
+    net_seeds: list[int],
+    lc: LearnerConfig,
+    parts: Path | None = None,
 ) -> list[dict[str, object]]:
     """Retrain networks on the swapped task, in batched calls of as many networks as fit
     ``STREAM_BYTES``; each run's cost and curve. Networks are independent in the kernel (own
@@ -123,6 +174,7 @@ def retrain_rows(
         regimes: the retraining regime of each network.
         net_seeds: each network's stream seed.
         lc: the learner's settings.
+        parts: where finished batched calls are kept (see ``retrain_curves``).
 
     Returns:
         Per network: ``epi`` (episodes to settle at 100%, None if never), ``epi_censored``
@@ -130,7 +182,7 @@ def retrain_rows(
     """
     window = max(1, round(0.1 * lc.n_evals))
     out = []
-    for curve in retrain_curves(rows, regimes, net_seeds, lc):
+    for curve in retrain_curves(rows, regimes, net_seeds, lc, parts):
         settled = settling(curve, lc.eval_every, window)
         out.append(
             {
@@ -143,7 +195,9 @@ def retrain_rows(
     return out
 
 
-def retrain(cfg: DoseConfig, bases: list[Base], params: np.ndarray) -> list[dict[str, object]]:
+def retrain(
+    cfg: DoseConfig, bases: list[Base], params: np.ndarray, parts: Path | None = None
+) -> list[dict[str, object]]:
     """Every base under every retraining regime and seed, on the swapped task: one row each."""
     jobs = [
         (b, BY_NAME[name], t)
@@ -153,19 +207,19 @@ def retrain(cfg: DoseConfig, bases: list[Base], params: np.ndarray) -> list[dict
     ]
     net_seeds = [network_seed(b.seed, PHASE_RETRAIN, b.index, r.number, t) for b, r, t in jobs]
     rows = np.stack([params[b.index] for b, _, _ in jobs])
-    runs = retrain_rows(rows, [r for _, r, _ in jobs], net_seeds, cfg.learner)
+    runs = retrain_rows(rows, [r for _, r, _ in jobs], net_seeds, cfg.learner, parts)
     return [
         {"base": b.index, "regime": r.name, "retrain_seed": t, **run}
         for (b, r, t), run in zip(jobs, runs, strict=True)
     ]
 
 
-def run_dose(cfg: DoseConfig) -> dict[str, object]:
-    """The whole study: bases, retraining, wall times."""
+def run_dose(cfg: DoseConfig, parts: Path | None = None) -> dict[str, object]:
+    """The whole study: bases, retraining (resumable through ``parts``), wall times."""
     t0 = time.perf_counter()
     bases, params = train_bases(cfg)
     t1 = time.perf_counter()
-    runs = retrain(cfg, bases, params)
+    runs = retrain(cfg, bases, params, parts)
     t2 = time.perf_counter()
     return {
         "bases": bases,

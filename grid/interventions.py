@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -208,8 +209,9 @@ def variant_rows(cfg: InterventionConfig) -> tuple[list[dict[str, object]], np.n
     return records, params
 
 
-def run_interventions(cfg: InterventionConfig) -> dict[str, object]:
-    """The whole study: variants, then every variant x regime x seed retrained in one call."""
+def run_interventions(cfg: InterventionConfig, parts: Path | None = None) -> dict[str, object]:
+    """The whole study: variants, then every variant x regime x seed retrained (in batched
+    calls, kept in ``parts`` as they end so that a rerun resumes)."""
     t0 = time.perf_counter()
     variants, params = variant_rows(cfg)
     t1 = time.perf_counter()
@@ -221,7 +223,7 @@ def run_interventions(cfg: InterventionConfig) -> dict[str, object]:
     ]
     seeds = [network_seed(v["base"], PHASE_RETRAIN, r.number, t) for v, r, t in jobs]
     rows = np.stack([params[v["variant"]] for v, _, _ in jobs])
-    runs = retrain_rows(rows, [r for _, r, _ in jobs], seeds, cfg.learner)
+    runs = retrain_rows(rows, [r for _, r, _ in jobs], seeds, cfg.learner, parts)
     t2 = time.perf_counter()
     out = [
         {"variant": v["variant"], "regime": r.name, "retrain_seed": t, **run}

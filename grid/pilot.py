@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -85,7 +86,7 @@ def choose(rows: list[dict[str, object]], cfg: PilotConfig) -> dict[str, object]
     return {"lr": cfg.rates[0], "budget": cfg.budgets[-1], "censored": True}
 
 
-def run_pilot(cfg: PilotConfig) -> dict[str, object]:
+def run_pilot(cfg: PilotConfig, parts: Path | None = None) -> dict[str, object]:
     """Every base x seed retrained at each rate (until one reaches the share), read at every
     budget; the rows, the shares per (rate, budget), the chosen budget and the wall times."""
     t0 = time.perf_counter()
@@ -100,7 +101,7 @@ def run_pilot(cfg: PilotConfig) -> dict[str, object]:
     rows: list[dict[str, object]] = []
     for lr in cfg.rates:
         lc = replace(cfg.learner, episodes=cfg.budgets[-1], lr=lr)
-        curves = retrain_curves(start, [regime] * len(jobs), seeds, lc)
+        curves = retrain_curves(start, [regime] * len(jobs), seeds, lc, parts)
         for (b, t), curve in zip(jobs, curves, strict=True):
             for budget in cfg.budgets:
                 rows.append(

@@ -257,7 +257,9 @@ def test_the_design_docs_package_map_lists_every_module_and_nothing_else() -> No
 
 
 #: What ``grid/`` may import from the package: the small base the two share.
-GRID_BASE = {"intersection_adapt." + m for m in ("argtypes", "atomic", "provenance")}
+GRID_BASE = {
+    "intersection_adapt." + m for m in ("argtypes", "atomic", "errors", "locks", "provenance")
+}
 
 
 def test_the_grid_shares_only_the_small_base() -> None:

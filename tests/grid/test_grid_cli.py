@@ -47,3 +47,53 @@ def test_bad_flags_exit_2_with_one_line(tmp_path, capsys) -> None:
         err = capsys.readouterr().err
         assert "Traceback" not in err and err.count("error:") == 1
         assert not (tmp_path / "x").exists()
+
+
+class _Stop(Exception):
+    """The interruption a test raises from inside the retraining."""
+
+
+def test_an_interrupted_side_study_resumes_to_the_same_outputs(monkeypatch, tmp_path) -> None:
+    """The dose study, stopped from inside its third batched call, then run again with the same
+    command: the one kept retraining call is not trained again, the outputs equal an
+    uninterrupted run's, and the kept calls are gone once the outputs are written."""
+    from grid import dose
+
+    args = ["--dose", "--seeds", "1", "--episodes", "20", "--no-progress"]
+    monkeypatch.setattr(dose, "STREAM_BYTES", 9 * 20 * 3 * 20)  # three networks a call
+    real, calls, stop_at = dose.train_batch, [], [0]
+
+    def counted(*a, **k):
+        calls.append(1)
+        if len(calls) == stop_at[0]:
+            raise _Stop
+        return real(*a, **k)
+
+    monkeypatch.setattr(dose, "train_batch", counted)
+    assert main([*args, "--out", str(tmp_path / "whole")]) == 0
+    whole = len(calls)  # the bases' call and the retraining's
+    assert whole > 3
+    calls.clear()
+    stop_at[0] = 3
+    out = tmp_path / "resumed"
+    with pytest.raises(_Stop):
+        main([*args, "--out", str(out)])
+    assert len(list((out / ".parts").glob("*.npy"))) == 1  # the bases' call is not kept
+    assert not (out / "run.json").exists() and not (out / ".writer.json").exists()
+    calls.clear()
+    stop_at[0] = 0
+    assert main([*args, "--out", str(out)]) == 0
+    assert len(calls) == whole - 1
+    assert (out / "runs.csv").read_text() == (tmp_path / "whole" / "runs.csv").read_text()
+    assert not (out / ".parts").exists()
+
+
+def test_a_held_folder_is_refused_with_one_line(tmp_path, capsys) -> None:
+    from intersection_adapt.locks import folder_lock
+
+    out = tmp_path / "held"
+    with folder_lock(out, "another study"):
+        assert main(["--dose", "--seeds", "1", "--episodes", "20", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is being written by" in err and "another study" in err
+    assert sorted(p.name for p in out.iterdir()) == [".writer.lock"]

@@ -77,7 +77,7 @@ def test_a_head_reset_keeps_the_features_and_shrinking_mixes_a_fresh_init(exact_
 def test_every_variant_of_a_base_retrains_on_the_same_streams(monkeypatch) -> None:
     seen = {}
 
-    def fake(rows, regimes, seeds, lc):
+    def fake(rows, regimes, seeds, lc, parts):
         seen["seeds"] = seeds
         return [{"epi": None, "epi_censored": 1, "final_accuracy": 0.0, "auc": 0.0}] * len(rows)
 

@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     for flag, options in FLAGS.items():
         p.add_argument(flag, **options)
     args = p.parse_args(argv)
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario).with_raw_inputs()  # the observation expert's inputs
     if args.patience is not None:
         scenario = scenario.with_patience(args.patience)
     rules = [check_gap(scenario, rule, "rule") for rule in args.rules]

@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument(flag, **options)
     cli.add_wait_argument(p)
     args = p.parse_args(argv)
-    base = load_scenario(args.scenario)
+    base = load_scenario(args.scenario).with_raw_inputs()  # "inputs as today": as built
     gaps = [check_gap(base, g, "--gap") for g in args.gap]
     cells = [base.with_gap(g).with_flags(m) for g in gaps for m in args.flags]
     seeds = tuple(range(args.seeds))

@@ -138,7 +138,7 @@ CASES = {
         ["--base", "dqn", "--gap", "120", "--source-gap", "151"],
         ["--base", "bc", "--gap", "120", "--source-gap", "100"],  # no shipped base of that rule
         # the family's 160-px bases were kept, not shipped: none learnt its rule
-        ["--base", "bc", "--gap", "80", "--source-gap", "160", "--scenario", "family"],
+        ["--base", "bc", "--gap", "80", "--source-gap", "160", "--scenario", "family-v2"],
         *(["--base", "dqn", "--gap", "120", "--scenario", f"{{{n}}}"] for n in BAD_TOML),
     ],
     "train": [
@@ -312,7 +312,7 @@ MESSAGES = {
         "the --source-gap of 151 px is wider than any gap scenario 'smoke' spawns"
     ),
     "adapt --base bc --gap 120 --source-gap 100": "checkpoint {path} does not exist",
-    "adapt --base bc --gap 80 --source-gap 160 --scenario family": (
+    "adapt --base bc --gap 80 --source-gap 160 --scenario family-v2": (
         "no bc base of the 160 px rule ships for paper flags: none of the 5 kept in "
         "checkpoints/family-v2/bases/paper/gap160/bc learnt it (checkpoints/family-v2/bases/"
         "bases.csv); to adapt from one anyway, pass --base-checkpoint "
@@ -472,7 +472,7 @@ MESSAGES = {
         "argument --target-entry: invalid choice: 'biggest' (choose from 'taken', 'max')"
     ),
     "grid --out {under_file}": "--out {path} cannot be used (Not a directory)",
-    "grid --out {file}": "--out {path} exists and is not a folder",
+    "grid --out {file}": "output {path} exists and is not a folder",
     "calibrate --rules 300": (
         "the rule of 300 px is wider than any gap scenario 'family' spawns: the largest reachable"
     ),

@@ -105,17 +105,18 @@ def test_a_parent_beside_the_file_wins_over_a_shipped_one(tmp_path: Path) -> Non
     assert load_scenario(tmp_path / "child.toml").scene.max_duration_s == 7.0
 
 
-def test_the_family_is_the_v1_family_with_patience_2_and_fewer_wide_gaps() -> None:
-    """``family`` extends ``family-v1`` (today's results' scenario) by patience and a smaller
-    mean excess of the free headways, by its bases' training (budget, regime, BC variant, the
-    bases study) and by the power study's adaptation budget only; it keeps its bases in their
-    own folder; the dose study stays on v1."""
-    v1, family = load_scenario("family-v1"), load_scenario("family")
+def test_the_patient_family_is_the_v1_family_with_patience_2_and_fewer_wide_gaps() -> None:
+    """``family-v2`` (the shipped studies' ``family``) extends ``family-v1`` (the shipped
+    transfer study's scenario) by patience and a smaller mean excess of the free headways, by
+    its bases' training (budget, regime, BC variant, the bases study) and by the power study's
+    adaptation budget only; it keeps its bases in their own folder; the dose study stays on
+    v1."""
+    v1, family = load_scenario("family-v1"), load_scenario("family-v2")
     assert (v1.rule.patience_gaps, family.rule.patience_gaps) == (0, 2)
     assert (v1.scene.long_headway_mean_m, family.scene.long_headway_mean_m) == (14.0, 12.0)
     assert family == dataclasses.replace(
         v1,
-        name="family",
+        name="family-v2",
         description=family.description,
         rule=v1.rule.__class__(gap_px=80.0, patience_gaps=2),
         scene=dataclasses.replace(v1.scene, long_headway_mean_m=12.0),
@@ -128,6 +129,27 @@ def test_the_family_is_the_v1_family_with_patience_2_and_fewer_wide_gaps() -> No
         base_study=family.base_study,
     )
     assert v1.bases_folder == "family" and load_scenario("family-dose").rule.patience_gaps == 0
+
+
+def test_the_family_is_the_patient_family_with_the_learner_the_study_chose() -> None:
+    """``family`` is ``family-v2`` with the learnability study's chosen learner and nothing else:
+    the second arm's settings (family-learn-margin: observation, [dqn], [evaluation], [train]),
+    the BC arm's ([bc]), and a bases folder of its own; scene, rules and adaptation unchanged."""
+    v2, family = load_scenario("family-v2"), load_scenario("family")
+    chosen, bc = load_scenario("family-learn-margin"), load_scenario("family-learn-bc")
+    assert family == dataclasses.replace(
+        v2,
+        name="family",
+        description=family.description,
+        bases_folder="family-v3",
+        observation=chosen.observation,
+        dqn=chosen.dqn,
+        evaluation=chosen.evaluation,
+        train=chosen.train,
+        bc=bc.bc,
+    )
+    assert family.dqn.margin_weight > 0 and family.observation.standardise
+    assert (family.rule, family.scene, family.adapt) == (v2.rule, v2.scene, v2.adapt)
 
 
 def test_spellings_become_enum_members() -> None:
@@ -167,3 +189,18 @@ def test_the_family_mixes_bunched_and_free_headways(name, mean_m) -> None:
     # P(free draw) = 0.33, of which P(excess > 2 m) = exp(-2 / mean): the free cars above 18 m
     assert free.mean() == pytest.approx(0.33 * np.exp(-2 / mean_m), abs=0.015)
     assert (h == 50.0).mean() == pytest.approx(0.33 * np.exp(-34 / mean_m), abs=0.01)  # the cap
+
+
+def test_a_mode_without_input_statistics_is_refused_when_the_scenario_is_built(tmp_path) -> None:
+    """A standardised scenario under a mode its statistics file lacks fails at once with one
+    message naming the modes it has, not at the first observation."""
+    family = load_scenario("family")
+    with pytest.raises(
+        ScenarioError, match=r"no input statistics for mode oracle.*gaps, none, paper"
+    ):
+        family.with_flags("oracle")
+    assert family.with_raw_inputs().with_flags("oracle").observation.standardise == ""
+    mine = tmp_path / "mine.toml"
+    mine.write_text('extends = "family"\n[observation]\nflags = "oracle"\n')
+    with pytest.raises(ScenarioError, match="no input statistics for mode oracle"):
+        load_scenario(mine)

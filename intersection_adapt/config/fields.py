@@ -3,6 +3,8 @@ it runs the declared checks, then the table's own cross-field ``check``."""
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 import re
 from typing import Any
@@ -23,6 +25,19 @@ def _stats_file(name: str, value: Any) -> None:
         raise ValueError(f"{name} must be a file name under scenarios/, not {value!r}")
     if value and not (SCENARIO_DIR / value).is_file():
         raise ValueError(f"{name}: no file scenarios/{value}")
+
+
+@functools.lru_cache(maxsize=16)
+def stats_modes(value: str) -> tuple[str, ...]:
+    """The observation modes an input-statistics file under ``scenarios/`` holds: its entries
+    with an ``offset`` (none: the file is not a JSON object)."""
+    try:
+        data = json.loads((SCENARIO_DIR / value).read_text())
+    except (OSError, ValueError):
+        return ()
+    if not isinstance(data, dict):
+        return ()
+    return tuple(sorted(k for k, v in data.items() if isinstance(v, dict) and "offset" in v))
 
 
 def valid_regime(name: str, value: Any) -> None:

@@ -100,6 +100,12 @@ class Scenario(Checked):
             raise ScenarioError(str(err)) from None
         return dataclasses.replace(self, rule=rule)
 
+    def with_raw_inputs(self) -> Scenario:
+        """The same scenario with the observation as built, not standardised (the world's
+        references read raw inputs: the calibration's observation expert, the ceiling)."""
+        observation = dataclasses.replace(self.observation, standardise="")
+        return dataclasses.replace(self, observation=observation)
+
     def with_flags(self, mode: str | None) -> Scenario:
         """The same scenario with another observation mode (None: unchanged).
 

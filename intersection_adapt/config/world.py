@@ -10,6 +10,7 @@ import numpy as np
 from intersection_adapt.config.fields import (
     Checked,
     _stats_file,
+    stats_modes,
 )
 from intersection_adapt.config.loader import (
     at_least,
@@ -154,6 +155,14 @@ class ObservationConfig(Checked):
 
     flags: FlagMode = FlagMode.ORACLE
     standardise: str = checked("", _stats_file)
+
+    def check(self) -> None:
+        modes = stats_modes(self.standardise) if self.standardise else ()
+        if self.standardise and str(self.flags) not in modes:
+            raise ValueError(
+                f"standardise: scenarios/{self.standardise} holds no input statistics for mode "
+                f"{self.flags} (it has {', '.join(modes) or 'none'})"
+            )
 
 
 @dataclass(frozen=True)

@@ -319,6 +319,7 @@ def calibrate(
     Raises:
         ScenarioError: a rule wider than any gap the scenario spawns.
     """
+    scenario = scenario.with_raw_inputs()  # the observation expert decodes raw inputs
     for rule in rules:
         check_gap(scenario, rule, "rule")
     rules = [float(r) for r in rules]

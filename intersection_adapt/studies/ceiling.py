@@ -220,7 +220,10 @@ def final_episodes(scenario: Scenario) -> list[int]:
 
 def ceiling(scenario: Scenario, design: CeilingDesign = CeilingDesign()) -> dict:
     """The ceiling of one scenario (its rule and mode): the data set's sizes, the expert's
-    own score on the test episodes, and every classifier and seed judged."""
+    own score on the test episodes, and every classifier and seed judged, on the inputs as
+    the observation builds them (a ``standardise`` file is set aside: the z-scored classifier
+    is the ceiling's own standardisation)."""
+    scenario = scenario.with_raw_inputs()
     states = roll_out(scenario, design)
     train, held = split(states, design.held_out_every)
     episodes = final_episodes(scenario)

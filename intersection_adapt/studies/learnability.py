@@ -240,7 +240,6 @@ def build_truth(scenario, modes, design: TruthDesign = TruthDesign()):
     are computed from them): ``{mode: GroundTruth}`` (one Q table, one observation each) and
     the record's summary. The states do not depend on the mode: every source acts on the
     scene's true state."""
-    from dataclasses import replace as swap
 
     from intersection_adapt.seeds import eval_seeds, stream_seed
     from intersection_adapt.studies import ground_truth as gt
@@ -248,7 +247,7 @@ def build_truth(scenario, modes, design: TruthDesign = TruthDesign()):
     from intersection_adapt.world.batched import BatchedCrossing
 
     gap, gamma, ev = scenario.rule.gap_px, scenario.dqn.gamma, scenario.evaluation
-    raw = swap(scenario, observation=swap(scenario.observation, standardise=""))
+    raw = scenario.with_raw_inputs()
     parts, names = [], []
     for j, name in enumerate(TRUTH_SOURCES):
         rng = np.random.default_rng(stream_seed("monte_carlo", TRUTH_SEED - 1, j))

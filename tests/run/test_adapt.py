@@ -423,7 +423,7 @@ def test_the_patient_paper_bc_base_still_meets_its_recorded_accuracy() -> None:
 
     record = json.loads((PATIENT_BASES / "bc-gap80-paper.json").read_text())
     model = load_dqn(PATIENT_BASES / "bc-gap80-paper.zip")
-    scenario = load_scenario("family").with_flags("paper")
+    scenario = load_scenario("family-v2").with_flags("paper")
     now, recorded = final_evaluation(model, scenario), record["final_evaluation"]
     assert {key: now[key] for key in recorded} == recorded
     assert recorded["accuracy"] >= 0.9 and scenario.rule.patience_gaps == 2

@@ -20,7 +20,7 @@ from intersection_adapt.studies.calibration_table import to_markdown
 from intersection_adapt.world.batched import BatchedCrossing
 
 FAMILY = load_scenario("family-v1")  # no patience
-PATIENT = load_scenario("family")  # the v1 scene with patience 2, fewer wide gaps
+PATIENT = load_scenario("family").with_raw_inputs()  # patience 2, fewer wide gaps; inputs as built
 SEEDS = eval_seeds(FAMILY.evaluation.seed_offset, 7, 60)
 RULES = (80.0, 120.0, 160.0)
 
@@ -157,3 +157,28 @@ def test_without_patience_a_cautious_expert_passes_every_laxer_rule() -> None:
 def test_a_rule_no_gap_reaches_is_refused() -> None:
     with pytest.raises(ScenarioError, match="largest reachable gap is 250 px"):
         calibrate(FAMILY, [80.0, 300.0], episodes=10, search_episodes=10)
+
+
+class _Seen(Exception):
+    """Stops the calibration once it has chosen its scenario."""
+
+
+def test_the_calibration_reads_the_inputs_as_built_under_a_standardised_scenario(
+    monkeypatch,
+) -> None:
+    """The observation expert decodes raw inputs, so ``calibrate`` sets a ``standardise`` file
+    aside (``family``'s learner standardises its inputs)."""
+    from intersection_adapt.studies import calibration
+
+    seen = []
+
+    def stop(scenario, rule, what="gap"):
+        seen.append(scenario)
+        raise _Seen
+
+    monkeypatch.setattr(calibration, "check_gap", stop)
+    family = load_scenario("family")
+    assert family.observation.standardise
+    with pytest.raises(_Seen):
+        calibrate(family, [80.0], episodes=10, search_episodes=10)
+    assert seen[0] == family.with_raw_inputs()

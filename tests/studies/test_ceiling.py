@@ -92,3 +92,24 @@ def test_the_ceiling_command_writes_its_records_and_table(tmp_path, capsys) -> N
     assert (tmp_path / "gap80-paper.json").read_text() == before
     assert run_cli(main, [*argv[:3], "1000", "--out", str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+class _Seen(Exception):
+    """Stops the ceiling once it has chosen the scenario it rolls out."""
+
+
+def test_the_ceiling_reads_the_inputs_as_built_under_a_standardised_scenario(monkeypatch) -> None:
+    """``family`` standardises its inputs; the ceiling's "inputs as today" are the raw ones
+    (its z-scored classifier is its own standardisation), so it sets the file aside."""
+    seen = []
+
+    def stop(scenario, design):
+        seen.append(scenario)
+        raise _Seen
+
+    monkeypatch.setattr(C, "roll_out", stop)
+    assert SCENARIO.observation.standardise  # the family's learner's inputs
+    with pytest.raises(_Seen):
+        C.ceiling(SCENARIO, SMALL)
+    assert seen[0] == SCENARIO.with_raw_inputs() and seen[0].observation.standardise == ""
+    assert seen[0].observation == load_scenario("family-v2").observation

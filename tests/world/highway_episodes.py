@@ -33,7 +33,8 @@ MODES = [FlagMode.ORACLE, FlagMode.PAPER, FlagMode.NONE]
 @dataclasses.dataclass(frozen=True)
 class Case:
     """One recorded set of episodes: ``seeds`` scenes of ``scenario`` (a name) under ``gap``,
-    played by ``policy``; ``patience`` is the rule's ``patience_gaps`` (None: the scenario's)."""
+    played by ``policy``; ``patience`` is the rule's ``patience_gaps`` (None: the scenario's).
+    The inputs are compared as built (a scenario's ``standardise`` is set aside)."""
 
     scenario: str
     gap: float
@@ -53,7 +54,8 @@ class Case:
         return (160.0, self.gap, 80.0) if self.policy == "patience" else (self.gap,)
 
     def build(self) -> Scenario:
-        base = load_scenario(self.scenario).with_gap(self.gap).with_flags(self.flags)
+        raw = load_scenario(self.scenario).with_raw_inputs()
+        base = raw.with_gap(self.gap).with_flags(self.flags)
         if self.patience is None:
             return base
         return dataclasses.replace(

@@ -48,7 +48,7 @@ STATS = "input-stats/family.json"
 def _standardised(mode: str):
     import dataclasses
 
-    base = load_scenario("family").with_flags(mode)
+    base = load_scenario("family-v2").with_flags(mode)  # raw inputs (the family standardises)
     return dataclasses.replace(
         base, observation=dataclasses.replace(base.observation, standardise=STATS)
     )
@@ -59,7 +59,7 @@ def test_standardised_inputs_are_the_raw_ones_offset_and_scaled_in_both_simulato
     from intersection_adapt.world.batched import BatchedCrossing
     from intersection_adapt.world.env import make_env
 
-    scaled, raw = _standardised(mode), load_scenario("family").with_flags(mode)
+    scaled, raw = _standardised(mode), load_scenario("family-v2").with_flags(mode)
     offset, scale = observation.input_stats(scaled)
     assert offset.shape == scale.shape == (observation.size(raw),) and (scale >= 0.05).all()
     env, env_raw = make_env(scaled), make_env(raw)

@@ -23,7 +23,7 @@ _O_B2 = _O_W2 + N_OUTPUTS * HIDDEN
 _POLICY, _RANDOM, _EXPERT = 0, 1, 2
 
 
-@numba.njit(cache=True, fastmath=True, inline="always")
+@numba.njit(cache=True, inline="always")
 def _forward(p, y, x, pre, q):
     """q = W2 relu(W1 (y, x) + b1) + b2 for one parameter row ``p``; fills ``pre`` (512,)."""
     for k in range(N_OUTPUTS):
@@ -76,7 +76,7 @@ def _greedy_success(p, feats, starts, nxt, terminal, goal, brown, max_steps, pre
         out[i] = ok
 
 
-@numba.njit(cache=True, parallel=True, fastmath=True, nogil=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def _train_kernel(
     params,
     behaviours,

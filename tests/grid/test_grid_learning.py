@@ -111,3 +111,37 @@ def test_snapshots_along_training_are_the_shorter_runs_exactly() -> None:
         batched.train_batch(
             rows, list(REGIMES[:3]), ORIGINAL, cfg, streams, snapshots=snaps[:, :3].copy()
         )
+
+
+_TRAIN_AND_HASH = """
+import hashlib, numpy as np
+from grid import batched
+from grid.learning import LearnerConfig, draw_streams
+from grid.network import init_rows
+from grid.regimes import BY_NAME
+from grid.world import ORIGINAL
+lc = LearnerConfig(episodes=200)
+regimes = [BY_NAME[n] for n in ("policy", "random+expert", "policy+expert", "supervised")]
+rows = init_rows([0, 1, 2, 3])
+streams = [draw_streams(s, lc.episodes, ORIGINAL.max_steps, 7) for s in (5, 6, 7, 8)]
+params, success = batched.train_batch(rows, regimes, ORIGINAL, lc, streams)
+print(hashlib.sha256(params.tobytes() + success.tobytes()).hexdigest())
+"""
+
+
+def test_a_fresh_compile_gives_the_numbers_of_a_cached_one(tmp_path) -> None:
+    """The kernel compiled in this process and the one read back from numba's cache run the
+    same arithmetic: with ``fastmath`` they did not (the shipped grid folders of e26f781 were
+    a fresh compile's; a run in a clone that had compiled before gave other numbers)."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    run = [sys.executable, "-c", _TRAIN_AND_HASH]
+    fresh = subprocess.run(run, env=env, capture_output=True, text=True, check=True)
+    assert any(tmp_path.rglob("*.nbi")), "the first run left no cache"
+    cached = subprocess.run(run, env=env, capture_output=True, text=True, check=True)
+    assert fresh.stdout.strip() == cached.stdout.strip() != ""
+    kernels = (batched._forward, batched._train_kernel, batched._greedy_success)
+    assert not any(k.targetoptions.get("fastmath") for k in kernels)

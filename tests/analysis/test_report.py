@@ -427,3 +427,28 @@ def test_the_readmes_caveat_says_what_the_shipped_results_say() -> None:
         assert sum(cell["mse_q"]["n_per_kind"].values()) == count
     truth = json.loads((dose / "80-160" / "ground-truth" / "summary.json").read_text())
     assert f"{truth['states']}-state Monte-Carlo truth" in caveat
+
+
+def test_a_grid_regenerated_on_its_own_is_named_experiment_by_experiment(tmp_path) -> None:
+    """Rule 6 of docs/statistics.md: the grid's folders from one commit, the crossing's from
+    another. Refused without --allow-mixed; with it, the header names each experiment's commit
+    and the grid's sections say theirs is the grid's commit above."""
+    from intersection_adapt.analysis.report import markdown
+
+    grid, grid_dose = tmp_path / "grid", tmp_path / "grid-dose"
+    for folder in (grid, grid_dose):
+        folder.mkdir()
+        (folder / "run.json").write_text(json.dumps({"commit": "b" * 40, "dirty": False}))
+    _records(tmp_path, CLEAN, CLEAN)
+    args = (grid, tmp_path / "intersection")
+    with pytest.raises(UsageError, match="refusing to combine"):
+        provenance_line(*args, False, grid_dose)
+    line = provenance_line(*args, True, grid_dose)
+    assert f"the grid's results come from commit `{'b' * 40}` (2 run records)" in line
+    assert f"the crossing's from commit `{'a' * 40}` (2 run records)" in line
+    assert markdown.section_origin(line, "b" * 40, "grid").endswith("the grid's commit above.")
+    assert "not the commit above" in markdown.section_origin(line, "b" * 40, "crossing")
+    assert "not the commit above" in markdown.section_origin(line, "c" * 40, "grid")
+    _records(tmp_path / "more", CLEAN, {"commit": "c" * 40, "dirty": False})  # a third commit
+    mixed = provenance_line(*args, True, grid_dose, tmp_path / "more" / "intersection")
+    assert "3 provenance(s)" in mixed and "the grid's results come" not in mixed

@@ -109,23 +109,29 @@ class ReportInputs:
 
 #: the provenance sentence of results that all come from one commit (``provenance_line``)
 ONE_COMMIT = "Every result comes from commit `{}`"
+#: how a header whose experiments come from two commits names the grid's (``provenance_line``)
+GRID_COMMIT = "the grid's results come from commit `{}`"
 
 
 def provenance_line(grid: Path, intersection: Path, allow_mixed: bool, *more: Path) -> str:
     """The report's provenance sentence; refuses mixed results unless ``allow_mixed``.
 
-    Reads the commit of every run record: the grid's ``run.json``, each ``summary.json`` under
-    the crossing study and under the folders ``more`` (the family's study), and their
-    ``calibration.json``.
+    Reads the commit of every run record: the grid's ``run.json`` (and the grid dose study's,
+    a ``run.json`` in ``more``), each ``summary.json`` under the crossing study and under the
+    folders ``more`` (the family's study), and their ``calibration.json``. Mixed results whose
+    grid records share one clean commit and crossing records another are named experiment by
+    experiment (docs/statistics.md, rule 6: the grid regenerated on its own).
 
     Raises:
         UsageError: several commits, a dirty tree or an unknown commit, without ``allow_mixed``.
     """
-    records = [grid / "run.json", *sorted(intersection.rglob("summary.json"))]
+    grid_records = [grid / "run.json", *(folder / "run.json" for folder in more)]
+    records = sorted(intersection.rglob("summary.json"))
     for folder in more:
         records += [*sorted(folder.rglob("summary.json")), folder / "calibration.json"]
-        records.append(folder / "run.json")  # the grid's dose-response study
-    labels = [provenance.of_file(r) for r in records if r.is_file()]
+    grid_labels = [provenance.of_file(r) for r in grid_records if r.is_file()]
+    crossing_labels = [provenance.of_file(r) for r in records if r.is_file()]
+    labels = grid_labels + crossing_labels
     if not labels:
         raise UsageError(f"no run records under {grid} or {intersection}: run the studies first")
     problem = provenance.mixture(labels)
@@ -135,10 +141,19 @@ def provenance_line(grid: Path, intersection: Path, allow_mixed: bool, *more: Pa
         raise UsageError(
             f"refusing to combine {problem} (rerun from one clean commit, or pass --allow-mixed)"
         )
-    return (
-        f"**Mixed provenance** (generated with `--allow-mixed`): {problem}. The numbers "
-        "below were not all produced by one clean commit.\n"
-    )
+    head = "**Mixed provenance** (generated with `--allow-mixed`): "
+    if (
+        grid_labels
+        and crossing_labels
+        and not any(provenance.mixture(group) for group in (grid_labels, crossing_labels))
+    ):
+        return (
+            f"{head}{GRID_COMMIT.format(grid_labels[0])} ({len(grid_labels)} run records) and "
+            f"the crossing's from commit `{crossing_labels[0]}` ({len(crossing_labels)} run "
+            "records): each experiment from one clean commit, the grid regenerated on its own "
+            "(docs/statistics.md, rule 6) until every result is regenerated from one commit.\n"
+        )
+    return f"{head}{problem}. The numbers below were not all produced by one clean commit.\n"
 
 
 def load_inputs(request: ReportRequest) -> ReportInputs:

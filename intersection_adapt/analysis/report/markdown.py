@@ -11,7 +11,12 @@ from intersection_adapt.analysis import family, power, power_tables
 from intersection_adapt.analysis.claim_inputs import ADAPT_BASES, Measurement, ci_text
 from intersection_adapt.analysis.claims import Claim, crossing_total_time
 from intersection_adapt.analysis.dose_response import combined_verdict
-from intersection_adapt.analysis.report.inputs import ONE_COMMIT, ReportInputs, ReportRequest
+from intersection_adapt.analysis.report.inputs import (
+    GRID_COMMIT,
+    ONE_COMMIT,
+    ReportInputs,
+    ReportRequest,
+)
 from intersection_adapt.analysis.report.measure import (
     ADAPT_COLUMNS,
     Q_COLUMNS,
@@ -130,13 +135,7 @@ def interventions_section(
             else f"The {other}'s interventions have not run, so the central claim above stays "
             "decided by the observational rule, as docs/dose.md states."
         )
-        same = inputs.origin.startswith(ONE_COMMIT.format(commit))
-        origin = (
-            f"From commit `{commit}`, the commit above."
-            if same
-            else f"From commit `{commit}` (its own run records, not the commit above: the "
-            "round's last issue regenerates every result from one commit)."
-        )
+        origin = section_origin(inputs.origin, commit, name)
         out += [
             f"### Interventions on the Q error: {name} (`{folder}`)\n",
             f"{origin} The rules and predictions were fixed before the runs (docs/dose.md, "
@@ -145,6 +144,19 @@ def interventions_section(
             *(f"![{alt}]({rel}/{png})\n" for alt, png in figures.get(folder.name, [])),
         ]
     return out
+
+
+def section_origin(header: str, commit: str, experiment: str) -> str:
+    """Where a section's run records come from, against the report's header: its commit, the
+    experiment's commit the header names (``GRID_COMMIT``), or a commit of its own."""
+    if header.startswith(ONE_COMMIT.format(commit)):
+        return f"From commit `{commit}`, the commit above."
+    if experiment == "grid" and GRID_COMMIT.format(commit) in header:
+        return f"From commit `{commit}`, the grid's commit above."
+    return (
+        f"From commit `{commit}` (its own run records, not the commit above: the round's last "
+        "issue regenerates every result from one commit)."
+    )
 
 
 def ground_truth_text(g: dict) -> str:

@@ -401,8 +401,9 @@ def interventions_plan(study: StudyRun) -> Phases:
 
 def learnability_plan(study: StudyRun) -> Phases:
     """The screen (every variant on one rule and mode, the first seeds); once it is finished,
-    today's learner and the screen's choice on every rule and mode with every seed, then the
-    BC bases (``[learnability_study]``)."""
+    the BC bases on every rule and mode with every seed, then today's learner and the screen's
+    choice there (``[learnability_study]``). BC goes first because the done bar rests on it
+    (docs/learnability.md); the order changes no run's numbers, only which finish first."""
     cfg = load_scenario(study.scenario).learnability_study
     c = study.common()
 
@@ -422,9 +423,10 @@ def learnability_plan(study: StudyRun) -> Phases:
         return [screen]
     chosen = [cfg.variants[0], *learnability.choose(runs, cfg)]
     cells = [(m, g) for g in cfg.gaps_px for m in cfg.modes]
-    rest = [task(v, *c, BaseKind.DQN, s) for v in chosen for c in cells for s in study.seeds]
-    for v in cfg.bc_variants[:1]:
-        rest += [task(v, *c, BaseKind.BC, s) for c in cells for s in study.seeds]
+    rest = [
+        task(v, *c, BaseKind.BC, s) for v in cfg.bc_variants[:1] for c in cells for s in study.seeds
+    ]
+    rest += [task(v, *c, BaseKind.DQN, s) for v in chosen for c in cells for s in study.seeds]
     return [screen, rest]
 
 

@@ -179,3 +179,25 @@ def test_a_runs_q_error_is_read_in_its_own_inputs(tmp_path) -> None:
     assert row["mse"] == pytest.approx(float(((seen - table.q[0]) ** 2).mean()), rel=1e-5)
     assert row["mse"] != pytest.approx(float(((raw - table.q[0]) ** 2).mean()), rel=1e-3)
     assert row["run"] == "std/paper/gap80/dqn/seed0"
+
+
+def test_once_screened_the_bc_bases_run_first_everywhere_then_the_chosen_dqn(
+    tmp_path, monkeypatch
+) -> None:
+    """The done bar rests on BC, so the second phase runs every rule and mode's BC bases before
+    the DQN learners; every task of the old order is still planned, once."""
+    from intersection_adapt.studies import Design, StudyRun, plan
+
+    monkeypatch.setattr(ln, "screen_runs", lambda *a: {"screened": []})
+    monkeypatch.setattr(ln, "choose", lambda runs, cfg: ["family-learn-deeper"])
+    seeds = [0, 1]
+    _screen, rest = plan(StudyRun(seeds, tmp_path, "family-learn", design=Design.LEARNABILITY))
+    kinds = [t.name.split("/")[3] for t in rest]
+    cells = 3 * 3  # rules 80, 120, 160 x modes paper, none, gaps
+    assert kinds == ["bc"] * cells * len(seeds) + ["dqn"] * 2 * cells * len(seeds)
+    assert {t.name.split("/")[0] for t in rest if t.base == "bc"} == {"family-learn-bc"}
+    assert {t.name.split("/")[0] for t in rest if t.base == "dqn"} == {
+        "family-learn",
+        "family-learn-deeper",
+    }
+    assert len({t.name for t in rest}) == len(rest)

@@ -161,7 +161,7 @@ class ObservationConfig(Checked):
         if self.standardise and str(self.flags) not in modes:
             raise ValueError(
                 f"standardise: scenarios/{self.standardise} holds no input statistics for mode "
-                f"{self.flags} (it has {', '.join(modes) or 'none'})"
+                f"{self.flags} (it has {', '.join(modes) or 'no mode'})"
             )
 
 

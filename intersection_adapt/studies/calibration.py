@@ -304,6 +304,26 @@ def input_name(i: int, observed_ado: int, flag_gaps_px) -> str:
     return names[i - observed_ado]
 
 
+def reference_policies(
+    scenario: Scenario, rules: list[float], episodes: int, rewired_input_px: float
+) -> dict[str, tuple[Scenario, PolicyFactory]]:
+    """The calibration's policies, by row name: each rule's true-state expert and observation
+    expert, a random policy, and the paper's rewired input read as a threshold."""
+    policies: dict[str, tuple[Scenario, PolicyFactory]] = {
+        f"expert{rule:g}": (scenario, expert_policy(rule)) for rule in rules
+    }
+    policies |= {f"observed{r:g}": (scenario, observation_expert(scenario, r)) for r in rules}
+    policies["random"] = (scenario, random_policy(CALIBRATION_BLOCK, episodes, max_steps(scenario)))
+    if rewired_input_px in scenario.flag_gaps_px:
+        flag = scenario.flag_gaps_px.index(rewired_input_px)
+        k = scenario.scene.observed_ado + FIRST_FLAG + flag
+        policies[f"{FlagMode.PAPER}{rewired_input_px:g}"] = (
+            scenario.with_flags(FlagMode.PAPER),
+            threshold_policy(np.full(episodes, k), np.full(episodes, 0.5)),
+        )
+    return policies
+
+
 def calibrate(
     scenario: Scenario,
     rules: list[float],
@@ -330,18 +350,7 @@ def calibrate(
     ev = scenario.evaluation
     held_out = eval_seeds(ev.seed_offset, CALIBRATION_BLOCK, episodes)
     search = eval_seeds(ev.seed_offset, SEARCH_BLOCK, search_episodes)
-    policies: dict[str, tuple[Scenario, PolicyFactory]] = {
-        f"expert{rule:g}": (scenario, expert_policy(rule)) for rule in rules
-    }
-    policies |= {f"observed{r:g}": (scenario, observation_expert(scenario, r)) for r in rules}
-    policies["random"] = (scenario, random_policy(CALIBRATION_BLOCK, episodes, max_steps(scenario)))
-    if rewired_input_px in scenario.flag_gaps_px:
-        flag = scenario.flag_gaps_px.index(rewired_input_px)
-        k = scenario.scene.observed_ado + FIRST_FLAG + flag
-        policies[f"{FlagMode.PAPER}{rewired_input_px:g}"] = (
-            scenario.with_flags(FlagMode.PAPER),
-            threshold_policy(np.full(episodes, k), np.full(episodes, 0.5)),
-        )
+    policies = reference_policies(scenario, rules, episodes, rewired_input_px)
     played = {name: play(sc, policy, held_out, rules) for name, (sc, policy) in policies.items()}
     reference = {f"{r:g}": played[f"expert{r:g}"].wait_s for r in rules}
     outcomes = {

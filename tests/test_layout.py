@@ -287,8 +287,13 @@ def test_readme_is_short_and_its_claims_table_comes_from_the_report() -> None:
     table = readme[start:end]
     assert table.count("\n| ") >= 15
     report = (ROOT / "results" / "REPORT.md").read_text()
+    rows = [r for r in report.splitlines() if r.startswith("| ")]
     for row in table.splitlines()[3:]:  # the README's rows are the report's rows
-        assert row in report
+        claim, evidence, measured, verdict = row.strip("| ").split(" | ")
+        # an old reading is named by its verdict only in the README (``Measurement.brief``)
+        head = measured.split(" (old")[0]
+        assert any(r.startswith(f"| {claim} | {evidence} | {head}") for r in rows), row
+        assert any(r.startswith(f"| {claim} | ") and r.endswith(f" | {verdict} |") for r in rows)
     for doc in ("grid.md", "crossing.md", "design.md", "reliability.md"):
         assert f"docs/{doc}" in readme and (ROOT / "docs" / doc).is_file()
 

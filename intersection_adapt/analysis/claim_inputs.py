@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from intersection_adapt.analysis.stats import (
     prob_improvement_ci,
 )
 from intersection_adapt.errors import UsageError
-from intersection_adapt.records.curves import CurvePoint, from_csv
+from intersection_adapt.records.curves import CurvePoint, from_csv, streak_end
 from intersection_adapt.records.summaries import read_record
 from intersection_adapt.vocab import BaseKind, Verdict
 
@@ -37,17 +38,22 @@ class ReportConfig:
     among_highest: int = 3  # "among the highest Q errors": a rank at most this (1 = highest)
     settle_share: float = 0.5  # a grid regime "reaches 100%" unless fewer than this share settle
     target_accuracy: float = 0.9  # the crossing's "settled"/"relapse" threshold
+    # steps to hold in the reproduction and family v1 (docs/statistics.md, rule 1): the bar
+    # met at this many consecutive evaluations, ending at the event
+    hold_evaluations: int = 3
 
 
 @dataclass(frozen=True)
 class Measurement:
     """What a claim's function measured (``text``) and its verdict by the stated rule;
     ``reason``: why an inconclusive verdict is one where more seeds cannot decide (the claims
-    table then says so instead of "at these seeds"; docs/statistics.md, rule 6)."""
+    table then says so instead of "at these seeds"; docs/statistics.md, rule 6); ``brief``:
+    the README's shorter text, where ``text`` carries an old reading in full (None: ``text``)."""
 
     text: str
     verdict: Verdict
     reason: str | None = None
+    brief: str | None = None
 
     @property
     def phrase(self) -> str:
@@ -151,6 +157,23 @@ class CrossingResults:
             [_or(self.runs[f"adapt-{base}"][s]["curve"][key], budget) for s in self.adapt_seeds()],
             dtype=float,
         )
+
+    def hold_events(self, base: str, cfg: ReportConfig) -> list[int | None]:
+        """Per adaptation seed: steps to hold (docs/statistics.md, rule 1), the env steps at
+        the first evaluation ending ``cfg.hold_evaluations`` consecutive ones with accuracy at
+        least ``cfg.target_accuracy`` (a stopping time); None if none does."""
+        out = []
+        for s in self.adapt_seeds():
+            points = self.runs[f"adapt-{base}"][s]["points"]
+            ok = [p.accuracy >= cfg.target_accuracy for p in points]
+            out.append(streak_end(points, ok, cfg.hold_evaluations))
+        return out
+
+    def held(self, base: str, cfg: ReportConfig) -> np.ndarray:
+        """``hold_events`` as numbers, a run that never held counted as the whole budget (as
+        ``adapt`` counts one that never settled)."""
+        budget = self.budget()
+        return np.array([_or(e, budget) for e in self.hold_events(base, cfg)], dtype=float)
 
     def relapses(self, base: str, threshold: float) -> np.ndarray:
         return np.array(
@@ -295,13 +318,17 @@ def base_episodes_to_reach(c: CrossingResults, base: str) -> np.ndarray:
     return np.array([_or(r["curve"]["episodes_to_reach"], np.nan) for r in runs.values()])
 
 
-def q_error_pairs(c: CrossingResults) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """(base Q error over both actions, steps to settle, kind) for every base with both."""
+def q_error_pairs(
+    c: CrossingResults, cost: Callable[[str], np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """(base Q error over both actions, its adaptation's cost, kind) for every base with both;
+    ``cost``: a kind -> its cost per adaptation seed (default: steps to settle)."""
+    cost = cost or (lambda base: c.adapt(base, "steps_to_settle"))
     seeds = c.adapt_seeds()
     xs, ys, kinds = [], [], []
     for base in BaseKind.trained():
         errors = c.runs.get(f"qerror-{base}", {})
-        settle = dict(zip(seeds, c.adapt(base, "steps_to_settle"), strict=True))
+        settle = dict(zip(seeds, cost(base), strict=True))
         for s in seeds:
             if s in errors:
                 xs.append(errors[s]["mse_both"])

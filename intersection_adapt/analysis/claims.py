@@ -181,11 +181,32 @@ def crossing_bc_learns_faster(c: CrossingResults, cfg: ReportConfig) -> Measurem
     return fewer_is_better("episodes to 90%", ("BC", bc), ("DQN", dqn), iqm, 0, "BC faster", cfg)
 
 
+def hold_what(cfg: ReportConfig) -> str:
+    """How a claim names steps to hold (docs/statistics.md, rule 1)."""
+    return (
+        f"steps to hold (accuracy >= {cfg.target_accuracy:.0%} at {cfg.hold_evaluations} "
+        "evaluations running)"
+    )
+
+
+def with_old(new: Measurement, old: Measurement) -> Measurement:
+    """``new``'s verdict, with the old reading (steps to settle, defined from the budget's
+    end) and its verdict beside it, labelled (docs/statistics.md, rule 1)."""
+    text = f"{new.text}; old, from the budget's end: {old.text} -> {old.phrase}"
+    brief = f"{new.text} (old, steps to settle: {old.phrase})"
+    return Measurement(text, new.verdict, new.reason, brief)
+
+
 def crossing_dqn_settles_sooner(c: CrossingResults, cfg: ReportConfig) -> Measurement:
-    """Rule: P(the DQN base settles at >= 90% in fewer steps than the BC base), CI above 0.5
-    -> holds; a run settled from step 0 counts 0 steps, one that never settled the budget."""
+    """Rule: P(the DQN base holds at >= 90% (steps to hold, docs/statistics.md rule 1) in fewer
+    steps than the BC base), CI above 0.5 -> holds; a run that held from its first
+    evaluations counts their steps, one that never held the budget. The old reading (steps to
+    settle) beside it."""
+    dqn, bc = ("DQN", c.held(BaseKind.DQN, cfg)), ("BC", c.held(BaseKind.BC, cfg))
+    new = fewer_is_better(hold_what(cfg), dqn, bc, iqm, 0, "DQN sooner", cfg)
     a, b = c.adapt(BaseKind.DQN, "steps_to_settle"), c.adapt(BaseKind.BC, "steps_to_settle")
-    return fewer_is_better("steps to settle", ("DQN", a), ("BC", b), iqm, 0, "DQN sooner", cfg)
+    old = fewer_is_better("steps to settle", ("DQN", a), ("BC", b), iqm, 0, "DQN sooner", cfg)
+    return with_old(new, old)
 
 
 def crossing_bc_less_stable(c: CrossingResults, cfg: ReportConfig) -> Measurement:
@@ -198,47 +219,59 @@ def crossing_bc_less_stable(c: CrossingResults, cfg: ReportConfig) -> Measuremen
 
 
 def crossing_dqn_beats_scratch(c: CrossingResults, cfg: ReportConfig) -> Measurement:
-    """Rule: P(the DQN base settles in fewer steps than a fresh network), CI above 0.5 ->
-    holds (same counting as ``crossing_dqn_settles_sooner``)."""
+    """Rule: P(the DQN base holds in fewer steps than a fresh network), CI above 0.5 ->
+    holds (same counting as ``crossing_dqn_settles_sooner``, the old reading beside it)."""
+    names = ("DQN base", str(BaseKind.SCRATCH))
+    a, b = c.held(BaseKind.DQN, cfg), c.held(BaseKind.SCRATCH, cfg)
+    new = fewer_is_better(hold_what(cfg), (names[0], a), (names[1], b), iqm, 0, "DQN sooner", cfg)
     a, b = c.adapt(BaseKind.DQN, "steps_to_settle"), c.adapt(BaseKind.SCRATCH, "steps_to_settle")
-    what = "steps to settle"
-    return fewer_is_better(
-        what, ("DQN base", a), (str(BaseKind.SCRATCH), b), iqm, 0, "DQN sooner", cfg
+    old = fewer_is_better(
+        "steps to settle", (names[0], a), (names[1], b), iqm, 0, "DQN sooner", cfg
     )
+    return with_old(new, old)
 
 
-def crossing_total_time(c: CrossingResults) -> str:
+def crossing_total_time(c: CrossingResults, cfg: ReportConfig) -> str:
     """Rule 7 (docs/statistics.md) beside "starting from the trained DQN helps": the DQN
-    base's training steps plus its adaptations' median steps to settle, against scratch's."""
+    base's training steps plus its adaptations' median steps to hold, against scratch's."""
     seeds, budget = c.adapt_seeds(), c.budget()
 
     def event_times(base: str) -> Times:
-        events = [c.runs[f"adapt-{base}"][s]["curve"]["steps_to_settle"] for s in seeds]
+        events = c.hold_events(base, cfg)
         return Times.of(events, [budget] * len(events))
 
     steps = float(np.median([c.runs["adapt-dqn"][s]["transfer"]["base_env_steps"] for s in seeds]))
-    text = total_time_text(
-        steps, event_times(BaseKind.DQN), event_times(BaseKind.SCRATCH), "settle"
-    )
+    text = total_time_text(steps, event_times(BaseKind.DQN), event_times(BaseKind.SCRATCH), "hold")
     return f'Beside "starting from the trained DQN helps" (docs/statistics.md, rule 7): {text}.\n'
 
 
 def crossing_pooled_q_error(c: CrossingResults, cfg: ReportConfig) -> Measurement:
-    """Rule (the shipped test, kept for comparison): Spearman rho(Q error, steps to settle)
+    """Rule (the shipped test, kept for comparison): Spearman rho(Q error, steps to hold)
     over the reproduction's DQN and BC bases pooled, CI above 0 -> holds, below 0 -> does not
-    hold, else partly. Pooled over two kinds of base it measures their difference, whatever it
-    is; the central claim is decided by ``closer_q_adapts_faster`` instead."""
-    rng = np.random.default_rng(cfg.rng_seed)
-    xs, ys, kinds = q_error_pairs(c)
-    q = {k: xs[np.array(kinds) == k] for k in BaseKind.trained()}
-    lower = prob_improvement_ci(-q[BaseKind.DQN], -q[BaseKind.BC], rng, cfg.resamples)
-    rho = spearman_ci(xs, ys, rng, cfg.resamples)
+    hold, else partly; the old reading (rho with steps to settle) beside it. Pooled over two
+    kinds of base it measures their difference, whatever it is; the central claim is decided
+    by ``closer_q_adapts_faster`` instead."""
+
+    def reading(cost) -> tuple[tuple, tuple, int]:
+        """P(DQN lower Q error) and rho, drawn from one generator as the shipped test drew."""
+        rng = np.random.default_rng(cfg.rng_seed)
+        xs, ys, kinds = q_error_pairs(c, cost)
+        q = {k: xs[np.array(kinds) == k] for k in BaseKind.trained()}
+        lower = prob_improvement_ci(-q[BaseKind.DQN], -q[BaseKind.BC], rng, cfg.resamples)
+        return lower, spearman_ci(xs, ys, rng, cfg.resamples), len(xs)
+
+    def verdict(rho: tuple) -> Verdict:
+        return HOLDS if rho[1] > 0 else FAILS if rho[2] < 0 else INCONCLUSIVE
+
+    lower, rho, n = reading(lambda base: c.held(base, cfg))
+    _, old, _ = reading(None)
     text = (
         f"P(DQN base has the lower Q error) = {ci_text(lower)}; Spearman rho(Q error, steps "
-        f"to settle) over {len(xs)} bases = {ci_text(rho)} (rule: CI above 0 -> holds)"
+        f"to hold) over {n} bases = {ci_text(rho)} (rule: CI above 0 -> holds)"
     )
-    verdict = HOLDS if rho[1] > 0 else FAILS if rho[2] < 0 else INCONCLUSIVE
-    return Measurement(text, verdict)
+    was = Measurement("", verdict(old)).phrase
+    full = f"{text}; old, from the budget's end: rho(Q error, steps to settle) = {ci_text(old)}"
+    return Measurement(f"{full} -> {was}", verdict(rho), None, f"{text} (old: {was})")
 
 
 #: an interventional verdict (``vocab.Verdict``, parts included) as a claim's verdict

@@ -7,11 +7,12 @@ a fresh network and whether the DQN base adapts faster than the BC one; "faster"
 ``transfer.auc`` (the normalised area under the target-rule accuracy curve, the one metric
 defined for every run, settled or not). The paper's own crossing claims are read per mode
 and target too: the BC base first reaches 90% sooner, the DQN base settles at 90% sooner
-(``steps_to_reach`` and ``steps_to_settle``, robust to binomial noise; a run that never got
-there ranks behind every run that did). Verdict rule (stated before any number, as for every
-claim): the probability of improvement P(X better than Y) over seeds, with its 95%
-percentile-bootstrap CI; above 0.5 *holds*, below 0.5 *does not hold*, across 0.5
-*inconclusive at these seeds*.
+(``steps_to_reach``, and ``steps_to_hold``: the Wilson bound held for 3 evaluations, a
+stopping time, docs/statistics.md rule 1, with the old ``steps_to_settle`` beside it; a run
+that never got there ranks behind every run that did). Verdict rule (stated before any
+number, as for every claim): the probability of improvement P(X better than Y) over seeds,
+with its 95% percentile-bootstrap CI; above 0.5 *holds*, below 0.5 *does not hold*, across
+0.5 *inconclusive at these seeds*.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 from intersection_adapt import provenance
 from intersection_adapt.analysis.claim_inputs import ReportConfig, ci_text, verdict_from_p
 from intersection_adapt.analysis.stats import bootstrap_ci, prob_improvement_ci
-from intersection_adapt.records.curves import CurvePoint, from_csv
+from intersection_adapt.records.curves import CurvePoint, from_csv, robust_hold
 from intersection_adapt.records.plotting import pyplot, save_figure
 from intersection_adapt.records.summaries import RunKey, read_record
 from intersection_adapt.vocab import BaseKind
@@ -78,13 +79,20 @@ class FamilyResults:
         return sorted({r.base for r in self.runs if r.regime == regime}, key=order.index)
 
 
-def load_family(root: Path) -> FamilyResults:
-    """Every finished run under ``root`` (a folder without ``summary.json`` is skipped)."""
+def load_family(root: Path, hold_evaluations: int = ReportConfig.hold_evaluations) -> FamilyResults:
+    """Every finished run under ``root`` (a folder without ``summary.json`` is skipped), each
+    run's ``steps_to_hold`` (docs/statistics.md, rule 1: the Wilson lower bound at its
+    ``settle_lower_bound`` for ``hold_evaluations`` evaluations running) computed from its
+    curve with its own evaluation's episodes."""
     runs = []
     for summary in sorted(root.glob("*/gap*/*/seed*/*/summary.json")):
         folder = summary.parent
         data = read_record(summary)
         key = RunKey.of(data)  # the cell comes from the record, not from the folder's name
+        points = tuple(from_csv((folder / "curve.csv").read_text()))
+        ev = data["settings"]["evaluation"]
+        bound, episodes = float(ev["settle_lower_bound"]), int(ev["curve_episodes"])
+        held = robust_hold(list(points), episodes, bound, hold_evaluations)
         runs.append(
             FamilyRun(
                 key.flags,
@@ -92,8 +100,8 @@ def load_family(root: Path) -> FamilyResults:
                 key.regime,
                 key.seed,
                 key.base,
-                data["transfer"],
-                tuple(from_csv((folder / "curve.csv").read_text())),
+                {**data["transfer"], "steps_to_hold": held},
+                points,
                 provenance.of_file(summary),
             )
         )
@@ -170,12 +178,14 @@ CLAIMS = (
         "steps_to_reach",
     ),
     (
-        "The DQN base settles at 90% sooner than the BC base (the paper: DQN settles sooner)",
+        "The DQN base holds at 90% sooner than the BC base (the paper: DQN settles sooner)",
         BaseKind.DQN,
         BaseKind.BC,
-        "steps_to_settle",
+        "steps_to_hold",
     ),
 )
+#: a claim's key -> the old reading shown beside it (docs/statistics.md, rule 1)
+OLD_READING = {"steps_to_hold": "steps_to_settle"}
 
 
 def claims_rows(f: FamilyResults, cfg: ReportConfig) -> list[tuple[str, str, str, str]]:
@@ -184,6 +194,9 @@ def claims_rows(f: FamilyResults, cfg: ReportConfig) -> list[tuple[str, str, str
     for title, x, y, key in CLAIMS:
         for flags, gap in f.cells():
             text, verdict = compare(f, flags, gap, x, y, cfg, HEADLINE_REGIME, key)
+            if key in OLD_READING and verdict != "not run":
+                old, was = compare(f, flags, gap, x, y, cfg, HEADLINE_REGIME, OLD_READING[key])
+                text += f"; old, from the budget's end: {old} -> {was}"
             rows.append((title, f"{flags}, 80 -> {gap:g} px", text, verdict))
     return rows
 

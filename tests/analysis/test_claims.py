@@ -164,14 +164,21 @@ def _points(accuracies: list[float]) -> list[CurvePoint]:
     ]
 
 
+def _settling(settle: int | None) -> list[float]:
+    """A curve over the budget, one point per 1,000 steps: 0.5 before ``settle``, 0.95 from it
+    (None: 0.5 throughout), so it holds 2,000 steps after it settles (3 evaluations)."""
+    return [0.5 if settle is None or i * 1000 < settle else 0.95 for i in range(11)]
+
+
 def crossing(
     settle: dict,
     reach_episodes: dict | None = None,
     q: dict | None = None,
     curves: dict | None = None,
 ) -> C.CrossingResults:
-    """``settle[base]`` per seed (None: never settled); ``reach_episodes[base]`` per seed for the
-    base training; ``q[base]`` per seed; ``curves[base]`` a list of accuracies (every seed)."""
+    """``settle[base]`` per seed (None: never settled; its curve ``_settling``);
+    ``reach_episodes[base]`` per seed for the base training; ``q[base]`` per seed;
+    ``curves[base]`` a list of accuracies (every seed, in place of ``_settling``)."""
     runs: dict = {}
     for base, values in settle.items():
         runs[f"adapt-{base}"] = {
@@ -180,7 +187,8 @@ def crossing(
                 "episodes": 1000,
                 "curve": {"steps_to_settle": v, "steps_to_reach": v, "episodes_to_settle": v},
                 "final_evaluation": {"accuracy": 0.9},
-                "points": _points((curves or {}).get(base, [0.5, 0.95, 0.95])),
+                "transfer": {"base_env_steps": 100_000},
+                "points": _points(curves[base] if base in (curves or {}) else _settling(v)),
             }
             for s, v in enumerate(values)
         }
@@ -523,15 +531,20 @@ def test_the_crossing_measurements_texts_by_hand() -> None:
     c = crossing(
         {"dqn": [1000] * 5, "bc": [4000] * 5, "scratch": [None] * 5},
         reach_episodes={"bc": [50] * 5, "dqn": [600] * 5},
-        curves={"dqn": [0.5, 0.95, 0.95], "bc": [0.95, 0.5, 0.95]},
+        curves={"dqn": [0.5, 0.95, 0.95, 0.95], "bc": [0.95, 0.5, 0.95, 0.95, 0.95]},
     )
+    hold = "steps to hold (accuracy >= 90% at 3 evaluations running)"
     assert C.crossing_dqn_settles_sooner(c, CFG).text == (
-        "steps to settle: DQN 1,000 [1,000, 1,000], BC 4,000 [4,000, 4,000]; "
-        "P(DQN sooner) = 1.00 [1.00, 1.00]"
+        f"{hold}: DQN 3,000 [3,000, 3,000], BC 4,000 [4,000, 4,000]; "
+        "P(DQN sooner) = 1.00 [1.00, 1.00]; old, from the budget's end: steps to settle: "
+        "DQN 1,000 [1,000, 1,000], BC 4,000 [4,000, 4,000]; P(DQN sooner) = 1.00 [1.00, 1.00] "
+        "-> holds"
     )
     assert C.crossing_dqn_beats_scratch(c, CFG).text == (
-        "steps to settle: DQN base 1,000 [1,000, 1,000], scratch 10,000 [10,000, 10,000]; "
-        "P(DQN sooner) = 1.00 [1.00, 1.00]"
+        f"{hold}: DQN base 3,000 [3,000, 3,000], scratch 10,000 [10,000, 10,000]; "
+        "P(DQN sooner) = 1.00 [1.00, 1.00]; old, from the budget's end: steps to settle: "
+        "DQN base 1,000 [1,000, 1,000], scratch 10,000 [10,000, 10,000]; "
+        "P(DQN sooner) = 1.00 [1.00, 1.00] -> holds"
     )
     assert C.crossing_bc_learns_faster(c, CFG).text == (
         "episodes to 90%: BC 50 [50, 50], DQN 600 [600, 600]; P(BC faster) = 1.00 [1.00, 1.00]"
@@ -665,3 +678,39 @@ def test_the_intervention_verdicts_are_read_with_the_dose_studies(tmp_path) -> N
     )
     assert d == C.DoseResults(None, None, None, "holds only for the value part")
     assert C.DoseResults.load(tmp_path / "g", tmp_path / "c") == C.DoseResults()
+
+
+def test_steps_to_hold_is_a_stopping_time_and_decides_where_the_old_settle_differs() -> None:
+    """Rule 1 for the reproduction: the event needs 3 evaluations running at the bar and is
+    never changed by cutting the curve later; a DQN curve that held early and dips at the
+    last evaluation has no old "settle" but holds sooner, so the verdicts part."""
+
+    def event(acc: list[float]) -> int | None:
+        one = {"dqn": [None], "bc": [None], "scratch": [None]}
+        return crossing(one, curves={"dqn": acc}).hold_events("dqn", CFG)[0]
+
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        acc = rng.choice([0.5, 0.95], size=11, p=[0.3, 0.7]).tolist()
+        whole = event(acc)
+        for cut in range(2, 12):
+            part = event(acc[:cut])
+            if part is not None:  # an event the cut curve had is the whole curve's
+                assert part == whole
+            if whole is not None and whole < cut * 1000:
+                assert part == whole
+    dips = [0.5, 0.95, 0.95, 0.95, 0.95, 0.95, 0.95, 0.95, 0.95, 0.95, 0.5]
+    late = [0.5] * 7 + [0.95] * 4
+    c = crossing(
+        {"dqn": [None] * 5, "bc": [7000] * 5, "scratch": [None] * 5},
+        curves={"dqn": dips, "bc": late, "scratch": [0.5] * 11},
+    )
+    assert c.held("dqn", CFG).tolist() == [3000.0] * 5
+    assert c.held("bc", CFG).tolist() == [9000.0] * 5
+    m = C.crossing_dqn_settles_sooner(c, CFG)
+    assert m.verdict == C.HOLDS and m.text.endswith("-> does not hold")
+    assert C.crossing_total_time(c, CFG) == (
+        'Beside "starting from the trained DQN helps" (docs/statistics.md, rule 7): total time '
+        "to hold (the base's 100,000 training steps counted): DQN base 103,000, scratch beyond "
+        "its 10,000 steps, which end before that: cannot tell.\n"
+    )

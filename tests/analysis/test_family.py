@@ -12,10 +12,22 @@ from intersection_adapt.analysis.claims import FAILS, HOLDS
 from intersection_adapt.records.curves import CurvePoint, to_csv
 
 
-def _run(root: Path, flags: str, gap: float, regime: str, seed: int, base: str, auc: float):
+def _run(
+    root: Path,
+    flags: str,
+    gap: float,
+    regime: str,
+    seed: int,
+    base: str,
+    auc: float,
+    curve: list[float] | None = None,
+    settle: int | None = None,
+):
+    """One run's record; its curve ``curve`` (one point per 500 steps) or ``auc`` throughout."""
     folder = root / flags / f"gap{gap:g}" / regime / f"seed{seed}" / base
     folder.mkdir(parents=True)
-    points = [CurvePoint(s, s // 10, 0.0, auc, 0.0, 0.0, 0.0, 0.0) for s in (0, 500, 1000)]
+    curve = curve or [auc] * 3
+    points = [CurvePoint(500 * i, 50 * i, 0.0, a, 0.0, 0.0, 0.0, 0.0) for i, a in enumerate(curve)]
     (folder / "curve.csv").write_text(to_csv(points))
     transfer = {
         "auc": auc,
@@ -24,12 +36,15 @@ def _run(root: Path, flags: str, gap: float, regime: str, seed: int, base: str, 
         "final_accuracy": auc,
         "forgetting": None if base == "scratch" else 0.01,
         "steps_to_reach": 500 if auc > 0.9 else None,
-        "steps_to_settle": None,
+        "steps_to_settle": settle,
         "training_outcomes": {"safe": 5, "unsafe": 1, "collision": 3, "frozen": 0},
     }
     record = {
         "commit": "a" * 40,
-        "settings": {"observation": {"flags": flags}},
+        "settings": {
+            "observation": {"flags": flags},
+            "evaluation": {"settle_lower_bound": 0.85, "curve_episodes": 200},
+        },
         "gap_px": gap,
         "regime": regime,
         "seed": seed,
@@ -83,3 +98,31 @@ def test_tables_and_figure(study, tmp_path) -> None:
     assert "| paper, 120 px | dqn | policy | 6 |" in ablation
     family.curves_figure(f, tmp_path / "fig.png")
     assert (tmp_path / "fig.png").stat().st_size > 0
+
+
+def test_the_dqn_base_holds_sooner_by_the_stopping_time_with_the_old_settle_beside(
+    tmp_path,
+) -> None:
+    """Rule 1 for family v1: DQN's bound holds for 3 evaluations from 1,000 steps, then its
+    last evaluation dips (no old settle); BC settles at the budget's last point. By the old
+    reading BC settles sooner; by steps to hold DQN is sooner, and the row shows both."""
+    dips = [0.5, 0.6, 0.97, 0.97, 0.97, 0.97, 0.5]  # the bound of 0.97 over 200: 0.936
+    late = [0.5, 0.5, 0.5, 0.5, 0.97, 0.97, 0.97]
+    for seed in range(5):
+        _run(tmp_path, "paper", 120.0, "policy+expert", seed, "dqn", 0.8, dips)
+        _run(tmp_path, "paper", 120.0, "policy+expert", seed, "bc", 0.6, late, settle=2000)
+        _run(tmp_path, "paper", 120.0, "policy+expert", seed, "scratch", 0.2)
+    f = family.load_family(tmp_path)
+    assert [
+        r.transfer["steps_to_hold"] for r in f.cell("paper", 120.0, "policy+expert", "dqn")
+    ] == [2000] * 5
+    assert f.cell("paper", 120.0, "policy+expert", "bc")[0].transfer["steps_to_hold"] == 3000
+    assert (
+        family.load_family(tmp_path, hold_evaluations=5).runs[0].transfer["steps_to_hold"] is None
+    )
+    rows = {(c, w): (m, v) for c, w, m, v in family.claims_rows(f, ReportConfig(resamples=200))}
+    text, verdict = rows[(family.CLAIMS[4][0], "paper, 80 -> 120 px")]
+    assert verdict == HOLDS
+    assert text.startswith("steps to hold: dqn 5/5 (median 2k), bc 5/5 (median 3k)")
+    assert "; old, from the budget's end: steps to settle: dqn 0/5, bc 5/5 (median 2k)" in text
+    assert text.endswith("-> does not hold")

@@ -31,10 +31,14 @@ README_START, README_END = "<!-- claims:start -->", "<!-- claims:end -->"
 ADAPT_DIGITS = dict(zip(ADAPT_COLUMNS, (0, 0, 0, 3, 3, 1), strict=True))
 
 
-def claims_table(measured: list[tuple[Claim, Measurement]]) -> str:
-    """The headline table: one row per claim."""
+def claims_table(measured: list[tuple[Claim, Measurement]], brief: bool = False) -> str:
+    """The headline table: one row per claim (``brief``: the README's, an old reading named
+    by its verdict only; REPORT.md gives it in full)."""
     rows = ["| claim | the paper's evidence | our measurement | verdict |", "|---|---|---|---|"]
-    rows += [f"| {c.words} | {c.evidence} | {m.text} | **{m.phrase}** |" for c, m in measured]
+    rows += [
+        f"| {c.words} | {c.evidence} | {(m.brief if brief else None) or m.text} | **{m.phrase}** |"
+        for c, m in measured
+    ]
     return "\n".join(rows) + "\n"
 
 
@@ -256,7 +260,7 @@ def render(
         claims_table(measured.claims),
         "## The crossing, in numbers\n",
         crossing_tables(measured.crossing, inputs),
-        crossing_total_time(inputs.crossing),
+        crossing_total_time(inputs.crossing, request.config),
         *(f"![{name}]({rel}/{name})\n" for name in figures["crossing"]),
         "The grid's tables and figures are in `results/grid/` (see docs/grid.md).\n",
         *dose_section(request, inputs, figures["dose"], rel),
@@ -362,4 +366,5 @@ def replace_between(text: str, start: str, end: str, body: str) -> str:
 
 def readme_with_claims(readme: str, measured: Measured) -> str:
     """The README with its claims table replaced."""
-    return replace_between(readme, README_START, README_END, claims_table(measured.claims))
+    table = claims_table(measured.claims, brief=True)
+    return replace_between(readme, README_START, README_END, table)

@@ -202,6 +202,8 @@ def test_the_report_builds_from_the_shipped_results_and_equals_the_shipped_files
         crossing_dose=results / "crossing-dose",
         grid_interventions=results / "grid-interventions",
         power=results / "family",
+        # a report shipped with --allow-mixed says so in its header, which must come out equal
+        allow_mixed="**Mixed provenance**" in (results / "REPORT.md").read_text(),
     )
     measured = build_report(request)
     assert len(measured) == 16

@@ -160,7 +160,10 @@ def test_a_runs_q_error_is_read_in_its_own_inputs(tmp_path) -> None:
     from intersection_adapt.world.observation import standardise
 
     std = tmp_path / "std.toml"
-    std.write_text(f'extends = "{SMOKE}"\n[observation]\nstandardise = "input-stats/family.json"\n')
+    std.write_text(
+        f'extends = "{SMOKE}"\n[observation]\nflags = "paper"\n'
+        'standardise = "input-stats/family.json"\n'
+    )
     scenario = load_scenario(std).with_flags("paper")
     tables, _ = ln.build_truth(load_scenario(SMOKE), ["paper"], SMALL_TRUTH)
     path = ln.truth_path(tmp_path, 80.0, "paper")

@@ -84,11 +84,12 @@ def test_a_standardise_file_without_the_mode_is_one_line() -> None:
 
     from intersection_adapt.errors import ScenarioError
 
-    bad = dataclasses.replace(
-        _standardised("paper"),
-        observation=dataclasses.replace(_standardised("paper").observation, flags="oracle"),
-    )
+    good = _standardised("paper").observation
+    # the scenario refuses the pair when it is built (the loader names the file in one line)
+    with pytest.raises(ValueError, match="holds no input statistics for mode oracle"):
+        dataclasses.replace(good, flags="oracle")
+    # and the reader of the file still refuses a mode it lacks, if one reaches it
     with pytest.raises(ScenarioError, match="no input statistics for mode oracle"):
-        observation.input_stats(bad)
+        observation._stats(good.standardise, "oracle", 16)
     with pytest.raises(ValueError, match=r"no file scenarios/missing\.json"):
-        dataclasses.replace(bad.observation, standardise="missing.json")
+        dataclasses.replace(good, standardise="missing.json")

@@ -197,16 +197,24 @@ def with_old(new: Measurement, old: Measurement) -> Measurement:
     return Measurement(text, new.verdict, new.reason, brief)
 
 
+def sooner_to_hold(
+    c: CrossingResults, cfg: ReportConfig, a: tuple[str, str], b: tuple[str, str], better: str
+) -> Measurement:
+    """P(kind ``a`` holds in fewer steps than kind ``b``), each a (name, kind), by
+    ``fewer_is_better`` on steps to hold, with the old reading (steps to settle) beside it."""
+    held = [(name, c.held(kind, cfg)) for name, kind in (a, b)]
+    new = fewer_is_better(hold_what(cfg), *held, iqm, 0, better, cfg)
+    settled = [(name, c.adapt(kind, "steps_to_settle")) for name, kind in (a, b)]
+    old = fewer_is_better("steps to settle", *settled, iqm, 0, better, cfg)
+    return with_old(new, old)
+
+
 def crossing_dqn_settles_sooner(c: CrossingResults, cfg: ReportConfig) -> Measurement:
     """Rule: P(the DQN base holds at >= 90% (steps to hold, docs/statistics.md rule 1) in fewer
     steps than the BC base), CI above 0.5 -> holds; a run that held from its first
     evaluations counts their steps, one that never held the budget. The old reading (steps to
     settle) beside it."""
-    dqn, bc = ("DQN", c.held(BaseKind.DQN, cfg)), ("BC", c.held(BaseKind.BC, cfg))
-    new = fewer_is_better(hold_what(cfg), dqn, bc, iqm, 0, "DQN sooner", cfg)
-    a, b = c.adapt(BaseKind.DQN, "steps_to_settle"), c.adapt(BaseKind.BC, "steps_to_settle")
-    old = fewer_is_better("steps to settle", ("DQN", a), ("BC", b), iqm, 0, "DQN sooner", cfg)
-    return with_old(new, old)
+    return sooner_to_hold(c, cfg, ("DQN", BaseKind.DQN), ("BC", BaseKind.BC), "DQN sooner")
 
 
 def crossing_bc_less_stable(c: CrossingResults, cfg: ReportConfig) -> Measurement:
@@ -221,14 +229,8 @@ def crossing_bc_less_stable(c: CrossingResults, cfg: ReportConfig) -> Measuremen
 def crossing_dqn_beats_scratch(c: CrossingResults, cfg: ReportConfig) -> Measurement:
     """Rule: P(the DQN base holds in fewer steps than a fresh network), CI above 0.5 ->
     holds (same counting as ``crossing_dqn_settles_sooner``, the old reading beside it)."""
-    names = ("DQN base", str(BaseKind.SCRATCH))
-    a, b = c.held(BaseKind.DQN, cfg), c.held(BaseKind.SCRATCH, cfg)
-    new = fewer_is_better(hold_what(cfg), (names[0], a), (names[1], b), iqm, 0, "DQN sooner", cfg)
-    a, b = c.adapt(BaseKind.DQN, "steps_to_settle"), c.adapt(BaseKind.SCRATCH, "steps_to_settle")
-    old = fewer_is_better(
-        "steps to settle", (names[0], a), (names[1], b), iqm, 0, "DQN sooner", cfg
-    )
-    return with_old(new, old)
+    scratch = (str(BaseKind.SCRATCH), BaseKind.SCRATCH)
+    return sooner_to_hold(c, cfg, ("DQN base", BaseKind.DQN), scratch, "DQN sooner")
 
 
 def crossing_total_time(c: CrossingResults, cfg: ReportConfig) -> str:

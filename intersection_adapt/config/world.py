@@ -157,8 +157,10 @@ class ObservationConfig(Checked):
     standardise: str = checked("", _stats_file)
 
     def check(self) -> None:
-        modes = stats_modes(self.standardise) if self.standardise else ()
-        if self.standardise and str(self.flags) not in modes:
+        if not self.standardise:
+            return
+        modes = stats_modes(self.standardise)
+        if str(self.flags) not in modes:
             raise ValueError(
                 f"standardise: scenarios/{self.standardise} holds no input statistics for mode "
                 f"{self.flags} (it has {', '.join(modes) or 'no mode'})"

@@ -345,3 +345,214 @@ def test_a_symmetric_value_ladder_is_read_for_each_sign(tmp_path, down, up, valu
     # the advantage ladder is flat: its verdict fails, so the cause follows the value's
     expected = {Verdict.HOLDS: Verdict.VALUE_PART, Verdict.FAILS: Verdict.FAILS}[value]
     assert res.verdict == expected
+
+
+def _result(ladder: str, cell: str, old_verdict=None, **kw) -> ivs.LadderResult:
+    fields = dict(
+        ladder=ladder,
+        cell=cell,
+        levels=[0.0, 10.0, 40.0],
+        mean_dose=[0.5, 12.25, 1234.5],
+        mean_cost=[0.1, 0.25, 0.5],
+        base_censored=0.25,
+        effect=(0.4, 0.1234, 0.75),
+        permutation_p=0.0012,
+        verdict=Verdict.HOLDS,
+        n_bases=4,
+        runs_per_level=12,
+        old_effect=(0.5, -0.02, 0.9),
+        old_verdict=old_verdict,
+    )
+    return ivs.LadderResult(**{**fields, **kw})
+
+
+def test_the_interventions_table_is_written_out_by_hand() -> None:
+    results = iv.InterventionResults(
+        [
+            _result("value", "a"),
+            _result("advantage", "a", Verdict.FAILS, verdict=Verdict.INCONCLUSIVE),
+            _result("value", "b", base_censored=1.0),
+        ],
+        {"a": (0.01, -0.2, 0.3), "b": (-0.5, -0.75, -0.25)},
+        Verdict.VALUE_PART,
+    )
+    expected = [
+        'Interventions on the Q error of `src` (rules: docs/dose.md, "Interventions").',
+        "",
+        "| cell | ladder | levels | mean dose per level | mean cost per level (share of the "
+        "budget) | effect per base over its own ladder [95% two-level] | old: effect over the "
+        "pooled dose range [95% BCa] | permutation p | verdict |",
+        "|---|---|---|---|---|---|---|---:|---|",
+        "| a | value | 0 / 10 / 40 | 0.5 / 12.2 / 1.23e+03 | 0.100 / 0.250 / 0.500 | "
+        "+0.400 [+0.123, +0.750] | +0.500 [-0.020, +0.900] | 0.0012 | **holds** |",
+        "| a | advantage | 0 / 10 / 40 | 0.5 / 12.2 / 1.23e+03 | 0.100 / 0.250 / 0.500 | "
+        "+0.400 [+0.123, +0.750] | +0.500 [-0.020, +0.900] | 0.0012 | **inconclusive** "
+        "(old: does not hold) |",
+        "| b | value | 0 / 10 / 40 | 0.5 / 12.2 / 1.23e+03 | 0.100 / 0.250 / 0.500 | "
+        "+0.400 [+0.123, +0.750] | +0.500 [-0.020, +0.900] | 0.0012 | **holds** |",
+        "",
+        "| cell | head reset minus base (share of the budget) [95% BCa] |",
+        "|---|---|",
+        "| a | +0.010 [-0.200, +0.300] |",
+        "| b | -0.500 [-0.750, -0.250] |",
+        "",
+        "4 bases, 12 retraining seeds per base and level per cell; the untouched bases' runs "
+        "that never settled: a 0.25, b 1.00.",
+        "",
+        f"**What the interventions say of the central claim: {Verdict.VALUE_PART}.**",
+        "",
+    ]
+    assert iv.to_markdown(results, "src") == "\n".join(expected)
+    empty = iv.to_markdown(iv.InterventionResults([], {}, Verdict.INCONCLUSIVE), "src")
+    assert empty.endswith(
+        "|---|---|\n\n**What the interventions say of the central claim: inconclusive.**\n"
+    )
+
+
+def test_the_interventions_figure_draws_each_bases_ladder_and_the_means(monkeypatch) -> None:
+    """Read back before saving: one panel per ladder of the cell asked for (not the other's),
+    each base's mean cost per level against its dose as a thin line, the level means in
+    black, the axes labelled and bounded as given."""
+    saved = []
+    monkeypatch.setattr(iv, "save_figure", lambda fig, path: saved.append((fig, path)))
+    runs = [
+        iv.Run(cell, base, ladder, level, value, adv, cost, False)
+        for cell in ("c1", "c2")
+        for base, shift in (("b0", 0.0), ("b1", 0.1))
+        for ladder, level, value, adv, cost in (
+            ("base", 0.0, 1.0, 0.5, 0.2 + shift),
+            ("value", 10.0, 3.0, 0.5, 0.4 + shift),
+            ("advantage", 5.0, 1.0, 2.5, 0.3 + shift),
+            ("shrink", 0.5, 1.0, 0.5, 0.6 + shift),
+        )
+    ]
+    mine = [
+        _result("value", "c2", levels=[0.0, 10.0], mean_dose=[1.0, 3.0], mean_cost=[0.25, 0.45]),
+        _result("advantage", "c2", verdict=Verdict.FAILS, mean_dose=[0.5, 2.5], mean_cost=[0, 1]),
+        _result("shrink", "c2", verdict=Verdict.INCONCLUSIVE, mean_dose=[0, 0.5], mean_cost=[1, 0]),
+    ]
+    other = _result("value", "c1", mean_dose=[9.0, 9.0], mean_cost=[0.9, 0.9])
+    results = iv.InterventionResults([other, *mine], {}, Verdict.HOLDS)
+    iv.figure(results, runs, "c2", 2.0, "out.png")
+    ((fig, path),) = saved
+    assert path == "out.png" and tuple(fig.get_size_inches()) == (12.0, 3.6)
+    assert len(fig.axes) == 3
+    titles = [ax.get_title() for ax in fig.axes]
+    assert titles == [
+        "c2, value: holds",
+        "c2, advantage: does not hold",
+        "c2, shrink: inconclusive",
+    ]
+    assert [ax.get_xlabel() for ax in fig.axes] == [
+        "RMS value error (source task)",
+        "RMS advantage error (source task)",
+        "shrink: 1 - lambda",
+    ]
+    for ax, res in zip(fig.axes, mine, strict=True):
+        assert ax.title.get_fontsize() == 9 and ax.xaxis.label.get_fontsize() == 8
+        assert ax.get_ylim() == (-0.02, 1.02)
+        assert ax.xaxis.get_gridlines()[0].get_visible()
+        assert ax.xaxis.get_gridlines()[0].get_alpha() == 0.3
+        *bases, mean = ax.get_lines()
+        assert len(bases) == 2  # b0 and b1, their curves halved by the budget of 2
+        for line in bases:
+            assert (line.get_linestyle(), line.get_marker()) == ("-", "o")
+            assert (line.get_linewidth(), line.get_markersize(), line.get_alpha()) == (
+                0.8,
+                2.5,
+                0.5,
+            )
+        assert (mean.get_linestyle(), mean.get_marker(), mean.get_color()) == ("-", "s", "black")
+        assert (mean.get_linewidth(), mean.get_markersize(), mean.get_label()) == (1.8, 4, "mean")
+        np.testing.assert_allclose(mean.get_xdata(), res.mean_dose)
+        np.testing.assert_allclose(mean.get_ydata(), res.mean_cost)
+    value_b1 = fig.axes[0].get_lines()[1]
+    np.testing.assert_allclose(value_b1.get_xdata(), [1.0, 3.0])
+    np.testing.assert_allclose(value_b1.get_ydata(), [0.15, 0.25])
+    shrink_b0 = fig.axes[2].get_lines()[0]
+    np.testing.assert_allclose(shrink_b0.get_xdata(), [0.0, 0.5])  # lambda 1 then 0.5
+    first = fig.axes[0]
+    assert first.get_ylabel() == "adaptation cost (share of the budget)"
+    assert first.yaxis.label.get_fontsize() == 8 and fig.axes[1].get_ylabel() == ""
+    legend = first.get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["mean"]
+    assert legend.get_texts()[0].get_fontsize() == 7 and fig.axes[1].get_legend() is None
+    iv.pyplot().close(fig)
+
+
+def test_a_shrunk_runs_dose_is_one_minus_lambda_and_other_runs_have_none() -> None:
+    shrunk = iv.Run("c", "b", "shrink", 0.8, 1.0, 2.0, 0.5, False)
+    assert shrunk.dose(Ladder.SHRINK) == pytest.approx(0.2)
+    assert iv.Run("c", "b", "base", 0.0, 1.0, 2.0, 0.5, False).dose(Ladder.SHRINK) == 0.0
+    assert (shrunk.dose(Ladder.VALUE), shrunk.dose(Ladder.ADVANTAGE)) == (1.0, 2.0)
+
+
+def test_a_value_ladder_splits_by_sign_only_when_it_shifts_both_ways() -> None:
+    def run(ladder, level):
+        return iv.Run("c", "b", ladder, level, 0.0, 0.0, 0.5, False)
+
+    small = [run("base", 0.0), run("value", 0.5), run("value", 1.0)]
+    assert iv._signed(small, "c") == [("c", small)]
+    both = [run("base", 0.0), run("value", -0.5), run("value", 0.5)]
+    (down_label, down), (up_label, up) = iv._signed(both, "c")
+    assert (down_label, up_label) == ("c, -c", "c, +c")
+    assert [(r.ladder, r.level) for r in down] == [("base", 0.0), ("value", 0.5)]
+    assert [(r.ladder, r.level) for r in up] == [("base", 0.0), ("value", 0.5)]
+
+
+def test_a_grid_run_without_episodes_to_settle_is_censored(tmp_path) -> None:
+    _write_study(tmp_path, 0.0)
+    rows = (tmp_path / "runs.csv").read_text().splitlines()
+    head, first, *rest = rows
+    cells = first.split(",")
+    cells[3] = ""  # never settled
+    (tmp_path / "runs.csv").write_text("\n".join([head, ",".join(cells), *rest]))
+    runs, budget = iv.grid_runs(tmp_path)
+    assert budget == BUDGET and runs[0].censored and not any(r.censored for r in runs[1:])
+
+
+def test_the_shrink_ladders_dose_response_runs_from_the_untouched_base(tmp_path) -> None:
+    _write_study(tmp_path, 0.0)
+    runs, budget = iv.grid_runs(tmp_path)
+    doses, _ = iv.dose_response(runs, "policy+expert", Ladder.SHRINK, budget)["0"]
+    assert doses == pytest.approx([0.0, 0.2, 0.5])  # lambda 1, 0.8, 0.5
+
+
+def test_every_judge_asks_for_its_documented_resamples(tmp_path, monkeypatch) -> None:
+    """2,000 resamples unless told, for every ladder and every head-reset contrast."""
+    asked = []
+    real_ladder, real_contrast = iv.analyse_ladder, iv.contrast_ci
+
+    def ladder(*args, resamples, **kwargs):
+        asked.append(("ladder", resamples))
+        return real_ladder(*args, resamples=30, **kwargs)
+
+    def contrast(*args, resamples, **kwargs):
+        asked.append(("contrast", resamples))
+        return real_contrast(*args, resamples=30, **kwargs)
+
+    monkeypatch.setattr(iv, "analyse_ladder", ladder)
+    monkeypatch.setattr(iv, "contrast_ci", contrast)
+    _write_study(tmp_path, 0.0)
+    iv.grid_interventions(tmp_path)
+    assert set(asked) == {("ladder", 2000), ("contrast", 2000)}
+    asked.clear()
+    runs, budget = iv.grid_runs(tmp_path)
+    iv.judge(runs, budget)
+    assert set(asked) == {("ladder", 2000), ("contrast", 2000)}
+    asked.clear()
+    iv.judge(runs, budget, 77)
+    assert set(asked) == {("ladder", 77), ("contrast", 77)}
+    asked.clear()
+    crossing = tmp_path / "crossing"
+    _write_crossing_study(crossing, 0.0)
+    iv.crossing_interventions(crossing)
+    assert set(asked) == {("ladder", 2000), ("contrast", 2000)}
+
+
+def test_the_summary_reads_a_grid_folder_unless_told_and_names_its_folder(tmp_path) -> None:
+    _write_study(tmp_path, 0.3)
+    record, table = iv.summarise(tmp_path, 30)
+    assert table.startswith(f"Interventions on the Q error of `{tmp_path}`")
+    assert record["results"]["verdict"] == Verdict.ACTION_GAP
+    assert (tmp_path / "interventions_policy+expert.png").exists()

@@ -544,3 +544,205 @@ def test_claims_of_an_undecidable_design_say_so_whatever_the_runs_show(tmp_path:
     assert "p = 0.00794" in judged.measured and "(cannot decide at this design)" in judged.measured
     alone = power.with_bases_as_units([claim], RULES)[0]  # a family of one: 0.0079 < 0.05
     assert alone.verdict == Verdict.HOLDS
+
+
+CELL2 = ("none", 80.0, 160.0)
+HOLDING = (0.5, *([0.95] * 10))  # held for the 10 evaluations of 100k steps, ending at 100k
+
+
+def _two_cells(root: Path) -> list:
+    """Two cells of 5 bases x 4 seeds a kind: in ``paper`` DQN holds and BC never does, in
+    ``none`` the reverse; BC's runs and scratch's differ in AUC there (0.6 against 0.5)."""
+    _cell(root / "p", {"accuracies": HOLDING}, {"accuracies": (0.5,) * 11}, {})
+    _cell(
+        root / "n",
+        {"accuracies": (0.5,) * 11, "cell": CELL2},
+        {"accuracies": HOLDING, "cell": CELL2, "auc": 0.6},
+        {"cell": CELL2, "auc": 0.5},
+    )
+    return power_runs.load_power(root)
+
+
+def test_every_cell_is_judged_by_its_own_runs(tmp_path: Path) -> None:
+    """Claims 2-4 of each cell read that cell's runs only, kind by kind, in a family of six:
+    5 bases against 5 can reach Holm's first threshold there (2/252 < 0.05/6)."""
+    judged = power.judge(_two_cells(tmp_path), [], CFG, RULES)
+    assert [(j.claim, j.where) for j in judged] == [
+        (power.SETTLES, "none, 80 -> 160 px"),
+        (power.STABLE, "none, 80 -> 160 px"),
+        (power.BEATS, "none, 80 -> 160 px"),
+        (power.SETTLES, "paper, 80 -> 160 px"),
+        (power.STABLE, "paper, 80 -> 160 px"),
+        (power.BEATS, "paper, 80 -> 160 px"),
+    ]
+    settles_none, stable_none, beats_none, settles_paper, stable_paper, _ = judged
+    assert (settles_none.verdict, settles_none.old) == (Verdict.FAILS, Verdict.INCONCLUSIVE)
+    assert (settles_paper.verdict, settles_paper.old) == (Verdict.HOLDS, Verdict.INCONCLUSIVE)
+    assert "median steps to hold: dqn beyond [beyond, beyond] (0/20), bc 100k" in (
+        settles_none.measured
+    )
+    assert "p = 0.00794, Holm's threshold 0.00833" in settles_none.measured
+    assert "p = 0.00794, Holm's threshold 0.01," in settles_paper.measured
+    assert stable_none.measured.startswith("runs exposed after reaching 90%: bc 20, dqn 0 (too")
+    assert stable_paper.measured.startswith("runs exposed after reaching 90%: bc 0, dqn 20 (too")
+    assert (stable_none.claim, stable_none.old) == (power.STABLE, Verdict.INCONCLUSIVE)
+    assert ", bc vs scratch 4.24e-10;" in beats_none.measured  # the cell's BC runs are read
+    assert beats_none.measured.startswith("AUC dqn - scratch 0.00 [0.00, 0.00]")
+
+
+def test_a_verdict_without_an_old_reading_is_bold_alone() -> None:
+    assert power.Judged("c", "w", "m", Verdict.HOLDS).verdict_text() == "**holds**"
+
+
+def test_a_median_reads_in_thousands_with_every_bound() -> None:
+    km = power.kaplan_meier(power.Times.of([1500] * 10 + [3400] * 6 + [6000] * 4, [9000] * 20))
+    assert power.km_text(km) == "2k [2k, 3k] (20/20)"  # 1.5k rounds to even; the bound 3.4k
+    assert power.km_text(km, 1, "") == "1,500 [1,500, 3,400] (20/20)"
+
+
+def test_claim_2_needs_the_shares_whole_ci_beyond_zero(tmp_path: Path) -> None:
+    """DQN holds in every run; BC in every run of 3 bases and in none of 2. The log-rank
+    says DQN sooner, but drawing only BC's holding bases makes the share's difference 0, so
+    its CI's low end is 0: inconclusive, not "holds". The mirror (BC the one that holds
+    everywhere) is inconclusive, not "does not hold"."""
+    for i in range(5):
+        for r in range(4):
+            s = i * 4 + r
+            partial = HOLDING if i < 3 else (0.5,) * 11
+            _run(tmp_path / "a", f"x/dqn/{s}", "dqn", s, base=f"d{i}", accuracies=HOLDING)
+            _run(tmp_path / "a", f"x/bc/{s}", "bc", s, base=f"b{i}", accuracies=partial)
+            _run(tmp_path / "m", f"x/dqn/{s}", "dqn", s, base=f"d{i}", accuracies=partial)
+            _run(tmp_path / "m", f"x/bc/{s}", "bc", s, base=f"b{i}", accuracies=HOLDING)
+    got = power.settles_sooner(power_runs.load_power(tmp_path / "a"), CELL, CFG, RULES)
+    assert got.verdict == Verdict.INCONCLUSIVE
+    assert "share held dqn - bc 0.40 [0.00, " in got.measured
+    mirror = power.settles_sooner(power_runs.load_power(tmp_path / "m"), CELL, CFG, RULES)
+    assert mirror.verdict == Verdict.INCONCLUSIVE and "dqn - bc -0.40 [" in mirror.measured
+    assert mirror.measured.split("share held dqn - bc -0.40 [")[1].startswith("-")
+    assert "0.00]" in mirror.measured.split("; old")[0]
+
+
+def test_stability_with_exactly_the_runs_it_needs_is_judged(tmp_path: Path) -> None:
+    """5 BC runs exposed (one base of 5 seeds), the rule's minimum: judged, not "too few";
+    the base-level statistic is BC's mean relapse rate minus DQN's (0.5 - 0)."""
+    _cell(tmp_path, {"reach": 0, "accuracies": (0.95,) * 3}, {}, {})
+    _cell(tmp_path / "bc", {}, {"reach": 0, "accuracies": (0.95, 0.5, 0.95)}, {}, bases=1, seeds=5)
+    runs = [r for r in power_runs.load_power(tmp_path) if r.kind != BaseKind.SCRATCH]
+    got = power.less_stable(runs, CELL, CFG, RULES)
+    assert "(too few)" not in got.measured and got.measured.startswith(
+        "relapses per evaluation after first reaching 90%: bc 0.500 (5 runs), dqn 0.000 (20)"
+    )
+    assert "old: relapses per run that reached 90%: bc 1.00 (5 runs), dqn 0.00 (20)" in got.measured
+    assert (got.claim, got.where, got.verdict, got.old) == (
+        power.STABLE,
+        "paper, 80 -> 160 px",
+        Verdict.HOLDS,
+        Verdict.HOLDS,
+    )
+    bc_groups, dqn_groups, difference, ci = got.test
+    assert (len(bc_groups), len(dqn_groups)) == (1, 5) and ci == (0.5, 0.5, 0.5)
+    bc_runs = [r for g in bc_groups for r in g]
+    dqn_runs = [r for g in dqn_groups for r in g]
+    assert difference(bc_runs, dqn_runs) == pytest.approx(0.5)
+    assert difference(dqn_runs, bc_runs) == pytest.approx(-0.5)
+
+
+def test_claim_4_says_each_event_and_counts_the_bases_training(tmp_path: Path) -> None:
+    """DQN AUC 0.7 against scratch 0.5, every run holding from 100k (the base trained 50,000
+    steps first): the text gives both events' log-rank ps for DQN and BC against scratch,
+    the old one labelled, then the total time; the base-level statistic is DQN's mean AUC
+    minus scratch's."""
+    held = {"accuracies": HOLDING}
+    _cell(tmp_path, {"auc": 0.7, **held}, {**held}, {"auc": 0.5, **held})
+    got = power.beats_scratch(power_runs.load_power(tmp_path), CELL, CFG)
+    assert got.measured == (
+        "AUC dqn - scratch 0.20 [0.20, 0.20]; log-rank p of steps to hold: dqn vs scratch 1, "
+        "bc vs scratch 1; old, log-rank p of steps to settle: dqn vs scratch 1, bc vs scratch 1; "
+        "total time to hold (the base's 50,000 training steps counted): DQN base 150,000, "
+        "scratch 100,000: scratch sooner"
+    )
+    assert (got.claim, got.where, got.verdict, got.old) == (
+        power.BEATS,
+        "paper, 80 -> 160 px",
+        Verdict.HOLDS,
+        Verdict.HOLDS,
+    )
+    dqn_groups, scratch_groups, difference, ci = got.test
+    assert (len(dqn_groups), len(scratch_groups)) == (5, 20)
+    assert ci == pytest.approx((0.2, 0.2, 0.2))
+    dqn_runs = [r for g in dqn_groups for r in g]
+    scratch_runs = [r for g in scratch_groups for r in g]
+    assert difference(dqn_runs, scratch_runs) == pytest.approx(0.2)
+
+
+def test_claim_1_needs_both_kinds_and_fails_at_equal_medians() -> None:
+    assert power.learns_far_faster(_bases([], [40_000] * 5), "paper", 80.0, RULES) is None
+    assert power.learns_far_faster(_bases([2400] * 5, []), "paper", 80.0, RULES) is None
+    equal = power.learns_far_faster(
+        _bases([40_000] * 5, [40_000] * 5, (90_000,) * 2), "paper", 80.0, RULES
+    )
+    assert equal.verdict == Verdict.FAILS and equal.claim == power.FAST
+    assert equal.measured == (
+        "median episodes to 90%: bc 40,000 [40,000, beyond] (5/5), dqn 40,000 [40,000, beyond] "
+        "(5/5); log-rank p = 1"
+    )
+
+
+def test_claim_1_is_judged_per_mode_and_source_by_the_rules_given() -> None:
+    """Two modes of bases: each judged on its own; a stricter ``far`` turns a holds into
+    inconclusive (2,400 is below 40,000 / 10 but not below 40,000 / 20)."""
+    bases = _bases([2400] * 5, [40_000] * 5, (90_000,) * 2)
+    bases += [dataclasses.replace(b, flags="none", episodes_to_reach=None) for b in bases]
+    judged = power.judge([], bases, CFG, RULES)
+    assert [(j.where, j.verdict) for j in judged] == [
+        ("none, 80 px (bases)", Verdict.INCONCLUSIVE),
+        ("paper, 80 px (bases)", Verdict.HOLDS),
+    ]
+    strict = power.judge([], bases, CFG, dataclasses.replace(RULES, far=20.0))
+    assert strict[1].verdict == Verdict.INCONCLUSIVE
+
+
+def test_rule_2_reads_every_claim_after_one_without_a_test_by_the_rules_design() -> None:
+    """A claim without a test first (kept as it is), then two with tests: both judged, each
+    text with the design's smallest p (random splits: at least 1 / (1 + draws)), and the
+    detectable effect from the CI's width at Holm's first threshold and the rules' power."""
+
+    def mean_difference(x, y):
+        return float(np.mean(x) - np.mean(y))
+
+    good = [[0.9] * 2] * 4, [[0.1] * 2] * 4
+    plain = power.Judged("none", "x", "nothing to test", Verdict.INCONCLUSIVE)
+    holds = power.Judged(
+        "a", "x", "m", Verdict.HOLDS, None, (*good, mean_difference, (0.8, 0.6, 1.0))
+    )
+    flat = power.Judged(
+        "b", "x", "m", Verdict.INCONCLUSIVE, None, (*good, mean_difference, (0.8, 0.8, 0.8))
+    )
+    design = clustered.Permutation(max_exact=10, draws=9, seed=1)
+    rules = dataclasses.replace(RULES, permutation=design, power=0.9)
+    out = power.with_bases_as_units([plain, holds, flat], rules)
+    assert out[0] == plain and len(out) == 3
+    p = clustered.permutation_p(*good, mean_difference, design)
+    assert p * 10 == pytest.approx(round(p * 10)) and f"p = {p:.3g}," in out[1].measured
+    se = 0.4 / (2 * 1.959963984540054)
+    effect = clustered.detectable(se, 0.05 / 3, 0.9)
+    assert f"smallest attainable p 0.1, detectable effect {effect:.3g}" in out[1].measured
+    assert out[2].measured.endswith(
+        "detectable effect undefined (no spread) (cannot decide at this design)"
+    )
+    alone = power.with_bases_as_units([holds], RULES)[0]
+    effect_alone = clustered.detectable(se, 0.05, 0.8)
+    assert f"detectable effect {effect_alone:.3g}" in alone.measured
+    assert alone.verdict == Verdict.HOLDS and alone.measured.endswith(f"{effect_alone:.3g}")
+
+
+def test_an_inconclusive_claim_rejected_by_holm_gives_no_reason() -> None:
+    def mean_difference(x, y):
+        return float(np.mean(x) - np.mean(y))
+
+    good = [[0.9] * 2] * 4, [[0.1] * 2] * 4
+    claim = power.Judged(
+        "a", "x", "m", Verdict.INCONCLUSIVE, None, (*good, mean_difference, (0.8, -0.1, 1.0))
+    )
+    (out,) = power.with_bases_as_units([claim], RULES)
+    assert out.verdict == Verdict.INCONCLUSIVE and out.measured.endswith(")") is False

@@ -128,3 +128,55 @@ def test_total_time_counts_the_bases_training_and_says_when_it_cannot_tell() -> 
     assert total_time_text(100, never, short, "hold").endswith(
         "DQN base beyond its data: cannot tell"
     )
+
+
+def test_the_pointwise_ci_is_scipys_log_log_band_at_the_asked_level() -> None:
+    """The band is scipy's ``log-log`` one at ``level`` (not its default 0.95 or its linear
+    band); where it is undefined (the curve at 0) the upper bound reads 1 and the lower 0."""
+    from scipy import stats
+
+    t = Times.of([10, 20, 30, 40], [100] * 4)
+    km = kaplan_meier(t, 0.8)
+    with pytest.warns(RuntimeWarning):
+        ci = stats.ecdf(t.censored_data()).sf.confidence_interval(0.8, method="log-log")
+    np.testing.assert_allclose(km.low[:3], ci.low.probabilities[:3], rtol=1e-12)
+    np.testing.assert_allclose(km.high[:3], ci.high.probabilities[:3], rtol=1e-12)
+    assert np.isnan(ci.high.probabilities[3]) and (km.low[3], km.high[3]) == (0.0, 1.0)
+    assert km.median == 20  # the survival reaches exactly one half at 20: at most one half
+
+
+def test_without_an_event_the_curve_is_one_point_at_the_longest_run() -> None:
+    never = kaplan_meier(Times.of([None] * 3, [500, 900, 700]))
+    assert never.steps.tolist() == [900.0]
+    assert (never.survival.tolist(), never.low.tolist(), never.high.tolist()) == ([1.0],) * 3
+    assert (never.median_low, never.median_high, never.runs) == (None, None, 3)
+
+
+def test_the_bootstrap_ci_is_the_percentiles_of_its_two_level_means() -> None:
+    """At level 0.5 the CI is the 25th and 75th percentiles of ``two_level_means`` under the
+    same draws, 2,000 of them unless asked otherwise."""
+    groups = [np.array([0.0, 3.0]), np.array([5.0, 9.0, 1.0]), np.array([7.0])]
+    mean, low, high = two_level_bootstrap(groups, np.random.default_rng(4), level=0.5)
+    boots = two_level_means(groups, np.random.default_rng(4), 2000)
+    assert mean == pytest.approx(25.0 / 6)
+    assert (low, high) == (np.quantile(boots, 0.25), np.quantile(boots, 0.75))
+
+
+def test_the_errors_say_exactly_what_is_wrong() -> None:
+    with pytest.raises(ValueError, match=r"^one budget per run$"):
+        Times.of([1, 2], [5])
+    with pytest.raises(ValueError, match=r"^every group needs at least one run$"):
+        two_level_means([np.zeros(0)], np.random.default_rng(0), 10)
+    with pytest.raises(ValueError, match=r"^every run needs values of one shape$"):
+        two_level_means([np.zeros((1, 2)), np.zeros((1, 3))], np.random.default_rng(0), 10)
+
+
+def test_a_scratch_budget_that_ends_at_the_bases_total_still_says_the_base_is_sooner() -> None:
+    """Scratch censored at 130 steps has a median beyond 130, the base's total exactly."""
+    from intersection_adapt.analysis.survival import total_time_text
+
+    base = Times.of([20, 30, 40], [200] * 3)
+    at_total = Times.of([None] * 3, [130] * 3)
+    assert total_time_text(100, base, at_total, "hold").endswith(
+        "scratch beyond 130: DQN base sooner"
+    )

@@ -8,13 +8,13 @@ truth's states (``studies/learnability.build_truth``), once, into
 run's Q error against its rule's truth in its mode (``STUDY/q_errors.csv``) and writes the
 table with them (``STUDY/learnability.md``, ``learnability.csv``). Rerun it as runs finish:
 the truth is kept, the rest is recomputed (a run whose ``model.zip`` is gone, as in a packed
-study under ``results/``, keeps the row it had).
+study under ``results/``, keeps the row it had). Each rule and mode's held-out decision states
+of the supervised ceiling (``STUDY/truth/decisions-gapG-MODE.npz``) are rolled out once too,
+and each run's go recall is read on them.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import sys
 from pathlib import Path
 
@@ -57,12 +57,10 @@ def main(argv: list[str] | None = None) -> int:
             record = ln.truth_path(root, gap, "x").with_name(f"gap{gap:g}.json")
             write_atomic(record, run_record(command, as_dict(scenario), **summary))
             print(f"truth of the {gap:g} px rule: {summary['states']} states")
+        for line in ln.ensure_decisions(root, cfg, runs):
+            print(line)
         rows = ln.measure_q_errors(root, cfg, runs)
-        text = io.StringIO()
-        writer = csv.DictWriter(text, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
-        write_atomic(root / ln.Q_ERRORS, text.getvalue())
+        write_atomic(root / ln.Q_ERRORS, ln.q_errors_csv(rows))
         screen = ln.screen_runs(root, cfg, sorted({r.seed for r in runs}))
         chosen = [] if screen is None else [cfg.variants[0], *ln.choose(screen, cfg)]
         by_run = {row["run"]: row for row in rows}

@@ -23,6 +23,7 @@ from intersection_adapt.config import LearnabilityStudyConfig
 from intersection_adapt.records.curves import CurvePoint, from_csv, streak_end
 from intersection_adapt.records.summaries import read_record
 from intersection_adapt.run.train import base_label
+from intersection_adapt.studies import ceiling
 from intersection_adapt.vocab import BaseKind
 
 TABLE, ROWS = "learnability.md", "learnability.csv"  # written into the study's folder
@@ -165,9 +166,10 @@ def to_markdown(
     the test accuracy (median, range) and how many seeds reach the bar, the median frozen and
     collision shares, and with ``q_errors`` (``{run folder: q_error_row}``) the median Q error
     (MSE over both actions, scaled rewards; DQN only: a BC network's outputs are no Q-values,
-    its row in ``Q_ERRORS`` is kept but not shown) and greedy agreement against the truth."""
+    its row in ``Q_ERRORS`` is kept but not shown), the greedy agreement against the truth
+    and the go recall on the ceiling's held-out decision states ("-": not measured)."""
     bar = cfg.event_accuracy
-    q_cols = " | Q error (MSE) | agreement" if q_errors else ""
+    q_cols = " | Q error (MSE) | agreement | go recall (held out)" if q_errors else ""
     lines = [
         f"Learnt: validation accuracy >= {bar:g} at {cfg.event_evaluations} consecutive "
         "evaluations (censored at the budget); test: the chosen network on the test block.",
@@ -176,7 +178,7 @@ def to_markdown(
         "",
         "| variant | base | rule | mode | runs | learnt | median steps to learnt "
         f"| test accuracy, median (range) | test >= bar | frozen | collision{q_cols} |",
-        "|---|---|---:|---|---:|---:|---:|---|---:|---:|---:|" + ("---:|---:|" if q_errors else ""),
+        "|---|---|---:|---|---:|---:|---:|---|---:|---:|---:|" + ("---:|" * 3 if q_errors else ""),
     ]
     cells: dict[tuple, list[LearnRun]] = {}
     for r in runs:
@@ -198,7 +200,9 @@ def to_markdown(
             found = [f for f in found if f is not None]
             mse = f"{np.median([f['mse'] for f in found]):.3f}" if found and dqn else "-"
             agree = f"{np.nanmedian([f['agreement'] for f in found]):.3f}" if found else "-"
-            row += f" {mse} | {agree} |"
+            recalls = [f["go_recall"] for f in found if "go_recall" in f]
+            recall = f"{np.median(recalls):.3f} ({len(recalls)})" if recalls else "-"
+            row += f" {mse} | {agree} | {recall} |"
         lines.append(row)
     return "\n".join(lines) + "\n"
 
@@ -286,7 +290,9 @@ def build_truth(scenario, modes, design: TruthDesign = TruthDesign()):
 def q_error_row(run: LearnRun, root: Path, variant: str) -> dict[str, object]:
     """One run's Q error against its rule's truth in its mode (``ground_truth.q_errors``:
     the MSE over both actions, on the expert's action, the value and advantage parts and
-    the greedy agreement), its inputs standardised as its own scenario's."""
+    the greedy agreement), its inputs standardised as its own scenario's; with its rule's
+    decision states in the study (``decisions_path``), also its greedy policy's go recall
+    and accuracy near the rule there (``ceiling.decision_scores``, as the ceiling's)."""
     from dataclasses import replace as swap
 
     from intersection_adapt.agents.checkpoints import load_dqn
@@ -298,19 +304,107 @@ def q_error_row(run: LearnRun, root: Path, variant: str) -> dict[str, object]:
     scenario = load_scenario(variant).with_gap(run.gap_px).with_flags(run.flags)
     table = swap(table, obs=standardise(table.obs, scenario))
     folder = root / run_label(variant, run.flags, run.gap_px, run.base, run.seed)
-    errors = gt.q_errors(load_dqn(folder / "model.zip"), table)
+    model = load_dqn(folder / "model.zip")
+    errors = gt.q_errors(model, table)
     tag = f"r{run.gap_px:g}"
     keep = ("mse", "mse_expert", "value", "advantage", "agreement")
-    return {"run": str(folder.relative_to(root)), **{k: errors[f"{k}_{tag}"] for k in keep}}
+    row = {"run": str(folder.relative_to(root)), **{k: errors[f"{k}_{tag}"] for k in keep}}
+    decisions = decisions_path(root, run.gap_px, run.flags)
+    if decisions.is_file():
+        held = load_decisions(decisions)
+        held = swap(held, x=standardise(held.x, scenario))
+        near_px = ceiling.CeilingDesign().near_px
+        recall, near = ceiling.decision_scores(Greedy(model), held, scenario, near_px)
+        row |= {"go_recall": recall, "near_accuracy": near}
+    return row
+
+
+class Greedy:
+    """A DQN model's greedy policy on a batch of observations, as ``ceiling.decision_scores``
+    reads a classifier: ``act(obs (n, D)) -> (n,)``."""
+
+    def __init__(self, model) -> None:
+        self.q_net = model.q_net
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        import torch as th
+
+        with th.no_grad():
+            q = self.q_net(th.from_numpy(np.asarray(obs, np.float32)))
+        return q.argmax(dim=1).numpy()
+
+
+def decisions_path(root: Path, gap: float, flags: str) -> Path:
+    """Where the study keeps its rule's held-out decision states in one mode."""
+    return root / TRUTH_DIR / f"decisions-gap{gap:g}-{flags}.npz"
+
+
+def build_decisions(scenario, design: ceiling.CeilingDesign | None = None):
+    """The supervised ceiling's held-out states of ``scenario``'s rule and mode, on raw
+    inputs (``ceiling.roll_out`` then ``split``: the same states the ceiling's go recall is
+    read on, for the same ``design``, by default the ceiling's)."""
+    design = design or ceiling.CeilingDesign()
+    states = ceiling.roll_out(scenario.with_raw_inputs(), design)
+    return ceiling.split(states, design.held_out_every)[1]
+
+
+def save_decisions(states, path: Path) -> None:
+    """``states`` (``ceiling.LabelledStates``) as arrays in ``path`` (npz, no pickles)."""
+    with path.open("wb") as f:
+        np.savez(f, **{k: getattr(states, k) for k in DECISION_FIELDS})
+
+
+def load_decisions(path: Path):
+    """The states ``save_decisions`` wrote (read without pickles)."""
+    with np.load(path, allow_pickle=False) as data:
+        return ceiling.LabelledStates(*(data[k] for k in DECISION_FIELDS))
+
+
+DECISION_FIELDS = ("x", "y", "episode", "waiting", "gap_px")
+
+
+def ensure_decisions(root: Path, cfg: LearnabilityStudyConfig, runs: Sequence[LearnRun]):
+    """Roll out the decision states of every rule and mode ``runs`` have that the study has
+    not got yet (``build_decisions`` on the study's first variant, into ``decisions_path``);
+    one line per file written."""
+    from intersection_adapt.atomic import atomic_path
+    from intersection_adapt.config import load_scenario
+
+    lines = []
+    for gap, mode in dict.fromkeys((r.gap_px, r.flags) for r in runs):
+        path = decisions_path(root, gap, mode)
+        if path.is_file():
+            continue
+        path.parent.mkdir(parents=True, exist_ok=True)
+        held = build_decisions(load_scenario(cfg.variants[0]).with_gap(gap).with_flags(mode))
+        with atomic_path(path) as tmp:
+            save_decisions(held, tmp)
+        lines.append(f"decision states of the {gap:g} px rule in {mode}: {int(held.waiting.sum())}")
+    return lines
 
 
 def read_q_errors(root: Path) -> dict[str, dict[str, object]]:
-    """The rows of ``root``'s ``Q_ERRORS`` by run folder, numbers as floats ({} if none)."""
+    """The rows of ``root``'s ``Q_ERRORS`` by run folder, numbers as floats ({} if none); a
+    value a row has not got (measured before its column existed) is left out of it."""
     path = root / Q_ERRORS
     if not path.is_file():
         return {}
     rows = csv.DictReader(io.StringIO(path.read_text()))
-    return {r["run"]: {k: (v if k == "run" else float(v)) for k, v in r.items()} for r in rows}
+    return {
+        r["run"]: {k: (v if k == "run" else float(v)) for k, v in r.items() if v != ""}
+        for r in rows
+    }
+
+
+def q_errors_csv(rows: Sequence[dict[str, object]]) -> str:
+    """``rows`` as ``Q_ERRORS``: every column any row has, in the order first seen; a row
+    without one leaves it empty."""
+    fields = list(dict.fromkeys(k for r in rows for k in r))
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return text.getvalue()
 
 
 def measure_q_errors(root: Path, cfg: LearnabilityStudyConfig, runs: Sequence[LearnRun]):

@@ -170,7 +170,10 @@ def test_every_statistic_follows_its_seed_and_its_documented_defaults() -> None:
     assert per(dose, cost, base, 1.0) == per(dose, cost, base, 1.0, 0, 2000)
     assert per(dose, cost, base, 1.0, 7, 200) == per(dose, cost, base, 1.0, 7, 200)
     perm = ivs.within_base_permutation
-    assert perm(dose, cost, base, 1) == perm(dose, cost, base, 1, 0, 9999)
+    hidden = cost + np.random.default_rng(4).normal(0, 1.0, cost.size)  # p well inside (0, 1)
+    assert 0.05 < perm(dose, hidden, base, 1, 0, 999) < 0.95
+    assert perm(dose, hidden, base, 1) == perm(dose, hidden, base, 1, 0, 9999)
+    assert perm(dose, hidden, base, 1) != perm(dose, hidden, base, 1, 1, 9999)
     assert perm(dose, cost, base, -1, 6, 99) == perm(dose, cost, base, -1, 6, 99)
     level = np.where(dose == 1.0, 0.0, dose)
     censored = np.zeros(dose.size, bool)

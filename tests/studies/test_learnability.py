@@ -115,16 +115,21 @@ def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere
     from intersection_adapt import learnability as command
 
     monkeypatch.setattr(ln, "build_truth", functools.partial(ln.build_truth, design=SMALL_TRUTH))
+    small = functools.partial(ln.build_decisions, design=SMALL_DECISIONS)
+    monkeypatch.setattr(ln, "build_decisions", small)
     assert command.main([str(out), "--scenario", str(study)]) == 0
     q_rows = (out / ln.Q_ERRORS).read_text().splitlines()
     assert len(q_rows) == 1 + len(done) and q_rows[0].startswith("run,mse,")
+    assert q_rows[0].endswith(",agreement,go_recall,near_accuracy")
     assert {p.name for p in (out / ln.TRUTH_DIR).iterdir()} == {
         "gap80-paper.npz",
         "gap100-paper.npz",
         "gap80.json",
         "gap100.json",
+        "decisions-gap80-paper.npz",
+        "decisions-gap100-paper.npz",
     }
-    assert "| Q error (MSE) | agreement |" in (out / ln.TABLE).read_text()
+    assert "| Q error (MSE) | agreement | go recall (held out) |" in (out / ln.TABLE).read_text()
     gone = out / "today/paper/gap80/dqn/seed0/model.zip"
     gone.unlink()  # as in a packed study: its row stays
     assert command.main([str(out), "--scenario", str(study)]) == 0
@@ -132,6 +137,7 @@ def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere
 
 
 SMALL_TRUTH = ln.TruthDesign(states_per_source=10, rollouts=2, max_rollouts=4)
+SMALL_DECISIONS = ln.ceiling.CeilingDesign(episodes=20)
 
 
 def test_the_truth_is_one_q_table_seen_in_each_mode() -> None:
@@ -204,3 +210,82 @@ def test_once_screened_the_bc_bases_run_first_everywhere_then_the_chosen_dqn(
         "family-learn-deeper",
     }
     assert len({t.name for t in rest}) == len(rest)
+
+
+def test_a_runs_go_recall_is_its_greedy_policy_on_the_ceilings_held_out_decisions(
+    tmp_path,
+) -> None:
+    """The held-out states are the ceiling's own (same roll-outs, same split); the run's go
+    recall is its greedy policy's share of go on the decision states labelled go, read in its
+    own (standardised) inputs; the states round-trip through their file."""
+    import torch as th
+
+    from intersection_adapt.agents.dqn import new_dqn
+    from intersection_adapt.config import load_scenario
+    from intersection_adapt.run.vecenv import make_vec_env
+    from intersection_adapt.studies import ceiling
+    from intersection_adapt.world.env import GO
+    from intersection_adapt.world.observation import standardise
+
+    std = tmp_path / "std.toml"
+    std.write_text(
+        f'extends = "{SMOKE}"\n[observation]\nflags = "paper"\n'
+        'standardise = "input-stats/family.json"\n'
+    )
+    scenario = load_scenario(std).with_flags("paper")
+    held = ln.build_decisions(scenario, SMALL_DECISIONS)
+    states = ceiling.roll_out(scenario.with_raw_inputs(), SMALL_DECISIONS)
+    np.testing.assert_array_equal(held.x, ceiling.split(states, 5)[1].x)
+    assert held.waiting.any() and (held.y[held.waiting] == GO).any()
+    path = ln.decisions_path(tmp_path, 80.0, "paper")
+    path.parent.mkdir()
+    ln.save_decisions(held, path)
+    back = ln.load_decisions(path)
+    for name in ln.DECISION_FIELDS:
+        np.testing.assert_array_equal(getattr(back, name), getattr(held, name))
+    tables, _ = ln.build_truth(load_scenario(SMOKE), ["paper"], SMALL_TRUTH)
+    tables["paper"].save(ln.truth_path(tmp_path, 80.0, "paper"))
+    model = new_dqn(make_vec_env(scenario), scenario, 0, stream="dqn_train")
+    with th.no_grad():  # a network that always goes (bias 1 on go)
+        model.q_net.q_net[-1].weight.zero_()
+        model.q_net.q_net[-1].bias.copy_(th.tensor([0.0, 1.0]))
+    folder = tmp_path / ln.run_label(str(std), "paper", 80.0, "dqn", 0)
+    folder.mkdir(parents=True)
+    model.save(folder / "model.zip")
+    run = ln.LearnRun("std", "paper", 80.0, "dqn", 0, None, 1, 0.0, None, 0.0, 0.0, 0.0, 0.0)
+    row = ln.q_error_row(run, tmp_path, str(std))
+    assert row["go_recall"] == 1.0
+    near = held.waiting & (np.abs(held.gap_px - 80.0) <= ceiling.CeilingDesign().near_px)
+    assert row["near_accuracy"] == pytest.approx(float((held.y[near] == GO).mean()))
+    first, last = model.q_net.q_net[0], model.q_net.q_net[-1]
+    with th.no_grad():  # Q(go) - Q(stop) = input j, through relu(x_j) - relu(-x_j)
+        go = held.waiting & (held.y == GO)
+        flips = (standardise(held.x, scenario)[go] > 0) != (held.x[go] > 0)
+        j = int(np.argmax(flips.mean(axis=0)))  # the input whose sign standardising flips most
+        first.weight.zero_(), first.bias.zero_(), last.bias.zero_()
+        first.weight[0, j], first.weight[1, j] = 1.0, -1.0
+        last.weight.zero_()
+        last.weight[1, 0], last.weight[1, 1] = 1.0, -1.0
+    model.save(folder / "model.zip")
+    seen = float((standardise(held.x, scenario)[go, j] > 0).mean())
+    raw = float((held.x[go, j] > 0).mean())
+    assert seen != raw  # the inputs standardised or not give other decisions here
+    assert ln.q_error_row(run, tmp_path, str(std))["go_recall"] == pytest.approx(seen)
+
+
+def test_q_error_rows_of_two_ages_share_one_file() -> None:
+    """A row measured before the go recall existed keeps its columns; the file has every
+    column and reads back with the missing value left out."""
+    old = {"run": "a", "mse": 1.5, "agreement": 0.9}
+    new = {"run": "b", "mse": 2.0, "agreement": 0.8, "go_recall": 0.75}
+    text = ln.q_errors_csv([old, new])
+    assert text.splitlines() == ["run,mse,agreement,go_recall", "a,1.5,0.9,", "b,2.0,0.8,0.75"]
+
+
+def test_the_q_error_file_reads_back_without_the_values_a_row_has_not(tmp_path) -> None:
+    text = ln.q_errors_csv([{"run": "a", "mse": 1.5}, {"run": "b", "mse": 2.0, "go_recall": 0.5}])
+    (tmp_path / ln.Q_ERRORS).write_text(text)
+    assert ln.read_q_errors(tmp_path) == {
+        "a": {"run": "a", "mse": 1.5},
+        "b": {"run": "b", "mse": 2.0, "go_recall": 0.5},
+    }

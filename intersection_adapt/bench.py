@@ -2,7 +2,7 @@
 
     python -m intersection_adapt.bench [--steps 2000] [--repeats 3] [--plain] [--json]
     python -m intersection_adapt.bench --training [--steps 5000]
-    python -m intersection_adapt.bench --ensemble [--steps 4000]
+    python -m intersection_adapt.bench --ensemble | --profile [--steps 4000]
     python -m intersection_adapt.bench --memory [--memory-steps 200000] [--every 10000]
 
 Default: env steps/s of stock ``intersection-v0`` and of the crossing (``--plain`` adds the
@@ -11,8 +11,8 @@ base training and adaptation on the highway-env path and the batched one, the gr
 alone and the limit it sets, the speedup, and the env alone. ``--ensemble``: the single-run
 batched path against ensembles of 1, 4, 8 and 16 members (aggregate env steps/s on one core),
 ms per member-update, the speedup, the FLOP floor and RSS at 16 members. ``--memory``:
-resident memory through a long adaptation; exits 1 unless it stays flat once the replay buffer
-is full. What each measures: ``studies/bench.py``.
+resident memory through a long adaptation; exits 1 unless flat once the buffer is full.
+``--profile``: an ensemble step by phase, and evaluations' share (``studies/profile.py``).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import torch
 
 from intersection_adapt import cli
 from intersection_adapt.config import load_scenario
-from intersection_adapt.studies import bench
+from intersection_adapt.studies import bench, profile
 from intersection_adapt.vocab import FlagMode, choices
 
 FLAGS = {
@@ -38,6 +38,7 @@ FLAGS = {
     "--training": {"action": "store_true", "help": "time DQN learning instead"},
     "--ensemble": {"action": "store_true", "help": "time K members learning together"},
     "--memory": {"action": "store_true", "help": "sample RSS through a long adaptation"},
+    "--profile": {"action": "store_true", "help": "an ensemble step's time by phase"},
     "--memory-steps": {"type": cli.positive_int, "default": 200_000, "help": "--memory steps"},
     "--every": {"type": cli.positive_int, "default": 10_000, "help": "--memory: sample every"},
     "--max-growth": {"type": cli.positive_float, "default": 0.05, "help": "--memory: allowed"},
@@ -53,8 +54,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     if args.memory:
         result = bench.bench_memory(scenario, args.memory_steps, args.every, args.max_growth)
-        rows = {f"rss at {r['steps']:,} steps [MiB]": r["rss_mb"] for r in result["rss_mb"]}
-        rows["growth after the buffer filled"] = f"{result['growth_after_full']:+.2%}"
+        rows = bench.memory_rows(result)
+    elif args.profile:
+        result = profile.profile(scenario, bench.ENSEMBLE_SIZES, args.steps, args.repeats)
+        rows = profile.rows(result)
     elif args.ensemble:
         result = bench.bench_ensemble(scenario, args.steps, args.repeats, args.seed)
         rows = bench.ensemble_rows(result)
@@ -63,8 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         rows = bench.training_rows(result)
     else:
         result = bench.bench_env(scenario, args.steps, args.repeats, args.seed, args.plain)
-        rows = {f"{k} [steps/s]": f"{v:,.0f}" for k, v in result["steps_per_s"].items()}
-        rows["ratio crossing / stock"] = f"{result['ratio_crossing_vs_stock']:.1f}x"
+        rows = bench.env_rows(result)
     if args.json:
         print(json.dumps(result))
     else:

@@ -58,7 +58,7 @@ def make_stock() -> gym.Env:
         return gym.make("intersection-v0")
 
 
-def _bench_scenario(scenario, sim: str, learning_starts: int):
+def bench_scenario(scenario, sim: str, learning_starts: int):
     """The scenario on ``sim`` with ``learning_starts`` (a multiple of the scenes) everywhere."""
     sc = scenario.with_sim(sim)
     return dataclasses.replace(
@@ -74,8 +74,8 @@ def training_rate(scenario, kind: str, sim: str, steps: int, seed: int = 0) -> f
     and exploration), on ``sim``, past the first gradient step (``BENCH_LEARNING_STARTS``)."""
 
     n = n_envs(scenario.with_sim(sim))
-    sc = _bench_scenario(scenario, sim, -(-BENCH_LEARNING_STARTS // n) * n)
-    (model,) = _members(sc, kind, 1, seed)
+    sc = bench_scenario(scenario, sim, -(-BENCH_LEARNING_STARTS // n) * n)
+    (model,) = bench_members(sc, kind, 1, seed)
     start = time.perf_counter()
     model.learn(steps)
     return steps / (time.perf_counter() - start)
@@ -88,7 +88,7 @@ def gradient_step_ms(scenario, steps: int = 200) -> dict[str, float]:
     import torch as th
     import torch.nn.functional as F
 
-    sc = _bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
+    sc = bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
     model = new_dqn(make_vec_env(sc), sc, 0, stream="dqn_train")
     model.set_regime(sc.train.regime, sc.rule.gap_px, sc)
     model.learn(sc.dqn.batch_size * 8)
@@ -185,7 +185,7 @@ def bench_training(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
 ENSEMBLE_SIZES = (1, 4, 8, 16)  # bench --ensemble: members per ensemble
 
 
-def _members(scenario, kind: str, k: int, seed: int) -> list:
+def bench_members(scenario, kind: str, k: int, seed: int) -> list:
     """``k`` models set up for ``kind`` (seeds ``seed + i``): a fresh network with the
     ``[train]`` regime, or the shipped gap-80 DQN base with the ``[adapt]`` regime."""
     gap, out = scenario.rule.gap_px, []
@@ -208,9 +208,9 @@ def ensemble_rate(scenario, kind: str, k: int, steps: int, seed: int = 0) -> flo
     from intersection_adapt.agents.ensemble import EnsembleDQN
 
     n = n_envs(scenario.with_sim(Backend.BATCHED))
-    sc = _bench_scenario(scenario, Backend.BATCHED, -(-BENCH_LEARNING_STARTS // n) * n)
+    sc = bench_scenario(scenario, Backend.BATCHED, -(-BENCH_LEARNING_STARTS // n) * n)
     stream = "dqn_train" if kind == "base" else "adapt"
-    ens = EnsembleDQN(_members(sc, kind, k, seed), sc, [seed + i for i in range(k)], stream)
+    ens = EnsembleDQN(bench_members(sc, kind, k, seed), sc, [seed + i for i in range(k)], stream)
     start = time.perf_counter()
     ens.learn(steps)
     return k * steps / (time.perf_counter() - start)
@@ -221,8 +221,8 @@ def member_update_ms(scenario, k: int, steps: int = 100) -> float:
     (replay sampling included, as in ``train``), on a buffer of 4 batches of transitions."""
     from intersection_adapt.agents.ensemble import EnsembleDQN
 
-    sc = _bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
-    ens = EnsembleDQN(_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
+    sc = bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
+    ens = EnsembleDQN(bench_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
     ens.learn(sc.dqn.batch_size * 4)  # fills the buffers, no update yet
     ens.train(5)  # warm-up
     start = time.perf_counter()
@@ -261,7 +261,7 @@ def ensemble_rss_mb(scenario, k: int = 16) -> dict[str, float]:
 
     sc = scenario.with_sim(Backend.BATCHED)
     before = rss_mb()
-    ens = EnsembleDQN(_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
+    ens = EnsembleDQN(bench_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
     replay = ens.replay
     names = ("obs", "next_obs", "actions", "rewards", "dones")
     for name in names:
@@ -324,6 +324,22 @@ def bench_ensemble(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
         "fraction_of_floor": floor_ms / best_ms,
         "rss_mb_k16_full_buffers": ensemble_rss_mb(scenario, 16),
     }
+
+
+def memory_rows(result: dict[str, object]) -> dict[str, object]:
+    """``bench --memory``'s table: RSS at each sample, and its growth once the buffer filled."""
+    rows: dict[str, object] = {
+        f"rss at {r['steps']:,} steps [MiB]": r["rss_mb"] for r in result["rss_mb"]
+    }
+    rows["growth after the buffer filled"] = f"{result['growth_after_full']:+.2%}"
+    return rows
+
+
+def env_rows(result: dict[str, object]) -> dict[str, str]:
+    """``bench``'s default table: env steps/s of each env, and the crossing's ratio to stock."""
+    rows = {f"{k} [steps/s]": f"{v:,.0f}" for k, v in result["steps_per_s"].items()}
+    rows["ratio crossing / stock"] = f"{result['ratio_crossing_vs_stock']:.1f}x"
+    return rows
 
 
 def training_rows(result: dict[str, object]) -> dict[str, str]:

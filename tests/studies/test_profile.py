@@ -1,0 +1,130 @@
+"""The ensemble profile (studies/profile.py): exclusive phase times on a fake clock, the wrapped
+phases restored, a profiled run learning exactly what an unprofiled one learns."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+
+from intersection_adapt.agents import ensemble as ensemble_module
+from intersection_adapt.agents.ensemble import EnsembleDQN
+from intersection_adapt.config import load_scenario
+from intersection_adapt.studies import profile
+from intersection_adapt.studies.bench import bench_members, bench_scenario
+from intersection_adapt.vocab import Backend
+
+SMOKE = load_scenario("smoke")
+
+
+class FakeClock:
+    """``perf_counter`` that moves only when told (seconds)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_a_phase_counts_its_own_time_not_its_nested_phases(monkeypatch) -> None:
+    """outer spends 1 s, calls inner (2 s, calling leaf for 4 s) and spends 8 s more: outer
+    1 + 8, inner 2, leaf 4; a second call of leaf adds to it."""
+    fake = FakeClock()
+    monkeypatch.setattr(profile.time, "perf_counter", fake)
+    clock = profile.PhaseClock()
+
+    def spend(seconds: float) -> None:
+        fake.now += seconds
+
+    leaf = clock.wrap(lambda: spend(4.0), "leaf")
+    inner = clock.wrap(lambda: (spend(2.0), leaf()), "inner")
+    outer = clock.wrap(lambda: (spend(1.0), inner(), spend(8.0)), "outer")
+    outer()
+    assert dict(clock.seconds) == {"leaf": 4.0, "inner": 2.0, "outer": 9.0}
+    leaf()
+    assert clock.seconds["leaf"] == 8.0
+
+
+def test_a_phase_that_raises_is_still_counted_and_its_caller_sees_the_error(monkeypatch) -> None:
+    fake = FakeClock()
+    monkeypatch.setattr(profile.time, "perf_counter", fake)
+    clock = profile.PhaseClock()
+
+    def fail() -> None:
+        fake.now += 3.0
+        raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError, match="boom"):
+        clock.wrap(fail, "f")()
+    assert clock.seconds["f"] == 3.0 and not clock._inner
+
+
+def _ensemble(k: int = 2) -> EnsembleDQN:
+    sc = bench_scenario(SMOKE, Backend.BATCHED, 64)
+    return EnsembleDQN(bench_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
+
+
+def test_the_phases_are_unwrapped_after_the_block_even_when_it_fails() -> None:
+    ens = _ensemble()
+    clip = ensemble_module.clip_per_member
+    with pytest.raises(RuntimeError), profile.timed(ens, profile.PhaseClock()):
+        assert ens.act.__name__ == "timed" and ensemble_module.clip_per_member is not clip
+        raise RuntimeError("stop")
+    assert ensemble_module.clip_per_member is clip
+    assert ens.act.__func__ is EnsembleDQN.act and "act" not in vars(ens)
+    assert "step" not in vars(ens.sim) and "sample" not in vars(ens.replay)
+    assert "activations" not in vars(ens.q) and "step" not in vars(ens.adam)
+
+
+def test_a_profiled_run_learns_what_an_unprofiled_one_learns() -> None:
+    """Every phase is timed and each is called; the networks after are bit for bit those of
+    the same run without the profile."""
+    plain, profiled = _ensemble(), _ensemble()
+    plain.learn(400)
+    clock = profile.PhaseClock()
+    with profile.timed(profiled, clock):
+        profiled.learn(400)
+    assert set(clock.seconds) == set(profile.PHASES)
+    assert all(v > 0 for v in clock.seconds.values())
+    for a, b in zip(plain.q.parameters(), profiled.q.parameters(), strict=True):
+        assert th.equal(a, b)
+    np.testing.assert_array_equal(plain.episodes, profiled.episodes)
+
+
+def test_the_phases_and_the_rest_make_the_total() -> None:
+    ms = profile.profile_phases(SMOKE, 2, 200)
+    assert set(ms) == {*profile.PHASES, "other", "total"}
+    assert sum(ms[p] for p in (*profile.PHASES, "other")) == pytest.approx(ms["total"])
+    assert all(ms[p] > 0 for p in profile.PHASES) and ms["other"] >= 0
+
+
+def test_a_cells_evaluations_are_timed_at_its_curve_schedule(monkeypatch) -> None:
+    """Two intervals: the evaluation at the start and after each interval, three in all."""
+    calls = []
+    real = profile.PhaseClock.wrap
+
+    def counting(self, fn, phase):
+        def counted(*args, **kwargs):
+            calls.append(phase)
+            return fn(*args, **kwargs)
+
+        return real(self, counted, phase)
+
+    monkeypatch.setattr(profile.PhaseClock, "wrap", counting)
+    cell = profile.evaluation_share(SMOKE, 2, 2)
+    assert calls == ["evaluation"] * 3
+    assert 0 < cell["evaluation_share"] < 1 and cell["evaluation_s"] < cell["wall_s"]
+    every = SMOKE.train.eval_every_steps
+    assert cell["env_steps_per_s"] == pytest.approx(2 * 2 * every / cell["wall_s"])
+
+
+def test_the_profile_gives_every_k_its_phases_shares_and_the_cell(monkeypatch) -> None:
+    monkeypatch.setattr(profile, "CELL_INTERVALS", 1)
+    result = profile.profile(SMOKE, (1, 2), 100, 1)
+    assert set(result["ms_per_vec_step"]) == {1, 2}
+    for k in (1, 2):
+        shares = result["shares"][k]
+        assert sum(shares.values()) == pytest.approx(1.0)
+    rows = profile.rows(result)
+    assert "K = 2, backward [ms/step]" in rows and "cell: evaluation share" in rows

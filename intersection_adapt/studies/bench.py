@@ -282,7 +282,8 @@ def bench_ensemble(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
     (medians): the single-run batched path and ensembles of ``ENSEMBLE_SIZES`` members, for
     base training and adaptation (aggregate env steps/s on one core); ms per member-update
     against ``train()`` and the bare torch step; the speedup (per K the lower of training and
-    adaptation over the single path, then the best K); the FLOP floor; RSS at K = 16."""
+    adaptation over the single path, then the best K); the FLOP floor; RSS at K = 16; and the
+    rate of a study cell with its evaluations (``study_rate``)."""
     import torch
 
     torch.set_num_threads(1)
@@ -323,7 +324,19 @@ def bench_ensemble(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
         "flop_floor_ms": floor_ms,
         "fraction_of_floor": floor_ms / best_ms,
         "rss_mb_k16_full_buffers": ensemble_rss_mb(scenario, 16),
+        "study_rate": study_rate(scenario),
     }
+
+
+def study_rate(scenario) -> dict[str, float]:
+    """``study_rate`` (issue 42): env steps per core-second of a small base-training cell as a
+    study trains one, curve evaluations included (``profile.evaluation_share``: the
+    scenario's ensemble of ``[sim] ensemble_size`` members over ``profile.CELL_INTERVALS``
+    evaluation intervals)."""
+    from intersection_adapt.studies import profile
+
+    k = scenario.sim.ensemble_size
+    return {"k": k, **profile.evaluation_share(scenario, k, profile.CELL_INTERVALS)}
 
 
 def memory_rows(result: dict[str, object]) -> dict[str, object]:
@@ -361,6 +374,9 @@ def ensemble_rows(result: dict[str, object]) -> dict[str, str]:
         rows[key] = f"{result[key]:,.3f}"
     rss = result["rss_mb_k16_full_buffers"]
     rows["RSS, 16 members, full buffers [MiB]"] = f"{rss['after']:,.0f}"
+    cell = result["study_rate"]
+    rows[f"study cell, K = {cell['k']} [env steps/s]"] = f"{cell['env_steps_per_s']:,.0f}"
+    rows["study cell, evaluation share"] = f"{cell['evaluation_share']:.1%}"
     return rows
 
 

@@ -95,9 +95,10 @@ def test_bench_training_reports_both_paths_the_limit_and_the_speedup() -> None:
 
 
 def test_bench_ensemble_derives_its_speedup_from_the_rates_it_measured(monkeypatch) -> None:
-    from intersection_adapt.studies import bench
+    from intersection_adapt.studies import bench, profile
 
     monkeypatch.setattr(bench, "ENSEMBLE_SIZES", (1, 2))
+    monkeypatch.setattr(profile, "CELL_INTERVALS", 1)
     smoke = load_scenario("smoke")
     r = bench.bench_ensemble(smoke, steps=200, repeats=1)
     rates = r["env_steps_per_s"]
@@ -122,3 +123,7 @@ def test_bench_ensemble_derives_its_speedup_from_the_rates_it_measured(monkeypat
     # two (16, 5000, 16) float32 arrays, (16, 5000) int64 actions and two float32 columns
     want = (2 * 16 * 5000 * 16 * 4 + 16 * 5000 * 8 + 2 * 16 * 5000 * 4) / 2**20
     assert rss["replay_mib"] == pytest.approx(want) and rss["after"] >= rss["replay_mib"]
+    cell = r["study_rate"]  # the scenario's ensemble over one evaluation interval
+    assert cell["k"] == smoke.sim.ensemble_size
+    every = smoke.train.eval_every_steps
+    assert cell["env_steps_per_s"] == pytest.approx(cell["k"] * every / cell["wall_s"])

@@ -601,25 +601,57 @@ def test_a_median_reads_in_thousands_with_every_bound() -> None:
 
 
 def test_claim_2_needs_the_shares_whole_ci_beyond_zero(tmp_path: Path) -> None:
-    """DQN holds in every run; BC in every run of 3 bases and in none of 2. The log-rank
-    says DQN sooner, but drawing only BC's holding bases makes the share's difference 0, so
-    its CI's low end is 0: inconclusive, not "holds". The mirror (BC the one that holds
-    everywhere) is inconclusive, not "does not hold"."""
+    """DQN holds in every run from 90k; BC from 100k in every run of 3 bases and in none of 2.
+    The log-rank says DQN sooner, but drawing only BC's holding bases makes the share's
+    difference 0, so its CI's low end is 0: inconclusive, not "holds". The mirror (BC the
+    one that holds early everywhere) is inconclusive, not "does not hold"."""
+    early = (0.95,) * 11  # held from the first evaluation: the event at 90k
     for i in range(5):
         for r in range(4):
             s = i * 4 + r
             partial = HOLDING if i < 3 else (0.5,) * 11
-            _run(tmp_path / "a", f"x/dqn/{s}", "dqn", s, base=f"d{i}", accuracies=HOLDING)
+            _run(tmp_path / "a", f"x/dqn/{s}", "dqn", s, base=f"d{i}", accuracies=early)
             _run(tmp_path / "a", f"x/bc/{s}", "bc", s, base=f"b{i}", accuracies=partial)
             _run(tmp_path / "m", f"x/dqn/{s}", "dqn", s, base=f"d{i}", accuracies=partial)
-            _run(tmp_path / "m", f"x/bc/{s}", "bc", s, base=f"b{i}", accuracies=HOLDING)
+            _run(tmp_path / "m", f"x/bc/{s}", "bc", s, base=f"b{i}", accuracies=early)
     got = power.settles_sooner(power_runs.load_power(tmp_path / "a"), CELL, CFG, RULES)
-    assert got.verdict == Verdict.INCONCLUSIVE
+    assert "median steps to hold: dqn 90k" in got.measured
+    p = float(got.measured.split("log-rank p = ")[1].split(";")[0])
+    assert p < RULES.alpha and got.verdict == Verdict.INCONCLUSIVE
     assert "share held dqn - bc 0.40 [0.00, " in got.measured
     mirror = power.settles_sooner(power_runs.load_power(tmp_path / "m"), CELL, CFG, RULES)
-    assert mirror.verdict == Verdict.INCONCLUSIVE and "dqn - bc -0.40 [" in mirror.measured
-    assert mirror.measured.split("share held dqn - bc -0.40 [")[1].startswith("-")
-    assert "0.00]" in mirror.measured.split("; old")[0]
+    p = float(mirror.measured.split("log-rank p = ")[1].split(";")[0])
+    assert p < RULES.alpha and mirror.verdict == Verdict.INCONCLUSIVE
+    assert "share held dqn - bc -0.40 [-" in mirror.measured
+    assert mirror.measured.split("; old")[0].endswith("0.00]")
+
+
+def test_the_base_level_log_rank_is_zero_without_events_or_without_spread(tmp_path) -> None:
+    """No event on either side, or every event at one step (no variance): 0, not NaN."""
+    _cell(tmp_path / "none", {}, {}, {}, bases=1, seeds=2)
+    _cell(tmp_path / "one", {"accuracies": HOLDING}, {"accuracies": HOLDING}, {}, bases=1, seeds=2)
+    for root in ("none", "one"):
+        runs = power_runs.load_power(tmp_path / root)
+        dqn = [r for r in runs if r.kind == BaseKind.DQN]
+        bc = [r for r in runs if r.kind == BaseKind.BC]
+        assert power._logrank_statistic(dqn, bc) == 0.0
+    early = tmp_path / "early"
+    _cell(early, {"accuracies": (0.95,) * 11}, {"accuracies": HOLDING}, {}, bases=1, seeds=2)
+    runs = power_runs.load_power(early)
+    dqn = [r for r in runs if r.kind == BaseKind.DQN]
+    bc = [r for r in runs if r.kind == BaseKind.BC]
+    assert abs(power._logrank_statistic(dqn, bc)) > 1.0
+
+
+def test_the_old_reading_of_claim_2_is_the_same_claim(tmp_path: Path) -> None:
+    _cell(tmp_path, {"settle": 40_000, "reach": 30_000}, {}, {})
+    old = power.settles_sooner(power_runs.load_power(tmp_path), CELL, CFG, RULES, "steps_to_settle")
+    assert (old.claim, old.where, old.old, old.test) == (
+        power.SETTLES,
+        "paper, 80 -> 160 px",
+        None,
+        None,
+    )
 
 
 def test_stability_with_exactly_the_runs_it_needs_is_judged(tmp_path: Path) -> None:

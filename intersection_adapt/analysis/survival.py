@@ -162,6 +162,8 @@ def total_time_text(
     total = base_steps + km_b.median
     text = head + f"{names[0]} {total:,.0f}, {names[1]} "
     if km_s.median is not None:
+        if km_s.median == total:
+            return text + f"{km_s.median:,.0f}: neither sooner"
         sooner = names[1] if km_s.median < total else names[0]
         return text + f"{km_s.median:,.0f}: {sooner} sooner"
     budget = float(scratch.steps.max())

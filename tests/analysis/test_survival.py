@@ -180,3 +180,11 @@ def test_a_scratch_budget_that_ends_at_the_bases_total_still_says_the_base_is_so
     assert total_time_text(100, base, at_total, "hold").endswith(
         "scratch beyond 130: DQN base sooner"
     )
+
+
+def test_a_tie_in_total_time_is_neither_sooner() -> None:
+    from intersection_adapt.analysis.survival import total_time_text
+
+    base = Times.of([20, 30, 40], [200] * 3)
+    tie = Times.of([120, 130, 140], [200] * 3)  # scratch's median 130, the base's total
+    assert total_time_text(100, base, tie, "hold").endswith("scratch 130: neither sooner")

@@ -654,6 +654,16 @@ def test_the_old_reading_of_claim_2_is_the_same_claim(tmp_path: Path) -> None:
     )
 
 
+def _holds_in_the_cell(got: power.Judged, claim: str) -> None:
+    """``got`` is ``claim`` in ``CELL``, holding by the new rule and by the old."""
+    want = (claim, "paper, 80 -> 160 px", Verdict.HOLDS, Verdict.HOLDS)
+    assert (got.claim, got.where, got.verdict, got.old) == want
+
+
+def _pooled(groups: list[list]) -> list:
+    return [r for g in groups for r in g]
+
+
 def test_stability_with_exactly_the_runs_it_needs_is_judged(tmp_path: Path) -> None:
     """5 BC runs exposed (one base of 5 seeds), the rule's minimum: judged, not "too few";
     the base-level statistic is BC's mean relapse rate minus DQN's (0.5 - 0)."""
@@ -665,16 +675,10 @@ def test_stability_with_exactly_the_runs_it_needs_is_judged(tmp_path: Path) -> N
         "relapses per evaluation after first reaching 90%: bc 0.500 (5 runs), dqn 0.000 (20)"
     )
     assert "old: relapses per run that reached 90%: bc 1.00 (5 runs), dqn 0.00 (20)" in got.measured
-    assert (got.claim, got.where, got.verdict, got.old) == (
-        power.STABLE,
-        "paper, 80 -> 160 px",
-        Verdict.HOLDS,
-        Verdict.HOLDS,
-    )
+    _holds_in_the_cell(got, power.STABLE)
     bc_groups, dqn_groups, difference, ci = got.test
     assert (len(bc_groups), len(dqn_groups)) == (1, 5) and ci == (0.5, 0.5, 0.5)
-    bc_runs = [r for g in bc_groups for r in g]
-    dqn_runs = [r for g in dqn_groups for r in g]
+    bc_runs, dqn_runs = _pooled(bc_groups), _pooled(dqn_groups)
     assert difference(bc_runs, dqn_runs) == pytest.approx(0.5)
     assert difference(dqn_runs, bc_runs) == pytest.approx(-0.5)
 
@@ -693,17 +697,11 @@ def test_claim_4_says_each_event_and_counts_the_bases_training(tmp_path: Path) -
         "total time to hold (the base's 50,000 training steps counted): DQN base 150,000, "
         "scratch 100,000: scratch sooner"
     )
-    assert (got.claim, got.where, got.verdict, got.old) == (
-        power.BEATS,
-        "paper, 80 -> 160 px",
-        Verdict.HOLDS,
-        Verdict.HOLDS,
-    )
+    _holds_in_the_cell(got, power.BEATS)
     dqn_groups, scratch_groups, difference, ci = got.test
     assert (len(dqn_groups), len(scratch_groups)) == (5, 20)
     assert ci == pytest.approx((0.2, 0.2, 0.2))
-    dqn_runs = [r for g in dqn_groups for r in g]
-    scratch_runs = [r for g in scratch_groups for r in g]
+    dqn_runs, scratch_runs = _pooled(dqn_groups), _pooled(scratch_groups)
     assert difference(dqn_runs, scratch_runs) == pytest.approx(0.2)
 
 

@@ -364,14 +364,15 @@ DECISION_FIELDS = ("x", "y", "episode", "waiting", "gap_px")
 
 
 def ensure_decisions(root: Path, cfg: LearnabilityStudyConfig, runs: Sequence[LearnRun]):
-    """Roll out the decision states of every rule and mode ``runs`` have that the study has
-    not got yet (``build_decisions`` on the study's first variant, into ``decisions_path``);
-    one line per file written."""
+    """Roll out the decision states of every rule and mode of the ``runs`` whose model is
+    still there (a packed study's runs are not measured again) that the study has not got yet
+    (``build_decisions`` on the study's first variant, into ``decisions_path``; megabytes a
+    rule, so they stay out of ``results/``, as the models do); one line per file written."""
     from intersection_adapt.atomic import atomic_path
     from intersection_adapt.config import load_scenario
 
     lines = []
-    for gap, mode in dict.fromkeys((r.gap_px, r.flags) for r in runs):
+    for gap, mode in dict.fromkeys((r.gap_px, r.flags) for r in with_models(root, cfg, runs)):
         path = decisions_path(root, gap, mode)
         if path.is_file():
             continue
@@ -410,12 +411,28 @@ def q_errors_csv(rows: Sequence[dict[str, object]]) -> str:
 def measure_q_errors(root: Path, cfg: LearnabilityStudyConfig, runs: Sequence[LearnRun]):
     """Every run's ``q_error_row``; a run whose ``model.zip`` is gone (a packed study) keeps
     the row ``Q_ERRORS`` had for it, and one with neither is left out."""
-    names = {Path(v).stem: v for v in (*cfg.variants, *cfg.bc_variants)}
-    before, rows = read_q_errors(root), []
+    names = variant_paths(cfg)
+    before, rows, measurable = read_q_errors(root), [], with_models(root, cfg, runs)
     for r in runs:
-        label = run_label(names[r.variant], r.flags, r.gap_px, r.base, r.seed)
-        if (root / label / "model.zip").is_file():
+        if r in measurable:
             rows.append(q_error_row(r, root, names[r.variant]))
-        elif label in before:
+        elif (label := run_label(names[r.variant], r.flags, r.gap_px, r.base, r.seed)) in before:
             rows.append(before[label])
     return rows
+
+
+def variant_paths(cfg: LearnabilityStudyConfig) -> dict[str, str]:
+    """Each variant's scenario path by the name a run carries."""
+    return {Path(v).stem: v for v in (*cfg.variants, *cfg.bc_variants)}
+
+
+def with_models(root: Path, cfg: LearnabilityStudyConfig, runs: Sequence[LearnRun]):
+    """The ``runs`` whose ``model.zip`` is in the study (a packed study keeps none)."""
+    names = variant_paths(cfg)
+    return [
+        r
+        for r in runs
+        if (root / run_label(names[r.variant], r.flags, r.gap_px, r.base, r.seed))
+        .joinpath("model.zip")
+        .is_file()
+    ]

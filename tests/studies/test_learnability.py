@@ -134,6 +134,13 @@ def test_a_learnability_study_screens_then_runs_todays_and_the_chosen_everywhere
     gone.unlink()  # as in a packed study: its row stays
     assert command.main([str(out), "--scenario", str(study)]) == 0
     assert (out / ln.Q_ERRORS).read_text().splitlines() == q_rows
+    for model in out.rglob("model.zip"):  # packed: no model, so nothing is rolled out again
+        model.unlink()
+    for held in (out / ln.TRUTH_DIR).glob("decisions-*"):
+        held.unlink()
+    assert command.main([str(out), "--scenario", str(study)]) == 0
+    assert not list((out / ln.TRUTH_DIR).glob("decisions-*"))
+    assert (out / ln.Q_ERRORS).read_text().splitlines() == q_rows
 
 
 SMALL_TRUTH = ln.TruthDesign(states_per_source=10, rollouts=2, max_rollouts=4)

@@ -272,8 +272,24 @@ def to_markdown(results: InterventionResults, source: str) -> str:
             )
             + ".",
         ]
+    lines += _both_signs(results.ladders)
     lines += ["", f"**What the interventions say of the central claim: {results.verdict}.**", ""]
     return "\n".join(lines)
+
+
+def _both_signs(ladders: list[LadderResult]) -> list[str]:
+    """The value shift of each cell read for both signs (docs/statistics.md, rule 5), with
+    each sign's verdict beside it; nothing for a ladder that shifts one way."""
+    by = {(r.cell, r.ladder): r for r in ladders}
+    cells = [r.cell[: -len(", -c")] for r in ladders if r.cell.endswith(", -c")]
+    parts = []
+    for cell in cells:
+        down, up = by[(f"{cell}, -c", Ladder.VALUE)], by[(f"{cell}, +c", Ladder.VALUE)]
+        both = symmetric_verdict(down.verdict, up.verdict)
+        parts.append(f"{cell} **{both}** (-c: {down.verdict}, +c: {up.verdict})")
+    if not parts:
+        return []
+    return ["", "The value shift, both signs read (rule 5): " + "; ".join(parts) + "."]
 
 
 def dose_response(

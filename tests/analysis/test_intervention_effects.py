@@ -342,6 +342,10 @@ def test_a_symmetric_value_ladder_is_read_for_each_sign(tmp_path, down, up, valu
     assert down_ladder.mean_cost[-1] == pytest.approx(0.33 + down, abs=0.02)
     assert up_ladder.mean_cost[-1] == pytest.approx(0.33 + up, abs=0.02)
     assert ivs.symmetric_verdict(down_ladder.verdict, up_ladder.verdict) == value
+    signs = f"(-c: {down_ladder.verdict}, +c: {up_ladder.verdict})"
+    assert f"both signs read (rule 5): random+expert **{value}** {signs}." in iv.to_markdown(
+        res, "x"
+    )
     # the advantage ladder is flat: its verdict fails, so the cause follows the value's
     expected = {Verdict.HOLDS: Verdict.VALUE_PART, Verdict.FAILS: Verdict.FAILS}[value]
     assert res.verdict == expected

@@ -286,6 +286,8 @@ def bench_ensemble(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
     rate of a study cell with its evaluations (``study_rate``)."""
     import torch
 
+    from intersection_adapt.studies import profile
+
     torch.set_num_threads(1)
     rates: dict[str, list[float]] = {}
     ms: dict[str, list[float]] = {}
@@ -324,19 +326,8 @@ def bench_ensemble(scenario, steps: int, repeats: int, seed: int = 0) -> dict[st
         "flop_floor_ms": floor_ms,
         "fraction_of_floor": floor_ms / best_ms,
         "rss_mb_k16_full_buffers": ensemble_rss_mb(scenario, 16),
-        "study_rate": study_rate(scenario),
+        "study_rate": profile.study_rate(scenario),
     }
-
-
-def study_rate(scenario) -> dict[str, float]:
-    """``study_rate`` (issue 42): env steps per core-second of a small base-training cell as a
-    study trains one, curve evaluations included (``profile.evaluation_share``: the
-    scenario's ensemble of ``[sim] ensemble_size`` members over ``profile.CELL_INTERVALS``
-    evaluation intervals)."""
-    from intersection_adapt.studies import profile
-
-    k = scenario.sim.ensemble_size
-    return {"k": k, **profile.evaluation_share(scenario, k, profile.CELL_INTERVALS)}
 
 
 def memory_rows(result: dict[str, object]) -> dict[str, object]:

@@ -143,6 +143,14 @@ def evaluation_share(scenario: Scenario, k: int, intervals: int) -> dict[str, fl
     }
 
 
+def study_rate(scenario: Scenario) -> dict[str, float]:
+    """``bench --ensemble``'s ``study_rate`` (issue 42): a base-training cell at the scenario's
+    ensemble size (``[sim] ensemble_size``) over ``CELL_INTERVALS`` evaluation intervals, as
+    ``evaluation_share`` measures it (env steps per core-second, evaluations included)."""
+    k = scenario.sim.ensemble_size
+    return {"k": k, **evaluation_share(scenario, k, CELL_INTERVALS)}
+
+
 def profile(scenario: Scenario, ks: tuple[int, ...], steps: int, repeats: int) -> dict:
     """``profile_phases`` at every K of ``ks``, in alternating repeats (medians per phase),
     each phase's share of its K's total, and ``evaluation_share`` of a cell at the largest K."""

@@ -552,6 +552,9 @@ def test_every_judge_asks_for_its_documented_resamples(tmp_path, monkeypatch) ->
     _write_crossing_study(crossing, 0.0)
     iv.crossing_interventions(crossing)
     assert set(asked) == {("ladder", 2000), ("contrast", 2000)}
+    asked.clear()
+    iv.summarise(tmp_path, 55)
+    assert set(asked) == {("ladder", 55), ("contrast", 55)}
 
 
 def test_the_summary_reads_a_grid_folder_unless_told_and_names_its_folder(tmp_path) -> None:
@@ -560,3 +563,19 @@ def test_the_summary_reads_a_grid_folder_unless_told_and_names_its_folder(tmp_pa
     assert table.startswith(f"Interventions on the Q error of `{tmp_path}`")
     assert record["results"]["verdict"] == Verdict.ACTION_GAP
     assert (tmp_path / "interventions_policy+expert.png").exists()
+
+
+def test_both_signs_are_read_cell_by_cell_in_one_line() -> None:
+    ladders = [
+        _result("value", "a, -c", verdict=Verdict.FAILS),
+        _result("value", "a, +c"),
+        _result("advantage", "a"),
+        _result("value", "b, -c"),
+        _result("value", "b, +c", verdict=Verdict.INCONCLUSIVE),
+    ]
+    text = iv.to_markdown(iv.InterventionResults(ladders, {}, Verdict.FAILS), "src")
+    line = (
+        "The value shift, both signs read (rule 5): a **does not hold** (-c: does not hold, "
+        "+c: holds); b **inconclusive** (-c: holds, +c: inconclusive)."
+    )
+    assert f"settled: a, -c 0.25, a, +c 0.25, b, -c 0.25, b, +c 0.25.\n\n{line}\n\n**What" in text

@@ -230,3 +230,16 @@ def test_runs_and_their_bases_must_pair_one_to_one() -> None:
         ivs.effect_ci([0.0, 1.0, 2.0], [0.0, 1.0, 2.0], ["a", "a"], 1.0, resamples=10)
     with pytest.raises(ValueError):
         ivs.within_base_permutation([0.0, 1.0], [0.0, 1.0, 2.0], ["a", "a", "a"], 1, resamples=9)
+
+
+def test_the_permutation_shuffles_within_each_base_and_no_further() -> None:
+    """Three bases, each's costs equal (1, 3, 5): no shuffle within a base moves the slope, so
+    p = 1; a shuffle across bases would. One base with one run at dose 0 and three at dose
+    1 (cost 6 in one of them): the observed slope 2 recurs when the 6 stays at dose 1 (3 in
+    4 shuffles), so p is about 3/4."""
+    base = np.repeat(["a", "b", "c"], 4)
+    dose = np.tile([0.0, 1.0, 2.0, 3.0], 3)
+    cost = np.repeat([1.0, 3.0, 5.0], 4)
+    assert ivs.within_base_permutation(dose, cost, base, +1, resamples=199) == 1.0
+    p = ivs.within_base_permutation([0, 1, 1, 1], [0.0, 0.0, 0.0, 6.0], ["a"] * 4, +1, 0, 4000)
+    assert p == pytest.approx(0.75, abs=0.025)

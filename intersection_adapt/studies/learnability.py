@@ -340,9 +340,9 @@ def decisions_path(root: Path, gap: float, flags: str) -> Path:
 
 
 def build_decisions(scenario, design: ceiling.CeilingDesign | None = None):
-    """The supervised ceiling's held-out states of ``scenario``'s rule and mode, on raw
-    inputs (``ceiling.roll_out`` then ``split``: the same states the ceiling's go recall is
-    read on, for the same ``design``, by default the ceiling's)."""
+    """Held-out states of ``scenario``'s rule and mode, on raw inputs, rolled out as the
+    supervised ceiling's are (``ceiling.roll_out`` then ``split``): the ceiling's own states
+    for the same ``design`` (by default the ceiling's default design)."""
     design = design or ceiling.CeilingDesign()
     states = ceiling.roll_out(scenario.with_raw_inputs(), design)
     return ceiling.split(states, design.held_out_every)[1]

@@ -68,14 +68,19 @@ def bench_scenario(scenario, sim: str, learning_starts: int):
     )
 
 
+def past_first_update(scenario, sim: str):
+    """``bench_scenario`` on ``sim`` learning from ``BENCH_LEARNING_STARTS`` transitions,
+    rounded up to a whole VecEnv step of its scenes."""
+    n = n_envs(scenario.with_sim(sim))
+    return bench_scenario(scenario, sim, -(-BENCH_LEARNING_STARTS // n) * n)
+
+
 def training_rate(scenario, kind: str, sim: str, steps: int, seed: int = 0) -> float:
     """Env steps/s of SB3 learning, without evaluations: ``base`` training (a fresh network,
     the ``[train]`` regime) or ``adapt`` (the shipped gap-80 DQN base, the ``[adapt]`` regime
     and exploration), on ``sim``, past the first gradient step (``BENCH_LEARNING_STARTS``)."""
 
-    n = n_envs(scenario.with_sim(sim))
-    sc = bench_scenario(scenario, sim, -(-BENCH_LEARNING_STARTS // n) * n)
-    (model,) = bench_members(sc, kind, 1, seed)
+    (model,) = bench_members(past_first_update(scenario, sim), kind, 1, seed)
     start = time.perf_counter()
     model.learn(steps)
     return steps / (time.perf_counter() - start)
@@ -202,15 +207,20 @@ def bench_members(scenario, kind: str, k: int, seed: int) -> list:
     return out
 
 
+def members_together(scenario, kind: str, k: int, seed: int = 0):
+    """``bench_members`` of ``kind`` (seeds ``seed + i``) as one ``EnsembleDQN``, on the
+    ``dqn_train`` stream for ``base``, ``adapt`` for adaptation."""
+    from intersection_adapt.agents.ensemble import EnsembleDQN
+
+    stream = "dqn_train" if kind == "base" else "adapt"
+    members = bench_members(scenario, kind, k, seed)
+    return EnsembleDQN(members, scenario, [seed + i for i in range(k)], stream)
+
+
 def ensemble_rate(scenario, kind: str, k: int, steps: int, seed: int = 0) -> float:
     """Aggregate env steps/s (all members) of ``k`` members learning together on the batched
     simulator: ``base`` training or ``adapt`` (as ``training_rate``), past the first update."""
-    from intersection_adapt.agents.ensemble import EnsembleDQN
-
-    n = n_envs(scenario.with_sim(Backend.BATCHED))
-    sc = bench_scenario(scenario, Backend.BATCHED, -(-BENCH_LEARNING_STARTS // n) * n)
-    stream = "dqn_train" if kind == "base" else "adapt"
-    ens = EnsembleDQN(bench_members(sc, kind, k, seed), sc, [seed + i for i in range(k)], stream)
+    ens = members_together(past_first_update(scenario, Backend.BATCHED), kind, k, seed)
     start = time.perf_counter()
     ens.learn(steps)
     return k * steps / (time.perf_counter() - start)
@@ -219,10 +229,8 @@ def ensemble_rate(scenario, kind: str, k: int, steps: int, seed: int = 0) -> flo
 def member_update_ms(scenario, k: int, steps: int = 100) -> float:
     """Milliseconds per member-update of a ``k``-member ensemble at batch ``dqn.batch_size``
     (replay sampling included, as in ``train``), on a buffer of 4 batches of transitions."""
-    from intersection_adapt.agents.ensemble import EnsembleDQN
-
     sc = bench_scenario(scenario, Backend.BATCHED, scenario.dqn.batch_size * 4)
-    ens = EnsembleDQN(bench_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
+    ens = members_together(sc, "base", k)
     ens.learn(sc.dqn.batch_size * 4)  # fills the buffers, no update yet
     ens.train(5)  # warm-up
     start = time.perf_counter()
@@ -257,11 +265,8 @@ def ensemble_rss_mb(scenario, k: int = 16) -> dict[str, float]:
     """Resident memory [MiB] before and after building ``k`` members with full replay buffers
     (``dqn.buffer_size`` transitions each, every page written), and the buffers' own size
     (``replay_mib``; in a process that freed memory before, RSS may grow by less)."""
-    from intersection_adapt.agents.ensemble import EnsembleDQN
-
-    sc = scenario.with_sim(Backend.BATCHED)
     before = rss_mb()
-    ens = EnsembleDQN(bench_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
+    ens = members_together(scenario.with_sim(Backend.BATCHED), "base", k)
     replay = ens.replay
     names = ("obs", "next_obs", "actions", "rewards", "dones")
     for name in names:

@@ -412,7 +412,7 @@ def measure_q_errors(root: Path, cfg: LearnabilityStudyConfig, runs: Sequence[Le
     """Every run's ``q_error_row``; a run whose ``model.zip`` is gone (a packed study) keeps
     the row ``Q_ERRORS`` had for it, and one with neither is left out."""
     names = variant_paths(cfg)
-    before, rows, measurable = read_q_errors(root), [], with_models(root, cfg, runs)
+    before, rows, measurable = read_q_errors(root), [], set(with_models(root, cfg, runs))
     for r in runs:
         if r in measurable:
             rows.append(q_error_row(r, root, names[r.variant]))

@@ -89,19 +89,13 @@ def profile_phases(scenario: Scenario, k: int, steps: int, seed: int = 0) -> dic
     """Milliseconds per VecEnv step of ``k`` members training together (``steps`` env steps
     per member past the first update), per phase of ``PHASES``, the rest of the loop
     (``other``: the loss, the target copy, bookkeeping) and the ``total``."""
-    from intersection_adapt.agents.ensemble import EnsembleDQN
     from intersection_adapt.run.vecenv import n_envs
-    from intersection_adapt.studies.bench import (
-        BENCH_LEARNING_STARTS,
-        bench_members,
-        bench_scenario,
-    )
+    from intersection_adapt.studies.bench import members_together, past_first_update
     from intersection_adapt.vocab import Backend
 
-    n = n_envs(scenario.with_sim(Backend.BATCHED))
-    sc = bench_scenario(scenario, Backend.BATCHED, -(-BENCH_LEARNING_STARTS // n) * n)
-    seeds = [seed + i for i in range(k)]
-    ens = EnsembleDQN(bench_members(sc, "base", k, seed), sc, seeds, "dqn_train")
+    sc = past_first_update(scenario, Backend.BATCHED)
+    n = n_envs(sc)
+    ens = members_together(sc, "base", k, seed)
     ens.learn(sc.dqn.learning_starts + n)  # past the first update: the loop as it runs
     clock = PhaseClock()
     vec_steps = -(-steps // n)
@@ -122,14 +116,13 @@ def evaluation_share(scenario: Scenario, k: int, intervals: int) -> dict[str, fl
     ensemble and curve schedule) for ``intervals`` of the scenario's evaluation interval: its
     wall seconds, its env steps per second (all members), the seconds in the curve
     evaluations and their share."""
-    from intersection_adapt.agents.ensemble import EnsembleDQN
     from intersection_adapt.run import together
-    from intersection_adapt.studies.bench import bench_members
+    from intersection_adapt.studies.bench import members_together
     from intersection_adapt.vocab import Backend
 
     sc = scenario.with_sim(Backend.BATCHED)
     every = sc.train.eval_every_steps
-    ens = EnsembleDQN(bench_members(sc, "base", k, 0), sc, list(range(k)), "dqn_train")
+    ens = members_together(sc, "base", k)
     curve = together.EnsembleCurve(sc, every, k, sc.train.keep_best)
     clock = PhaseClock()
     curve.evaluate_now = clock.wrap(curve.evaluate_now, "evaluation")

@@ -5,7 +5,8 @@ different commits.
 resolved settings, the package versions and numeric code paths (``versions``) and the commit.
 
 ``pin_numeric_paths`` (run when the package is imported) fixes the instruction set of MKL's
-kernels and of ATen's vectorised CPU kernels, which otherwise follow the host's CPU: the same
+kernels, of ATen's vectorised CPU kernels and of the compiled update's (OpenBLAS, numba), which
+otherwise follow the host's CPU: the same
 task, seed and commit gave other numbers on another host (docs/reliability.md).
 
 Every run record (``summary.json``, ``run.json``) carries ``commit`` (a SHA) and ``dirty``
@@ -128,9 +129,16 @@ def command_line(module: str, argv: list[str] | None) -> str:
 
 #: The numeric code paths every process of the package runs on, set as environment defaults
 #: before the first tensor operation: MKL's conditional-numerical-reproducibility branch and
-#: ATen's CPU capability, both AVX2, which every x86-64 host of this study has. A user's own
-#: value of either variable wins.
-NUMERIC_PATHS = {"MKL_CBWR": "AVX2", "ATEN_CPU_CAPABILITY": "avx2"}
+#: ATen's CPU capability, both AVX2, which every x86-64 host of this study has; and for the
+#: ensemble's compiled update (``agents/kernel.py``) OpenBLAS's kernels (scipy's, which numba's
+#: ``np.dot`` calls) and the CPU numba compiles for, Haswell's AVX2 both. A user's own value of
+#: any of them wins.
+NUMERIC_PATHS = {
+    "MKL_CBWR": "AVX2",
+    "ATEN_CPU_CAPABILITY": "avx2",
+    "OPENBLAS_CORETYPE": "Haswell",
+    "NUMBA_CPU_NAME": "haswell",
+}
 #: the CPU flags a record names (the instruction sets MKL and ATen dispatch on)
 ISA_FLAGS = ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "avx512_fp16", "amx_tile")
 
@@ -156,7 +164,7 @@ def cpu() -> str:
 
 
 #: the packages whose versions shape the crossing's results (the grid names its own)
-PACKAGES = ("highway-env", "gymnasium", "stable-baselines3", "torch", "numpy")
+PACKAGES = ("highway-env", "gymnasium", "stable-baselines3", "torch", "numpy", "numba", "scipy")
 
 
 def versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:

@@ -23,9 +23,13 @@ def f32(*shape):
     return th.from_numpy(rng.standard_normal(shape).astype(np.float32) * 0.1)
 q = StackedQ([f32(K, H, D), f32(K, 2, H)], [f32(K, H, 1), f32(K, 2, 1)])
 acts = q.activations(f32(K, B, D))
-q.gradients(acts, th.ones_like(acts[-1]) / B)
+g = th.ones_like(acts[-1]) / B  # the backward as the stacked update wrote it out (to 7f0d7b2)
+grad_w1 = th.bmm(g, acts[1].transpose(1, 2))
+g = th.bmm(q.weights[1].transpose(1, 2), g)
+th.ops.aten.threshold_backward.grad_input(g, acts[1], 0, grad_input=g)
+grad_w0 = th.bmm(g, acts[0].transpose(1, 2))
 digest = hashlib.sha256()
-for t in (acts[-1], q.weights[0].grad, q.weights[1].grad):
+for t in (acts[-1], grad_w0, grad_w1):
     digest.update(t.numpy().tobytes())
 print(digest.hexdigest()[:16], th.backends.cpu.get_cpu_capability())
 """

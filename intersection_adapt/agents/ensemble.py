@@ -16,10 +16,11 @@ DQN loop for all of them in lockstep:
   regime cycle and episode counts, and its own generators for exploration, random actions and
   replay sampling (``member_rngs``: seeded by the member's stream and run seed, so a member's
   draws do not depend on which ensemble it runs in);
-- one update (``update``) is SB3's ``DQN.train`` step for every member at once: the target
-  network's max, the 1-step target, gather, Huber (or MSE) loss averaged per member, backward,
-  the gradient-norm clip of each member over its own parameters only, and Adam on the stacked
-  tensors (elementwise, so each member's moments are its own).
+- one update (``update``) is SB3's ``DQN.train`` step for every member, in one compiled call
+  that runs member after member (``agents/kernel.py``): the target network's max, the 1-step
+  (or n-step) target, gather, Huber (or MSE) loss averaged per member, backward, the
+  gradient-norm clip of each member over its own parameters only, and Adam on the member's
+  own moments (the stacked ``torch.optim.Adam`` holds them and its settings).
 
 ``sync`` writes the stacked state back into the K models (weights, target, Adam moments,
 counters, outcome tallies), so that each member saves as an ordinary SB3 DQN zip and is
@@ -37,8 +38,9 @@ import numpy as np
 import torch as th
 
 from intersection_adapt.agents.dqn import END_OUTCOMES, RegimeDQN
+from intersection_adapt.agents.kernel import MemberUpdate
 from intersection_adapt.agents.replay import Batch, StackedReplay
-from intersection_adapt.agents.stacked import StackedQ, clip_per_member
+from intersection_adapt.agents.stacked import StackedQ
 from intersection_adapt.config import Scenario
 from intersection_adapt.seeds import STREAMS, stream_seed
 from intersection_adapt.vocab import Behaviour, Loss, parse_regime
@@ -188,6 +190,8 @@ class EnsembleDQN:
         self.n_updates = np.array([m._n_updates for m in models])
         self.huber = first.loss == Loss.HUBER  # else the mean squared error
         self.double, self.tau = bool(first.double), float(first.tau)
+        self.kernel = MemberUpdate(self.q, self.target, self.adam)
+        self.grad_norms = np.zeros(self.k)  # each member's before the last update's clip
         self.last_loss = float("nan")  # the members' mean loss over the last train() call
 
     # --- acting ---------------------------------------------------------------------------
@@ -230,53 +234,21 @@ class EnsembleDQN:
     def update(self, batch: Batch) -> th.Tensor:
         """One gradient step of every member on its own batch; returns the members' mean loss.
 
-        SB3's ``DQN.train`` step per member, with the backward pass written out
-        (``StackedQ.gradients``): the loss is each member's mean over its batch, so member
-        ``k``'s gradient is its own."""
+        SB3's ``DQN.train`` step per member, compiled (``agents/kernel.py``): the target, the
+        loss (each member's mean over its batch, plus DQfD's margin on demonstrations), the
+        backward pass, the clip of the member's own gradient norm and Adam, member by member."""
         b = batch.obs.shape[1]
-        with th.no_grad():
-            values = self.target.activations(batch.next_obs)[-1]  # (K, A, B)
-            if self.double:  # the online network picks, the target network values
-                pick = self.q.activations(batch.next_obs)[-1].argmax(dim=1, keepdim=True)
-                next_q = values.gather(1, pick)
-            else:
-                next_q = values.max(dim=1, keepdim=True).values
-            gamma = self.models[0].gamma
-            if batch.discounts is not None:  # n-step: gamma**steps per transition
-                gamma = batch.discounts.transpose(1, 2)
-            target = batch.rewards.transpose(1, 2) + (1 - batch.dones.transpose(1, 2)) * (
-                gamma * next_q
-            )  # (K, 1, B)
-            acts = self.q.activations(batch.obs)
-            index = batch.actions.transpose(1, 2)
-            error = acts[-1].gather(1, index) - target
-            if self.huber:  # smooth L1 with beta 1, as F.smooth_l1_loss
-                size = error.abs()
-                losses = th.where(size < 1, 0.5 * error.square(), size - 0.5)
-                slope = error.clamp(-1.0, 1.0)
-            else:
-                losses, slope = error.square(), 2 * error
-            grad_q = th.zeros_like(acts[-1]).scatter_(1, index, slope / b)
-            if self.margin_weight and batch.demo is not None:
-                losses = losses + self._margin(acts[-1], index, batch.demo, grad_q, b)
-        self.q.gradients(acts, grad_q)
-        clip_per_member(self.q.parameters(), self.models[0].max_grad_norm)
-        self.adam.step()
-        return losses.sum() / (b * self.k)
-
-    def _margin(self, q, index, demo, grad_q, b: int) -> th.Tensor:
-        """DQfD's large-margin loss of each transition, ``(K, 1, B)`` (0 off demonstrations),
-        its gradient in ``q^T`` ``(K, A, B)`` added into ``grad_q``: ``+w / B`` at the
-        action with the largest margin-raised value, ``-w / B`` at the expert's."""
-        demo = demo.transpose(1, 2)  # (K, 1, B)
-        raised = q + self.margin
-        raised.scatter_(1, index, q.gather(1, index))  # no margin on the expert's action
-        top = raised.argmax(dim=1, keepdim=True)
-        loss = (raised.gather(1, top) - q.gather(1, index)) * demo * self.margin_weight
-        weight = demo * (self.margin_weight / b)
-        grad_q.scatter_add_(1, top, weight)
-        grad_q.scatter_add_(1, index, -weight)
-        return loss
+        first = self.models[0]
+        losses, self.grad_norms = self.kernel(
+            batch,
+            first.gamma,
+            self.huber,
+            self.double,
+            self.margin,
+            self.margin_weight,
+            float(first.max_grad_norm),
+        )
+        return th.tensor(losses.sum() / (b * self.k))
 
     def train(self, gradient_steps: int) -> None:
         """``gradient_steps`` updates of every member, each on a fresh sample of its buffer."""

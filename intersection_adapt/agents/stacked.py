@@ -1,6 +1,5 @@
-"""The K members' Q-networks as stacked weights: the batched forward and the backward written out,
-the dueling head folded into the last layer, and the gradient-norm clip of each member over its
-own parameters."""
+"""The K members' Q-networks as stacked weights: the batched forward (acting and evaluation) and
+the dueling head folded into the last layer; the update is ``agents/kernel.py``'s."""
 
 from __future__ import annotations
 
@@ -43,9 +42,9 @@ class StackedQ:
         if self.head is None:
             return
         wv, bv, wa, ba = self.head
-        with th.no_grad():
-            self.weights[-1] = wv + wa - wa.mean(dim=1, keepdim=True)
-            self.biases[-1] = bv + ba - ba.mean(dim=1, keepdim=True)
+        with th.no_grad():  # in place: the update's views of the layer stay valid
+            self.weights[-1].copy_(wv + wa - wa.mean(dim=1, keepdim=True))
+            self.biases[-1].copy_(bv + ba - ba.mean(dim=1, keepdim=True))
 
     @staticmethod
     def linears(q_net: th.nn.Module) -> list[th.nn.Linear]:
@@ -80,27 +79,6 @@ class StackedQ:
 
     __call__ = forward
 
-    def gradients(self, acts: list[th.Tensor], grad_q: th.Tensor) -> None:
-        """Back-propagate ``grad_q`` ``(K, A, B)`` (the loss's gradient in ``q^T``) through the
-        layers whose ``activations`` are ``acts``, into each parameter's ``.grad``: what
-        autograd computes, written out (faster here, ``docs/crossing.md``)."""
-        g = grad_q
-        with th.no_grad():
-            for i in range(len(self.weights) - 1, -1, -1):
-                w, b = self.weights[i], self.biases[i]
-                w.grad = th.bmm(g, acts[i].transpose(1, 2))
-                b.grad = g.sum(dim=2, keepdim=True)
-                if i:
-                    g = th.bmm(w.transpose(1, 2), g)
-                    # ReLU's gradient, in place: zero where the layer's output was zero
-                    th.ops.aten.threshold_backward.grad_input(g, acts[i], 0, grad_input=g)
-            if self.head is not None:  # the folded layer's gradient, through the fold
-                for value, advantage, full in zip(
-                    self.head[:2], self.head[2:], (self.weights[-1], self.biases[-1]), strict=True
-                ):
-                    value.grad = full.grad.sum(dim=1, keepdim=True)
-                    advantage.grad = full.grad - full.grad.mean(dim=1, keepdim=True)
-
     def copy_from(self, other: StackedQ, tau: float = 1.0) -> None:
         """Move towards ``other`` by ``tau`` in place: a hard copy at 1 (exactly), else SB3's
         ``polyak_update`` (``mine * (1 - tau) + theirs * tau``)."""
@@ -120,16 +98,3 @@ class StackedQ:
             for m, w, b in zip(self.linears(q_net), self.weights, self.biases, strict=True):
                 m.weight.copy_(w[k])
                 m.bias.copy_(b[k, :, 0])
-
-
-def clip_per_member(params: list[th.Tensor], max_norm: float) -> th.Tensor:
-    """``torch.nn.utils.clip_grad_norm_`` of each member over its own parameters: member
-    ``k``'s gradients (index ``k`` of the first axis) scaled by ``min(1, max_norm / (norm_k
-    + 1e-6))``. Returns the norms before clipping, ``(K,)``."""
-    k = params[0].shape[0]
-    squares = sum(p.grad.reshape(k, -1).square().sum(dim=1) for p in params)
-    norms = squares.sqrt()
-    coef = (max_norm / (norms + 1e-6)).clamp(max=1.0)
-    for p in params:
-        p.grad.mul_(coef.view(k, *([1] * (p.dim() - 1))))
-    return norms

@@ -1,11 +1,12 @@
 """Where an ensemble step's time goes (``bench --profile``, issue 42's profile).
 
 ``profile_phases`` trains K members together (``agents/ensemble.py``) with every phase of the
-loop timed in place: the instance's methods and the module's ``clip_per_member`` are wrapped
-for the run and restored after, so the code timed is the code a study runs. A phase's time is
-its own (exclusive): the online network's forward inside action selection counts as the
-forward, not as acting. ``evaluation_share`` times a small base-training cell with its curve
-evaluations (``run/together.EnsembleCurve``), as a study cell runs them.
+loop timed in place: the instance's methods and its compiled update (``agents/kernel.py``:
+both forwards, the loss, the backward, the clip and Adam in one call) are wrapped for the run
+and restored after, so the code timed is the code a study runs. A phase's time is its own
+(exclusive); acting includes the greedy forward. ``evaluation_share`` times a small
+base-training cell with its curve evaluations (``run/together.EnsembleCurve``), as a study
+cell runs them.
 """
 
 from __future__ import annotations
@@ -16,21 +17,10 @@ from collections import defaultdict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from intersection_adapt.agents import ensemble as ensemble_module
 from intersection_adapt.config import Scenario
 
 #: the phases of one VecEnv step of an ensemble, in the loop's order
-PHASES = (
-    "act",
-    "env step",
-    "replay add",
-    "replay sample",
-    "target forward",
-    "online forward",
-    "backward",
-    "clip",
-    "adam",
-)
+PHASES = ("act", "env step", "replay add", "replay sample", "update")
 
 
 class PhaseClock:
@@ -68,19 +58,15 @@ def timed(ens, clock: PhaseClock) -> Iterator[None]:
         (ens.sim, "reset_scene", "env step"),
         (ens.replay, "add", "replay add"),
         (ens.replay, "sample", "replay sample"),
-        (ens.target, "activations", "target forward"),
-        (ens.q, "activations", "online forward"),
-        (ens.q, "gradients", "backward"),
-        (ens.adam, "step", "adam"),
     ]
     for owner, name, phase in targets:
         setattr(owner, name, clock.wrap(getattr(owner, name), phase))
-    clip = ensemble_module.clip_per_member
-    ensemble_module.clip_per_member = clock.wrap(clip, "clip")
+    kernel = ens.kernel
+    ens.kernel = clock.wrap(kernel, "update")
     try:
         yield
     finally:
-        ensemble_module.clip_per_member = clip
+        ens.kernel = kernel
         for owner, name, _ in targets:
             delattr(owner, name)  # the instance attribute goes: the class's method is back
 
@@ -88,7 +74,7 @@ def timed(ens, clock: PhaseClock) -> Iterator[None]:
 def profile_phases(scenario: Scenario, k: int, steps: int, seed: int = 0) -> dict[str, float]:
     """Milliseconds per VecEnv step of ``k`` members training together (``steps`` env steps
     per member past the first update), per phase of ``PHASES``, the rest of the loop
-    (``other``: the loss, the target copy, bookkeeping) and the ``total``."""
+    (``other``: the target copy, the schedules, bookkeeping) and the ``total``."""
     from intersection_adapt.run.vecenv import n_envs
     from intersection_adapt.studies.bench import members_together, past_first_update
     from intersection_adapt.vocab import Backend

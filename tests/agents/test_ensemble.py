@@ -14,7 +14,6 @@ from intersection_adapt.agents.ensemble import (
     EnsembleDQN,
     StackedQ,
     StackedReplay,
-    clip_per_member,
 )
 from intersection_adapt.config import load_scenario
 from intersection_adapt.run.vecenv import make_vec_env
@@ -94,52 +93,46 @@ def test_one_member_takes_regime_dqns_update_step_for_step(fused, double, monkey
         np.testing.assert_allclose(got, want, atol=1e-5, rtol=0)
 
 
-def test_the_gradient_clip_is_per_member(monkeypatch) -> None:
-    """Member 1 sees observations a million times larger (the Huber loss bounds the gradient
-    in the targets, not in the inputs): its gradient is clipped to the norm, and
-    members 0 and 2 move exactly as they do beside an ordinary member 1."""
-    import intersection_adapt.agents.ensemble as module
+def _autograd_gradient(model: RegimeDQN, batch: Batch, k: int) -> list[th.Tensor]:
+    """Member ``k``'s SB3 loss gradient by autograd (Huber, the target network's max)."""
+    net, target = model.q_net, model.q_net_target
+    net.zero_grad()
+    with th.no_grad():
+        next_q = target(batch.next_obs[k]).max(dim=1, keepdim=True).values
+        y = batch.rewards[k] + (1 - batch.dones[k]) * model.gamma * next_q
+    q = net(batch.obs[k]).gather(1, batch.actions[k])
+    th.nn.functional.smooth_l1_loss(q, y).backward()
+    return [p.grad.clone() for p in net.parameters()]
 
+
+def test_the_gradient_clip_is_per_member() -> None:
+    """Member 2 sees observations a million times larger (the Huber loss bounds the gradient
+    in the targets, not in the inputs): its gradient is autograd's, clipped to the norm
+    (``torch.nn.utils.clip_grad_norm_``), and members 0 and 1 move exactly as they do beside
+    an ordinary member 2."""
     plain = EnsembleDQN([_member(s) for s in (0, 1, 2)], SMOKE, [0, 1, 2], "dqn_train")
-    huge = EnsembleDQN([_member(s) for s in (0, 1, 2)], SMOKE, [0, 1, 2], "dqn_train")
+    models = [_member(s) for s in (0, 1, 2)]
+    huge = EnsembleDQN(models, SMOKE, [0, 1, 2], "dqn_train")
     (batch,) = _batches(1, 3)
     loud = Batch(batch.obs.clone(), batch.actions, batch.next_obs, batch.rewards, batch.dones)
-    loud.obs[1] *= 1e6
-    seen = []
-
-    def recording(params, max_norm):
-        before = clip_per_member(params, max_norm)
-        after = sum(p.grad.reshape(3, -1).square().sum(1) for p in params).sqrt()
-        seen.append((before.clone(), after))
-        return before
-
-    monkeypatch.setattr(module, "clip_per_member", recording)
+    loud.obs[2] *= 1e6
+    max_norm = SMOKE.dqn.max_grad_norm
+    _autograd_gradient(models[2], loud, 2)  # before the update moves the weights
+    th.nn.utils.clip_grad_norm_(models[2].q_net.parameters(), max_norm)
+    want = [p.grad for p in models[2].q_net.parameters()]
     plain.update(batch)
     huge.update(loud)
-    (plain_before, _), (huge_before, huge_after) = seen
-    max_norm = SMOKE.dqn.max_grad_norm
-    assert huge_before[1] > 1e4 * max_norm  # the loud member's gradient was huge
-    assert huge_after[1] == pytest.approx(max_norm, rel=1e-4)  # and clipped to the norm
-    th.testing.assert_close(huge_before[[0, 2]], plain_before[[0, 2]], rtol=0, atol=0)
-    for k in (0, 2):
+    assert huge.grad_norms[2] > 1e4 * max_norm  # the loud member's gradient was huge
+    grads = zip(huge.kernel.grads, want, strict=True)
+    got = [th.from_numpy(g).reshape(w.shape) for g, w in grads]
+    norm = float(th.sqrt(sum(g.square().sum() for g in got)))
+    assert norm == pytest.approx(max_norm, rel=1e-4)
+    for g, w in zip(got, want, strict=True):  # the last member's gradients stay in the scratch
+        th.testing.assert_close(g, w, rtol=1e-4, atol=1e-7)
+    np.testing.assert_array_equal(huge.grad_norms[:2], plain.grad_norms[:2])
+    for k in (0, 1):
         for a, b in zip(_stacked(plain, k), _stacked(huge, k), strict=True):
             np.testing.assert_array_equal(a, b)  # the others' updates are unchanged
-
-
-def test_clip_per_member_is_torchs_clip_for_each_member() -> None:
-    g = th.Generator().manual_seed(3)
-    params = [th.zeros(4, 5, 3, requires_grad=True), th.zeros(4, 1, 3, requires_grad=True)]
-    grads = [th.randn(p.shape, generator=g) * s for p, s in zip(params, (1.0, 30.0), strict=True)]
-    for p, gr in zip(params, grads, strict=True):
-        p.grad = gr.clone()
-    clip_per_member(params, 5.0)
-    for k in range(4):
-        single = [th.zeros(gr[k].shape, requires_grad=True) for gr in grads]
-        for p, gr in zip(single, grads, strict=True):
-            p.grad = gr[k].clone()
-        th.nn.utils.clip_grad_norm_(single, 5.0)
-        for p, s in zip(params, single, strict=True):
-            th.testing.assert_close(p.grad[k], s.grad, atol=1e-6, rtol=1e-6)
 
 
 def test_a_member_learns_the_same_alone_and_in_an_ensemble() -> None:
@@ -276,8 +269,11 @@ def test_double_dqn_changes_the_target_and_polyak_moves_it_by_tau() -> None:
 
     batches = _batches(3, 1, reward_scale=50.0)
     plain = EnsembleDQN([_member(0)], SMOKE, [0], "dqn_train")
-    twin = EnsembleDQN([_member(0)], SMOKE, [0], "dqn_train")
-    twin.double = True
+    double = _double(SMOKE)
+    member = new_dqn(make_vec_env(double), double, 0, stream="dqn_train")
+    member.set_regime("random+expert", double.rule.gap_px, double)
+    twin = EnsembleDQN([member], double, [0], "dqn_train")
+    assert twin.double and not plain.double
     for ens in (plain, twin):  # a target that ranks the actions the other way round
         ens.target.weights[-1].neg_()
         ens.target.biases[-1].neg_()
@@ -383,8 +379,7 @@ def test_a_dueling_head_is_autograds_dueling_network_and_saves_as_a_plain_layer(
     th.testing.assert_close(ens.q(x)[0], start, atol=1e-6, rtol=1e-6)
     params = [p.detach().clone().requires_grad_() for p in ens.q.parameters()]
     (batch,) = _batches(1, 1, reward_scale=0.2)
-    ens.adam.step = lambda: None  # gradients only
-    ens.update(batch)
+    ens.update(batch)  # the kernel keeps the (last) member's clipped gradients
 
     def dueling(p, obs):
         w0, b0, wv, bv, wa, ba = p
@@ -406,11 +401,11 @@ def test_a_dueling_head_is_autograds_dueling_network_and_saves_as_a_plain_layer(
     )
     loss.backward()
     th.nn.utils.clip_grad_norm_(params, SMOKE.dqn.max_grad_norm)
-    for mine, theirs in zip(ens.q.parameters(), params, strict=True):
-        th.testing.assert_close(mine.grad, theirs.grad, atol=1e-6, rtol=1e-5)
+    for mine, theirs in zip(ens.kernel.heads, params, strict=True):
+        th.testing.assert_close(th.from_numpy(mine)[None], theirs.grad, atol=1e-6, rtol=1e-5)
     assert params[3].grad.abs().sum() > 0 and params[5].grad.abs().sum() > 0
-    for p in ens.q.parameters():  # move it, then save it as a plain network
-        p.data.add_(p.grad, alpha=-1.0)
+    moved = [not th.equal(a, b) for a, b in zip(ens.q.parameters(), params, strict=True)]
+    assert all(moved)  # Adam moved every part; then it saves as a plain network
     path = tmp_path / "duel.zip"
     ens.sync()[0].save(path)
     loaded = load_dqn(path, make_vec_env(SMOKE), cls=RegimeDQN)
@@ -460,8 +455,7 @@ def test_the_demonstration_margin_is_autograds_dqfd_loss_on_expert_transitions_o
     batch.demo = (th.arange(64) % 3 == 0).float().reshape(1, 64, 1)
     plain = copy.deepcopy(ens)
     params = [p.detach().clone().requires_grad_() for p in ens.q.parameters()]
-    ens.adam.step = plain.adam.step = lambda: None
-    ens.update(batch)
+    ens.update(batch)  # the kernel keeps the (last) member's clipped gradients
 
     def q_of(p, obs):
         w0, b0, w1, b1 = p
@@ -478,17 +472,19 @@ def test_the_demonstration_margin_is_autograds_dqfd_loss_on_expert_transitions_o
     loss = th.nn.functional.smooth_l1_loss(chosen, target) + 0.5 * margin.mean()
     loss.backward()
     th.nn.utils.clip_grad_norm_(params, SMOKE.dqn.max_grad_norm)
-    for mine, theirs in zip(ens.q.parameters(), params, strict=True):
-        th.testing.assert_close(mine.grad, theirs.grad, atol=1e-6, rtol=1e-5)
+    for mine, theirs in zip(ens.kernel.grads, params, strict=True):
+        th.testing.assert_close(th.from_numpy(mine)[None], theirs.grad, atol=1e-6, rtol=1e-5)
     plain.margin_weight = 0.0
     plain.update(batch)
-    assert not th.allclose(plain.q.parameters()[0].grad, ens.q.parameters()[0].grad)
+    assert not np.allclose(plain.kernel.grads[0], ens.kernel.grads[0])
     batch.demo = th.zeros_like(batch.demo)
     again = copy.deepcopy(plain)
     again.margin_weight = 0.5
     again.update(batch), plain.update(batch)
+    for a, b in zip(again.kernel.grads, plain.kernel.grads, strict=True):
+        np.testing.assert_array_equal(a, b)
     for a, b in zip(again.q.parameters(), plain.q.parameters(), strict=True):
-        th.testing.assert_close(a.grad, b.grad)
+        th.testing.assert_close(a, b, rtol=0, atol=0)  # the copy trained its own networks
     ens.learn(600)  # random+expert: every other episode is the expert's
     stored = ens.replay.demo[0, : ens.replay.size]
     assert 0 < stored.mean() < 1 and set(np.unique(stored)) == {0.0, 1.0}

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch as th
 
-from intersection_adapt.agents import ensemble as ensemble_module
 from intersection_adapt.agents.ensemble import EnsembleDQN
 from intersection_adapt.config import load_scenario
 from intersection_adapt.studies import profile
@@ -67,14 +66,14 @@ def _ensemble(k: int = 2) -> EnsembleDQN:
 
 def test_the_phases_are_unwrapped_after_the_block_even_when_it_fails() -> None:
     ens = _ensemble()
-    clip = ensemble_module.clip_per_member
+    kernel = ens.kernel
     with pytest.raises(RuntimeError), profile.timed(ens, profile.PhaseClock()):
-        assert ens.act.__name__ == "timed" and ensemble_module.clip_per_member is not clip
+        assert ens.act.__name__ == "timed" and ens.kernel is not kernel
         raise RuntimeError("stop")
-    assert ensemble_module.clip_per_member is clip
+    assert ens.kernel is kernel
     assert ens.act.__func__ is EnsembleDQN.act and "act" not in vars(ens)
     assert "step" not in vars(ens.sim) and "sample" not in vars(ens.replay)
-    assert "activations" not in vars(ens.q) and "step" not in vars(ens.adam)
+    assert "kernel" in vars(ens)  # the instance's own, put back
 
 
 def test_a_profiled_run_learns_what_an_unprofiled_one_learns() -> None:
@@ -127,4 +126,4 @@ def test_the_profile_gives_every_k_its_phases_shares_and_the_cell(monkeypatch) -
         shares = result["shares"][k]
         assert sum(shares.values()) == pytest.approx(1.0)
     rows = profile.rows(result)
-    assert "K = 2, backward [ms/step]" in rows and "cell: evaluation share" in rows
+    assert "K = 2, update [ms/step]" in rows and "cell: evaluation share" in rows

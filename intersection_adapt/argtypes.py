@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from pathlib import Path
 
 
 class Parser(argparse.ArgumentParser):
@@ -56,3 +57,11 @@ def positive_float(text: str) -> float:
     if not value > 0 or value != value or value == float("inf"):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
     return value
+
+
+def checkout_dir(text: str) -> Path:
+    """A folder holding a checkout of this project (its ``intersection_adapt`` package)."""
+    path = Path(text)
+    if not (path / "intersection_adapt" / "__init__.py").is_file():
+        raise argparse.ArgumentTypeError(f"'{text}' is not a checkout of this project")
+    return path

@@ -1,18 +1,15 @@
 """Throughput and memory, measured side by side in one run: ``python -m intersection_adapt.bench``.
 
-    python -m intersection_adapt.bench [--steps 2000] [--repeats 3] [--plain] [--json]
-    python -m intersection_adapt.bench --training [--steps 5000]
-    python -m intersection_adapt.bench --ensemble | --profile [--steps 4000]
-    python -m intersection_adapt.bench --memory [--memory-steps 200000] [--every 10000]
+    python -m intersection_adapt.bench [--training | --ensemble | --profile | --against TREE |
+        --memory] [--steps 2000] [--repeats 3] [--plain] [--json]
 
-Default: env steps/s of stock ``intersection-v0`` and of the crossing (``--plain`` adds the
-crossing without its overrides), medians of alternating runs and their ratio. ``--training``:
-base training and adaptation on the highway-env path and the batched one, the gradient step
-alone and the limit it sets, the speedup, and the env alone. ``--ensemble``: the single-run
-batched path against ensembles of 1, 4, 8 and 16 members (aggregate env steps/s on one core),
-ms per member-update, the speedup, the FLOP floor and RSS at 16 members. ``--memory``:
-resident memory through a long adaptation; exits 1 unless flat once the buffer is full.
-``--profile``: an ensemble step by phase, and evaluations' share (``studies/profile.py``).
+Default: env steps/s of stock ``intersection-v0`` and of the crossing (``--plain``: also without
+its overrides), medians of alternating runs and their ratio. ``--training``: base training and
+adaptation on the highway-env path and the batched one, the gradient step alone and its limit.
+``--ensemble``: the single path against ensembles of 1, 4, 8, 16 (env steps/s on one core), ms
+per member-update, the speedup, the FLOP floor, RSS at 16, ``study_rate``. ``--memory``: RSS
+through a long adaptation (exit 1 unless flat). ``--profile``: an ensemble step by phase and
+evaluations' share. ``--against TREE``: ``study_rate`` here and in checkout TREE, alternating.
 """
 
 from __future__ import annotations
@@ -39,6 +36,7 @@ FLAGS = {
     "--ensemble": {"action": "store_true", "help": "time K members learning together"},
     "--memory": {"action": "store_true", "help": "sample RSS through a long adaptation"},
     "--profile": {"action": "store_true", "help": "an ensemble step's time by phase"},
+    "--against": {"type": cli.checkout_dir, "help": "study_rate beside this checkout's"},
     "--memory-steps": {"type": cli.positive_int, "default": 200_000, "help": "--memory steps"},
     "--every": {"type": cli.positive_int, "default": 10_000, "help": "--memory: sample every"},
     "--max-growth": {"type": cli.positive_float, "default": 0.05, "help": "--memory: allowed"},
@@ -55,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.memory:
         result = bench.bench_memory(scenario, args.memory_steps, args.every, args.max_growth)
         rows = bench.memory_rows(result)
+    elif args.against:
+        rows = result = profile.study_rate_against(scenario, args.flags, args.against, args.repeats)
     elif args.profile:
         result = profile.profile(scenario, bench.ENSEMBLE_SIZES, args.steps, args.repeats)
         rows = profile.rows(result)

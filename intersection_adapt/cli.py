@@ -22,6 +22,7 @@ from typing import Any
 from intersection_adapt import provenance
 from intersection_adapt.argtypes import (
     Parser,
+    checkout_dir,
     non_negative_int,
     positive_float,
     positive_int,
@@ -43,6 +44,7 @@ __all__ = [
     "Parser",
     "ScenarioError",
     "UsageError",
+    "checkout_dir",
     "command_line",
     "non_negative_int",
     "positive_float",

@@ -196,6 +196,7 @@ CASES = {
         ["--repeats", "0"],
         ["--seed", "-1"],
         ["--scenario", "{negative_speed}"],
+        ["--against", "{root}"],
     ],
     "study": [
         ["--seeds", "0"],
@@ -440,6 +441,7 @@ MESSAGES = {
     "bench --repeats 0": "argument --repeats: expected a positive whole number, got 0",
     "bench --seed -1": "argument --seed: expected a seed in [0, 1048575], got -1",
     "bench --scenario {negative_speed}": "{path} 'scene.ado_speed_mps' must be positive, not -9.0",
+    "bench --against {root}": "argument --against: '{path}' is not a checkout of this project",
     "study --seeds 0": "argument --seeds: expected a positive whole number, got 0",
     "study --first-seed -1": "argument --first-seed: expected a seed in [0, 1048575], got -1",
     "study --first-seed 1048574 --seeds 5": "--first-seed + --seeds must not exceed 1048576",

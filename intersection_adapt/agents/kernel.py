@@ -52,14 +52,25 @@ def _bias_relu(h: np.ndarray, b: np.ndarray) -> None:
 
 def _relu_head(h: np.ndarray, b: np.ndarray, w: np.ndarray, c: np.ndarray, q: np.ndarray):
     """The last hidden layer's bias and ReLU, in place on ``h`` ``(H, B)``, fused with the
-    output layer: ``q`` ``(A, B)`` ``= w (A, H) @ h + c (A, 1)``."""
+    output layer: ``q`` ``(A, B)`` ``= w (A, H) @ h + c (A, 1)``; one pass over ``h`` when
+    A = 2 (stop and go)."""
     for a in range(q.shape[0]):
         qa = q[a]
         for t in range(q.shape[1]):
             qa[t] = c[a, 0]
+    two = q.shape[0] == 2
     for j in range(h.shape[0]):
         bj = b[j, 0]
         hj = h[j]
+        if two:
+            w0, w1, q0, q1 = w[0, j], w[1, j], q[0], q[1]
+            for t in range(h.shape[1]):
+                v = hj[t] + bj
+                v = v if v > 0 else F32(0.0)
+                hj[t] = v
+                q0[t] += w0 * v
+                q1[t] += w1 * v
+            continue
         for t in range(h.shape[1]):
             v = hj[t] + bj
             hj[t] = v if v > 0 else F32(0.0)
@@ -73,15 +84,30 @@ def _relu_head(h: np.ndarray, b: np.ndarray, w: np.ndarray, c: np.ndarray, q: np
 def _head_back(h, w, g, dw, dc, gh, db) -> None:
     """The output layer's backward from ``g`` ``(A, B)`` (the loss's gradient in ``q``):
     ``dw = g @ h^T``, ``dc = g.sum(1)``, and the last hidden layer's ``gh = (w^T @ g) *
-    (h > 0)`` ``(H, B)`` with its bias gradient ``db = gh.sum(1)``."""
+    (h > 0)`` ``(H, B)`` with its bias gradient ``db = gh.sum(1)``; one pass over ``h`` per
+    hidden unit when A = 2."""
     for a in range(g.shape[0]):
         s = F32(0.0)
         for t in range(g.shape[1]):
             s += g[a, t]
         dc[a, 0] = s
+    two = g.shape[0] == 2
     for j in range(h.shape[0]):
         hj = h[j]
         ghj = gh[j]
+        if two:
+            w0, w1, g0, g1 = w[0, j], w[1, j], g[0], g[1]
+            s, d0, d1 = F32(0.0), F32(0.0), F32(0.0)
+            for t in range(g.shape[1]):
+                x = hj[t]
+                d0 += g0[t] * x
+                d1 += g1[t] * x
+                v = w0 * g0[t] + w1 * g1[t]
+                v = v if x > 0 else F32(0.0)
+                ghj[t] = v
+                s += v
+            dw[0, j], dw[1, j], db[j, 0] = d0, d1, s
+            continue
         for a in range(g.shape[0]):
             ga = g[a]
             s = F32(0.0)
@@ -268,17 +294,16 @@ def _clip(grads, max_norm: float) -> float:
     before: the gradients scaled by ``min(1, max_norm / (norm + 1e-6))``."""
     total = F32(0.0)
     for g in grads:
-        for r in range(g.shape[0]):
-            gr = g[r]
-            for c in range(g.shape[1]):
-                total += gr[c] * gr[c]
+        flat = g.reshape(-1)
+        for i in range(flat.size):
+            total += flat[i] * flat[i]
     norm = np.sqrt(total)
     scale = F32(min(1.0, max_norm / (norm + 1e-6)))
-    for g in grads:
-        for r in range(g.shape[0]):
-            gr = g[r]
-            for c in range(g.shape[1]):
-                gr[c] *= scale
+    if scale < 1:
+        for g in grads:
+            flat = g.reshape(-1)
+            for i in range(flat.size):
+                flat[i] *= scale
     return norm
 
 
@@ -287,13 +312,12 @@ def _adam(p, m, v, g, beta1, beta2, step_size, root2, eps) -> None:
     b1, b2 = F32(beta1), F32(beta2)
     c1, c2 = F32(1.0 - beta1), F32(1.0 - beta2)
     lr_t, root, e = F32(step_size), F32(root2), F32(eps)
-    for r in range(p.shape[0]):
-        pr, mr, vr, gr = p[r], m[r], v[r], g[r]
-        for c in range(p.shape[1]):
-            grad = gr[c]
-            mr[c] = b1 * mr[c] + c1 * grad
-            vr[c] = b2 * vr[c] + c2 * grad * grad
-            pr[c] -= lr_t * mr[c] / (np.sqrt(vr[c]) / root + e)
+    fp, fm, fv, fg = p.reshape(-1), m.reshape(-1), v.reshape(-1), g.reshape(-1)
+    for i in range(fp.size):
+        grad = fg[i]
+        fm[i] = b1 * fm[i] + c1 * grad
+        fv[i] = b2 * fv[i] + c2 * grad * grad
+        fp[i] -= lr_t * fm[i] / (np.sqrt(fv[i]) / root + e)
 
 
 #: the compiled functions, defined as plain Python above and compiled here (with

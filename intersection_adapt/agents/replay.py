@@ -24,6 +24,10 @@ class Batch:
     demo: th.Tensor | None = None  # (K, B, 1): 1 where an expert episode collected it
 
 
+#: uniforms a member's replay generator draws per call, in batches (``StackedReplay.draw``)
+DRAWS_AHEAD = 64
+
+
 class StackedReplay:
     """K replay buffers of ``capacity`` transitions each, filled in lockstep (``n`` per add),
     sampled uniformly over each member's stored transitions with its own generator.
@@ -41,6 +45,7 @@ class StackedReplay:
         self.dones = np.zeros((k, capacity), np.float32)
         self.demo: np.ndarray | None = None  # allocated by the first add that brings flags
         self.pos, self.size = 0, 0
+        self.uniforms = np.empty((k, 0))  # each member's drawn, unused uniforms (``draw``)
 
     def add(self, obs, next_obs, actions, rewards, dones, demo=None) -> None:
         """Store ``n`` transitions per member (arrays ``(K, n, ...)``), overwriting the oldest;
@@ -66,8 +71,17 @@ class StackedReplay:
         to ``n_steps`` rewards of the scene, cut after the first episode end or at the newest
         stored step (which bootstraps), with the next observation and done flag of the last
         step used and ``discounts`` ``gamma**steps`` (float32)."""
-        idx = np.stack([rng.integers(0, self.size, batch_size) for rng in rngs])
-        return self.gather(idx, n_steps, gamma)
+        return self.gather(self.draw(batch_size, rngs), n_steps, gamma)
+
+    def draw(self, batch_size: int, rngs: list[np.random.Generator]) -> np.ndarray:
+        """Rows ``(K, B)``, uniform over each member's stored transitions: ``floor(u * size)``
+        of uniforms ``u`` in [0, 1) that each member's generator draws ``DRAWS_AHEAD`` batches
+        at a time (one call per member per block, not per update). A member's rows depend on
+        its generator alone, so they are the same in any ensemble."""
+        if self.uniforms.shape[1] < batch_size:
+            self.uniforms = np.stack([rng.random(batch_size * DRAWS_AHEAD) for rng in rngs])
+        u, self.uniforms = self.uniforms[:, :batch_size], self.uniforms[:, batch_size:]
+        return (u * self.size).astype(np.int64)
 
     def gather(self, idx: np.ndarray, n_steps: int = 1, gamma=0.99) -> Batch:
         """The batch of rows ``idx`` ``(K, B)`` (``sample``'s returns)."""
@@ -86,12 +100,18 @@ class StackedReplay:
             last = np.take_along_axis(seq, first[..., None], axis=2)[..., 0]
             steps = mask.sum(axis=2).astype(np.float32)
             discounts = th.from_numpy((gamma**steps).astype(np.float32)[..., None])
+        at, after = (rows * self.capacity + idx).ravel(), (rows * self.capacity + last).ravel()
+
+        def take(a: np.ndarray, flat: np.ndarray) -> th.Tensor:  # one flat gather: (K, B, ...)
+            out = np.take(a.reshape(self.k * self.capacity, -1), flat, axis=0)
+            return th.from_numpy(out.reshape(*idx.shape, -1))
+
         return Batch(
-            obs=th.from_numpy(self.obs[rows, idx]),
-            actions=th.from_numpy(self.actions[rows, idx][..., None]),
-            next_obs=th.from_numpy(self.next_obs[rows, last]),
+            obs=take(self.obs, at),
+            actions=take(self.actions, at),
+            next_obs=take(self.next_obs, after),
             rewards=th.from_numpy(np.ascontiguousarray(rewards, np.float32)[..., None]),
-            dones=th.from_numpy(self.dones[rows, last][..., None]),
+            dones=take(self.dones, after),
             discounts=discounts,
-            demo=None if self.demo is None else th.from_numpy(self.demo[rows, idx][..., None]),
+            demo=None if self.demo is None else take(self.demo, at),
         )

@@ -16,6 +16,7 @@ import time
 from collections import defaultdict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 from intersection_adapt.config import Scenario
 
@@ -128,6 +129,49 @@ def study_rate(scenario: Scenario) -> dict[str, float]:
     ``evaluation_share`` measures it (env steps per core-second, evaluations included)."""
     k = scenario.sim.ensemble_size
     return {"k": k, **evaluation_share(scenario, k, CELL_INTERVALS)}
+
+
+#: ``study_rate`` of another checkout (``--against``), in a fresh process of that tree
+OTHER = (
+    "import json, sys, torch\n"
+    "torch.set_num_threads(1)\n"
+    "from intersection_adapt.config import load_scenario\n"
+    "from intersection_adapt.studies.profile import study_rate\n"
+    "print(json.dumps(study_rate(load_scenario(sys.argv[1]).with_flags(sys.argv[2] or None))))"
+)
+
+
+def study_rate_against(scenario: Scenario, flags: str | None, other: Path, repeats: int) -> dict:
+    """``study_rate`` of this checkout and of the checkout at ``other`` (the old path, from a
+    worktree at a named commit) on the same cell, alternating ``repeats`` times: each side's
+    median env steps/s, evaluation share and the ratio, with the other tree's commit."""
+    import json
+    import subprocess
+    import sys
+
+    ours, theirs = [], []
+    for _ in range(repeats):
+        ours.append(study_rate(scenario))
+        argv = [sys.executable, "-c", OTHER, scenario.name, flags or ""]
+        out = subprocess.run(argv, cwd=other, capture_output=True, text=True, check=True)
+        theirs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=other, capture_output=True, text=True, check=True
+    ).stdout.strip()
+
+    def median(rows, key):
+        return statistics.median(r[key] for r in rows)
+
+    new, old = median(ours, "env_steps_per_s"), median(theirs, "env_steps_per_s")
+    return {
+        "against": commit,
+        "k": ours[0]["k"],
+        "env_steps_per_s": new,
+        "against_env_steps_per_s": old,
+        "evaluation_share": median(ours, "evaluation_share"),
+        "against_evaluation_share": median(theirs, "evaluation_share"),
+        "ratio": new / old,
+    }
 
 
 def profile(scenario: Scenario, ks: tuple[int, ...], steps: int, repeats: int) -> dict:

@@ -127,3 +127,47 @@ def test_the_profile_gives_every_k_its_phases_shares_and_the_cell(monkeypatch) -
         assert sum(shares.values()) == pytest.approx(1.0)
     rows = profile.rows(result)
     assert "K = 2, update [ms/step]" in rows and "cell: evaluation share" in rows
+
+
+def test_study_rate_against_alternates_this_checkout_and_the_other_and_names_its_commit(
+    monkeypatch, tmp_path
+) -> None:
+    """Each repeat measures here, then in a fresh process of the other checkout (its own
+    code: a stand-in printing its rate); medians of each side, their ratio, the other's
+    commit."""
+    import subprocess
+
+    order, rates = [], iter([100.0, 300.0, 200.0])
+    here = {"k": 8, "evaluation_share": 0.1}
+    monkeypatch.setattr(
+        profile,
+        "study_rate",
+        lambda sc: order.append("here") or {**here, "env_steps_per_s": next(rates)},
+    )
+    other = tmp_path / "other"
+    (other / "intersection_adapt" / "studies").mkdir(parents=True)
+    (other / "intersection_adapt" / "__init__.py").write_text("")
+    (other / "intersection_adapt" / "studies" / "__init__.py").write_text("")
+    (other / "log").write_text("")
+    code = (
+        "import json, sys, pathlib\n"
+        "log = pathlib.Path('log'); log.write_text(log.read_text() + 'x')\n"
+        "rate = {1: 50.0, 2: 40.0, 3: 100.0}[len(log.read_text())]\n"
+        "print('noise'); print(json.dumps({'k': 8, 'env_steps_per_s': rate, "
+        "'evaluation_share': 0.3, 'argv': sys.argv[1:]}))"
+    )
+    monkeypatch.setattr(profile, "OTHER", code)
+    subprocess.run(["git", "init", "-q"], cwd=other, check=True)
+    author = ["-c", "user.email=a@b", "-c", "user.name=a"]
+    subprocess.run(
+        ["git", *author, "commit", "-q", "--allow-empty", "-m", "old"], cwd=other, check=True
+    )
+    commit = subprocess.run(
+        ["git", "rev-parse", "HEAD"], cwd=other, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    got = profile.study_rate_against(SMOKE, "none", other, 3)
+    assert order == ["here"] * 3 and (other / "log").read_text() == "xxx"
+    assert got["against"] == commit and got["k"] == 8
+    assert got["env_steps_per_s"] == 200.0 and got["against_env_steps_per_s"] == 50.0
+    assert got["ratio"] == 4.0
+    assert got["evaluation_share"] == 0.1 and got["against_evaluation_share"] == 0.3

@@ -214,24 +214,30 @@ def _backward(ws, k: int, acts, grad_q, outs, fgrads) -> None:
             _mask_rowsum(outs[layer - 1], acts[layer], fgrads[2 * layer - 1])
 
 
-def update_members(nets, adam, batch, scratch, head: bool, settings) -> tuple:
+def update_members(state, scratch, batch, head: bool, settings) -> tuple:
     """One DQN step of every member in place; returns each member's summed loss and its
     gradient norm before the clip, both ``(K,)``. The scratch's gradients keep the last
     member's, clipped.
 
-    ``nets``: the online network's stacked weights and biases, then the target's;
-    ``adam``: what is trained (the layers, or with a dueling ``head`` the hidden layers and
-    the head's value and advantage weight and bias) and Adam's two moments of each;
-    ``batch``: observations, next observations, actions, rewards, dones, discounts and the
-    demonstration flags, each ``(K, B, ...)``; ``scratch``: one member's layer gradients (and,
-    with a ``head``, the trained parameters' gradients, sharing the hidden layers'), its
-    online and target activations and the gradients at each layer's output.
-    ``settings``: ``[huber, double, margin, weight, max_norm, lr, beta1, beta2, eps, step]``
-    with ``step`` Adam's count after this step."""
-    ws, bs, tws, tbs = nets
-    params, avgs, sqs = adam
+    ``state``: the online network's stacked weights and biases, the target's, what is trained
+    (the layers, or with a dueling ``head`` the hidden layers and the head's value and
+    advantage weight and bias) and Adam's two moments of each; ``scratch``: one member's
+    layer gradients (and, with a ``head``, the trained parameters' gradients, sharing the
+    hidden layers'), its online and target activations and the gradients at each layer's
+    output; ``batch``: observations, next observations, actions, rewards, dones, discounts and
+    the demonstration flags, each ``(K, B, ...)``. ``settings``: ``[huber, double, margin,
+    weight, max_norm, lr, beta1, beta2, eps, step]`` with ``step`` Adam's count after this
+    step. (``state`` and ``scratch`` are typed lists of typed lists: one cheap argument each.)"""
+    ws, bs, tws, tbs, params = state[0], state[1], state[2], state[3], state[4]
+    avgs, sqs = state[5], state[6]
     obs, next_obs, actions, rewards, dones, discounts, demo = batch
-    fgrads, heads, acts, target_acts, outs = scratch
+    fgrads, heads, acts, target_acts, outs = (
+        scratch[0],
+        scratch[1],
+        scratch[2],
+        scratch[3],
+        scratch[4],
+    )
     huber, double, margin, weight = settings[0] > 0, settings[1] > 0, F32(settings[2]), settings[3]
     beta1, beta2, eps = settings[6], settings[7], settings[8]
     step_size = settings[5] / (1.0 - beta1 ** settings[9])
@@ -369,18 +375,9 @@ class MemberUpdate:
                     "exp_avg_sq": th.zeros_like(p, memory_format=th.contiguous_format),
                 }
         state = [adam.state[p] for p in self.params]
-        self.views = [
-            typed([t.numpy() for t in ts])
-            for ts in (
-                q.weights,
-                q.biases,
-                target.weights,
-                target.biases,
-                self.params,
-                [s["exp_avg"] for s in state],
-                [s["exp_avg_sq"] for s in state],
-            )
-        ]
+        tensors = [q.weights, q.biases, target.weights, target.biases, self.params]
+        tensors += [[s["exp_avg"] for s in state], [s["exp_avg_sq"] for s in state]]
+        self.state = typed([typed([t.numpy() for t in ts]) for ts in tensors])
         self.steps = [s["step"] for s in state]
         shapes = [(w.shape[1], w.shape[2]) for w in q.weights]
         self.grads = typed([np.zeros(s, F32) for shape in shapes for s in (shape, (shape[0], 1))])
@@ -388,19 +385,21 @@ class MemberUpdate:
         if q.head is not None:  # the hidden layers' gradients shared, the head's own
             own = [np.zeros(h.shape[1:], F32) for h in q.head]
             self.heads = typed([*list(self.grads)[: len(self.grads) - 2], *own])
-        self.scratch: dict[int, tuple] = {}
+        self.scratch: dict[int, List] = {}
+        self.constants: dict[tuple, np.ndarray] = {}
 
     def __deepcopy__(self, memo: dict) -> MemberUpdate:
         return MemberUpdate(*(copy.deepcopy(x, memo) for x in (self.q, self.target, self.adam)))
 
-    def _scratch(self, batch: int) -> tuple:
-        """Activations of one member (online, target) and its layer gradients at ``batch``."""
+    def _scratch(self, batch: int) -> List:
+        """One member's gradients, activations (online, target) and layer-output gradients at
+        ``batch``, as ``update_members`` takes them."""
         if batch not in self.scratch:
             w = self.q.weights
             sizes = [w[0].shape[2], *(x.shape[1] for x in w)]
             acts = [typed([np.zeros((s, batch), F32) for s in sizes]) for _ in range(2)]
             outs = typed([np.zeros((s, batch), F32) for s in sizes[1:]])
-            self.scratch[batch] = (*acts, outs)
+            self.scratch[batch] = typed([self.grads, self.heads, *acts, outs])
         return self.scratch[batch]
 
     def __call__(
@@ -418,7 +417,8 @@ class MemberUpdate:
         ``margin_weight`` on demonstrations (0: off), each member's gradient clipped to
         ``max_norm``. Returns the members' summed losses and gradient norms before the clip,
         ``(K,)``."""
-        if self.q.head is not None:
+        head = self.q.head is not None
+        if head:
             self.q.fold()
             self.target.fold()
         obs = batch.obs.numpy()
@@ -427,16 +427,22 @@ class MemberUpdate:
         step = float(self.steps[0]) + 1
         for s in self.steps:
             s.fill_(step)
-        discounts = (
-            np.full((k, b, 1), gamma, F32) if batch.discounts is None else batch.discounts.numpy()
-        )
-        demo = np.zeros((k, b, 1), F32) if batch.demo is None else batch.demo.numpy()
+        if batch.discounts is None:  # the 1-step discount in every row
+            discounts = self._filled(k, b, gamma)
+        else:
+            discounts = batch.discounts.numpy()
+        demo = self._filled(k, b, 0.0) if batch.demo is None else batch.demo.numpy()
         weight = margin_weight if batch.demo is not None else 0.0
         beta1, beta2 = group["betas"]
-        loss = [float(huber), float(double), margin, weight, max_norm]
-        settings = np.array([*loss, group["lr"], beta1, beta2, group["eps"], step])
+        loss = (float(huber), float(double), margin, weight, max_norm)
+        settings = np.array((*loss, group["lr"], beta1, beta2, group["eps"], step))
         tensors = (batch.next_obs, batch.actions, batch.rewards, batch.dones)
         data = (obs, *(t.numpy() for t in tensors), discounts, demo)
-        nets, adam = tuple(self.views[:4]), tuple(self.views[4:])
-        scratch = (self.grads, self.heads, *self._scratch(b))
-        return update_members(nets, adam, data, scratch, self.q.head is not None, settings)
+        return update_members(self.state, self._scratch(b), data, head, settings)
+
+    def _filled(self, k: int, b: int, value: float) -> np.ndarray:
+        """A ``(k, b, 1)`` float32 array of ``value``, made once (the kernel only reads it)."""
+        key = (k, b, value)
+        if key not in self.constants:
+            self.constants[key] = np.full((k, b, 1), value, F32)
+        return self.constants[key]

@@ -37,6 +37,10 @@ FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 # one core per worker: the studies already run one process per core
 threadpool_limits(limits=1, user_api="blas")
 
+#: a division by zero gives inf or NaN, as numpy's and torch's do, with no branch to raise
+#: Python's ``ZeroDivisionError`` inside the loops (that branch keeps LLVM from vectorising)
+ERRORS = "numpy"
+
 F32 = np.float32
 
 
@@ -343,7 +347,7 @@ KERNELS = (
     "update_members",
 )
 for _name in KERNELS:
-    globals()[_name] = nb.njit(fastmath=FASTMATH, cache=True)(globals()[_name])
+    globals()[_name] = nb.njit(fastmath=FASTMATH, error_model=ERRORS, cache=True)(globals()[_name])
 
 
 def typed(arrays: list[np.ndarray]) -> List:

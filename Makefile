@@ -46,7 +46,8 @@ grid: $(STAMP)
 
 ## mutation: mutation testing of the core modules (mutmut; outside CI; docs/testing.md)
 mutation: $(STAMP)
-	$(PY) -m mutmut run --max-children 2
+	# the compiled update's kernels run as plain Python, so that mutants of them take effect
+	NUMBA_DISABLE_JIT=1 $(PY) -m mutmut run --max-children 2
 	$(PY) -m mutmut results > mutation-results.txt; true
 
 clean:

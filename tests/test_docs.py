@@ -66,7 +66,7 @@ def test_the_folder_check_can_fail() -> None:
 
 
 #: What a placeholder in a doc's command stands for, by the option before it.
-PLACEHOLDER_VALUES = {"--design": "power", "--scenario": "smoke", "--seed": "0"}
+PLACEHOLDER_VALUES = {"--design": "power", "--scenario": "smoke", "--seed": "0", "--against": "."}
 PLACEHOLDER = re.compile(r"[A-Z][A-Z_]*(?::\d+)?")
 
 

@@ -8,15 +8,13 @@ backward pass, the gradient-norm clip over the member's own trained parameters, 
 then member ``k + 1``. The stacked path (``StackedQ``, batched products over all K members)
 spilled its ``(K, 1024, 64)`` activations out of the 512 KiB L2 from K = 4 on; here one
 member's ``(1024, 64)`` float32 (256 KiB) is written and read while still in cache
-(``docs/speed.md``). Products with many terms (the hidden layers) go to BLAS through numba's
-``np.dot``, single-threaded; the output layer (A = 2 rows, which BLAS serves badly), the
-bias, the ReLU and their gradients are loops fused over the hidden units.
+(``docs/speed.md``). Products with many terms go to BLAS (numba's ``np.dot``, one thread);
+the output layer (A = 2 rows: BLAS serves it badly), bias, ReLU and their gradients are fused.
 
-Layouts are SB3's per member: a weight ``(out, in)``, a bias ``(out, 1)`` (``StackedQ``'s
-stacked ``(K, out, in)`` and ``(K, out, 1)`` tensors, read and written in place as numpy
-views). Activations run feature-major, ``(features, batch)``. Because a member's arithmetic
-never depends on the others or on K, a member learns bit for bit the same alone and in any
-ensemble (``tests/agents/test_ensemble.py``).
+Layouts are SB3's per member (``StackedQ``'s ``(K, out, in)`` weights and ``(K, out, 1)`` biases,
+read and written in place as numpy views); activations run feature-major, ``(features,
+batch)``. A member's arithmetic never depends on the others or on K, so it learns bit for bit
+the same alone and in any ensemble (``tests/agents/test_ensemble.py``).
 """
 
 from __future__ import annotations

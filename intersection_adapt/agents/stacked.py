@@ -13,7 +13,7 @@ class StackedQ:
     ``(out, 1)``: an SB3 ``QNetwork``'s ``Linear`` layers in their own layout, ReLU between
     them. Activations run feature-major, ``(K, features, batch)``: with 2 actions the last
     layer is then a ``(2, hidden) @ (hidden, batch)`` product per member, about 2.5 times
-    faster on this CPU than ``(batch, hidden) @ (hidden, 2)`` (``docs/crossing.md``).
+    faster on this CPU than ``(batch, hidden) @ (hidden, 2)`` (``docs/speed.md``).
     """
 
     def __init__(self, weights: list[th.Tensor], biases: list[th.Tensor], dueling: bool = False):

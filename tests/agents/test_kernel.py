@@ -14,22 +14,24 @@ from intersection_adapt.agents.replay import Batch
 from intersection_adapt.agents.stacked import StackedQ
 
 SIZES = (5, 8, 6, 3)  # two hidden layers and three actions: nothing assumes 1024 or 2
+#: and the crossing's shape, one hidden layer and two actions (the kernels' fast path)
+STOP_GO = (5, 8, 2)
 LR, MAX_NORM = 1e-2, 10.0
 
 
-def _nets(k: int, seed: int = 0, sizes=SIZES) -> tuple[StackedQ, StackedQ]:
+def _nets(k: int, seed: int = 0, sizes=SIZES, dueling=False) -> tuple[StackedQ, StackedQ]:
     g = th.Generator().manual_seed(seed)
     pairs = list(pairwise(sizes))
     weights = [th.randn(k, o, i, generator=g) * 0.5 for i, o in pairs]
     biases = [th.randn(k, o, 1, generator=g) * 0.1 for _, o in pairs]
-    q = StackedQ(weights, biases)
-    target = StackedQ([w + 0.05 for w in weights], [b - 0.05 for b in biases])
+    q = StackedQ(weights, biases, dueling)
+    target = StackedQ([w + 0.05 for w in weights], [b - 0.05 for b in biases], dueling)
     return q, target
 
 
-def _batch(k: int, b: int = 7, seed: int = 1, n_step: bool = False, demo: bool = False):
+def _batch(k: int, b: int = 7, seed: int = 1, n_step=False, demo=False, sizes=SIZES) -> Batch:
     g = th.Generator().manual_seed(seed)
-    d, a = SIZES[0], SIZES[-1]
+    d, a = sizes[0], sizes[-1]
     return Batch(
         obs=th.randn(k, b, d, generator=g),
         actions=th.randint(0, a, (k, b, 1), generator=g),
@@ -41,8 +43,9 @@ def _batch(k: int, b: int = 7, seed: int = 1, n_step: bool = False, demo: bool =
     )
 
 
-def _update(k: int, seed: int = 0) -> tuple[kernel.MemberUpdate, StackedQ, StackedQ]:
-    q, target = _nets(k, seed)
+def _update(k: int, seed: int = 0, sizes=SIZES, dueling=False) -> tuple:
+    """A ``MemberUpdate`` of ``k`` members, its online and target networks."""
+    q, target = _nets(k, seed, sizes, dueling)
     adam = th.optim.Adam(q.parameters(), lr=LR, fused=True)
     return kernel.MemberUpdate(q, target, adam), q, target
 
@@ -89,12 +92,14 @@ CASES = [(True, False, False, False), (False, False, False, False), (True, True,
 CASES.append((True, False, False, True))
 
 
+@pytest.mark.parametrize("sizes", [SIZES, STOP_GO], ids=["5-8-6-3", "5-8-2"])
 @pytest.mark.parametrize(("huber", "double", "n_step", "demo"), CASES)
-def test_one_step_is_autograds_gradient_clipped_and_torchs_adam(huber, double, n_step, demo):
+def test_one_step_is_autograds_gradient_clipped_and_torchs_adam(huber, double, n_step, demo, sizes):
     """Huber or squared error, SB3's target or double DQN's, 1-step or n-step discounts, DQfD's
-    margin on demonstrations: the kernel's loss, clipped gradient and Adam step are torch's."""
-    update, q, target = _update(2)
-    batch = _batch(2, n_step=n_step, demo=demo)
+    margin on demonstrations, two hidden layers and three actions or one and two: the kernel's
+    loss, clipped gradient and Adam step are torch's."""
+    update, q, target = _update(2, sizes=sizes)
+    batch = _batch(2, n_step=n_step, demo=demo, sizes=sizes)
     settings = {"huber": huber, "double": double, "margin": 0.8, "weight": 0.5}
     want = [_autograd(q, target, batch, k, **settings) for k in (0, 1)]
     losses, norms = update(batch, 0.9, huber, double, 0.8, 0.5, MAX_NORM)
@@ -201,3 +206,52 @@ def test_blas_runs_on_one_thread_and_a_nan_shows() -> None:
     batch.rewards[0, 0, 0] = float("nan")
     losses, _ = update(batch, 0.9, False, False, 0.0, 0.0, MAX_NORM)
     assert np.isnan(losses[0])
+
+
+def _dueling(p: list[th.Tensor], x: th.Tensor) -> th.Tensor:
+    """A dueling network ``Q = V + A - mean_a A`` on one hidden layer (SB3's layout)."""
+    w0, b0, wv, bv, wa, ba = p
+    h = th.relu(x @ w0.T + b0[:, 0])
+    a = h @ wa.T + ba[:, 0]
+    return h @ wv.T + bv[:, 0] + a - a.mean(dim=1, keepdim=True)
+
+
+def test_a_dueling_head_steps_as_autograds_dueling_network() -> None:
+    """Gradients through the fold into the value and advantage parts (the scratch's), the
+    clip over them and Adam on them: the head's step is autograd's and torch's Adam's, and the
+    folded layer follows the head at the next call."""
+    update, q, target = _update(1, sizes=STOP_GO, dueling=True)
+    batch = _batch(1, sizes=STOP_GO)
+    params = [p[0].detach().clone().requires_grad_() for p in q.parameters()]
+    with th.no_grad():
+        values = _dueling([p[0] for p in target.parameters()], batch.next_obs[0])
+        y = batch.rewards[0] + (1 - batch.dones[0]) * (0.9 * values.max(1, keepdim=True).values)
+    chosen = _dueling(params, batch.obs[0]).gather(1, batch.actions[0])
+    th.nn.functional.smooth_l1_loss(chosen, y).backward()
+    th.nn.utils.clip_grad_norm_(params, 0.05)  # small enough to clip
+    grads = [p.grad.clone() for p in params]
+    th.optim.Adam(params, lr=LR, fused=True).step()
+    _, norms = update(batch, 0.9, True, False, 0.0, 0.0, 0.05)
+    assert norms[0] > 0.05
+    for got, want in zip(update.heads, grads, strict=True):
+        th.testing.assert_close(th.from_numpy(got), want, rtol=1e-5, atol=1e-7)
+    for got, want in zip(q.parameters(), params, strict=True):
+        th.testing.assert_close(got[0], want.detach(), rtol=1e-5, atol=1e-7)
+    q.fold()
+    x = batch.obs[:, :3]
+    th.testing.assert_close(q(x)[0], _dueling([p.detach() for p in params], x[0]))
+
+
+def test_a_deep_copy_trains_its_own_networks() -> None:
+    """A copied update binds to copies of the networks and Adam: stepping the copy leaves the
+    original's weights and moments as they were."""
+    import copy
+
+    update, q, _ = _update(1)
+    before = [p.clone() for p in q.parameters()]
+    twin = copy.deepcopy(update)
+    twin(_batch(1), 0.9, True, False, 0.0, 0.0, MAX_NORM)
+    assert all(th.equal(a, b) for a, b in zip(q.parameters(), before, strict=True))
+    assert not any(th.equal(a, b) for a, b in zip(twin.q.parameters(), before, strict=True))
+    assert all(float(s) == 0.0 for s in update.steps) and float(twin.steps[0]) == 1.0
+    assert twin.scratch is not update.scratch

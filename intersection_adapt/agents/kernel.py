@@ -123,12 +123,8 @@ def _head_back(h, w, g, dw, dc, gh, db) -> None:
             ga = g[a]
             for t in range(g.shape[1]):
                 ghj[t] += waj * ga[t]
-        s = F32(0.0)
-        for t in range(g.shape[1]):
-            v = ghj[t] if hj[t] > 0 else F32(0.0)
-            ghj[t] = v
-            s += v
-        db[j, 0] = s
+    if not two:
+        _mask_rowsum(gh, h, db)
 
 
 def _mask_rowsum(g: np.ndarray, h: np.ndarray, db: np.ndarray) -> None:

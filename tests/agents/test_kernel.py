@@ -25,7 +25,9 @@ def _nets(k: int, seed: int = 0, sizes=SIZES, dueling=False) -> tuple[StackedQ, 
     weights = [th.randn(k, o, i, generator=g) * 0.5 for i, o in pairs]
     biases = [th.randn(k, o, 1, generator=g) * 0.1 for _, o in pairs]
     q = StackedQ(weights, biases, dueling)
-    target = StackedQ([w + 0.05 for w in weights], [b - 0.05 for b in biases], dueling)
+    # a target that ranks the actions the other way round: double DQN's pick is not its max
+    target_w = [w + 0.05 for w in weights[:-1]] + [-weights[-1]]
+    target = StackedQ(target_w, [b - 0.05 for b in biases[:-1]] + [-biases[-1]], dueling)
     return q, target
 
 
@@ -103,7 +105,7 @@ def test_one_step_is_autograds_gradient_clipped_and_torchs_adam(huber, double, n
     settings = {"huber": huber, "double": double, "margin": 0.8, "weight": 0.5}
     want = [_autograd(q, target, batch, k, **settings) for k in (0, 1)]
     losses, norms = update(batch, 0.9, huber, double, 0.8, 0.5, MAX_NORM)
-    assert norms.shape == (2,) and (norms > 0).all()
+    assert losses.shape == norms.shape == (2,) and (norms > 0).all()
     for k in (0, 1):
         assert losses[k] == pytest.approx(want[k][0], rel=1e-5)
         for got, param in zip(q.parameters(), want[k][2], strict=True):
@@ -242,16 +244,33 @@ def test_a_dueling_head_steps_as_autograds_dueling_network() -> None:
     th.testing.assert_close(q(x)[0], _dueling([p.detach() for p in params], x[0]))
 
 
-def test_a_deep_copy_trains_its_own_networks() -> None:
-    """A copied update binds to copies of the networks and Adam: stepping the copy leaves the
-    original's weights and moments as they were."""
+def test_a_deep_copy_trains_its_own_networks_from_the_same_moments() -> None:
+    """A copy made after a step binds to copies of the networks and Adam, moments and count
+    included: its next step is the original's to the bit, and leaves the original as it was."""
     import copy
 
     update, q, _ = _update(1)
-    before = [p.clone() for p in q.parameters()]
+    update(_batch(1, seed=3), 0.9, True, False, 0.0, 0.0, MAX_NORM)
     twin = copy.deepcopy(update)
-    twin(_batch(1), 0.9, True, False, 0.0, 0.0, MAX_NORM)
+    before = [p.clone() for p in q.parameters()]
+    twin(_batch(1, seed=4), 0.9, True, False, 0.0, 0.0, MAX_NORM)
     assert all(th.equal(a, b) for a, b in zip(q.parameters(), before, strict=True))
-    assert not any(th.equal(a, b) for a, b in zip(twin.q.parameters(), before, strict=True))
-    assert all(float(s) == 0.0 for s in update.steps) and float(twin.steps[0]) == 1.0
-    assert twin.scratch is not update.scratch
+    assert float(update.steps[0]) == 1.0 and float(twin.steps[0]) == 2.0
+    update(_batch(1, seed=4), 0.9, True, False, 0.0, 0.0, MAX_NORM)
+    assert all(th.equal(a, b) for a, b in zip(q.parameters(), twin.q.parameters(), strict=True))
+
+
+def test_each_call_takes_its_own_discount_and_batch_size() -> None:
+    """One update object, steps at gamma 0.9 and batch 7, then 0.5, then batch 5: each is
+    autograd's at its own discount and size (nothing carried over from the call before)."""
+    update, q, target = _update(1)
+    for gamma, size, seed in ((0.9, 7, 1), (0.5, 7, 2), (0.5, 5, 3)):
+        batch = _batch(1, b=size, seed=seed)
+        params = [p[0].detach().clone().requires_grad_() for p in q.parameters()]
+        with th.no_grad():
+            next_q = _mlp([p[0] for p in target.parameters()], batch.next_obs[0]).max(1).values
+            y = batch.rewards[0, :, 0] + (1 - batch.dones[0, :, 0]) * (gamma * next_q)
+        chosen = _mlp(params, batch.obs[0]).gather(1, batch.actions[0])[:, 0]
+        loss = th.nn.functional.smooth_l1_loss(chosen, y)
+        losses, _ = update(batch, gamma, True, False, 0.0, 0.0, 1e9)
+        assert losses[0] == pytest.approx(float(loss.detach()) * size, rel=1e-5)

@@ -261,10 +261,11 @@ def test_a_deep_copy_trains_its_own_networks_from_the_same_moments() -> None:
 
 
 def test_each_call_takes_its_own_discount_and_batch_size() -> None:
-    """One update object, steps at gamma 0.9 and batch 7, then 0.5, then batch 5: each is
-    autograd's at its own discount and size (nothing carried over from the call before)."""
+    """One update object, steps at gamma 0.9 and batch 7, then 0.5, then batches 5 and 2 (as
+    many rows as two actions: nothing takes the batch for the actions): each is autograd's at
+    its own discount and size, nothing carried over from the call before."""
     update, q, target = _update(1)
-    for gamma, size, seed in ((0.9, 7, 1), (0.5, 7, 2), (0.5, 5, 3)):
+    for gamma, size, seed in ((0.9, 7, 1), (0.5, 7, 2), (0.5, 5, 3), (0.5, 2, 4)):
         batch = _batch(1, b=size, seed=seed)
         params = [p[0].detach().clone().requires_grad_() for p in q.parameters()]
         with th.no_grad():
@@ -272,5 +273,8 @@ def test_each_call_takes_its_own_discount_and_batch_size() -> None:
             y = batch.rewards[0, :, 0] + (1 - batch.dones[0, :, 0]) * (gamma * next_q)
         chosen = _mlp(params, batch.obs[0]).gather(1, batch.actions[0])[:, 0]
         loss = th.nn.functional.smooth_l1_loss(chosen, y)
+        loss.backward()
         losses, _ = update(batch, gamma, True, False, 0.0, 0.0, 1e9)
         assert losses[0] == pytest.approx(float(loss.detach()) * size, rel=1e-5)
+        for got, p in zip(update.grads, params, strict=True):
+            th.testing.assert_close(th.from_numpy(got), p.grad, rtol=1e-5, atol=1e-7)

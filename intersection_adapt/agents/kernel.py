@@ -61,11 +61,12 @@ def _relu_head(h: np.ndarray, b: np.ndarray, w: np.ndarray, c: np.ndarray, q: np
         for t in range(q.shape[1]):
             qa[t] = c[a, 0]
     two = q.shape[0] == 2
+    if not two:
+        _bias_relu(h, b)
     for j in range(h.shape[0]):
-        bj = b[j, 0]
         hj = h[j]
         if two:
-            w0, w1, q0, q1 = w[0, j], w[1, j], q[0], q[1]
+            bj, w0, w1, q0, q1 = b[j, 0], w[0, j], w[1, j], q[0], q[1]
             for t in range(h.shape[1]):
                 v = hj[t] + bj
                 v = v if v > 0 else F32(0.0)
@@ -73,9 +74,6 @@ def _relu_head(h: np.ndarray, b: np.ndarray, w: np.ndarray, c: np.ndarray, q: np
                 q0[t] += w0 * v
                 q1[t] += w1 * v
             continue
-        for t in range(h.shape[1]):
-            v = hj[t] + bj
-            hj[t] = v if v > 0 else F32(0.0)
         for a in range(q.shape[0]):
             waj = w[a, j]
             qa = q[a]

@@ -1,15 +1,11 @@
 """Throughput and memory, measured side by side in one run: ``python -m intersection_adapt.bench``.
 
-    python -m intersection_adapt.bench [--training | --ensemble | --profile | --against TREE |
-        --memory] [--steps 2000] [--repeats 3] [--plain] [--json]
-
-Default: env steps/s of stock ``intersection-v0`` and of the crossing (``--plain``: also without
-its overrides), medians of alternating runs and their ratio. ``--training``: base training and
-adaptation on the highway-env path and the batched one, the gradient step alone and its limit.
-``--ensemble``: the single path against ensembles of 1, 4, 8, 16 (env steps/s on one core), ms
-per member-update, the speedup, the FLOP floor, RSS at 16, ``study_rate``. ``--memory``: RSS
-through a long adaptation (exit 1 unless flat). ``--profile``: an ensemble step by phase and
-evaluations' share. ``--against TREE``: ``study_rate`` here and in checkout TREE, alternating.
+Default: env steps/s of stock ``intersection-v0`` and the crossing (``--plain``: also without its
+overrides), medians of alternating runs, their ratio. ``--training``: base training and adaptation
+on both paths, the gradient step and its limit. ``--ensemble``: the single path against ensembles
+of 1, 4, 8, 16 (per core), ms per member-update, speedup, FLOP floor, RSS, ``study_rate``.
+``--memory``: RSS through a long adaptation (exit 1 unless flat). ``--profile``: an ensemble step
+by phase. ``--rivals``: the update against rivals. ``--against TREE``: ``study_rate`` and TREE's.
 """
 
 from __future__ import annotations
@@ -21,7 +17,7 @@ import torch
 
 from intersection_adapt import cli
 from intersection_adapt.config import load_scenario
-from intersection_adapt.studies import bench, profile
+from intersection_adapt.studies import bench, profile, rivals
 from intersection_adapt.vocab import FlagMode, choices
 
 FLAGS = {
@@ -36,6 +32,7 @@ FLAGS = {
     "--ensemble": {"action": "store_true", "help": "time K members learning together"},
     "--memory": {"action": "store_true", "help": "sample RSS through a long adaptation"},
     "--profile": {"action": "store_true", "help": "an ensemble step's time by phase"},
+    "--rivals": {"action": "store_true", "help": "the update against its rivals"},
     "--against": {"type": cli.checkout_dir, "help": "study_rate beside this checkout's"},
     "--memory-steps": {"type": cli.positive_int, "default": 200_000, "help": "--memory steps"},
     "--every": {"type": cli.positive_int, "default": 10_000, "help": "--memory: sample every"},
@@ -55,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
         rows = bench.memory_rows(result)
     elif args.against:
         rows = result = profile.study_rate_against(scenario, args.flags, args.against, args.repeats)
+    elif args.rivals:
+        result = rivals.bench_rivals(scenario, args.repeats)
+        rows = rivals.rows(result)
     elif args.profile:
         result = profile.profile(scenario, bench.ENSEMBLE_SIZES, args.steps, args.repeats)
         rows = profile.rows(result)

@@ -21,7 +21,6 @@ agrees with the kernel and how fast each is, measured side by side: ``bench_riva
 
 from __future__ import annotations
 
-import math
 import os
 import statistics
 import time
@@ -174,10 +173,11 @@ def _backward(p, x: th.Tensor, h, grad_q: th.Tensor, tile: int | None) -> list[t
     return [gw1, gb1, gw2, gb2]
 
 
-def torch_step(p, t, m, v, step: float, batch, hyper: tuple, tile: int | None = None) -> None:
+def torch_step(p, t, m, v, step: th.Tensor, batch, hyper: tuple, tile: int | None = None) -> None:
     """Every member's DQN step in place on the stacked lists ``p`` (parameters), ``t``
     (target), ``m``, ``v`` (Adam's moments); ``hyper`` is ``(gamma, lr, beta1, beta2, eps,
-    max_norm)``, ``step`` Adam's count after this step."""
+    max_norm)``, ``step`` Adam's count after this step (a 0-d tensor, so that a compiled
+    step is compiled once, not once per count)."""
     gamma, lr, beta1, beta2, eps, max_norm = hyper
     obs, actions, next_obs, rewards, dones = batch
     x, xn = obs.transpose(1, 2), next_obs.transpose(1, 2)
@@ -191,12 +191,12 @@ def torch_step(p, t, m, v, step: float, batch, hyper: tuple, tile: int | None = 
         grads = _backward(p, x, h, grad_q, tile)
         norm = th.stack([g.square().sum((1, 2)) for g in grads]).sum(0).sqrt()
         scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)[:, None, None]
-        bias1, root2 = 1 - beta1**step, math.sqrt(1 - beta2**step)
+        size, root2 = lr / (1 - beta1**step), (1 - beta2**step).sqrt()
         for pi, mi, vi, g in zip(p, m, v, grads, strict=True):
             g = g * scale
             mi.lerp_(g, 1 - beta1)
             vi.mul_(beta2).addcmul_(g, g, value=1 - beta2)
-            pi.addcdiv_(mi, vi.sqrt().div_(root2).add_(eps), value=-lr / bias1)
+            pi.sub_(mi.div(vi.sqrt().div_(root2).add_(eps)).mul_(size))
 
 
 class TorchRival(Rival):
@@ -212,7 +212,8 @@ class TorchRival(Rival):
     def step(self, i: int) -> None:
         self.count += 1
         batch = self.batches[i % len(self.batches)]
-        self.fn(self.p, self.t, self.m, self.v, float(self.count), batch, self.hyper, self.tile)
+        step = th.tensor(float(self.count))
+        self.fn(self.p, self.t, self.m, self.v, step, batch, self.hyper, self.tile)
 
 
 def jax_ready() -> bool:

@@ -36,24 +36,21 @@ from intersection_adapt.world.kinematics import _gap_at_crossing, _not_zero, _sa
 from intersection_adapt.world.observation import EGO_X, EGO_Y, IN_CROSSING, TO_FAR_SIDE
 
 COMFORT_ACC_MAX = 3.0  # [m/s^2]
-
-
 COMFORT_ACC_MIN = -5.0  # [m/s^2]
-
-
 ACC_MAX = 6.0  # [m/s^2]
-
-
 IDM_DELTA = 4.0
-
-
 LANE_SPEED_LIMIT = 20.0  # StraightLane's default [m/s]
-
-
 ADO_HEADING = np.pi / 2
-
-
 OUTCOMES = ("safe", "unsafe", "collision", "frozen", "progress", "waiting")
+#: the ``[rewards]`` field each outcome of ``OUTCOMES`` pays
+REWARD_OF_OUTCOME = (
+    "safe_crossing",
+    "unsafe_crossing",
+    "collision",
+    "frozen",
+    "progress_step",
+    "no_progress_step",
+)
 
 
 class BatchedCrossing:
@@ -169,6 +166,23 @@ class BatchedCrossing:
         self.spawned[i] += m
         self.last[i] = slots[-1]
 
+    def _place_one(self, scenes: np.ndarray, y: float) -> None:
+        """``_place(i, [y])`` for every scene ``i`` of ``scenes`` at once: one new car each,
+        in its first free slot, following the scene's last car."""
+        free = ~self.alive[scenes]
+        full = ~free.any(axis=1)
+        if full.any():
+            raise RuntimeError(f"scene {scenes[full][0]}: more than {self.capacity} ado cars")
+        slots = free.argmax(axis=1)
+        self.alive[scenes, slots], self.crashed[scenes, slots] = True, False
+        self.y[scenes, slots], self.x[scenes, slots] = y, 0.0
+        self.v[scenes, slots], self.acc[scenes, slots] = self.scenario.scene.ado_speed_mps, 0.0
+        self.impact[scenes, slots] = np.nan
+        self.leader[scenes, slots] = self.last[scenes]
+        self.order[scenes, slots] = self.spawned[scenes]
+        self.spawned[scenes] += 1
+        self.last[scenes] = slots
+
     def _headway(self, i: int) -> float:
         return self.scenario.scene.draw_headway(self.rngs[i])
 
@@ -221,13 +235,15 @@ class BatchedCrossing:
         """The ego against each ado car near it (``EgoVehicle.handle_collisions``)."""
         g, dt = self.g, self.dt
         reach = (g.conflict_y_m + 2.0 + self.ego_v * dt)[:, None]
-        near = self.alive & (np.abs(self.y) < reach)
-        dist = np.hypot(self.x - self.ego_x[:, None], self.y - self.ego_y[:, None])
-        near &= ~(dist > self.diagonal + (self.ego_v * dt)[:, None])
-        scenes, slots = np.nonzero(near)
+        scenes, slots = np.nonzero(self.alive & (np.abs(self.y) < reach))
         if scenes.size == 0:
             return
         ex, ey, ev = self.ego_x[scenes], self.ego_y[scenes], self.ego_v[scenes]
+        dist = np.hypot(self.x[scenes, slots] - ex, self.y[scenes, slots] - ey)
+        keep = ~(dist > self.diagonal + ev * dt)  # only the pairs near each other, in order
+        if not keep.any():
+            return
+        scenes, slots, ex, ey, ev = scenes[keep], slots[keep], ex[keep], ey[keep], ev[keep]
         ax, ay, av = self.x[scenes, slots], self.y[scenes, slots], self.v[scenes, slots]
         ego_poly = self._polygon(ex, ey, 1.0, 0.0)
         ado_poly = self._polygon(ax, ay, self.cos_ado, self.sin_ado)
@@ -300,9 +316,11 @@ class BatchedCrossing:
             self.last[gone[np.arange(self.n), np.maximum(self.last, 0)] & (self.last >= 0)] = -1
         rows = np.arange(self.n)
         last_y = np.where(self.last >= 0, self.y[rows, np.maximum(self.last, 0)], -np.inf)
-        for i in np.flatnonzero((last_y - self.spawn_y >= self.next_headway) & active):
-            self._place(int(i), [self.spawn_y])
-            self.next_headway[i] = self._headway(int(i))
+        spawn = np.flatnonzero((last_y - self.spawn_y >= self.next_headway) & active)
+        if spawn.size:
+            self._place_one(spawn, self.spawn_y)
+            for i in spawn:
+                self.next_headway[i] = self._headway(int(i))
 
     # --- the env step ---------------------------------------------------------------------------
     def step(self, actions: np.ndarray, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
@@ -357,16 +375,7 @@ class BatchedCrossing:
         outcome = np.select(
             [crashed, crossed & safe, crossed, frozen, progress], [2, 0, 1, 3, 4], default=5
         )
-        table = np.array(
-            [
-                r.safe_crossing,
-                r.unsafe_crossing,
-                r.collision,
-                r.frozen,
-                r.progress_step,
-                r.no_progress_step,
-            ]
-        )
+        table = np.array([getattr(r, name) for name in REWARD_OF_OUTCOME])
         return {
             "obs": self.observe(),
             "reward": table[outcome],

@@ -215,6 +215,27 @@ def test_concat_of_nothing_and_a_full_scene_are_clear_errors() -> None:
     assert sim.alive[1].all()
     with pytest.raises(RuntimeError, match=rf"^scene 1: more than {sim.capacity} ado cars$"):
         sim._place(1, [-5000.0])
+    with pytest.raises(RuntimeError, match=rf"^scene 1: more than {sim.capacity} ado cars$"):
+        sim._place_one(np.array([0, 1]), -5000.0)
+
+
+def test_one_car_placed_in_many_scenes_at_once_is_placed_as_one_scene_at_a_time() -> None:
+    """``_place_one`` over scenes with and without cars (a slot freed mid-row) leaves every
+    per-scene array as ``_place(i, [y])`` scene by scene does."""
+    one, each = (BatchedCrossing(load_scenario("gap80"), 4) for _ in range(2))
+    for sim in (one, each):
+        for i in range(4):
+            sim.reset_scene(i, seed=i)
+        sim.alive[2, 1] = False  # scene 2's first free slot is now slot 1
+        sim.alive[3] = False
+        sim.last[3] = -1
+    scenes = np.array([0, 2, 3])
+    one._place_one(scenes, -40.0)
+    for i in scenes:
+        each._place(int(i), [-40.0])
+    assert one.alive[2, 1] and one.last[2] == 1 and one.leader[3, 0] == -1
+    for name in BatchedCrossing.PER_SCENE:
+        np.testing.assert_array_equal(getattr(one, name), getattr(each, name), err_msg=name)
 
 
 def test_the_elementwise_helpers_equal_their_scalar_references_at_the_edges() -> None:

@@ -19,7 +19,9 @@ highway-env's order of operations:
 
 The observation, the rule's rewards, the termination flags and ``gap_px`` are computed as
 ``CrossingEnv`` and ``GapRule`` compute them. ``tests/world/test_batched.py`` plays the same
-seeds and actions in both and requires agreement within 1e-9.
+seeds and actions in both and requires agreement within 1e-9. A frame's dynamics and collision
+check run compiled, scene by scene (``world/frame.py``); the traffic, with its generators, and
+the observation stay numpy.
 """
 
 from __future__ import annotations
@@ -29,10 +31,10 @@ import math
 import numpy as np
 
 from intersection_adapt.config import Scenario
-from intersection_adapt.world import observation
+from intersection_adapt.world import frame, observation
 from intersection_adapt.world.env import GO
 from intersection_adapt.world.gaps import Geometry
-from intersection_adapt.world.kinematics import _gap_at_crossing, _not_zero, _sat, predict_go_batch
+from intersection_adapt.world.kinematics import _gap_at_crossing, predict_go_batch
 from intersection_adapt.world.observation import EGO_X, EGO_Y, IN_CROSSING, TO_FAR_SIDE
 
 COMFORT_ACC_MAX = 3.0  # [m/s^2]
@@ -76,6 +78,7 @@ class BatchedCrossing:
         self.crossing_length = g.crossed_x_m - g.ego_start_x_m
         self.diagonal = math.sqrt(g.car_length_m**2 + g.car_width_m**2)
         self.cos_ado, self.sin_ado = np.cos(ADO_HEADING), np.sin(ADO_HEADING)
+        self.consts = frame.frame_constants(self)
         n, c = self.n, self.capacity
         self.rngs = [np.random.default_rng() for _ in range(n)]
         self.y, self.x = np.zeros((n, c)), np.zeros((n, c))
@@ -209,97 +212,19 @@ class BatchedCrossing:
         self.next_headway[i] = self._headway(i)
 
     # --- one simulation frame -------------------------------------------------------------------
+    def _powered(self) -> np.ndarray:
+        """``(max(v, 0) / target) ** delta`` of every car, by numpy's ``pow`` (``frame.idm``)."""
+        return np.power(np.maximum(self.v, 0) / self.consts[7], IDM_DELTA)
+
     def _idm(self) -> np.ndarray:
         """Every car's IDM acceleration from the frame's start (``IDMVehicle.act``)."""
-        scene = self.scenario.scene
-        v = self.v
-        target = np.clip(scene.ado_speed_mps, 0, LANE_SPEED_LIMIT)
-        speed_ratio = np.maximum(v, 0) / abs(_not_zero(np.asarray(target)))
-        free = COMFORT_ACC_MAX * (1 - np.power(speed_ratio, IDM_DELTA))
-        has_front = self.leader >= 0
-        lead = np.where(has_front, self.leader, 0)
-        yf = np.take_along_axis(self.y, lead, axis=1)
-        vf = np.take_along_axis(v, lead, axis=1)
-        d = (yf - self.lane_start_y) - (self.y - self.lane_start_y)
-        c, s = self.cos_ado, self.sin_ado
-        dv = (v * c - vf * c) * c + (v * s - vf * s) * s
-        ab = -COMFORT_ACC_MAX * COMFORT_ACC_MIN
-        d_star = (
-            scene.idm_distance_wanted_m + v * scene.idm_time_wanted_s + v * dv / (2 * np.sqrt(ab))
-        )
-        interaction = COMFORT_ACC_MAX * np.power(d_star / _not_zero(d), 2)
-        acc = np.where(has_front, free - interaction, free)
-        return np.clip(acc, -ACC_MAX, ACC_MAX)
-
-    def _collide(self) -> None:
-        """The ego against each ado car near it (``EgoVehicle.handle_collisions``)."""
-        g, dt = self.g, self.dt
-        reach = (g.conflict_y_m + 2.0 + self.ego_v * dt)[:, None]
-        scenes, slots = np.nonzero(self.alive & (np.abs(self.y) < reach))
-        if scenes.size == 0:
-            return
-        ex, ey, ev = self.ego_x[scenes], self.ego_y[scenes], self.ego_v[scenes]
-        dist = np.hypot(self.x[scenes, slots] - ex, self.y[scenes, slots] - ey)
-        keep = ~(dist > self.diagonal + ev * dt)  # only the pairs near each other, in order
-        if not keep.any():
-            return
-        scenes, slots, ex, ey, ev = scenes[keep], slots[keep], ex[keep], ey[keep], ev[keep]
-        ax, ay, av = self.x[scenes, slots], self.y[scenes, slots], self.v[scenes, slots]
-        ego_poly = self._polygon(ex, ey, 1.0, 0.0)
-        ado_poly = self._polygon(ax, ay, self.cos_ado, self.sin_ado)
-        disp_a = np.stack([ev * dt, np.zeros_like(ev)], axis=1)  # the ego heads along +x
-        disp_b = np.stack([av * self.cos_ado * dt, av * self.sin_ado * dt], axis=1)
-        hit, will, translation = _sat(ego_poly, ado_poly, disp_a, disp_b)
-        # impacts: each pair in highway-env's list order; the ego keeps the last one's
-        for k in np.argsort(self.order[scenes, slots], kind="stable"):
-            i, j = scenes[k], slots[k]
-            if will[k]:
-                self.ego_impact[i] = translation[k] / 2
-                self.impact[i, j] = -translation[k] / 2
-            if hit[k]:
-                self.ego_crashed[i] = True
-                self.crashed[i, j] = True
-
-    def _polygon(self, x, y, c, s) -> np.ndarray:
-        """``RoadObject.polygon``: 5 corners (the first repeated), ``(m, 5, 2)``."""
-        half_l, half_w = self.g.car_length_m / 2, self.g.car_width_m / 2
-        px = np.array([-half_l, -half_l, half_l, half_l])
-        py = np.array([-half_w, half_w, half_w, -half_w])
-        cx = (c * px + (-s) * py)[None, :] + np.asarray(x)[:, None]
-        cy = (s * px + c * py)[None, :] + np.asarray(y)[:, None]
-        pts = np.stack([cx, cy], axis=2)
-        return np.concatenate([pts, pts[:, :1]], axis=1)
+        return frame.idm(self.y, self.v, self.leader, self._powered(), self.consts)
 
     def _frame(self, first: bool, speed_cmd: np.ndarray, active: np.ndarray) -> None:
-        dt = self.dt
-        if first:
-            self.ego_v = np.where(active, speed_cmd, self.ego_v)
-        # Road.act: IDM for the cars that are not crashed (a crashed car keeps its action)
-        idm = self._idm()
-        self.acc = np.where(self.alive & ~self.crashed, idm, self.acc)
-        # Vehicle.step: clip_actions, kinematics, pending impact, speed
-        self.acc = np.where(self.crashed, -self.v, self.acc)
-        self.ego_acc = np.where(self.ego_crashed, -self.ego_v, self.ego_acc)
-        ego_x = self.ego_x + self.ego_v * dt  # the ego heads along +x: cos 1, sin 0
-        ego_y = self.ego_y
-        pending = ~np.isnan(self.ego_impact[:, 0])
-        ego_x = np.where(pending, ego_x + self.ego_impact[:, 0], ego_x)
-        ego_y = np.where(pending, ego_y + self.ego_impact[:, 1], ego_y)
-        self.ego_crashed |= pending & active
-        self.ego_impact[pending] = np.nan
-        self.x = self.x + self.v * self.cos_ado * dt
-        self.y = self.y + self.v * self.sin_ado * dt
-        pend = ~np.isnan(self.impact[..., 0])
-        self.x = np.where(pend, self.x + self.impact[..., 0], self.x)
-        self.y = np.where(pend, self.y + self.impact[..., 1], self.y)
-        self.crashed |= pend
-        self.impact[pend] = np.nan
-        self.v = self.v + self.acc * dt
-        ego_v = self.ego_v + self.ego_acc * dt
-        self.ego_x = np.where(active, ego_x, self.ego_x)
-        self.ego_y = np.where(active, ego_y, self.ego_y)
-        self.ego_v = np.where(active, ego_v, self.ego_v)
-        self._collide()
+        ado = (self.y, self.x, self.v, self.acc)
+        ego = (self.ego_x, self.ego_y, self.ego_v, self.ego_acc, self.ego_crashed, self.ego_impact)
+        state = (self.alive, self.crashed, self.impact, self.leader, self.order)
+        frame.step_frame(first, speed_cmd, active, ado, *state, ego, self.consts, self._powered())
         self._traffic(active)
 
     def _traffic(self, active: np.ndarray) -> None:
@@ -342,8 +267,8 @@ class BatchedCrossing:
         last_x = self.ego_x.copy()
         go = np.asarray(actions) == GO
         speed_cmd = np.where(go, scene.ego_go_speed_mps, 0.0)
-        for frame in range(self.frames):
-            self._frame(frame == 0, speed_cmd, active)
+        for f in range(self.frames):
+            self._frame(f == 0, speed_cmd, active)
         self._count_gaps(active, was_waiting, window)
         return self._outcome(last_x)
 

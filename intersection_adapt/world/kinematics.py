@@ -1,6 +1,6 @@
 """The batched scene's geometry, array by array: extrapolated ado positions, the gap at the ego's
-path, the expert's go prediction over many scenes, and the separating-axis overlap test of the
-collision check."""
+path and the expert's go prediction over many scenes (the collision check's separating-axis
+test is compiled with the frame: ``world/frame.py``)."""
 
 from __future__ import annotations
 
@@ -64,39 +64,3 @@ def predict_go_batch(
     left = _extrapolate(y, v, acc, t_in[:, None]) >= reach
     after = _extrapolate(y, v, acc, t_out[:, None]) <= -reach
     return gap, np.all(left | after | ~alive, axis=1)
-
-
-def _interval_distance(min_a, max_a, min_b, max_b) -> np.ndarray:
-    """``utils.interval_distance``: negative where the intervals overlap."""
-    return np.where(min_a < min_b, min_b - max_a, min_a - max_b)
-
-
-def _sat(a: np.ndarray, b: np.ndarray, disp_a: np.ndarray, disp_b: np.ndarray):
-    """``utils.are_polygons_intersecting`` for ``m`` pairs of ``(m, 5, 2)`` polygons.
-
-    Returns (intersecting, will intersect, translation ``(m, 2)``). All 8 edge normals (those of
-    ``a``, then of ``b``) are tested at once: highway-env's loop stops early only once both
-    answers are False, when its translation is discarded, so the results are the same; the
-    translation is along the first normal with the smallest ``|distance|``, as its strict ``<``.
-    """
-    p1 = np.concatenate([a[:, :4], b[:, :4]], axis=1)
-    p2 = np.concatenate([a[:, 1:], b[:, 1:]], axis=1)
-    normal = np.stack([-p2[..., 1] + p1[..., 1], p2[..., 0] - p1[..., 0]], axis=2)  # (m, 8, 2)
-    normal = normal / np.sqrt((normal * normal).sum(axis=2, keepdims=True))
-    proj_a = a[:, None, :, 0] * normal[..., 0:1] + a[:, None, :, 1] * normal[..., 1:2]
-    proj_b = b[:, None, :, 0] * normal[..., 0:1] + b[:, None, :, 1] * normal[..., 1:2]
-    min_a, max_a = proj_a.min(axis=2), proj_a.max(axis=2)
-    min_b, max_b = proj_b.min(axis=2), proj_b.max(axis=2)
-    intersecting = ~(_interval_distance(min_a, max_a, min_b, max_b) > 0).any(axis=1)
-    rel = disp_a - disp_b
-    vp = normal[..., 0] * rel[:, None, 0] + normal[..., 1] * rel[:, None, 1]
-    min_a = np.where(vp < 0, min_a + vp, min_a)
-    max_a = np.where(vp < 0, max_a, max_a + vp)
-    distance = _interval_distance(min_a, max_a, min_b, max_b)
-    will = ~(distance > 0).any(axis=1)
-    best = np.argmin(np.abs(distance), axis=1)
-    rows = np.arange(a.shape[0])
-    axis = normal[rows, best]
-    center = a[:, :-1].mean(axis=1) - b[:, :-1].mean(axis=1)
-    sign = np.where((center * axis).sum(axis=1) > 0, 1.0, -1.0)[:, None]
-    return intersecting, will, np.abs(distance[rows, best])[:, None] * (sign * axis)

@@ -34,7 +34,12 @@ from intersection_adapt.config import Scenario
 from intersection_adapt.world import frame, observation
 from intersection_adapt.world.env import GO
 from intersection_adapt.world.gaps import Geometry
-from intersection_adapt.world.kinematics import _gap_at_crossing, predict_go_batch
+from intersection_adapt.world.kinematics import (
+    NOT_ZERO_EPS,
+    _gap_at_crossing,
+    _not_zero,
+    predict_go_batch,
+)
 from intersection_adapt.world.observation import EGO_X, EGO_Y, IN_CROSSING, TO_FAR_SIDE
 
 COMFORT_ACC_MAX = 3.0  # [m/s^2]
@@ -78,7 +83,7 @@ class BatchedCrossing:
         self.crossing_length = g.crossed_x_m - g.ego_start_x_m
         self.diagonal = math.sqrt(g.car_length_m**2 + g.car_width_m**2)
         self.cos_ado, self.sin_ado = np.cos(ADO_HEADING), np.sin(ADO_HEADING)
-        self.consts = frame.frame_constants(self)
+        self.consts = self._frame_constants()
         n, c = self.n, self.capacity
         self.rngs = [np.random.default_rng() for _ in range(n)]
         self.y, self.x = np.zeros((n, c)), np.zeros((n, c))
@@ -212,9 +217,21 @@ class BatchedCrossing:
         self.next_headway[i] = self._headway(i)
 
     # --- one simulation frame -------------------------------------------------------------------
+    def _frame_constants(self) -> np.ndarray:
+        """What ``world/frame.py`` reads of the scenario and geometry, each as numpy computes
+        it, in the order of its ``C_*`` indices (float64 ``(16,)``)."""
+        scene, g = self.scenario.scene, self.g
+        target = abs(_not_zero(np.asarray(np.clip(scene.ado_speed_mps, 0, LANE_SPEED_LIMIT))))
+        ab = -COMFORT_ACC_MAX * COMFORT_ACC_MIN
+        values = [ACC_MAX, IDM_DELTA, NOT_ZERO_EPS, self.lane_start_y]
+        values += [scene.idm_distance_wanted_m, scene.idm_time_wanted_s, 2 * np.sqrt(ab)]
+        values += [target, COMFORT_ACC_MAX, self.cos_ado, self.sin_ado, self.dt, g.conflict_y_m]
+        values += [self.diagonal, g.car_length_m / 2, g.car_width_m / 2]
+        return np.array(values, dtype=np.float64)
+
     def _powered(self) -> np.ndarray:
         """``(max(v, 0) / target) ** delta`` of every car, by numpy's ``pow`` (``frame.idm``)."""
-        return np.power(np.maximum(self.v, 0) / self.consts[7], IDM_DELTA)
+        return np.power(np.maximum(self.v, 0) / self.consts[frame.C_TARGET], IDM_DELTA)
 
     def _idm(self) -> np.ndarray:
         """Every car's IDM acceleration from the frame's start (``IDMVehicle.act``)."""

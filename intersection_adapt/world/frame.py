@@ -19,6 +19,30 @@ import math
 import numba as nb
 import numpy as np
 
+#: the entries of the constants array every kernel reads (``BatchedCrossing._frame_constants``):
+#: IDM's acceleration bound, exponent, ``not_zero``'s eps, the lane's start [m], jam distance
+#: [m], time headway [s], ``2 sqrt(a b)``, target speed [m/s] and comfort acceleration, the
+#: ado heading's cosine and sine, the frame [s], the conflict zone's half-length [m], a car's
+#: diagonal, half-length and half-width [m]
+(
+    C_ACC_MAX,
+    C_DELTA,
+    C_EPS,
+    C_LANE_START,
+    C_JAM,
+    C_TIME_WANTED,
+    C_ROOT_AB2,
+    C_TARGET,
+    C_COMFORT,
+    C_COS,
+    C_SIN,
+    C_DT,
+    C_CONFLICT_Y,
+    C_DIAGONAL,
+    C_HALF_L,
+    C_HALF_W,
+) = range(16)
+
 
 @nb.njit(cache=True)
 def _not_zero(x: float, eps: float) -> float:
@@ -32,10 +56,10 @@ def _not_zero(x: float, eps: float) -> float:
 def _idm_row(i, y, v, leader, powered, consts, out) -> None:
     """Scene ``i``'s IDM accelerations ``(c,)`` into ``out``, with ``powered`` numpy's
     ``(max(v, 0) / target) ** delta`` (numpy's ``pow`` is not numba's: it is computed there)."""
-    acc_max, eps, lane_start = consts[0], consts[2], consts[3]
-    dist_wanted, time_wanted, root_ab2 = consts[4], consts[5], consts[6]
-    comfort = consts[8]
-    cos_a, sin_a = consts[9], consts[10]
+    acc_max, eps, lane_start = consts[C_ACC_MAX], consts[C_EPS], consts[C_LANE_START]
+    dist_wanted, time_wanted, root_ab2 = consts[C_JAM], consts[C_TIME_WANTED], consts[C_ROOT_AB2]
+    comfort = consts[C_COMFORT]
+    cos_a, sin_a = consts[C_COS], consts[C_SIN]
     for j in range(y.shape[1]):
         vj = v[i, j]
         free = comfort * (1 - powered[i, j])
@@ -124,11 +148,12 @@ def sat(a, b, rel_x: float, rel_y: float, out) -> tuple[bool, bool]:
 
 @nb.njit(cache=True)
 def _collide_row(i, x, y, v, alive, crashed, impact, order, ego, consts, scratch) -> None:
-    """Scene ``i``'s ego against each ado car near it (``BatchedCrossing._collide``); ``ego``
+    """Scene ``i``'s ego against each ado car near it (``EgoVehicle.handle_collisions``); ``ego``
     ``(ego_x, ego_y, ego_v, ego_crashed, ego_impact)``."""
     ego_x, ego_y, ego_v, ego_crashed, ego_impact = ego
-    dt, cos_a, sin_a = consts[11], consts[9], consts[10]
-    conflict_y, diagonal, half_l, half_w = consts[12], consts[13], consts[14], consts[15]
+    dt, cos_a, sin_a = consts[C_DT], consts[C_COS], consts[C_SIN]
+    conflict_y, diagonal = consts[C_CONFLICT_Y], consts[C_DIAGONAL]
+    half_l, half_w = consts[C_HALF_L], consts[C_HALF_W]
     ex, ey, ev = ego_x[i], ego_y[i], ego_v[i]
     reach = conflict_y + 2.0 + ev * dt
     polys, found = scratch
@@ -162,11 +187,11 @@ def step_frame(
 ):
     """One frame of every scene in place: ``ado`` ``(y, x, v, acc)`` ``(n, c)`` and ``impact``
     ``(n, c, 2)``; ``ego`` ``(ego_x, ego_y, ego_v, ego_acc, ego_crashed, ego_impact)``;
-    ``consts`` ``frame_constants``; ``powered`` as ``idm`` takes it. Ado cars move in every
+    ``consts`` indexed by the ``C_*`` names; ``powered`` as ``idm`` takes it. Ado cars move in every
     scene, the ego only where ``active``."""
     y, x, v, acc = ado
     ego_x, ego_y, ego_v, ego_acc, ego_crashed, ego_impact = ego
-    dt, cos_a, sin_a = consts[11], consts[9], consts[10]
+    dt, cos_a, sin_a = consts[C_DT], consts[C_COS], consts[C_SIN]
     accs = np.empty(y.shape[1])
     scratch = (np.empty((3, 5, 2)), np.empty((y.shape[1], 5)))
     near = (ego_x, ego_y, ego_v, ego_crashed, ego_impact)
@@ -197,36 +222,3 @@ def step_frame(
         if active[i]:
             ego_x[i], ego_y[i], ego_v[i] = ex, ey, ego_v[i] + ego_acc[i] * dt
         _collide_row(i, x, y, v, alive, crashed, impact, order, near, consts, scratch)
-
-
-def frame_constants(sim) -> np.ndarray:
-    """What ``step_frame`` reads of a ``BatchedCrossing``'s scenario and geometry, as numpy
-    computes each (float64 ``(16,)``)."""
-    from intersection_adapt.world import batched as b
-    from intersection_adapt.world.kinematics import NOT_ZERO_EPS
-    from intersection_adapt.world.kinematics import _not_zero as _not_zero_array
-
-    scene, g = sim.scenario.scene, sim.g
-    target = abs(_not_zero_array(np.asarray(np.clip(scene.ado_speed_mps, 0, b.LANE_SPEED_LIMIT))))
-    ab = -b.COMFORT_ACC_MAX * b.COMFORT_ACC_MIN
-    return np.array(
-        [
-            b.ACC_MAX,
-            b.IDM_DELTA,
-            NOT_ZERO_EPS,
-            sim.lane_start_y,
-            scene.idm_distance_wanted_m,
-            scene.idm_time_wanted_s,
-            2 * np.sqrt(ab),
-            target,
-            b.COMFORT_ACC_MAX,
-            sim.cos_ado,
-            sim.sin_ado,
-            sim.dt,
-            g.conflict_y_m,
-            sim.diagonal,
-            g.car_length_m / 2,
-            g.car_width_m / 2,
-        ],
-        dtype=np.float64,
-    )

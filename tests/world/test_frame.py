@@ -78,10 +78,15 @@ def test_ado_cars_move_in_a_scene_the_step_leaves_but_its_ego_does_not() -> None
         np.testing.assert_array_equal(getattr(sim, name), before[name], err_msg=name)
 
 
-def test_the_constants_are_the_scenes() -> None:
+def test_the_constants_are_the_scenes_under_their_names() -> None:
     sim = BatchedCrossing(load_scenario("gap80"), 1)
-    scene = sim.scenario.scene
-    c = frame.frame_constants(sim)
-    assert c[7] == scene.ado_speed_mps and c[11] == sim.dt and c[13] == sim.diagonal
-    assert (c[14], c[15]) == (sim.g.car_length_m / 2, sim.g.car_width_m / 2)
-    assert c[6] == pytest.approx(2 * np.sqrt(15.0))
+    scene, c = sim.scenario.scene, sim.consts
+    assert c.shape == (16,) and c[frame.C_TARGET] == scene.ado_speed_mps
+    assert (c[frame.C_DT], c[frame.C_DIAGONAL]) == (sim.dt, sim.diagonal)
+    assert (c[frame.C_JAM], c[frame.C_TIME_WANTED]) == (
+        scene.idm_distance_wanted_m,
+        scene.idm_time_wanted_s,
+    )
+    assert (c[frame.C_HALF_L], c[frame.C_HALF_W]) == (sim.g.car_length_m / 2, sim.g.car_width_m / 2)
+    assert (c[frame.C_COS], c[frame.C_SIN]) == (sim.cos_ado, sim.sin_ado)
+    assert c[frame.C_ROOT_AB2] == pytest.approx(2 * np.sqrt(15.0))

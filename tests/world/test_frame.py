@@ -48,7 +48,7 @@ def one_scene(active: bool = True) -> tuple[BatchedCrossing, dict]:
     sim.order[0, :2] = [7, 3]
     sim.ego_x[0], sim.ego_v[0] = 0.0, 2.0
     before = {name: getattr(sim, name).copy() for name in BatchedCrossing.PER_SCENE}
-    sim._frame(False, np.zeros(1), np.array([active]))
+    sim._frame(True, np.full(1, 5.0), np.array([active]))  # a first frame: the speed is set
     return sim, before
 
 
@@ -72,6 +72,7 @@ def test_impacts_are_applied_in_list_order_so_the_ego_keeps_the_last_cars() -> N
 
 
 def test_ado_cars_move_in_a_scene_the_step_leaves_but_its_ego_does_not() -> None:
+    """Not even the speed the action would set at the policy step's first frame."""
     sim, before = one_scene(active=False)
     assert (sim.y[0, :2] != before["y"][0, :2]).all()
     for name in ("ego_x", "ego_y", "ego_v"):

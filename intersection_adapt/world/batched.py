@@ -165,12 +165,8 @@ class BatchedCrossing:
         if m > free.size:
             raise RuntimeError(f"scene {i}: more than {self.capacity} ado cars")
         slots = free[:m]
-        self.alive[i, slots], self.crashed[i, slots] = True, False
-        self.y[i, slots], self.x[i, slots] = ys, 0.0
-        self.v[i, slots], self.acc[i, slots] = self.scenario.scene.ado_speed_mps, 0.0
-        self.impact[i, slots] = np.nan
-        self.leader[i, slots] = np.concatenate([[self.last[i]], slots[:-1]])
-        self.order[i, slots] = self.spawned[i] + np.arange(m)
+        leaders = np.concatenate([[self.last[i]], slots[:-1]])
+        self._new_cars(i, slots, ys, leaders, self.spawned[i] + np.arange(m))
         self.spawned[i] += m
         self.last[i] = slots[-1]
 
@@ -182,14 +178,18 @@ class BatchedCrossing:
         if full.any():
             raise RuntimeError(f"scene {scenes[full][0]}: more than {self.capacity} ado cars")
         slots = free.argmax(axis=1)
-        self.alive[scenes, slots], self.crashed[scenes, slots] = True, False
-        self.y[scenes, slots], self.x[scenes, slots] = y, 0.0
-        self.v[scenes, slots], self.acc[scenes, slots] = self.scenario.scene.ado_speed_mps, 0.0
-        self.impact[scenes, slots] = np.nan
-        self.leader[scenes, slots] = self.last[scenes]
-        self.order[scenes, slots] = self.spawned[scenes]
+        self._new_cars(scenes, slots, y, self.last[scenes], self.spawned[scenes])
         self.spawned[scenes] += 1
         self.last[scenes] = slots
+
+    def _new_cars(self, rows, slots: np.ndarray, ys, leaders, orders) -> None:
+        """A new car's state in slots ``slots`` of scenes ``rows``: alive at ``ys``, at the
+        scene's speed, following ``leaders``, in highway-env's list order ``orders``."""
+        self.alive[rows, slots], self.crashed[rows, slots] = True, False
+        self.y[rows, slots], self.x[rows, slots] = ys, 0.0
+        self.v[rows, slots], self.acc[rows, slots] = self.scenario.scene.ado_speed_mps, 0.0
+        self.impact[rows, slots] = np.nan
+        self.leader[rows, slots], self.order[rows, slots] = leaders, orders
 
     def _headway(self, i: int) -> float:
         return self.scenario.scene.draw_headway(self.rngs[i])

@@ -219,11 +219,12 @@ class BatchedCrossing:
     # --- one simulation frame -------------------------------------------------------------------
     def _frame_constants(self) -> np.ndarray:
         """What ``world/frame.py`` reads of the scenario and geometry, each as numpy computes
-        it, in the order of its ``C_*`` indices (float64 ``(16,)``)."""
+        it, in the order of its ``C_*`` indices (float64 ``(15,)``; the IDM exponent is
+        ``_powered``'s, computed by numpy)."""
         scene, g = self.scenario.scene, self.g
         target = abs(_not_zero(np.asarray(np.clip(scene.ado_speed_mps, 0, LANE_SPEED_LIMIT))))
         ab = -COMFORT_ACC_MAX * COMFORT_ACC_MIN
-        values = [ACC_MAX, IDM_DELTA, NOT_ZERO_EPS, self.lane_start_y]
+        values = [ACC_MAX, NOT_ZERO_EPS, self.lane_start_y]
         values += [scene.idm_distance_wanted_m, scene.idm_time_wanted_s, 2 * np.sqrt(ab)]
         values += [target, COMFORT_ACC_MAX, self.cos_ado, self.sin_ado, self.dt, g.conflict_y_m]
         values += [self.diagonal, g.car_length_m / 2, g.car_width_m / 2]

@@ -20,13 +20,12 @@ import numba as nb
 import numpy as np
 
 #: the entries of the constants array every kernel reads (``BatchedCrossing._frame_constants``):
-#: IDM's acceleration bound, exponent, ``not_zero``'s eps, the lane's start [m], jam distance
+#: IDM's acceleration bound, ``not_zero``'s eps, the lane's start [m], jam distance
 #: [m], time headway [s], ``2 sqrt(a b)``, target speed [m/s] and comfort acceleration, the
 #: ado heading's cosine and sine, the frame [s], the conflict zone's half-length [m], a car's
 #: diagonal, half-length and half-width [m]
 (
     C_ACC_MAX,
-    C_DELTA,
     C_EPS,
     C_LANE_START,
     C_JAM,
@@ -41,7 +40,7 @@ import numpy as np
     C_DIAGONAL,
     C_HALF_L,
     C_HALF_W,
-) = range(16)
+) = range(15)
 
 
 @nb.njit(cache=True)

@@ -82,7 +82,7 @@ def test_ado_cars_move_in_a_scene_the_step_leaves_but_its_ego_does_not() -> None
 def test_the_constants_are_the_scenes_under_their_names() -> None:
     sim = BatchedCrossing(load_scenario("gap80"), 1)
     scene, c = sim.scenario.scene, sim.consts
-    assert c.shape == (16,) and c[frame.C_TARGET] == scene.ado_speed_mps
+    assert c.shape == (15,) and c[frame.C_TARGET] == scene.ado_speed_mps
     assert (c[frame.C_DT], c[frame.C_DIAGONAL]) == (sim.dt, sim.diagonal)
     assert (c[frame.C_JAM], c[frame.C_TIME_WANTED]) == (
         scene.idm_distance_wanted_m,

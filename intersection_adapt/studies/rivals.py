@@ -120,6 +120,7 @@ class KernelRival(Rival):
 
     def __init__(self, prob: Problem) -> None:
         from intersection_adapt.agents.kernel import MemberUpdate
+        from intersection_adapt.agents.replay import Batch
         from intersection_adapt.agents.stacked import StackedQ
 
         super().__init__(prob)
@@ -128,13 +129,11 @@ class KernelRival(Rival):
         self.p = q.parameters()
         adam = th.optim.Adam(self.p, lr=prob.lr, betas=prob.betas, eps=prob.eps)
         self.update = MemberUpdate(q, target, adam)
+        self.batches = [Batch(*batch) for batch in self.batches]  # made once, not per step
 
     def step(self, i: int) -> None:
-        from intersection_adapt.agents.replay import Batch
-
-        obs, actions, next_obs, rewards, dones = self.batches[i % len(self.batches)]
-        batch = Batch(obs, actions, next_obs, rewards, dones)
         prob = self.prob
+        batch = self.batches[i % len(self.batches)]
         self.update(batch, prob.gamma, True, False, 0.0, 0.0, prob.max_norm)
 
 
@@ -329,7 +328,8 @@ def bench_rivals(scenario, repeats: int, ks: tuple[int, ...] = RIVAL_SIZES) -> d
     out: dict = {"gemm_gflops": gflops, "flop_floor_ms": floor_ms, "repeats": repeats, "by_k": {}}
     for k in ks:
         prob = problem(scenario, k)
-        made = {name: make() for name, make in rivals(prob).items()}
+        makers = rivals(prob)
+        made = {name: make() for name, make in makers.items()}
         for rival in made.values():
             rival.step(0)
             rival.step(1)
@@ -343,7 +343,7 @@ def bench_rivals(scenario, repeats: int, ks: tuple[int, ...] = RIVAL_SIZES) -> d
                 "ms_per_member_update": ms[name],
                 "times_kernel": ms[name] / ms["kernel"],
                 "fraction_of_floor": floor_ms / ms[name],
-                "max_abs_difference": disagreement(prob, rivals(prob)[name]),
+                "max_abs_difference": disagreement(prob, makers[name]),
             }
             for name in made
         }

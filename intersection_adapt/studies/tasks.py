@@ -152,7 +152,7 @@ class TrainTask(SeededTask):
         """The resolved run (its folder emptied of any unfinished attempt)."""
         scenario, run = self.resolved(), self.run_dir()
         steps = scenario.train.steps
-        return TrainRun(self.base, scenario, self.seed, steps, run, self.record_command())
+        return TrainRun(self.base, scenario, self.seed, steps, run, command=self.record_command())
 
     def run(self) -> None:
         train_base(self.train_run())

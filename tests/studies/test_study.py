@@ -372,6 +372,17 @@ def test_a_failed_ensemble_fails_its_members_and_a_mismatch_runs_them_alone(
     assert [r["alone"] for r in results] == ["members differ in gamma"] * 2
 
 
+def test_a_base_task_records_the_study_command_and_shows_no_progress_bar(tmp_path) -> None:
+    """The command reached ``TrainRun`` as its sixth positional field, ``progress``, once:
+    every base record's ``command`` was empty and the bar was on."""
+    from intersection_adapt.studies.tasks import TrainTask
+
+    task = TrainTask(str(tmp_path / "seed0/train-dqn"), "smoke", command="study --seeds 1")
+    run = task.train_run()
+    assert run.command == "study --seeds 1 (task seed0/train-dqn)"
+    assert run.progress is False
+
+
 def _interventions_plan(tmp_path):
     from intersection_adapt.studies import Design
 
